@@ -1,0 +1,20 @@
+"""rlnav: which way of learning monocular obstacle avoidance works best?
+
+Importing rlnav registers the Gymnasium envs ``rlnav/Corridor-v0``, ``rlnav/Office-v0``,
+``rlnav/Clutter-v0`` and ``rlnav/Mixed-v0``. This package imports no torch.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+__version__ = "0.1.0"
+
+ENV_IDS = {
+    "corridor": "rlnav/Corridor-v0",
+    "office": "rlnav/Office-v0",
+    "clutter": "rlnav/Clutter-v0",
+    "mixed": "rlnav/Mixed-v0",
+}
+
+for _family, _env_id in ENV_IDS.items():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point="rlnav.env:NavEnv", kwargs={"family": _family})

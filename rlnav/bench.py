@@ -1,0 +1,136 @@
+"""Benchmarks: rendered frames per second, env steps per second, and ViZDoom in the same run.
+
+Targets are in ISSUES / PERF.md; these functions only measure. Every figure is the median of
+``repeats`` interleaved passes, so rlnav and its reference see the same machine drift.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from rlnav.camera import Camera, CameraSpec, Scene
+from rlnav.env import NavEnv
+from rlnav.world.config import load_family
+from rlnav.world.families import generate_world
+
+BENCH_FAMILIES = ("corridor", "office", "clutter")
+BENCH_SEEDS = (0, 1, 2, 3)
+
+
+@dataclass
+class Measurement:
+    """A named rate: median and range over passes."""
+
+    name: str
+    unit: str
+    values: list[float]
+
+    @property
+    def median(self) -> float:
+        return float(np.median(self.values))
+
+
+def _rate(fn: Callable[[], int], seconds: float) -> float:
+    """Calls ``fn`` (which returns how many items it did) for about ``seconds``; items/s."""
+    done, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        done += fn()
+    return done / (time.perf_counter() - start)
+
+
+def render_rate(height: int, width: int, seconds: float = 1.0) -> Callable[[], float]:
+    """A pass that renders RGB + depth + normals from poses along routes of several worlds."""
+    cam = Camera(CameraSpec(height=height, width=width))
+    jobs = []
+    for family in BENCH_FAMILIES:
+        config = load_family(family)
+        for seed in BENCH_SEEDS:
+            world = generate_world(config, seed)
+            scene = Scene(world)
+            for s in np.linspace(0.0, world.route.length * 0.9, 8):
+                p = world.route.point_at(s)
+                jobs.append((scene, np.array([p[0], p[1], world.route.heading_at(float(s))])))
+    cam.render(*jobs[0])
+
+    def batch() -> int:
+        for scene, pose in jobs:
+            cam.render(scene, pose)
+        return len(jobs)
+
+    return lambda: _rate(batch, seconds)
+
+
+def env_step_rate(seconds: float = 1.0, size: tuple[int, int] = (64, 80)) -> Callable[[], float]:
+    """A pass of full env steps (physics + render + reward), resets included, in one process.
+
+    The env cycles through a fixed pool of worlds (generated before timing), random actions.
+    """
+    env = NavEnv("corridor", size=size)
+    rng = np.random.default_rng(0)
+    seeds = [int(s) for s in range(8)]
+    for s in seeds:
+        env._world(s)
+    state = {"i": 0}
+    env.reset(seed=0, options={"world_seed": seeds[0]})
+
+    def batch() -> int:
+        for _ in range(100):
+            _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
+            if term or trunc:
+                state["i"] = (state["i"] + 1) % len(seeds)
+                env.reset(options={"world_seed": seeds[state["i"]]})
+        return 100
+
+    return lambda: _rate(batch, seconds)
+
+
+def vizdoom_rate(seconds: float = 1.0) -> Callable[[], float] | None:
+    """ViZDoom ``basic`` at 160x120, RGB + depth buffer, random actions; None if not installed."""
+    try:
+        import vizdoom as vzd  # optional: the "bench" extra
+    except ImportError:
+        return None
+    import os
+
+    game = vzd.DoomGame()
+    game.load_config(os.path.join(vzd.scenarios_path, "basic.cfg"))
+    game.set_screen_resolution(vzd.ScreenResolution.RES_160X120)
+    game.set_screen_format(vzd.ScreenFormat.RGB24)
+    game.set_depth_buffer_enabled(True)
+    game.set_window_visible(False)
+    game.set_sound_enabled(False)
+    game.init()
+    actions = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    rng = np.random.default_rng(0)
+
+    def batch() -> int:
+        for _ in range(100):
+            if game.is_episode_finished():
+                game.new_episode()
+            state = game.get_state()
+            _ = state.screen_buffer, state.depth_buffer
+            game.make_action(actions[int(rng.integers(3))])
+        return 100
+
+    return lambda: _rate(batch, seconds)
+
+
+def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
+    """Interleaved passes of every env benchmark; returns one Measurement each."""
+    passes: dict[str, tuple[str, Callable[[], float]]] = {
+        "render 64x80 (rgb+depth+normal)": ("frames/s", render_rate(64, 80, seconds)),
+        "render 120x160 (rgb+depth+normal)": ("frames/s", render_rate(120, 160, seconds)),
+        "env step 64x80 (physics+render)": ("steps/s", env_step_rate(seconds)),
+    }
+    doom = vizdoom_rate(seconds)
+    if doom is not None:
+        passes["vizdoom basic 160x120 (rgb+depth)"] = ("frames/s", doom)
+    results = {name: Measurement(name, unit, []) for name, (unit, _) in passes.items()}
+    for _ in range(repeats):
+        for name, (_, fn) in passes.items():
+            results[name].values.append(fn())
+    return list(results.values())

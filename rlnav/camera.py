@@ -1,0 +1,351 @@
+"""The raycast camera: RGB, exact z-depth and surface normals of an extruded 2-D world.
+
+One ray per image column is cast against every wall edge; the nearest hit's z-depth then decides,
+row by row, whether a pixel sees the wall or the floor / ceiling plane, whose depth per row is
+closed-form. The per-column kernel is compiled with numba (cached on disk), which measured several
+times faster than the same work as numpy array expressions at these image sizes (see
+``rlnav bench env``). Pinhole model with square pixels; OpenCV camera axes: x right, y down,
+z forward. See DESIGN.md, "The camera".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from rlnav.world.appearance import CEILING, FLOOR, MOVING_MATERIAL, TEXTURE_SIZE
+from rlnav.world.world import CAMERA_HEIGHT_M, World
+
+NYU_KINECT_HFOV_DEG = 2 * math.degrees(math.atan(320 / 518.86))  # ~63.3 deg at fx 518.86, 640 px
+MAX_DEPTH_M = 10.0  # depth is clipped here (NYUv2's Kinect range)
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Image size and optics.
+
+    Attributes:
+        height, width: pixels (default 64 x 80).
+        hfov_deg: horizontal field of view, degrees (default NYUv2's Kinect, ~63.3).
+        max_depth_m: depth is clipped to this range, metres.
+        mount_height_m: camera height above the floor, metres.
+    """
+
+    height: int = 64
+    width: int = 80
+    hfov_deg: float = NYU_KINECT_HFOV_DEG
+    max_depth_m: float = MAX_DEPTH_M
+    mount_height_m: float = CAMERA_HEIGHT_M
+
+    def __post_init__(self) -> None:
+        if self.height < 1 or self.width < 1:
+            raise ValueError(f"camera size must be positive, got {self.height}x{self.width}")
+        if not 1.0 <= self.hfov_deg <= 170.0:
+            raise ValueError(f"camera fov must lie in [1, 170] degrees, got {self.hfov_deg}")
+
+    @property
+    def fx(self) -> float:
+        """Focal length in pixels (fy is equal: square pixels)."""
+        return (self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2)
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """The 3x3 pinhole matrix K (pixel centres at integer + 0.5)."""
+        return np.array(
+            [[self.fx, 0.0, self.width / 2], [0.0, self.fx, self.height / 2], [0.0, 0.0, 1.0]]
+        )
+
+    def ray_slopes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised image coordinates of pixel centres: x per column (W,), y per row (H,)."""
+        f = self.fx
+        return (
+            (np.arange(self.width) + 0.5 - self.width / 2) / f,
+            (np.arange(self.height) + 0.5 - self.height / 2) / f,
+        )
+
+
+@dataclass
+class Scene:
+    """A world's edges laid out for the kernel, plus moving obstacles' edges when they move.
+
+    Attributes:
+        edges: (E, 4) float64 rows (ax, ay, bx, by), static edges first.
+        texture_u: (E, 2) wall texture coordinate (u at a, du/dlambda), metres.
+        surfaces: (E,) int32 surface index (2 + material) per edge.
+        n_static: how many of the rows are static.
+    """
+
+    world: World
+    edges: np.ndarray = field(init=False)
+    texture_u: np.ndarray = field(init=False)
+    surfaces: np.ndarray = field(init=False)
+    n_static: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        w = self.world
+        self.n_static = len(w.edges)
+        n_moving = sum(len(m.shape) for m in w.moving)
+        self.edges = np.zeros((self.n_static + n_moving, 4))
+        self.texture_u = np.zeros((self.n_static + n_moving, 2))
+        self.surfaces = np.full(self.n_static + n_moving, 2 + MOVING_MATERIAL, dtype=np.int32)
+        self.edges[: self.n_static] = w.edges
+        self.texture_u[: self.n_static] = w.edge_texture_u
+        self.surfaces[: self.n_static] = 2 + w.edge_materials
+        self.set_time(0.0)
+
+    def set_time(self, t: float) -> None:
+        """Move the moving obstacles' edges to where they are ``t`` seconds into the episode."""
+        row = self.n_static
+        for m in self.world.moving:
+            poly = m.shape + m.position(t)
+            k = len(poly)
+            self.edges[row : row + k, :2] = poly
+            self.edges[row : row + k, 2:] = np.roll(poly, -1, axis=0)
+            self.texture_u[row : row + k, 1] = np.linalg.norm(
+                np.roll(poly, -1, axis=0) - poly, axis=1
+            )
+            row += k
+
+
+@dataclass
+class Frame:
+    """One rendered frame. Arrays are the camera's buffers: copy them to keep them.
+
+    Attributes:
+        rgb: (H, W, 3) uint8.
+        depth: (H, W) float32 z-depth, metres, clipped to the max range.
+        normal: (H, W, 3) float32 unit normals, camera frame (x right, y down, z forward).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    normal: np.ndarray
+
+
+class Camera:
+    """Renders :class:`Frame` s of a :class:`Scene` from a robot pose (see module doc)."""
+
+    def __init__(self, spec: CameraSpec | None = None) -> None:
+        self.spec = spec or CameraSpec()
+        h, w = self.spec.height, self.spec.width
+        self._xs, self._ys = self.spec.ray_slopes()
+        self._frame = Frame(
+            rgb=np.zeros((h, w, 3), np.uint8),
+            depth=np.zeros((h, w), np.float32),
+            normal=np.zeros((h, w, 3), np.float32),
+        )
+
+    def render(self, scene: Scene, pose: np.ndarray, rgb: bool = True) -> Frame:
+        """Render from ``pose`` = (x, y, heading) in metres and radians.
+
+        With ``rgb=False`` only depth and normals are computed (the rgb buffer is left as is).
+        """
+        world, app = scene.world, scene.world.appearance
+        _render_kernel(
+            float(pose[0]),
+            float(pose[1]),
+            math.cos(pose[2]),
+            math.sin(pose[2]),
+            self.spec.mount_height_m,
+            world.ceiling_height,
+            self.spec.max_depth_m,
+            self._xs,
+            self._ys,
+            scene.edges,
+            scene.texture_u,
+            scene.surfaces,
+            app.colours,
+            app.texture_ids,
+            app.texel_size,
+            app.contrast,
+            app.textures,
+            app.light,
+            app.ambient,
+            rgb,
+            self._frame.rgb,
+            self._frame.depth,
+            self._frame.normal,
+        )
+        return self._frame
+
+
+@numba.njit(cache=True, nogil=True)
+def _shade(
+    rgb: np.ndarray,
+    i: int,
+    j: int,
+    surface: int,
+    tu: float,
+    tv: float,
+    light: float,
+    colours: np.ndarray,
+    texture_ids: np.ndarray,
+    texel: np.ndarray,
+    contrast: np.ndarray,
+    textures: np.ndarray,
+) -> None:
+    size = TEXTURE_SIZE
+    k = texture_ids[surface]
+    inv = 1.0 / texel[surface]
+    tex = textures[k, math.floor(tv * inv) % size, math.floor(tu * inv) % size]
+    c = contrast[surface]
+    gain = ((1.0 - c) + c * tex) * light * 255.0
+    for ch in range(3):
+        value = min(255.0, max(0.0, colours[surface, ch] * gain))
+        rgb[i, j, ch] = np.uint8(value + 0.5)
+
+
+@numba.njit(cache=True, nogil=True)
+def _render_kernel(
+    cam_x: float,
+    cam_y: float,
+    cos_h: float,
+    sin_h: float,
+    cam_h: float,
+    ceil_h: float,
+    max_depth: float,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    edges: np.ndarray,
+    texture_u: np.ndarray,
+    surfaces: np.ndarray,
+    colours: np.ndarray,
+    texture_ids: np.ndarray,
+    texel: np.ndarray,
+    contrast: np.ndarray,
+    textures: np.ndarray,
+    light: np.ndarray,
+    ambient: float,
+    want_rgb: bool,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    normal: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    n_rows, n_cols = depth.shape
+    n_edges = edges.shape[0]
+    floor_light = ambient + (1.0 - ambient) * max(0.0, -light[2])
+    ceil_light = ambient + (1.0 - ambient) * max(0.0, light[2])
+    for j in range(n_cols):
+        # Ray direction d = forward + x * right, so the hit parameter t is the z-depth.
+        dx = cos_h + xs[j] * sin_h
+        dy = sin_h - xs[j] * cos_h
+        best_t = np.inf
+        best_e = -1
+        best_lam = 0.0
+        for e in range(n_edges):
+            ax = edges[e, 0]
+            ay = edges[e, 1]
+            ex = edges[e, 2] - ax
+            ey = edges[e, 3] - ay
+            denom = dx * ey - dy * ex
+            if denom == 0.0:
+                continue
+            wx = ax - cam_x
+            wy = ay - cam_y
+            t = (wx * ey - wy * ex) / denom
+            if t <= 1e-9 or t >= best_t:
+                continue
+            lam = (wx * dy - wy * dx) / denom
+            if lam < 0.0 or lam > 1.0:
+                continue
+            best_t = t
+            best_e = e
+            best_lam = lam
+        wall_z = best_t
+        ncx = 0.0
+        ncz = -1.0
+        wall_light = ambient
+        tu = 0.0
+        surface = 2
+        if best_e >= 0:
+            ex = edges[best_e, 2] - edges[best_e, 0]
+            ey = edges[best_e, 3] - edges[best_e, 1]
+            inv_len = 1.0 / math.sqrt(ex * ex + ey * ey)
+            nx = ey * inv_len
+            ny = -ex * inv_len
+            if nx * dx + ny * dy > 0.0:  # face the camera
+                nx = -nx
+                ny = -ny
+            ncx = nx * sin_h - ny * cos_h
+            ncz = nx * cos_h + ny * sin_h
+            wall_light = ambient + (1.0 - ambient) * max(0.0, -(nx * light[0] + ny * light[1]))
+            tu = texture_u[best_e, 0] + texture_u[best_e, 1] * best_lam
+            surface = surfaces[best_e]
+        for i in range(n_rows):
+            y = ys[i]
+            if y > 0.0:
+                plane_z = cam_h / y
+            elif y < 0.0:
+                plane_z = (ceil_h - cam_h) / (-y)
+            else:
+                plane_z = np.inf
+            if wall_z <= plane_z:
+                depth[i, j] = min(wall_z, max_depth)
+                normal[i, j, 0] = ncx
+                normal[i, j, 1] = 0.0
+                normal[i, j, 2] = ncz
+                if want_rgb:
+                    _shade(
+                        rgb,
+                        i,
+                        j,
+                        surface,
+                        tu,
+                        cam_h - y * wall_z,
+                        wall_light,
+                        colours,
+                        texture_ids,
+                        texel,
+                        contrast,
+                        textures,
+                    )
+            else:
+                depth[i, j] = min(plane_z, max_depth)
+                normal[i, j, 0] = 0.0
+                normal[i, j, 2] = 0.0
+                if want_rgb:
+                    px = cam_x + plane_z * dx
+                    py = cam_y + plane_z * dy
+                    if y > 0.0:
+                        normal[i, j, 1] = -1.0  # floor faces up: -y in camera axes
+                        _shade(
+                            rgb,
+                            i,
+                            j,
+                            FLOOR,
+                            px,
+                            py,
+                            floor_light,
+                            colours,
+                            texture_ids,
+                            texel,
+                            contrast,
+                            textures,
+                        )
+                    else:
+                        normal[i, j, 1] = 1.0
+                        _shade(
+                            rgb,
+                            i,
+                            j,
+                            CEILING,
+                            px,
+                            py,
+                            ceil_light,
+                            colours,
+                            texture_ids,
+                            texel,
+                            contrast,
+                            textures,
+                        )
+                else:
+                    normal[i, j, 1] = -1.0 if y > 0.0 else 1.0
+
+
+def render_world(world: World, pose: np.ndarray, spec: CameraSpec | None = None) -> Frame:
+    """One-off convenience render (copies the buffers). Hot loops should keep a Camera."""
+    frame = Camera(spec).render(Scene(world), pose)
+    return Frame(frame.rgb.copy(), frame.depth.copy(), frame.normal.copy())

@@ -1,0 +1,294 @@
+"""The Gymnasium navigation env: pick one of five primitives from a single camera frame."""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Sequence
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rlnav.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Scene
+from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
+from rlnav.sim import Simulator
+from rlnav.topdown import draw_topdown
+from rlnav.world.config import SPLITS, ConfigError, FamilyConfig, load_family
+from rlnav.world.families import generate_world
+from rlnav.world.world import World
+
+OBS_KEYS = ("rgb", "depth", "normal")
+TEXTURES = ("random", "textureless")
+GOAL_TOLERANCE_M = 0.4  # success within this arc length of the route's end
+WORLD_CACHE_SIZE = 32  # generated worlds kept per env
+START_JITTER = (0.1, 0.15)  # lateral metres, heading radians
+
+
+class InvalidActionError(ValueError):
+    """An action outside the env's action space."""
+
+
+class NavEnv(gym.Env):
+    """Obstacle avoidance from one camera along a route through a generated pymunk world.
+
+    ## Description
+    A disc robot (radius 0.26 m, camera 1 m above the floor) flies along a route through a world
+    of a family (corridor, office, clutter, mixed). Each step it picks one of the motion
+    primitives of Yang et al. (left turn, left forward, straight, right forward, right turn),
+    flies its first ``commit_length`` metres with a tracker in pymunk physics and sees a new
+    frame, re-planning from every image as the paper's quadrotor did.
+
+    ## Action Space
+    ``Discrete(n)`` (n = 5 by default), ordered leftmost first: see
+    :class:`rlnav.primitives.Primitive`.
+
+    ## Observation Space
+    ``rgb`` (H, W, 3) uint8 by default; with several ``obs_keys`` a ``Dict`` of any of
+    ``rgb``, ``depth`` (H, W, 1) float32 metres in [0, max range] and ``normal`` (H, W, 3)
+    float32 unit vectors in the camera frame (OpenCV axes: x right, y down, z forward).
+
+    ## Rewards
+    ``progress`` (metres gained along the route's arc length), ``collision`` (-10 on contact)
+    and ``time`` (-0.01 a step), each term reported in ``info["reward_terms"]``.
+
+    ## Starting State
+    The route's start, heading along it, jittered by up to 0.1 m sideways and 0.15 rad.
+
+    ## Episode End
+    Termination: a collision (pymunk contact with any obstacle), or success (within 0.4 m of
+    the route's end). Truncation: ``max_steps`` steps.
+
+    ## Arguments
+    | Parameter | Type | Default | Description |
+    |---|---|---|---|
+    | family | str or path | "corridor" | world family name or a family YAML file |
+    | split | str | "train" | which seed range worlds come from: train, val or test |
+    | size | (int, int) | (64, 80) | image height and width, pixels |
+    | fov | float | 63.3 | horizontal field of view, degrees (NYUv2's Kinect) |
+    | obs_keys | str or list | "rgb" | one key for a Box, a list for a Dict |
+    | commit_length | float | 0.5 | metres flown per step |
+    | textures | str | "random" | "random" or "textureless" |
+    | moving_obstacles | int | 0 | boxes patrolling across the route |
+    | max_steps | int or None | None | None: 3 x route length / commit length + 10 |
+    | primitives | int or PrimitiveSet | 5 | 5: the authors' set; other odd n: max dispersion |
+    | info_images | list | () | "depth" and / or "normal" to add true images to ``info`` |
+    | collision_penalty | float | 10.0 | subtracted on a collision |
+    | time_cost | float | 0.01 | subtracted every step |
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}  # noqa: RUF012 (gymnasium API)
+
+    def __init__(
+        self,
+        family: str = "corridor",
+        split: str = "train",
+        size: Sequence[int] = (64, 80),
+        fov: float = NYU_KINECT_HFOV_DEG,
+        obs_keys: str | Sequence[str] = "rgb",
+        commit_length: float = 0.5,
+        textures: str = "random",
+        moving_obstacles: int = 0,
+        max_steps: int | None = None,
+        primitives: int | PrimitiveSet = 5,
+        info_images: Sequence[str] = (),
+        collision_penalty: float = 10.0,
+        time_cost: float = 0.01,
+        render_mode: str | None = None,
+    ) -> None:
+        self.config: FamilyConfig = load_family(family)
+        if split not in SPLITS:
+            raise ConfigError(
+                f"NavEnv: split {split!r} is not known; choose one of {', '.join(SPLITS)}"
+            )
+        self.split = split
+        self.seeds = self.config.splits[split]
+        keys = [obs_keys] if isinstance(obs_keys, str) else list(obs_keys)
+        bad = [k for k in keys + list(info_images) if k not in OBS_KEYS]
+        if bad or not keys:
+            raise ConfigError(
+                f"NavEnv: observation key(s) {bad or keys!r} not known; "
+                f"choose from {', '.join(OBS_KEYS)}"
+            )
+        self.obs_keys = tuple(keys)
+        self.dict_obs = not isinstance(obs_keys, str)
+        self.info_images = tuple(info_images)
+        if textures not in TEXTURES:
+            raise ConfigError(
+                f"NavEnv: textures {textures!r} not known; choose from {', '.join(TEXTURES)}"
+            )
+        self.textured = textures == "random"
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(
+                f"NavEnv: render_mode {render_mode!r} not supported; use 'rgb_array' or None"
+            )
+        self.render_mode = render_mode
+        if isinstance(primitives, PrimitiveSet):
+            self.primitives = primitives
+        elif primitives == 5:
+            self.primitives = DEFAULT_PRIMITIVES
+        else:
+            self.primitives = max_dispersion_set(int(primitives))
+        shortest = min(self.primitives.length(k) for k in range(len(self.primitives)))
+        if not 0.0 < commit_length <= shortest:
+            raise ConfigError(
+                f"NavEnv: commit_length {commit_length} m must lie in "
+                f"(0, {shortest:g}] (the primitives' length)"
+            )
+        if moving_obstacles < 0:
+            raise ConfigError(f"NavEnv: moving_obstacles must be >= 0, got {moving_obstacles}")
+        h, w = (int(v) for v in size)
+        self.camera = Camera(CameraSpec(height=h, width=w, hfov_deg=float(fov)))
+        self.commit_length = float(commit_length)
+        self.moving_obstacles = int(moving_obstacles)
+        self.max_steps_arg = max_steps
+        self.collision_penalty = float(collision_penalty)
+        self.time_cost = float(time_cost)
+        self.action_space: spaces.Discrete = spaces.Discrete(len(self.primitives))
+        max_depth = self.camera.spec.max_depth_m
+        boxes: dict[str, spaces.Box] = {
+            "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "depth": spaces.Box(0.0, max_depth, (h, w, 1), np.float32),
+            "normal": spaces.Box(-1.0, 1.0, (h, w, 3), np.float32),
+        }
+        self.observation_space = (
+            spaces.Dict({k: boxes[k] for k in self.obs_keys})
+            if self.dict_obs
+            else boxes[self.obs_keys[0]]
+        )
+        self._worlds: OrderedDict[int, tuple[World, Scene]] = OrderedDict()
+        self.world: World | None = None
+        self._sim: Simulator | None = None
+
+    # -- world management ------------------------------------------------------------------
+    def _world(self, seed: int) -> tuple[World, Scene]:
+        if seed in self._worlds:
+            self._worlds.move_to_end(seed)
+            return self._worlds[seed]
+        world = generate_world(self.config, seed, self.textured, self.moving_obstacles)
+        entry = (world, Scene(world))
+        self._worlds[seed] = entry
+        if len(self._worlds) > WORLD_CACHE_SIZE:
+            self._worlds.popitem(last=False)
+        return entry
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Start an episode in a world of the split (``options={"world_seed": N}`` picks one)."""
+        super().reset(seed=seed)
+        options = options or {}
+        if "world_seed" in options:
+            world_seed = int(options["world_seed"])
+            if world_seed not in self.seeds:
+                raise ConfigError(
+                    f"NavEnv: world_seed {world_seed} is outside the {self.split} "
+                    f"split [{self.seeds.start}, {self.seeds.stop})"
+                )
+        else:
+            world_seed = self.seeds.start + int(self.np_random.integers(len(self.seeds)))
+        self.world, self._scene = self._world(world_seed)
+        self._sim = Simulator(self.world)
+        start = self.world.start_pose()
+        lateral = self.np_random.uniform(-START_JITTER[0], START_JITTER[0])
+        heading = self.np_random.uniform(-START_JITTER[1], START_JITTER[1])
+        pose = start + np.array(
+            [-math.sin(start[2]) * lateral, math.cos(start[2]) * lateral, heading]
+        )
+        self._sim.reset(pose)
+        if self._sim.clearance() < 0.05:
+            self._sim.reset(start)
+        self._s, _ = self.world.route.project(self._sim.pose[:2], s_hint=0.0)
+        self._steps = 0
+        self._last_action: int | None = None
+        self._history = [self._sim.pose[:2].copy()]
+        self._max_steps = (
+            self.max_steps_arg or math.ceil(3 * self.world.route.length / self.commit_length) + 10
+        )
+        obs = self._observe()
+        return obs, self._info({"progress": 0.0, "collision": 0.0, "time": 0.0}, False)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Fly the chosen primitive for ``commit_length`` metres and observe again."""
+        if self._sim is None or self.world is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = self._check_action(action)
+        sim, route = self._sim, self.world.route
+        flight = sim.fly(self.primitives, a, self.commit_length)
+        s_new, _ = route.project(sim.pose[:2], s_hint=self._s)
+        terms = {
+            "progress": s_new - self._s,
+            "collision": -self.collision_penalty if flight.collided else 0.0,
+            "time": -self.time_cost,
+        }
+        self._s = s_new
+        self._steps += 1
+        self._last_action = a
+        self._history.extend(flight.trajectory)
+        success = (not flight.collided) and s_new >= route.length - GOAL_TOLERANCE_M
+        terminated = flight.collided or success
+        truncated = (not terminated) and self._steps >= self._max_steps
+        obs = self._observe()
+        info = self._info(terms, success)
+        info["distance"] = flight.distance
+        return obs, float(sum(terms.values())), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """Top-down view (``rgb_array``): map, route, robot, primitives (chosen in red), history."""
+        if self.render_mode != "rgb_array" or self._sim is None or self.world is None:
+            return None
+        return draw_topdown(
+            self.world,
+            self._sim.pose,
+            self.primitives,
+            self._last_action,
+            np.array(self._history),
+            self._sim.time,
+        )
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _check_action(self, action: Any) -> int:
+        value = np.asarray(action)
+        if value.size == 1 and np.issubdtype(value.dtype, np.integer):
+            a = int(value.reshape(()))
+            if self.action_space.contains(a):
+                return a
+        raise InvalidActionError(
+            f"you passed the invalid action `{action!r}`; the action space is "
+            f"`Discrete({self.action_space.n})` (0 = leftmost primitive ... "
+            f"{self.action_space.n - 1} = rightmost)"
+        )
+
+    def _observe(self) -> Any:
+        assert self._sim is not None
+        self._scene.set_time(self._sim.time)
+        frame = self.camera.render(self._scene, self._sim.pose, rgb="rgb" in self.obs_keys)
+        self._frame = frame
+        images = {"rgb": frame.rgb, "depth": frame.depth[..., None], "normal": frame.normal}
+        if self.dict_obs:
+            return {k: images[k].copy() for k in self.obs_keys}
+        return images[self.obs_keys[0]].copy()
+
+    def _info(self, terms: dict[str, float], success: bool) -> dict[str, Any]:
+        assert self._sim is not None and self.world is not None
+        info: dict[str, Any] = {
+            "pose": self._sim.pose,
+            "s": self._s,
+            "route_length": self.world.route.length,
+            "route_progress": self._s / self.world.route.length,
+            "clearance": self._sim.clearance(),
+            "collided": self._sim.collided,
+            "success": success,
+            "world_seed": self.world.seed,
+            "family": self.world.family,
+            "time_s": self._sim.time,
+            "reward_terms": dict(terms),
+        }
+        for key in self.info_images:
+            info[key] = (self._frame.depth if key == "depth" else self._frame.normal).copy()
+        return info

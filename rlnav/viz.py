@@ -1,0 +1,98 @@
+"""Images people look at: frame panels (RGB | depth | normals), world sheets and galleries."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rlnav.camera import Camera, CameraSpec, Frame, Scene
+from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.topdown import draw_topdown
+from rlnav.world.world import World
+
+
+def depth_image(depth: np.ndarray, max_depth: float = 10.0) -> np.ndarray:
+    """(H, W) metres -> (H, W, 3) uint8 RGB, near bright (magma colour map)."""
+    scaled = (255 * (1 - np.clip(depth / max_depth, 0, 1)) ** 1.0).astype(np.uint8)
+    return cv2.applyColorMap(scaled, cv2.COLORMAP_MAGMA)[..., ::-1]
+
+
+def normal_image(normal: np.ndarray) -> np.ndarray:
+    """(H, W, 3) unit normals -> (H, W, 3) uint8, the usual (n + 1) / 2 colouring."""
+    return np.clip((normal + 1.0) * 127.5, 0, 255).astype(np.uint8)
+
+
+def frame_panel(frame: Frame, scale: int = 3) -> np.ndarray:
+    """RGB, depth and normals side by side, upscaled by ``scale`` (nearest)."""
+    row = np.concatenate([frame.rgb, depth_image(frame.depth), normal_image(frame.normal)], 1)
+    return cv2.resize(row, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    bar = np.full((22, img.shape[1], 3), 255, np.uint8)
+    cv2.putText(bar, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
+    return np.concatenate([bar, img], 0)
+
+
+def _fit_height(img: np.ndarray, height: int) -> np.ndarray:
+    if img.shape[0] == height:
+        return img
+    pad = np.full((height - img.shape[0], img.shape[1], 3), 255, np.uint8)
+    return np.concatenate([img, pad], 0) if img.shape[0] < height else img[:height]
+
+
+def world_sheet(
+    world: World, pose: np.ndarray | None = None, spec: CameraSpec | None = None, title: str = ""
+) -> np.ndarray:
+    """The top-down view beside the camera's RGB, depth and normal images (uint8 RGB)."""
+    pose = world.start_pose() if pose is None else pose
+    frame = Camera(spec).render(Scene(world), pose)
+    panel = _label(frame_panel(frame), "RGB | depth | normals")
+    top = draw_topdown(world, pose, DEFAULT_PRIMITIVES, None, None, size=560)
+    top = _label(top, title or f"{world.family} seed {world.seed}")
+    height = max(top.shape[0], panel.shape[0])
+    return np.concatenate(
+        [
+            _fit_height(top, height),
+            np.full((height, 8, 3), 255, np.uint8),
+            _fit_height(panel, height),
+        ],
+        1,
+    )
+
+
+def stack_rows(images: list[np.ndarray], gap: int = 8) -> np.ndarray:
+    """Stack images vertically on white, left-aligned."""
+    width = max(i.shape[1] for i in images)
+    rows = []
+    for img in images:
+        pad = np.full((img.shape[0], width - img.shape[1], 3), 255, np.uint8)
+        rows += [np.concatenate([img, pad], 1), np.full((gap, width, 3), 255, np.uint8)]
+    return np.concatenate(rows[:-1], 0)
+
+
+def save_png(path: str | Path, rgb: np.ndarray) -> Path:
+    """Write an RGB uint8 image atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise OSError(f"{path}: could not encode the image as PNG")
+    atomic_write(path, data.tobytes())
+    return path
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a crash leaves either the old file or the new one."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

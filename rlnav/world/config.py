@@ -1,0 +1,249 @@
+"""Family parameters, read from ``envs/<family>.yaml`` and validated on load.
+
+Each family's parameters are a typed dataclass; each field declares the values it allows. A value
+is a number or a ``[low, high]`` range that a world draws from. A misspelt key, a value out of
+range or overlapping seed splits raise :class:`ConfigError` naming the file, the key, the value
+and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib.resources
+import itertools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+SPLITS = ("train", "val", "test")
+
+
+class ConfigError(ValueError):
+    """A configuration file or value is wrong; the message names the file, key and fix."""
+
+
+def param(
+    default: float | tuple[float, float], low: float, high: float, doc: str, integer: bool = False
+) -> Any:
+    """A family parameter: a number or a [low, high] range, each end within [low, high]."""
+    value = default if isinstance(default, tuple) else (default, default)
+    return field(default=value, metadata={"low": low, "high": high, "doc": doc, "integer": integer})
+
+
+@dataclass(frozen=True)
+class CorridorParams:
+    """Straight and bent corridors with side openings (alcoves)."""
+
+    width_m: tuple[float, float] = param((1.2, 3.0), 0.8, 6.0, "corridor width")
+    segment_length_m: tuple[float, float] = param((4.0, 9.0), 2.0, 30.0, "length between bends")
+    bends: tuple[float, float] = param((0, 3), 0, 6, "number of bends", integer=True)
+    bend_angle_deg: tuple[float, float] = param((25.0, 90.0), 0.0, 90.0, "turn at each bend")
+    side_openings: tuple[float, float] = param((0, 3), 0, 10, "openings into alcoves", integer=True)
+    opening_width_m: tuple[float, float] = param((0.9, 1.8), 0.6, 4.0, "width of an opening")
+    alcove_depth_m: tuple[float, float] = param((0.8, 2.5), 0.3, 5.0, "depth behind an opening")
+    wall_thickness_m: tuple[float, float] = param(0.15, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = param((2.4, 3.2), 1.5, 6.0, "ceiling height")
+
+
+@dataclass(frozen=True)
+class OfficeParams:
+    """Rooms in a chain, joined by doors, with furniture boxes."""
+
+    rooms: tuple[float, float] = param((2, 4), 2, 8, "rooms on the route", integer=True)
+    room_size_m: tuple[float, float] = param((3.0, 6.0), 2.0, 12.0, "room side length")
+    door_width_m: tuple[float, float] = param((0.78, 1.2), 0.7, 3.0, "door width")
+    furniture_per_room: tuple[float, float] = param(
+        (1, 4), 0, 12, "furniture boxes per room", integer=True
+    )
+    furniture_size_m: tuple[float, float] = param((0.4, 1.4), 0.1, 3.0, "furniture side")
+    route_clearance_m: tuple[float, float] = param(
+        0.45, 0.3, 2.0, "free space kept each side of the route"
+    )
+    wall_thickness_m: tuple[float, float] = param(0.12, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = param((2.4, 3.0), 1.5, 6.0, "ceiling height")
+
+
+@dataclass(frozen=True)
+class ClutterParams:
+    """An open strip strewn with pillars and boxes."""
+
+    length_m: tuple[float, float] = param((14.0, 26.0), 5.0, 100.0, "strip length")
+    width_m: tuple[float, float] = param((4.0, 8.0), 2.0, 30.0, "strip width")
+    density_per_m2: tuple[float, float] = param((0.08, 0.25), 0.0, 1.0, "obstacles per m^2")
+    pillar_fraction: tuple[float, float] = param(0.5, 0.0, 1.0, "share of pillars (vs boxes)")
+    pillar_radius_m: tuple[float, float] = param((0.1, 0.35), 0.05, 1.5, "pillar radius")
+    box_size_m: tuple[float, float] = param((0.3, 1.0), 0.1, 3.0, "box side")
+    route_clearance_m: tuple[float, float] = param(
+        0.5, 0.3, 2.0, "free space kept each side of the route"
+    )
+    waypoint_spacing_m: tuple[float, float] = param(
+        (2.5, 4.0), 1.0, 10.0, "distance between route waypoints"
+    )
+    wall_thickness_m: tuple[float, float] = param(0.15, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = param((2.6, 3.5), 1.5, 6.0, "ceiling height")
+
+
+@dataclass(frozen=True)
+class MixedParams:
+    """A mixture: each world is drawn from one of the other families, by weight."""
+
+    corridor_weight: tuple[float, float] = param(1.0, 0.0, 100.0, "weight of corridor worlds")
+    office_weight: tuple[float, float] = param(1.0, 0.0, 100.0, "weight of office worlds")
+    clutter_weight: tuple[float, float] = param(1.0, 0.0, 100.0, "weight of clutter worlds")
+
+
+PARAMS_CLASSES: dict[str, type] = {
+    "corridor": CorridorParams,
+    "office": OfficeParams,
+    "clutter": ClutterParams,
+    "mixed": MixedParams,
+}
+
+
+@dataclass(frozen=True)
+class FamilyConfig:
+    """A family as read from its YAML file.
+
+    Attributes:
+        name: family name.
+        params: the family's parameter dataclass.
+        splits: split name -> seeds ``range(first, last)``; the ranges are disjoint.
+        source: the file it came from.
+    """
+
+    name: str
+    params: Any
+    splits: dict[str, range]
+    source: Path
+
+
+def envs_dir() -> Path:
+    """The folder of family YAML files: the checkout's ``envs/`` or the installed copy."""
+    checkout = Path(__file__).resolve().parents[2] / "envs"
+    if checkout.is_dir():
+        return checkout
+    return Path(str(importlib.resources.files("rlnav") / "_data" / "envs"))
+
+
+def known_families() -> list[str]:
+    """Names of the built-in families."""
+    return sorted(PARAMS_CLASSES)
+
+
+def _unknown(kind: str, value: str, known: list[str]) -> str:
+    close = difflib.get_close_matches(value, known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"unknown {kind} {value!r}{hint}; known: {', '.join(known)}"
+
+
+def resolve_family_path(family: str | Path) -> Path:
+    """The YAML path for a family name, or the given path if it names a .yaml file."""
+    path = Path(family)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such family file")
+        return path
+    if str(family) not in PARAMS_CLASSES:
+        raise ConfigError(_unknown("world family", str(family), known_families()))
+    return envs_dir() / f"{family}.yaml"
+
+
+def _check_value(path: Path, key: str, raw: Any, spec: dataclasses.Field) -> tuple[float, float]:
+    low, high, integer = spec.metadata["low"], spec.metadata["high"], spec.metadata["integer"]
+    kind = "a whole number" if integer else "a number"
+    allowed = f"{kind} or a [low, high] range within [{low:g}, {high:g}]"
+    values = raw if isinstance(raw, list) else [raw]
+    if len(values) not in (1, 2) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in values
+    ):
+        raise ConfigError(f"{path}: key '{key}' = {raw!r} is not valid; expected {allowed}")
+    if integer and not all(float(v).is_integer() for v in values):
+        raise ConfigError(f"{path}: key '{key}' = {raw!r} is not valid; expected {allowed}")
+    lo, hi = float(values[0]), float(values[-1])
+    if not (low <= lo <= high and low <= hi <= high):
+        raise ConfigError(f"{path}: key '{key}' = {raw!r} is out of range; expected {allowed}")
+    if lo > hi:
+        raise ConfigError(f"{path}: key '{key}' = {raw!r} has low > high; expected {allowed}")
+    return lo, hi
+
+
+def parse_params(cls: type, raw: Any, path: Path, prefix: str = "params") -> Any:
+    """Validate a mapping of raw YAML values into the parameter dataclass ``cls``."""
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: key '{prefix}' must be a mapping of parameter: value")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in raw.items():
+        if key not in fields:
+            close = difflib.get_close_matches(str(key), list(fields), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise ConfigError(
+                f"{path}: key '{prefix}.{key}' is not a parameter of "
+                f"{cls.__name__}{hint}; allowed: {', '.join(fields)}"
+            )
+        values[key] = _check_value(path, f"{prefix}.{key}", value, fields[key])
+    return cls(**values)
+
+
+def _parse_splits(raw: Any, path: Path) -> dict[str, range]:
+    if not isinstance(raw, dict) or set(raw) != set(SPLITS):
+        got = sorted(raw) if isinstance(raw, dict) else raw
+        raise ConfigError(
+            f"{path}: key 'splits' must map exactly {', '.join(SPLITS)} to "
+            f"[first, last) seed ranges; got {got!r}"
+        )
+    splits = {}
+    for name in SPLITS:
+        v = raw[name]
+        if (
+            not isinstance(v, list)
+            or len(v) != 2
+            or not all(isinstance(x, int) for x in v)
+            or not 0 <= v[0] < v[1]
+        ):
+            raise ConfigError(
+                f"{path}: key 'splits.{name}' = {v!r} is not valid; expected "
+                "[first, last) with 0 <= first < last, whole numbers"
+            )
+        splits[name] = range(v[0], v[1])
+    ordered = sorted(splits.items(), key=lambda kv: kv[1].start)
+    for (a, ra), (b, rb) in itertools.pairwise(ordered):
+        if rb.start < ra.stop:
+            raise ConfigError(
+                f"{path}: key 'splits': {a} [{ra.start}, {ra.stop}) and {b} "
+                f"[{rb.start}, {rb.stop}) overlap; seed ranges must be disjoint"
+            )
+    return splits
+
+
+def load_family(family: str | Path) -> FamilyConfig:
+    """Read and validate a family's YAML file, by family name or by path."""
+    path = resolve_family_path(family)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(
+            f"{path}: not valid YAML ({exc.__class__.__name__}: {str(exc).splitlines()[0]})"
+        ) from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping with keys family, splits, params")
+    allowed = {"family", "splits", "params"}
+    for key in raw:
+        if key not in allowed:
+            raise ConfigError(
+                f"{path}: key '{key}' is not allowed here; allowed: {', '.join(sorted(allowed))}"
+            )
+    name = raw.get("family")
+    if name not in PARAMS_CLASSES:
+        raise ConfigError(
+            f"{path}: key 'family': " + _unknown("world family", str(name), known_families())
+        )
+    params = parse_params(PARAMS_CLASSES[name], raw.get("params"), path)
+    return FamilyConfig(
+        name=name, params=params, splits=_parse_splits(raw.get("splits"), path), source=path
+    )

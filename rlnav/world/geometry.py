@@ -1,0 +1,80 @@
+"""Small vectorised 2-D geometry helpers (metres)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``p`` (..., 2) to segments ``a``-``b`` (..., 2), broadcast."""
+    ab = b - a
+    lam = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(a + lam[..., None] * ab - p, axis=-1)
+
+
+def segments_intersect(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Whether segments a-b and c-d cross (broadcast over leading axes)."""
+
+    def cross(o: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        return (p[..., 0] - o[..., 0]) * (q[..., 1] - o[..., 1]) - (p[..., 1] - o[..., 1]) * (
+            q[..., 0] - o[..., 0]
+        )
+
+    d1, d2 = cross(c, d, a), cross(c, d, b)
+    d3, d4 = cross(a, b, c), cross(a, b, d)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
+def segment_set_distance(p: np.ndarray, q: np.ndarray) -> float:
+    """Smallest distance between two sets of segments, rows (ax, ay, bx, by): (N, 4), (M, 4)."""
+    pa, pb = p[:, None, :2], p[:, None, 2:]
+    qa, qb = q[None, :, :2], q[None, :, 2:]
+    if segments_intersect(pa, pb, qa, qb).any():
+        return 0.0
+    return float(
+        min(
+            point_segment_distance(pa, qa, qb).min(),
+            point_segment_distance(pb, qa, qb).min(),
+            point_segment_distance(qa, pa, pb).min(),
+            point_segment_distance(qb, pa, pb).min(),
+        )
+    )
+
+
+def polygon_edges(poly: np.ndarray) -> np.ndarray:
+    """Edges of a closed polygon (k, 2) as rows (ax, ay, bx, by), (k, 4)."""
+    return np.concatenate([poly, np.roll(poly, -1, axis=0)], axis=1)
+
+
+def polyline_edges(points: np.ndarray) -> np.ndarray:
+    """Edges of an open polyline (m, 2) as rows (ax, ay, bx, by), (m - 1, 4)."""
+    return np.concatenate([points[:-1], points[1:]], axis=1)
+
+
+def point_in_polygon(p: np.ndarray, poly: np.ndarray) -> bool:
+    """Whether point ``p`` (2,) lies inside the convex counter-clockwise polygon ``poly``."""
+    e = np.roll(poly, -1, axis=0) - poly
+    w = p - poly
+    return bool(((e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0]) >= 0).all())
+
+
+def polygon_route_distance(poly: np.ndarray, route_points: np.ndarray) -> float:
+    """Distance from a convex polygon to a polyline (0 if they touch or the route is inside)."""
+    if point_in_polygon(route_points[0], poly):
+        return 0.0
+    return segment_set_distance(polygon_edges(poly), polyline_edges(route_points))
+
+
+def offset_polyline(points: np.ndarray, offset: float) -> np.ndarray:
+    """The polyline shifted ``offset`` m to its left (negative: right), with mitred joins."""
+    d = np.diff(points, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1)  # left normals per segment
+    out = np.empty_like(points)
+    out[0] = points[0] + offset * n[0]
+    out[-1] = points[-1] + offset * n[-1]
+    for i in range(1, len(points) - 1):
+        m = n[i - 1] + n[i]
+        m /= np.linalg.norm(m)
+        out[i] = points[i] + offset * m / float(np.dot(m, n[i]))
+    return out

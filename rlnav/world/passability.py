@@ -1,0 +1,83 @@
+"""Is a world's route passable by the robot disc? A grid planner's answer, not hope.
+
+The static obstacles are rasterised; scipy's Euclidean distance transform gives every free cell's
+clearance; a route is passable when its start and end lie in one connected region of cells with
+clearance above the robot radius and every point of its centreline has that clearance too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from rlnav.world.world import ROBOT_RADIUS_M, World
+
+GRID_RESOLUTION_M = 0.04  # cell side of the planner's grid
+MARGIN_CELLS = 5  # free cells around the obstacles' bounding box
+
+
+@dataclass(frozen=True)
+class Passability:
+    """The planner's verdict on a world.
+
+    Attributes:
+        passable: start and end connected and the whole centreline clear.
+        connected: start and end in one region the disc can move through.
+        min_route_clearance_m: smallest clearance (distance to an obstacle minus the robot
+            radius) along the centreline, metres; conservative by one grid cell.
+    """
+
+    passable: bool
+    connected: bool
+    min_route_clearance_m: float
+
+
+def clearance_grid(
+    world: World, resolution: float = GRID_RESOLUTION_M
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (m) from each cell centre to the nearest obstacle cell, and the grid origin.
+
+    Returns ``(distance (rows, cols) float64, origin (2,))`` with cell (r, c) centred at
+    ``origin + (c + 0.5, r + 0.5) * resolution``.
+    """
+    xmin, ymin, xmax, ymax = world.bounds
+    origin = np.array([xmin, ymin]) - MARGIN_CELLS * resolution
+    cols = int(np.ceil((xmax - xmin) / resolution)) + 2 * MARGIN_CELLS
+    rows = int(np.ceil((ymax - ymin) / resolution)) + 2 * MARGIN_CELLS
+    occupied = np.zeros((rows, cols), dtype=np.uint8)
+    # Fixed-point polygon fill (4 fractional bits) so thin walls are not lost.
+    shift = 4
+    polys = [
+        np.round((p - origin) / resolution * (1 << shift) - 0.5 * (1 << shift)).astype(np.int32)
+        for p in world.obstacles
+    ]
+    cv2.fillPoly(occupied, polys, 1, lineType=cv2.LINE_8, shift=shift)
+    distance = ndimage.distance_transform_edt(occupied == 0) * resolution
+    return distance, origin
+
+
+def check_passable(
+    world: World, radius: float = ROBOT_RADIUS_M, resolution: float = GRID_RESOLUTION_M
+) -> Passability:
+    """Plan on a grid whether the robot disc can travel the world's route (see module doc)."""
+    distance, origin = clearance_grid(world, resolution)
+    # A cell is safe when the disc centred anywhere in it cannot touch an obstacle cell.
+    safe = distance > radius + resolution * 1.5
+    labels, _ = ndimage.label(safe)
+    route = world.route
+    samples = route.point_at(np.arange(0.0, route.length, resolution / 2))
+    samples = np.concatenate([samples, route.points[-1:]])
+    idx = np.floor((samples - origin) / resolution).astype(int)
+    r = np.clip(idx[:, 1], 0, distance.shape[0] - 1)
+    c = np.clip(idx[:, 0], 0, distance.shape[1] - 1)
+    start_label, end_label = labels[r[0], c[0]], labels[r[-1], c[-1]]
+    connected = bool(start_label != 0 and start_label == end_label)
+    clearance = float(distance[r, c].min() - radius - resolution)
+    return Passability(
+        passable=connected and bool(safe[r, c].all()),
+        connected=connected,
+        min_route_clearance_m=clearance,
+    )
