@@ -95,8 +95,11 @@ def vizdoom_rate(seconds: float = 1.0) -> Callable[[], float] | None:
     except ImportError:
         return None
     import os
+    import tempfile
 
     game = vzd.DoomGame()
+    # ViZDoom writes its ini into the working directory unless told otherwise.
+    game.set_doom_config_path(os.path.join(tempfile.mkdtemp(prefix="rlnav-vizdoom-"), "doom.ini"))
     game.load_config(os.path.join(vzd.scenarios_path, "basic.cfg"))
     game.set_screen_resolution(vzd.ScreenResolution.RES_160X120)
     game.set_screen_format(vzd.ScreenFormat.RGB24)
@@ -124,7 +127,8 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
     passes: dict[str, tuple[str, Callable[[], float]]] = {
         "render 64x80 (rgb+depth+normal)": ("frames/s", render_rate(64, 80, seconds)),
         "render 120x160 (rgb+depth+normal)": ("frames/s", render_rate(120, 160, seconds)),
-        "env step 64x80 (physics+render)": ("steps/s", env_step_rate(seconds)),
+        "env step 64x80 (physics+render)": ("steps/s", env_step_rate(seconds, (64, 80))),
+        "env step 120x160 (physics+render)": ("steps/s", env_step_rate(seconds, (120, 160))),
     }
     doom = vizdoom_rate(seconds)
     if doom is not None:

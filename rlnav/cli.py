@@ -94,6 +94,7 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
         )
     console.print(table)
     doom = results.get("vizdoom basic 160x120 (rgb+depth)")
+    ratio = None
     if doom is None:
         console.print("ViZDoom not installed (uv sync --extra bench): no same-run ratio")
     else:
@@ -101,7 +102,30 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
         console.print(
             f"ratio rlnav 120x160 render / ViZDoom 160x120 rgb+depth: {ratio:.2f} (target >= 1.0)"
         )
+    if args.out:
+        _write_bench(Path(args.out), args, results, ratio)
+        console.print(f"wrote {args.out}")
     return 0
+
+
+def _write_bench(path: Path, args: argparse.Namespace, results: dict, ratio: float | None) -> None:
+    import json
+    import platform
+
+    from rlnav.viz import atomic_write
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record = {
+        "command": f"rlnav bench env --repeats {args.repeats} --seconds {args.seconds:g} "
+        f"--out {path}",
+        "machine": f"{platform.machine()}, {platform.python_version()}",
+        "results": {
+            m.name: {"median": m.median, "values": m.values, "unit": m.unit}
+            for m in results.values()
+        },
+        "ratio_render_120x160_vs_vizdoom": ratio,
+    }
+    atomic_write(path, json.dumps(record, indent=2).encode())
 
 
 def _cmd_compare(args: argparse.Namespace, console: Console) -> int:
@@ -118,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     compare = sub.add_parser("compare", help="the main job: gallery + closed-loop comparison")
     compare.add_argument("--out", default="results/quickstart", help="output folder")
-    compare.add_argument("--episodes", type=int, default=10, help="test worlds per family")
+    compare.add_argument("--episodes", type=int, default=25, help="test worlds per family")
     compare.add_argument("--seed", type=int, default=0)
     compare.set_defaults(func=_cmd_compare)
 
@@ -142,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     benv = bench.add_parser("env", help="frames/s and env steps/s")
     benv.add_argument("--repeats", type=int, default=3)
     benv.add_argument("--seconds", type=float, default=1.0, help="length of each pass")
+    benv.add_argument("--out", default=None, help="also write the results to this JSON file")
     benv.set_defaults(func=_cmd_bench_env)
     return parser
 

@@ -1,14 +1,14 @@
 """The main job: a small end-to-end comparison on the built-in worlds.
 
-Until the learning algos land it renders a gallery of every family and evaluates two reference
-policies (uniform random and always-straight) in closed loop on fixed test worlds, writing
+Until the learning algos land it renders a gallery of every family and evaluates the reference
+policies (uniform random, always straight, and the privileged route follower that reads the map)
+in closed loop on fixed test worlds, writing
 ``gallery.png``, ``closed_loop.json``, ``closed_loop.md`` and ``closed_loop.png``.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -18,16 +18,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from rlnav.env import NavEnv
-from rlnav.primitives import Primitive
+from rlnav.reference_policies import REFERENCE_POLICIES, ReferencePolicy
 from rlnav.viz import atomic_write, save_png, stack_rows, world_sheet
 from rlnav.world.config import known_families, load_family
 from rlnav.world.families import generate_world
 
-Policy = Callable[[np.random.Generator], int]
-POLICIES: dict[str, Policy] = {
-    "random": lambda rng: int(rng.integers(len(Primitive))),
-    "straight": lambda rng: int(Primitive.STRAIGHT),
-}
+POLICIES = REFERENCE_POLICIES
 
 
 @dataclass
@@ -54,13 +50,13 @@ def gallery(out: Path, families: list[str]) -> Path:
     return save_png(out / "gallery.png", stack_rows(sheets))
 
 
-def run_episode(env: NavEnv, policy: Policy, world_seed: int, seed: int) -> EpisodeResult:
+def run_episode(env: NavEnv, policy: ReferencePolicy, world_seed: int, seed: int) -> EpisodeResult:
     """Closed-loop episode on one world with a seeded policy."""
     rng = np.random.default_rng(seed)
     _, info = env.reset(seed=seed, options={"world_seed": world_seed})
     distance, steps, done = 0.0, 0, False
     while not done:
-        _, _, term, trunc, info = env.step(policy(rng))
+        _, _, term, trunc, info = env.step(policy(env, rng))
         distance += info["distance"]
         steps += 1
         done = term or trunc

@@ -44,9 +44,10 @@ def draw_topdown(
         return np.round(np.stack([u, v], axis=1) * (1 << shift)).astype(np.int32)
 
     cv2.polylines(img, [px(world.route.points)], False, ROUTE, 2, cv2.LINE_AA, shift)
-    cv2.fillPoly(img, [px(p) for p in world.obstacles], OBSTACLE, cv2.LINE_AA, shift)
+    for poly in world.obstacles:  # one by one: overlaps must stay filled
+        cv2.fillConvexPoly(img, px(poly), OBSTACLE, cv2.LINE_AA, shift)
     for m in world.moving:
-        cv2.fillPoly(img, [px(m.shape + m.position(time_s))], MOVING, cv2.LINE_AA, shift)
+        cv2.fillConvexPoly(img, px(m.shape + m.position(time_s)), MOVING, cv2.LINE_AA, shift)
     if history is not None and len(history) > 1:
         cv2.polylines(img, [px(history)], False, HISTORY, 2, cv2.LINE_AA, shift)
     c, s = np.cos(pose[2]), np.sin(pose[2])

@@ -7,6 +7,7 @@ attempts that ends in :class:`WorldGenerationError` rather than looping.
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -301,8 +302,11 @@ def generate_world(
     """
     if seed < 0:
         raise ValueError(f"world seed must be >= 0, got {seed}")
-    rng = np.random.default_rng([seed, 0])
     family, params = config.name, config.params
+    # Streams: 0 layout, 1 appearance, 2 moving obstacles; the family's name is mixed in so
+    # that the same seed gives unrelated worlds in different families.
+    key = zlib.crc32(family.encode())
+    rng = np.random.default_rng([seed, key, 0])
     if isinstance(params, MixedParams):
         names = ["corridor", "office", "clutter"]
         weights = np.array(
@@ -326,12 +330,12 @@ def generate_world(
             materials=np.array(layout.materials),
             route=Route(layout.route),
             ceiling_height=layout.ceiling_height,
-            appearance=random_appearance(np.random.default_rng([seed, 1]), textured),
+            appearance=random_appearance(np.random.default_rng([seed, key, 1]), textured),
         )
         verdict = check_passable(world)
         if verdict.passable:
             moving = place_moving_obstacles(
-                world, moving_obstacles, np.random.default_rng([seed, 2])
+                world, moving_obstacles, np.random.default_rng([seed, key, 2])
             )
             return world.with_moving(moving)
         reason = (

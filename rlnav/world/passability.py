@@ -54,7 +54,9 @@ def clearance_grid(
         np.round((p - origin) / resolution * (1 << shift) - 0.5 * (1 << shift)).astype(np.int32)
         for p in world.obstacles
     ]
-    cv2.fillPoly(occupied, polys, 1, lineType=cv2.LINE_8, shift=shift)
+    # One convex fill per polygon: a single fillPoly call would leave overlaps empty (even-odd).
+    for poly in polys:
+        cv2.fillConvexPoly(occupied, poly, 1, lineType=cv2.LINE_8, shift=shift)
     distance = ndimage.distance_transform_edt(occupied == 0) * resolution
     return distance, origin
 

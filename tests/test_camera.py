@@ -1,0 +1,128 @@
+import numpy as np
+import pytest
+
+from rlnav.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Scene, render_world
+from rlnav.sim import Simulator
+from rlnav.world import generate_world, known_families, load_family
+
+from .conftest import free_poses
+
+
+def test_default_camera_is_64x80_with_kinect_fov() -> None:
+    spec = CameraSpec()
+    assert (spec.height, spec.width) == (64, 80)
+    assert pytest.approx(63.3, abs=0.1) == NYU_KINECT_HFOV_DEG
+    assert spec.intrinsics[0, 0] == pytest.approx(40 / np.tan(np.deg2rad(NYU_KINECT_HFOV_DEG) / 2))
+
+
+@pytest.mark.parametrize("family", ["corridor", "office", "clutter"])
+def test_depth_equals_pymunk_segment_query(family) -> None:
+    """Each column's centre-row depth is the z-depth of pymunk's own ray hit (1e-4 m)."""
+    spec = CameraSpec(height=64, width=80)
+    cam = Camera(spec)
+    xs, _ = spec.ray_slopes()
+    rng = np.random.default_rng(0)
+    checked = 0
+    for seed in range(3):
+        world = generate_world(load_family(family), seed)
+        sim, scene = Simulator(world), Scene(world)
+        for pose in free_poses(world, 5, rng):
+            depth = cam.render(scene, pose).depth[spec.height // 2]
+            c, s = np.cos(pose[2]), np.sin(pose[2])
+            for j in range(spec.width):
+                d = np.array([c + xs[j] * s, s - xs[j] * c])  # forward + x * right
+                norm = np.linalg.norm(d)
+                dist = sim.ray_distance(pose[:2], d / norm)
+                assert dist is not None
+                z = dist / norm  # the forward component of d is 1
+                if z < spec.max_depth_m - 1e-3:
+                    assert depth[j] == pytest.approx(z, abs=1e-4), (seed, pose, j)
+                    checked += 1
+    assert checked > 500
+
+
+@pytest.mark.parametrize("family", known_families())
+def test_normals_are_unit_floor_up_walls_face_camera(family) -> None:
+    spec = CameraSpec(height=48, width=64)
+    cam = Camera(spec)
+    xs, ys = spec.ray_slopes()
+    rays = np.stack(np.broadcast_arrays(xs[None, :], ys[:, None], 1.0), axis=-1)
+    rng = np.random.default_rng(1)
+    world = generate_world(load_family(family), 2)
+    scene = Scene(world)
+    n_floor = n_wall = 0
+    for pose in free_poses(world, 6, rng):
+        f = cam.render(scene, pose)
+        np.testing.assert_allclose(np.linalg.norm(f.normal, axis=-1), 1.0, atol=1e-5)
+        floor = (ys[:, None] > 0) & np.isclose(
+            f.depth, spec.mount_height_m / ys[:, None] * np.ones_like(f.depth)
+        )
+        assert (f.normal[floor] == np.array([0.0, -1.0, 0.0], np.float32)).all()
+        walls = np.abs(f.normal[..., 1]) < 0.5
+        n_floor, n_wall = n_floor + int(floor.sum()), n_wall + int(walls.sum())
+        facing = (f.normal[walls] * rays[walls]).sum(-1)
+        assert (facing < 0).all()  # every wall normal points back towards the camera
+        assert np.abs(f.normal[walls][:, 1]).max() == 0.0  # walls are vertical
+    assert n_floor > 0 and n_wall > 0
+
+
+def test_a_wall_straight_ahead_has_constant_depth_along_the_row() -> None:
+    """A frontal wall has equal z-depth in every column (z-depth, not ray length)."""
+    world = generate_world(load_family("corridor"), 0)
+    end = world.route.points[-1]
+    heading = world.route.heading_at(world.route.length)
+    pose = np.array([end[0], end[1], heading])  # 0.8 m before the end wall, facing it
+    f = render_world(world, pose, CameraSpec(height=64, width=80, hfov_deg=40))
+    row = f.depth[32]
+    assert row.std() < 1e-4
+    assert row.mean() == pytest.approx(0.8, abs=0.02)  # END_MARGIN_M
+
+
+@pytest.mark.parametrize("family", ["corridor", "office", "clutter"])
+def test_mirrored_world_gives_mirrored_image(family) -> None:
+    world = generate_world(load_family(family), 5)
+    pose = free_poses(world, 1, np.random.default_rng(3))[0]
+    # Move the world so the robot sits at the origin facing +x; then mirror about x.
+    c, s = np.cos(-pose[2]), np.sin(-pose[2])
+    rot = np.array([[c, -s], [s, c]])
+    local = world.transformed(rot, -rot @ pose[:2])
+    origin = np.zeros(3)
+    a = render_world(local, origin)
+    b = render_world(local.mirrored(), origin)
+    np.testing.assert_allclose(b.depth, a.depth[:, ::-1], atol=1e-4)
+    np.testing.assert_allclose(b.normal, a.normal[:, ::-1] * np.array([-1.0, 1.0, 1.0]), atol=1e-4)
+    same = (b.rgb == a.rgb[:, ::-1]).all(-1)
+    assert same.mean() > 0.99
+    assert np.abs(b.rgb.astype(int) - a.rgb[:, ::-1].astype(int)).mean() < 1.0
+
+
+def test_textureless_has_flat_walls_and_textured_differs() -> None:
+    config = load_family("corridor")
+    textured, plain = generate_world(config, 4), generate_world(config, 4, textured=False)
+    pose = textured.start_pose()
+    a, b = render_world(textured, pose), render_world(plain, pose)
+    np.testing.assert_array_equal(a.depth, b.depth)
+    assert not np.array_equal(a.rgb, b.rgb)
+    # with no texture, pixels of one wall column differ only by nothing: lighting is per face
+    col = b.rgb[:, 0]
+    wall_rows = np.abs(b.normal[:, 0, 1]) < 0.5
+    assert len(np.unique(col[wall_rows], axis=0)) == 1
+
+
+def test_appearance_is_randomised_per_world() -> None:
+    config = load_family("office")
+    colours = [generate_world(config, s).appearance.colours for s in range(4)]
+    assert len({c.tobytes() for c in colours}) == 4
+
+
+def test_configurable_size_and_fov() -> None:
+    world = generate_world(load_family("clutter"), 1)
+    pose = world.start_pose()
+    wide = render_world(world, pose, CameraSpec(height=30, width=50, hfov_deg=90))
+    narrow = render_world(world, pose, CameraSpec(height=30, width=50, hfov_deg=30))
+    assert wide.rgb.shape == (30, 50, 3) and wide.depth.dtype == np.float32
+    assert wide.normal.dtype == np.float32 and wide.rgb.dtype == np.uint8
+    # the centre column sees the same point whatever the fov
+    assert wide.depth[15, 25] == pytest.approx(narrow.depth[15, 25], rel=0.05)
+    with pytest.raises(ValueError, match="fov"):
+        CameraSpec(hfov_deg=200)

@@ -1,0 +1,86 @@
+import json
+import subprocess
+import sys
+
+import cv2
+import pytest
+
+from rlnav.cli import main
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "rlnav.cli", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_env_list(capsys) -> None:
+    assert main(["env", "list"]) == 0
+    out = capsys.readouterr().out
+    for env_id in ("rlnav/Corridor-v0", "rlnav/Office-v0", "rlnav/Clutter-v0", "rlnav/Mixed-v0"):
+        assert env_id in out
+
+
+def test_env_show_writes_a_sheet(tmp_path) -> None:
+    out = tmp_path / "sheet.png"
+    assert (
+        main(["env", "show", "clutter", "--seed", "3", "--out", str(out), "--size", "48x64"]) == 0
+    )
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape[1] > 560 and img.std() > 10
+
+
+@pytest.mark.parametrize(
+    ("args", "pattern"),
+    [
+        (["env", "show", "kitchen", "--out", "x.png"], "unknown world family 'kitchen'"),
+        (
+            ["env", "show", "office", "--seed", "5", "--split", "test", "--out", "x.png"],
+            "outside the test split",
+        ),
+        (["env", "show", "missing.yaml", "--out", "x.png"], "missing.yaml: no such family file"),
+    ],
+)
+def test_user_errors_are_one_line_exit_2_no_traceback(args, pattern, tmp_path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "rlnav.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and pattern in lines[0]
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_bad_yaml_key_from_the_command_line(tmp_path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "family: corridor\nsplits: {train: [0, 5], val: [5, 9], test: [9, 12]}\n"
+        "params: {segment_lenght_m: 3.0}\n"
+    )
+    proc = run_cli("env", "show", str(bad), "--out", str(tmp_path / "x.png"))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "params.segment_lenght_m" in proc.stderr and "segment_length_m" in proc.stderr
+
+
+def test_compare_smoke(tmp_path) -> None:
+    """The main job end to end at a tiny budget: gallery, closed-loop table, plot."""
+    assert main(["compare", "--out", str(tmp_path), "--episodes", "1"]) == 0
+    summary = json.loads((tmp_path / "closed_loop.json").read_text())["summary"]
+    assert {(r["family"], r["policy"]) for r in summary} >= {
+        ("corridor", "random"),
+        ("office", "straight"),
+    }
+    assert all(0.0 <= r["route_progress"] <= 1.0 for r in summary)
+    for name in ("gallery.png", "closed_loop.png", "closed_loop.md"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_bench_env_smoke(capsys) -> None:
+    assert main(["bench", "env", "--repeats", "1", "--seconds", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "render 64x80" in out and "env step" in out
