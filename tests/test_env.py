@@ -58,8 +58,10 @@ def test_different_seeds_different_worlds() -> None:
 
 
 def test_async_vector_env() -> None:
+    # "module:id" makes each worker import rlnav (Gymnasium has no plugin auto-loading)
     envs = gym.vector.AsyncVectorEnv(
-        [lambda: gym.make("rlnav/Clutter-v0", **SMALL) for _ in range(2)]
+        [lambda: gym.make("rlnav:rlnav/Clutter-v0", **SMALL) for _ in range(2)],
+        context="forkserver",
     )
     obs, _ = envs.reset(seed=0)
     assert obs.shape == (2, 24, 32, 3)

@@ -122,9 +122,9 @@ class FamilyConfig:
 
 def envs_dir() -> Path:
     """The folder of family YAML files: the checkout's ``envs/`` or the installed copy."""
-    checkout = Path(__file__).resolve().parents[2] / "envs"
-    if checkout.is_dir():
-        return checkout
+    root = Path(__file__).resolve().parents[2]
+    if (root / "pyproject.toml").is_file() and (root / "envs").is_dir():
+        return root / "envs"  # a source checkout: the editable YAML files
     return Path(str(importlib.resources.files("rlnav") / "_data" / "envs"))
 
 
