@@ -138,3 +138,73 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
         for name, (_, fn) in passes.items():
             results[name].values.append(fn())
     return list(results.values())
+
+
+def label_rate(seconds: float = 1.0, batch: int = 64) -> Callable[[], float]:
+    """A pass labelling batches of rendered 64x80 depth images (the default cost)."""
+    from rlnav.labels import Intrinsics, Labeller
+
+    spec = CameraSpec()
+    cam = Camera(spec)
+    labeller = Labeller(Intrinsics.from_matrix(spec.intrinsics))
+    depths = []
+    for family in BENCH_FAMILIES:
+        world = generate_world(load_family(family), 0)
+        scene = Scene(world)
+        for s in np.linspace(0.0, world.route.length * 0.9, batch // len(BENCH_FAMILIES) + 1):
+            p = world.route.point_at(s)
+            pose = np.array([p[0], p[1], world.route.heading_at(float(s))])
+            depths.append(cam.render(scene, pose).depth.copy())
+    frames = np.stack(depths[:batch])
+
+    def one() -> int:
+        labeller(frames)
+        return len(frames)
+
+    return lambda: _rate(one, seconds)
+
+
+def dataset_read_rate(root: str, seconds: float = 1.0, batch: int = 64) -> Callable[[], float]:
+    """A pass reading random training batches (rgb, depth, normal, label) from a dataset."""
+    from rlnav.data.format import FrameDataset
+
+    ds = FrameDataset.open(root)
+    rng = np.random.default_rng(0)
+    fields = ("rgb", "depth", "normal", "label")
+
+    def one() -> int:
+        idx = np.sort(rng.choice(len(ds), size=min(batch, len(ds)), replace=False))
+        shard = np.searchsorted(ds.offsets, idx, side="right") - 1
+        for s in np.unique(shard):
+            rows = idx[shard == s] - ds.offsets[s]
+            for f in fields:
+                np.asarray(ds.shards[s][f][rows])
+        return len(idx)
+
+    return lambda: _rate(one, seconds)
+
+
+def bench_labels(repeats: int = 3, seconds: float = 1.0, frames: int = 1024) -> list[Measurement]:
+    """Labels per second and dataset read throughput, interleaved passes."""
+    import tempfile
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from rlnav.data.collect import CollectConfig, collect
+
+    with tempfile.TemporaryDirectory(prefix="rlnav-bench-") as tmp:
+        root = Path(tmp) / "ds"
+        collect(CollectConfig("corridor", "train", frames, 0), root, console=Console(quiet=True))
+        passes = {
+            "labels 64x80, batch 64 (authors cost)": ("labels/s", label_rate(seconds)),
+            "dataset read, random batches of 64": (
+                "frames/s",
+                dataset_read_rate(str(root), seconds),
+            ),
+        }
+        results = {name: Measurement(name, unit, []) for name, (unit, _) in passes.items()}
+        for _ in range(repeats):
+            for name, (_, fn) in passes.items():
+                results[name].values.append(fn())
+    return list(results.values())

@@ -4,6 +4,10 @@
     rlnav env list                         registered envs and their families
     rlnav env show FAMILY --seed N --out FILE.png
     rlnav bench env                        frames/s and steps/s (ViZDoom beside, if installed)
+    rlnav bench labels                     labels/s and dataset read frames/s
+    rlnav data collect --family F --split S --frames N --seed S --out DIR
+    rlnav data stats DATASET
+    rlnav data import-rgbd nyu FILE.mat --out DIR | folder DIR --fx .. --out DIR
 
 User errors (bad names, files, keys, values) print one line and exit with status 2.
 """
@@ -78,14 +82,8 @@ def _cmd_env_show(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
-def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench import bench_env
-
-    console.print(
-        f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, one process"
-    )
-    results = {m.name: m for m in bench_env(args.repeats, args.seconds)}
-    table = Table(title="rlnav bench env (median of passes)")
+def _print_measurements(title: str, results: dict, console: Console) -> None:
+    table = Table(title=title)
     for col in ("benchmark", "median", "range", "unit"):
         table.add_column(col)
     for m in results.values():
@@ -93,6 +91,16 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
             m.name, f"{m.median:,.0f}", f"{min(m.values):,.0f}-{max(m.values):,.0f}", m.unit
         )
     console.print(table)
+
+
+def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.bench import bench_env
+
+    console.print(
+        f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, one process"
+    )
+    results = {m.name: m for m in bench_env(args.repeats, args.seconds)}
+    _print_measurements("rlnav bench env (median of passes)", results, console)
     doom = results.get("vizdoom basic 160x120 (rgb+depth)")
     ratio = None
     if doom is None:
@@ -103,12 +111,40 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
             f"ratio rlnav 120x160 render / ViZDoom 160x120 rgb+depth: {ratio:.2f} (target >= 1.0)"
         )
     if args.out:
-        _write_bench(Path(args.out), args, results, ratio)
+        _write_bench(
+            Path(args.out),
+            f"rlnav bench env --repeats {args.repeats} --seconds {args.seconds:g} --out {args.out}",
+            results,
+            {"ratio_render_120x160_vs_vizdoom": ratio},
+        )
         console.print(f"wrote {args.out}")
     return 0
 
 
-def _write_bench(path: Path, args: argparse.Namespace, results: dict, ratio: float | None) -> None:
+def _cmd_bench_labels(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.bench import bench_labels
+
+    console.print(
+        f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, "
+        "one process (a 1,024-frame dataset is collected first)"
+    )
+    results = {m.name: m for m in bench_labels(args.repeats, args.seconds)}
+    _print_measurements("rlnav bench labels (median of passes)", results, console)
+    rate = results["labels 64x80, batch 64 (authors cost)"].median
+    console.print(f"labels/s vs target 1,000: ratio {rate / 1000:.2f}")
+    if args.out:
+        _write_bench(
+            Path(args.out),
+            f"rlnav bench labels --repeats {args.repeats} --seconds "
+            f"{args.seconds:g} --out {args.out}",
+            results,
+            {},
+        )
+        console.print(f"wrote {args.out}")
+    return 0
+
+
+def _write_bench(path: Path, command: str, results: dict, extra: dict) -> None:
     import json
     import platform
 
@@ -116,16 +152,85 @@ def _write_bench(path: Path, args: argparse.Namespace, results: dict, ratio: flo
 
     path.parent.mkdir(parents=True, exist_ok=True)
     record = {
-        "command": f"rlnav bench env --repeats {args.repeats} --seconds {args.seconds:g} "
-        f"--out {path}",
+        "command": command,
         "machine": f"{platform.machine()}, {platform.python_version()}",
         "results": {
             m.name: {"median": m.median, "values": m.values, "unit": m.unit}
             for m in results.values()
         },
-        "ratio_render_120x160_vs_vizdoom": ratio,
+        **extra,
     }
     atomic_write(path, json.dumps(record, indent=2).encode())
+
+
+def _cmd_data_collect(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.data.collect import CollectConfig, collect
+
+    config = CollectConfig(
+        family=args.family,
+        split=args.split,
+        frames=args.frames,
+        seed=args.seed,
+        window=args.window,
+        height=args.size[0],
+        width=args.size[1],
+        cost=args.cost,
+        frames_per_shard=args.frames_per_shard,
+        heading_spread_deg=args.heading_spread,
+        lateral_m=args.lateral,
+        textured=not args.textureless,
+    )
+    collect(config, Path(args.out), resume=args.resume, console=console)
+    return 0
+
+
+def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
+    import json
+
+    from rlnav.data.format import FrameDataset
+    from rlnav.data.stats import dataset_stats, plot_stats, print_stats
+    from rlnav.viz import atomic_write
+
+    root = Path(args.dataset)
+    stats = dataset_stats(FrameDataset.open(root))
+    print_stats(stats, console)
+    png = Path(args.out) if args.out else root / "label_distribution.png"
+    plot_stats(stats, png)
+    atomic_write(png.with_suffix(".json"), json.dumps(stats, indent=2).encode())
+    console.print(f"wrote {png} and {png.with_suffix('.json')}")
+    return 0
+
+
+def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.data.rgbd import (
+        NYU_INTRINSICS,
+        import_rgbd,
+        read_nyu_mat,
+        read_rgbd_folder,
+    )
+    from rlnav.labels import Intrinsics
+
+    if args.kind == "nyu":
+        count, frames = read_nyu_mat(Path(args.source))
+        k = NYU_INTRINSICS
+    else:
+        missing = [n for n in ("fx", "fy", "cx", "cy") if getattr(args, n) is None]
+        if missing:
+            raise ConfigError(f"import-rgbd folder needs the intrinsics: --{', --'.join(missing)}")
+        count, frames = read_rgbd_folder(Path(args.source), args.depth_scale)
+        k = Intrinsics(args.fx, args.fy, args.cx, args.cy)
+    import_rgbd(
+        count,
+        frames,
+        k,
+        Path(args.out),
+        source=f"{args.kind}:{Path(args.source).name}",
+        size=args.size,
+        cost=args.cost,
+        overwrite=args.overwrite,
+        console=console,
+    )
+    return 0
 
 
 def _cmd_compare(args: argparse.Namespace, console: Console) -> int:
@@ -168,11 +273,67 @@ def build_parser() -> argparse.ArgumentParser:
     benv.add_argument("--seconds", type=float, default=1.0, help="length of each pass")
     benv.add_argument("--out", default=None, help="also write the results to this JSON file")
     benv.set_defaults(func=_cmd_bench_env)
+    blab = bench.add_parser("labels", help="labels/s and dataset read frames/s")
+    blab.add_argument("--repeats", type=int, default=3)
+    blab.add_argument("--seconds", type=float, default=1.0, help="length of each pass")
+    blab.add_argument("--out", default=None, help="also write the results to this JSON file")
+    blab.set_defaults(func=_cmd_bench_labels)
+
+    data = sub.add_parser("data", help="labelled datasets").add_subparsers(
+        dest="data_command", required=True
+    )
+    col = data.add_parser("collect", help="render labelled frames in a family's worlds")
+    col.add_argument("--family", required=True, help="family name or a family YAML file")
+    col.add_argument("--split", required=True, choices=("train", "val", "test"))
+    col.add_argument("--frames", type=int, required=True)
+    col.add_argument("--seed", type=int, default=0)
+    col.add_argument("--out", required=True, help="dataset folder")
+    col.add_argument("--window", type=int, default=1, help="frames per random-walk window (K)")
+    col.add_argument("--size", type=_size, default=(64, 80), help="camera HxW (default 64x80)")
+    col.add_argument("--cost", default="authors", choices=("authors", "paper"))
+    col.add_argument("--frames-per-shard", type=int, default=256)
+    col.add_argument(
+        "--heading-spread",
+        type=float,
+        default=60.0,
+        help="poses face the route within this many degrees",
+    )
+    col.add_argument(
+        "--lateral", type=float, default=0.8, help="poses lie within this many metres of the route"
+    )
+    col.add_argument("--textureless", action="store_true")
+    col.add_argument("--resume", action="store_true", help="continue an interrupted collection")
+    col.set_defaults(func=_cmd_data_collect)
+    st = data.add_parser("stats", help="label distribution table and bar chart")
+    st.add_argument("dataset")
+    st.add_argument("--out", default=None, help="PNG (default DATASET/label_distribution.png)")
+    st.set_defaults(func=_cmd_data_stats)
+    imp = data.add_parser("import-rgbd", help="real RGB-D frames into the dataset format")
+    imp.add_argument(
+        "kind",
+        choices=("nyu", "folder"),
+        help="nyu: nyu_depth_v2_labeled.mat; folder: DIR/rgb + DIR/depth PNGs",
+    )
+    imp.add_argument("source", help="the .mat file or the folder")
+    imp.add_argument("--out", required=True, help="dataset folder to write")
+    imp.add_argument("--size", type=_size, default=(64, 80))
+    imp.add_argument("--cost", default="authors", choices=("authors", "paper"))
+    imp.add_argument(
+        "--depth-scale",
+        type=float,
+        default=5000.0,
+        help="folder: depth PNG value per metre (TUM: 5000)",
+    )
+    for name in ("fx", "fy", "cx", "cy"):
+        imp.add_argument(f"--{name}", type=float, default=None, help="folder: intrinsics (px)")
+    imp.add_argument("--overwrite", action="store_true")
+    imp.set_defaults(func=_cmd_data_import)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run a subcommand; user errors exit 2 with one line, no traceback."""
+    from rlnav.data.format import DatasetError
     from rlnav.env import InvalidActionError
     from rlnav.world.world import WorldGenerationError
 
@@ -180,7 +341,13 @@ def main(argv: list[str] | None = None) -> int:
     console = Console(width=max(Console().width, 110))
     try:
         return int(args.func(args, console))
-    except (ConfigError, WorldGenerationError, InvalidActionError, FileNotFoundError) as exc:
+    except (
+        ConfigError,
+        DatasetError,
+        WorldGenerationError,
+        InvalidActionError,
+        FileNotFoundError,
+    ) as exc:
         print(f"rlnav: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
 

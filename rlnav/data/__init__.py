@@ -1,0 +1,1 @@
+"""Labelled datasets: collection in rlnav worlds, the on-disk format, statistics, RGB-D import."""

@@ -1,0 +1,190 @@
+"""The on-disk dataset format: a folder of shards of memory-mappable ``.npy`` arrays.
+
+::
+
+    DATASET/
+      meta.json          format, version, camera intrinsics, labeller, fields (dtype, shape),
+                         how it was made (command, family, split, seed, window), shard count
+      shard-00000/       one .npy per field, first axis = frames in the shard
+        rgb.npy          (n, H, W, 3) uint8
+        depth.npy        (n, H, W) float32, metres (0 = unknown)
+        normal.npy       (n, H, W, 3) float32, unit, camera frame (OpenCV axes)
+        costs.npy        (n, P) float32, the cost label's cost per primitive
+        label.npy        (n,) int64, argmin of costs
+        safe.npy         (n, P) bool;  safe2m.npy (n, P) bool
+        pose.npy         (n, 3) float32 (x, y, heading) in the world (NaN for real frames)
+        world_seed.npy   (n,) int64 (-1 for real frames)
+        family.npy       (n,) int16, index into meta["families"]
+        window.npy       (n,) int64 window id;  step.npy (n,) int64 position in the window
+      shard-00001/ ...
+
+A shard is written into a temporary folder and renamed into place, so an interrupted writer
+loses at most the shard in progress; readers see only complete shards. Reading memory-maps the
+arrays (``np.load(mmap_mode="r")``): no pickles, nothing executed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "rlnav-frames"
+VERSION = 1
+META = "meta.json"
+SHARD_RE = re.compile(r"^shard-(\d{5})$")
+FIELDS = (
+    "rgb",
+    "depth",
+    "normal",
+    "costs",
+    "label",
+    "safe",
+    "safe2m",
+    "pose",
+    "world_seed",
+    "family",
+    "window",
+    "step",
+)
+
+
+class DatasetError(ValueError):
+    """A dataset folder is missing, incomplete or not of this format; the message says which."""
+
+
+def shard_name(index: int) -> str:
+    """Folder name of shard ``index``."""
+    return f"shard-{index:05d}"
+
+
+def write_meta(root: Path, meta: dict[str, Any]) -> None:
+    """Write ``meta.json`` atomically."""
+    root.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=root, prefix=".meta.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(meta, f, indent=2, sort_keys=True)
+    os.replace(tmp, root / META)
+
+
+def read_meta(root: Path) -> dict[str, Any]:
+    """Read and check ``meta.json``; a clear DatasetError if it is missing or foreign."""
+    path = Path(root) / META
+    if not path.is_file():
+        raise DatasetError(f"{root}: not an rlnav dataset (no {META})")
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+        raise DatasetError(
+            f"{path}: key 'format'/'version' = {meta.get('format')!r}/"
+            f"{meta.get('version')!r}; expected {FORMAT!r}/{VERSION}"
+        )
+    return meta
+
+
+def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> Path:
+    """Write one shard atomically (temporary folder, then rename); returns its folder."""
+    missing = [f for f in FIELDS if f not in arrays]
+    if missing:
+        raise ValueError(f"write_shard: fields missing: {', '.join(missing)}")
+    n = {len(a) for a in arrays.values()}
+    if len(n) != 1:
+        raise ValueError(f"write_shard: fields have different lengths {sorted(n)}")
+    final = root / shard_name(index)
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{final.name}.", suffix=".tmp"))
+    try:
+        for name in FIELDS:
+            np.save(tmp / f"{name}.npy", np.ascontiguousarray(arrays[name]), allow_pickle=False)
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+def complete_shards(root: Path) -> list[int]:
+    """Indices of the shards that were written completely, sorted."""
+    out = []
+    for p in Path(root).iterdir():
+        m = SHARD_RE.match(p.name)
+        if m and p.is_dir() and all((p / f"{f}.npy").is_file() for f in FIELDS):
+            out.append(int(m.group(1)))
+    return sorted(out)
+
+
+def remove_partial(root: Path) -> None:
+    """Delete temporary folders an interrupted writer left behind."""
+    for p in Path(root).glob(".shard-*.tmp"):
+        shutil.rmtree(p, ignore_errors=True)
+
+
+@dataclass
+class FrameDataset:
+    """A dataset opened for reading; arrays are memory-mapped, shard by shard.
+
+    ``ds[i]`` is a dict of one frame's fields; ``ds.field(name)`` the whole field as one array
+    (a copy for several shards).
+    """
+
+    root: Path
+    meta: dict[str, Any]
+    shards: list[dict[str, np.ndarray]]
+    offsets: np.ndarray
+
+    @staticmethod
+    def open(root: str | Path) -> FrameDataset:
+        """Open a dataset folder (complete shards only)."""
+        root = Path(root)
+        meta = read_meta(root)
+        shards = []
+        for index in complete_shards(root):
+            folder = root / shard_name(index)
+            try:
+                shards.append(
+                    {
+                        f: np.load(folder / f"{f}.npy", mmap_mode="r", allow_pickle=False)
+                        for f in FIELDS
+                    }
+                )
+            except ValueError as exc:
+                raise DatasetError(f"{folder}: unreadable array ({exc})") from None
+        if not shards:
+            raise DatasetError(f"{root}: no complete shards")
+        sizes = [len(s["label"]) for s in shards]
+        return FrameDataset(root, meta, shards, np.concatenate([[0], np.cumsum(sizes)]))
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def locate(self, i: int) -> tuple[int, int]:
+        """(shard, row) of frame ``i``."""
+        if not 0 <= i < len(self):
+            raise IndexError(f"frame {i} out of range [0, {len(self)})")
+        s = int(np.searchsorted(self.offsets, i, side="right") - 1)
+        return s, i - int(self.offsets[s])
+
+    def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+        s, r = self.locate(int(i))
+        return {f: np.asarray(a[r]) for f, a in self.shards[s].items()}
+
+    def field(self, name: str) -> np.ndarray:
+        """One field over all frames, (N, ...)."""
+        if name not in FIELDS:
+            raise KeyError(f"unknown field {name!r}; fields: {', '.join(FIELDS)}")
+        parts = [s[name] for s in self.shards]
+        return np.asarray(parts[0]) if len(parts) == 1 else np.concatenate(parts)
+
+    def families(self) -> list[str]:
+        """Family name per index of the ``family`` field."""
+        return list(self.meta.get("families", []))
