@@ -201,6 +201,43 @@ def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_data_label_check(args: argparse.Namespace, console: Console) -> int:
+    import json
+
+    from rlnav.data.label_check import COMPARISONS, label_agreement
+    from rlnav.labels import CostParams
+    from rlnav.viz import atomic_write
+
+    table = Table(title="cost-label agreement with the rendered frame's label")
+    table.add_column("family")
+    for name in COMPARISONS:
+        table.add_column(name)
+    table.add_column("poses")
+    rows = {}
+    for family in args.families:
+        a = label_agreement(
+            family,
+            worlds=args.worlds,
+            poses_per_world=args.poses,
+            seed=args.seed,
+            params=CostParams.named(args.cost),
+        )
+        rows[family] = a
+        table.add_row(family, *(f"{a[k]:.1%}" for k in COMPARISONS), f"{a['poses']:.0f}")
+    console.print(table)
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        command = (
+            f"rlnav data label-check --families {' '.join(args.families)} --worlds "
+            f"{args.worlds} --poses {args.poses} --seed {args.seed} --cost {args.cost} "
+            f"--out {args.out}"
+        )
+        atomic_write(out, json.dumps({"command": command, "agreement": rows}, indent=2).encode())
+        console.print(f"wrote {out}")
+    return 0
+
+
 def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
     from rlnav.data.rgbd import (
         NYU_INTRINSICS,
@@ -308,6 +345,14 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("dataset")
     st.add_argument("--out", default=None, help="PNG (default DATASET/label_distribution.png)")
     st.set_defaults(func=_cmd_data_stats)
+    chk = data.add_parser("label-check", help="rendered labels vs labels from true geometry")
+    chk.add_argument("--families", nargs="+", default=["corridor", "office", "clutter"])
+    chk.add_argument("--worlds", type=int, default=4)
+    chk.add_argument("--poses", type=int, default=25, help="poses per world")
+    chk.add_argument("--seed", type=int, default=0)
+    chk.add_argument("--cost", default="authors", choices=("authors", "paper"))
+    chk.add_argument("--out", default=None, help="also write the table to this JSON file")
+    chk.set_defaults(func=_cmd_data_label_check)
     imp = data.add_parser("import-rgbd", help="real RGB-D frames into the dataset format")
     imp.add_argument(
         "kind",

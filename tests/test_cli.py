@@ -84,3 +84,19 @@ def test_bench_env_smoke(capsys) -> None:
     assert main(["bench", "env", "--repeats", "1", "--seconds", "0.05"]) == 0
     out = capsys.readouterr().out
     assert "render 64x80" in out and "env step" in out
+
+
+def test_data_collect_and_stats(tmp_path, capsys) -> None:
+    out = tmp_path / "ds"
+    assert main(["data", "collect", "--family", "corridor", "--split", "val", "--frames", "20",
+                 "--seed", "1", "--out", str(out), "--frames-per-shard", "8"]) == 0
+    assert main(["data", "stats", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "NYUv2 (authors)" in text and "22.15" in text
+    assert (out / "label_distribution.png").stat().st_size > 0
+    stats = json.loads((out / "label_distribution.json").read_text())
+    assert stats["frames"] == 20
+    # collecting again into the same folder without --resume is a user error
+    proc = run_cli("data", "collect", "--family", "corridor", "--split", "val", "--frames", "20",
+                   "--seed", "1", "--out", str(out), "--frames-per-shard", "8")
+    assert proc.returncode == 2 and "--resume" in proc.stderr and "Traceback" not in proc.stderr
