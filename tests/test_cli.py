@@ -88,8 +88,27 @@ def test_bench_env_smoke(capsys) -> None:
 
 def test_data_collect_and_stats(tmp_path, capsys) -> None:
     out = tmp_path / "ds"
-    assert main(["data", "collect", "--family", "corridor", "--split", "val", "--frames", "20",
-                 "--seed", "1", "--out", str(out), "--frames-per-shard", "8"]) == 0
+    assert (
+        main(
+            [
+                "data",
+                "collect",
+                "--family",
+                "corridor",
+                "--split",
+                "val",
+                "--frames",
+                "20",
+                "--seed",
+                "1",
+                "--out",
+                str(out),
+                "--frames-per-shard",
+                "8",
+            ]
+        )
+        == 0
+    )
     assert main(["data", "stats", str(out)]) == 0
     text = capsys.readouterr().out
     assert "NYUv2 (authors)" in text and "22.15" in text
@@ -97,6 +116,20 @@ def test_data_collect_and_stats(tmp_path, capsys) -> None:
     stats = json.loads((out / "label_distribution.json").read_text())
     assert stats["frames"] == 20
     # collecting again into the same folder without --resume is a user error
-    proc = run_cli("data", "collect", "--family", "corridor", "--split", "val", "--frames", "20",
-                   "--seed", "1", "--out", str(out), "--frames-per-shard", "8")
+    proc = run_cli(
+        "data",
+        "collect",
+        "--family",
+        "corridor",
+        "--split",
+        "val",
+        "--frames",
+        "20",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--frames-per-shard",
+        "8",
+    )
     assert proc.returncode == 2 and "--resume" in proc.stderr and "Traceback" not in proc.stderr

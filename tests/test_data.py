@@ -85,7 +85,7 @@ def test_resume_with_other_settings_is_refused(dataset, tmp_path) -> None:
 
 
 def test_not_a_dataset(tmp_path) -> None:
-    with pytest.raises(DatasetError, match="no meta.json"):
+    with pytest.raises(DatasetError, match=r"no meta\.json"):
         FrameDataset.open(tmp_path)
 
 
@@ -107,8 +107,9 @@ def test_safety_known_answers(gap, safe, safe2m) -> None:
     pose = np.array([3.0, 0.0, 0.0])
     near_face = 3.0 + gap + 0.26  # the disc touches the box at distance gap
     blocker = box((near_face + 0.5, 0.0), (0.5, 0.3))
-    world = replace(world, obstacles=(*world.obstacles, blocker),
-                    materials=np.append(world.materials, 1))
+    world = replace(
+        world, obstacles=(*world.obstacles, blocker), materials=np.append(world.materials, 1)
+    )
     s, s2 = primitive_safety(world, pose, DEFAULT_PRIMITIVES)
     assert s[Primitive.STRAIGHT] == safe and s2[Primitive.STRAIGHT] == safe2m
     assert s[Primitive.LEFT_TURN] and s[Primitive.RIGHT_TURN]  # a 0.6 m box: turns pass it
@@ -121,10 +122,16 @@ def test_stats_table_plot_and_advice(dataset, tmp_path) -> None:
     assert sum(stats["frames_per_family"].values()) == 48
     assert plot_stats(stats, tmp_path / "d.png").stat().st_size > 0
     assert sum(NYU_DISTRIBUTION.values()) == pytest.approx(99.99, abs=0.02)
-    skewed = {**stats, "overall": [40.0, 5.0, 10.0, 5.0, 40.0],
-              "flip_augmented": [40.0, 5.0, 10.0, 5.0, 40.0]}
+    skewed = {
+        **stats,
+        "overall": [40.0, 5.0, 10.0, 5.0, 40.0],
+        "flip_augmented": [40.0, 5.0, 10.0, 5.0, 40.0],
+    }
     lines = advice(skewed)
     assert lines[0].startswith("skewed") and any("open space" in x for x in lines)
-    lopsided = {**stats, "overall": [35.0, 25.0, 20.0, 15.0, 5.0],
-                "flip_augmented": [20.0, 20.0, 20.0, 20.0, 20.0]}
+    lopsided = {
+        **stats,
+        "overall": [35.0, 25.0, 20.0, 15.0, 5.0],
+        "flip_augmented": [20.0, 20.0, 20.0, 20.0, 20.0],
+    }
     assert any("flip" in x for x in advice(lopsided))

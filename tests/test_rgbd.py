@@ -101,8 +101,9 @@ def test_tum_folder_import(frames, tmp_path) -> None:
     (folder / "depth").mkdir()
     for i, (rgb, depth, _) in enumerate(frames):
         cv2.imwrite(str(folder / "rgb" / f"{i:04d}.png"), rgb[..., ::-1])
-        cv2.imwrite(str(folder / "depth" / f"{i:04d}.png"),
-                    np.round(depth * 5000).astype(np.uint16))
+        cv2.imwrite(
+            str(folder / "depth" / f"{i:04d}.png"), np.round(depth * 5000).astype(np.uint16)
+        )
     n, it = read_rgbd_folder(folder, 5000.0)
     got = list(it)
     np.testing.assert_array_equal(got[1][0], frames[1][0])
@@ -152,7 +153,7 @@ def test_bad_folder_inputs(frames, tmp_path) -> None:
     (folder / "depth").mkdir()
     cv2.imwrite(str(folder / "rgb" / "0.png"), frames[0][0])
     cv2.imwrite(str(folder / "depth" / "0.png"), (frames[0][1] * 10).astype(np.uint8))
-    n, it = read_rgbd_folder(folder, 5000.0)
+    _, it = read_rgbd_folder(folder, 5000.0)
     with pytest.raises(RGBDImportError, match="16-bit depth PNG, got uint8"):
         list(it)
     cv2.imwrite(str(folder / "rgb" / "1.png"), frames[0][0])
@@ -163,8 +164,21 @@ def test_bad_folder_inputs(frames, tmp_path) -> None:
 def test_cli_import_error_is_one_line(tmp_path) -> None:
     bad = tmp_path / "x.mat"
     bad.write_bytes(b"not hdf5 at all")
-    proc = subprocess.run([sys.executable, "-m", "rlnav.cli", "data", "import-rgbd", "nyu",
-                           str(bad), "--out", str(tmp_path / "o")], capture_output=True,
-                          text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rlnav.cli",
+            "data",
+            "import-rgbd",
+            "nyu",
+            str(bad),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "x.mat" in proc.stderr
