@@ -151,6 +151,13 @@ def resolve_family_path(family: str | Path) -> Path:
     return envs_dir() / f"{family}.yaml"
 
 
+def unknown_key_error(path: Path, key: str, what: str, allowed: list[str]) -> ConfigError:
+    """The error for a key that is not ``what`` (e.g. "a parameter of X"): did-you-mean, allowed."""
+    close = difflib.get_close_matches(key.rsplit(".", 1)[-1], allowed, n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    return ConfigError(f"{path}: key '{key}' is not {what}{hint}; allowed: {', '.join(allowed)}")
+
+
 def _check_value(path: Path, key: str, raw: Any, spec: dataclasses.Field) -> tuple[float, float]:
     low, high, integer = spec.metadata["low"], spec.metadata["high"], spec.metadata["integer"]
     kind = "a whole number" if integer else "a number"
@@ -180,11 +187,8 @@ def parse_params(cls: type, raw: Any, path: Path, prefix: str = "params") -> Any
     values = {}
     for key, value in raw.items():
         if key not in fields:
-            close = difflib.get_close_matches(str(key), list(fields), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise ConfigError(
-                f"{path}: key '{prefix}.{key}' is not a parameter of "
-                f"{cls.__name__}{hint}; allowed: {', '.join(fields)}"
+            raise unknown_key_error(
+                path, f"{prefix}.{key}", "a parameter of " + cls.__name__, list(fields)
             )
         values[key] = _check_value(path, f"{prefix}.{key}", value, fields[key])
     return cls(**values)

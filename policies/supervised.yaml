@@ -1,0 +1,18 @@
+# Recipe for `rlnav train --algo supervised` (the paper's training: stage 1 on RGB -> depth and
+# normals; stage 2 on true depth and normals with horizontal-flip augmentation; the baselines
+# with the same settings). Keys: see rlnav/algos/supervised.py, SupervisedConfig.
+epochs: 12            # stage 2 / classifier epochs
+stage1_epochs: 12     # stage 1 epochs (two-stage backbones)
+batch_size: 64
+lr: 0.001
+weight_decay: 0.0001
+flip: true            # horizontal flips: image mirrored, normal x negated, label k -> 4-k
+features_dim: 256
+threads: 2            # torch threads
+# Datasets: collected on first use with `rlnav data collect` settings below if missing.
+train_data: data/mixed-train
+val_data: data/mixed-val
+family: mixed
+train_frames: 6000
+val_frames: 1000
+data_seed: 0

@@ -1,0 +1,1 @@
+"""Training algorithms. Each owns its loop and writes a run directory."""

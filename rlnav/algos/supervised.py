@@ -1,0 +1,435 @@
+"""``rlnav train --algo supervised``: the paper's recipe on cost-labelled frames.
+
+Two-stage backbones train in two phases, as the paper did: stage 1 (RGB -> depth and normals)
+with its own losses, then stage 2 and the head on the *true* depth and normals with
+cross-entropy; the chain is what is evaluated. Every other backbone trains end to end on its
+observation keys with cross-entropy. Horizontal-flip augmentation mirrors images, negates the
+normals' x and maps label k to 4 - k. Model selection keeps the epoch with the best validation
+score (stage 1: lowest validation loss; otherwise highest validation accuracy of the whole
+chain). A run directory holds::
+
+    config.json        recipe, backbone, seed, datasets (meta hashes), versions, command, best
+    model.safetensors  the selected weights (loaded without pickles)
+    metrics.csv        one row per epoch; tb/ the same for TensorBoard
+    checkpoint.pt      while running: state after the last finished epoch (for --resume)
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import json
+import platform
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from safetensors.torch import load_file, save_file
+from torch import Tensor, nn
+
+from rlnav.config import load_recipe, recipes_dir, setting
+from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.perception.registry import (
+    MODES,
+    Backbone,
+    PrimitiveClassifier,
+    TwoStageBackbone,
+    get_backbone,
+)
+from rlnav.viz import atomic_write
+
+BATCH_FIELDS = ("rgb", "depth", "normal", "label")
+
+
+@dataclass(frozen=True)
+class SupervisedConfig:
+    """Hyperparameters (``policies/supervised.yaml``)."""
+
+    epochs: int = setting(12, 1, 100000)
+    stage1_epochs: int = setting(12, 0, 100000)
+    batch_size: int = setting(64, 1, 65536)
+    lr: float = setting(1e-3, 1e-7, 1.0)
+    weight_decay: float = setting(1e-4, 0.0, 1.0)
+    flip: bool = True
+    features_dim: int = setting(256, 4, 65536)
+    threads: int = setting(2, 1, 256)
+    train_data: str = "data/mixed-train"
+    val_data: str = "data/mixed-val"
+    family: str = "mixed"
+    train_frames: int = setting(6000, 1, 10**9)
+    val_frames: int = setting(1000, 1, 10**9)
+    data_seed: int = setting(0, 0, 2**31)
+    # Start from another finished run's backbone: "scratch" ignores init_from; "finetune" trains
+    # the whole loaded chain end to end; "frozen" trains the linear head only (a probe).
+    backbone_mode: str = setting("scratch", choices=MODES)
+    init_from: str = ""
+
+
+def load_config(
+    path: Path | None = None, overrides: dict[str, Any] | None = None
+) -> SupervisedConfig:
+    """The recipe from ``path`` (default ``policies/supervised.yaml``)."""
+    return load_recipe(
+        SupervisedConfig, path or recipes_dir("policies") / "supervised.yaml", overrides
+    )
+
+
+def to_batch(
+    arrays: dict[str, np.ndarray], flip: np.ndarray | None = None
+) -> tuple[dict[str, Tensor], Tensor]:
+    """Arrays from a dataset -> (float observation tensors, labels), flipping ``flip`` rows.
+
+    A flip mirrors rgb, depth and normals left-right, negates the normals' x and maps label k
+    to 4 - k (n - 1 - k for n primitives).
+    """
+    rgb = arrays["rgb"].astype(np.float32) / 255.0
+    depth = arrays["depth"].astype(np.float32)
+    normal = arrays["normal"].astype(np.float32)
+    label = arrays["label"].astype(np.int64)
+    if flip is not None and flip.any():
+        rgb[flip] = rgb[flip][:, :, ::-1]
+        depth[flip] = depth[flip][:, :, ::-1]
+        mirrored = normal[flip][:, :, ::-1].copy()
+        mirrored[..., 0] *= -1.0
+        normal[flip] = mirrored
+        label[flip] = 4 - label[flip]
+    obs = {
+        "rgb": torch.from_numpy(rgb),
+        "depth": torch.from_numpy(depth),
+        "normal": torch.from_numpy(normal),
+    }
+    return obs, torch.from_numpy(label)
+
+
+def build_model(
+    backbone: str, features_dim: int = 256, height: int = 64, width: int = 80
+) -> PrimitiveClassifier:
+    """A five-way classifier on the named backbone."""
+    cls = get_backbone(backbone)
+    return PrimitiveClassifier(cls(features_dim=features_dim, height=height, width=width))
+
+
+def dataset_hash(ds: FrameDataset) -> str:
+    """Short hash of a dataset's meta.json and shard sizes (its identity, cheaply)."""
+    h = hashlib.sha256((ds.root / "meta.json").read_bytes())
+    h.update(np.asarray(ds.offsets).tobytes())
+    return h.hexdigest()[:16]
+
+
+def ensure_dataset(
+    path: str, family: str, split: str, frames: int, seed: int, console: Console
+) -> FrameDataset:
+    """Open a dataset, collecting it first (``rlnav data collect``) if the folder is absent."""
+    root = Path(path)
+    if not root.exists():
+        from rlnav.data.collect import CollectConfig, collect
+
+        console.print(f"{root}: not there yet; collecting {frames} {family} {split} frames")
+        collect(CollectConfig(family, split, frames, seed), root, console=console)
+    return FrameDataset.open(root)
+
+
+@torch.inference_mode()
+def predict_logits(
+    model: PrimitiveClassifier, ds: FrameDataset, batch_size: int = 256, geometry: str = "observed"
+) -> np.ndarray:
+    """Logits (N, P) for every frame; ``geometry="true"`` feeds stage 2 the true geometry."""
+    model.eval()
+    out = []
+    for start in range(0, len(ds), batch_size):
+        idx = np.arange(start, min(start + batch_size, len(ds)))
+        obs, _ = to_batch(ds.take(idx, BATCH_FIELDS))
+        if geometry == "true":
+            out.append(model.from_geometry(obs["depth"], obs["normal"]))
+        else:
+            out.append(model(obs))
+    return torch.cat(out).numpy()
+
+
+@dataclass
+class _Phase:
+    name: str
+    epochs: int
+    params: list[nn.Parameter]
+
+
+def _phases(model: PrimitiveClassifier, cfg: SupervisedConfig) -> list[_Phase]:
+    b = model.backbone
+    if isinstance(b, TwoStageBackbone) and cfg.backbone_mode == "scratch":
+        stage2 = list(b.stage2.parameters()) + list(model.head.parameters())
+        phases = [_Phase("stage2", cfg.epochs, stage2)]
+        if cfg.stage1_epochs > 0:
+            phases.insert(0, _Phase("stage1", cfg.stage1_epochs, list(b.stage1.parameters())))
+        return phases
+    return [_Phase("classifier", cfg.epochs, [p for p in model.parameters() if p.requires_grad])]
+
+
+def _loss(model: PrimitiveClassifier, phase: str, obs: dict[str, Tensor], label: Tensor) -> Tensor:
+    if phase == "stage1":
+        return sum(model.backbone.aux_losses(obs, obs).values(), torch.zeros(()))
+    stage2 = phase == "stage2"
+    logits = model.from_geometry(obs["depth"], obs["normal"]) if stage2 else model(obs)
+    return nn.functional.cross_entropy(logits, label)
+
+
+@torch.inference_mode()
+def _validate(
+    model: PrimitiveClassifier, phase: str, ds: FrameDataset, batch: int
+) -> tuple[float, float]:
+    """(validation loss, validation score: higher is better)."""
+    model.eval()
+    losses, correct = [], 0
+    for start in range(0, len(ds), batch):
+        idx = np.arange(start, min(start + batch, len(ds)))
+        obs, label = to_batch(ds.take(idx, BATCH_FIELDS))
+        losses.append(float(_loss(model, phase, obs, label)) * len(idx))
+        if phase != "stage1":
+            correct += int((model(obs).argmax(1) == label).sum())  # the whole chain
+    loss = sum(losses) / len(ds)
+    return loss, (-loss if phase == "stage1" else correct / len(ds))
+
+
+def train_supervised(
+    backbone: str,
+    seed: int,
+    out: Path,
+    cfg: SupervisedConfig,
+    resume: bool = False,
+    console: Console | None = None,
+) -> Path:
+    """Train, select on validation, and write the run directory ``out``; returns it."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    console = console or Console()
+    out = Path(out)
+    if (out / "config.json").exists() and not resume:
+        raise DatasetError(f"{out}: a run is already there; use --resume or another --out")
+    torch.set_num_threads(cfg.threads)
+    torch.use_deterministic_algorithms(True)
+    train = ensure_dataset(
+        cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console
+    )
+    val = ensure_dataset(
+        cfg.val_data, cfg.family, "val", cfg.val_frames, cfg.data_seed + 1, console
+    )
+    h, w = train.shards[0]["depth"].shape[1:]
+    torch.manual_seed(seed)
+    model = build_model(backbone, cfg.features_dim, h, w)
+    if cfg.backbone_mode != "scratch":
+        _init_backbone(model, backbone, cfg)
+    phases = _phases(model, cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    record: dict[str, Any] = {
+        "algo": "supervised",
+        "backbone": backbone,
+        "seed": seed,
+        "recipe": asdict(cfg),
+        "datasets": {
+            "train": {
+                "path": str(cfg.train_data),
+                "hash": dataset_hash(train),
+                "frames": len(train),
+            },
+            "val": {"path": str(cfg.val_data), "hash": dataset_hash(val), "frames": len(val)},
+        },
+        "image_size": [int(h), int(w)],
+        "versions": {"torch": torch.__version__, "python": platform.python_version()},
+        "command": f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}",
+        "finished": False,
+    }
+    start_phase, start_epoch, history = 0, 0, []
+    best: dict[str, Any] = {}
+    ckpt_path = out / "checkpoint.pt"
+    if resume and ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, weights_only=True)
+        model.load_state_dict(ckpt["model"])
+        start_phase, start_epoch = int(ckpt["phase"]), int(ckpt["epoch"]) + 1
+        best = {"state": ckpt["best_state"], "score": float(ckpt["best_score"])}
+        history = json.loads(ckpt["history"])
+        console.print(f"resuming {out} at phase {phases[start_phase].name}, epoch {start_epoch}")
+    elif resume and (out / "model.safetensors").exists():
+        console.print(f"{out}: already finished")
+        return out
+    atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
+    writer = SummaryWriter(str(out / "tb"))
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, console=console) as progress:
+        for p_index in range(start_phase, len(phases)):
+            phase = phases[p_index]
+            optim = torch.optim.Adam(phase.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+            if p_index == start_phase and start_epoch > 0:
+                optim.load_state_dict(ckpt["optim"])
+            else:
+                best = {}
+            first = start_epoch if p_index == start_phase else 0
+            task = progress.add_task(phase.name, total=phase.epochs, completed=first, info="")
+            for epoch in range(first, phase.epochs):
+                row = _epoch(model, phase, optim, train, val, cfg, seed, p_index, epoch)
+                history.append(row)
+                info = (
+                    f"loss {row['train_loss']:.3f} val {row['val_loss']:.3f}"
+                    + (f" acc {row['val_score']:.3f}" if phase.name != "stage1" else "")
+                    + f" {row['samples_per_s']:,.0f} samples/s"
+                )
+                progress.update(task, advance=1, info=info)
+                for k in ("train_loss", "val_loss", "val_score", "samples_per_s"):
+                    writer.add_scalar(f"{phase.name}/{k}", row[k], epoch)
+                if not best or row["val_score"] > best["score"]:
+                    best = {"state": copy.deepcopy(model.state_dict()), "score": row["val_score"]}
+                _write_csv(out / "metrics.csv", history)
+                _checkpoint(ckpt_path, model, optim, p_index, epoch, best, history)
+            model.load_state_dict(best["state"])  # model selection on validation
+    writer.close()
+    record["best"] = _best_epochs(history)
+    save_file(
+        {k: v.contiguous() for k, v in model.state_dict().items()}, str(out / "model.safetensors")
+    )
+    record["finished"] = True
+    record["data_wait_share"] = float(np.mean([r["data_wait_share"] for r in history]))
+    atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
+    ckpt_path.unlink(missing_ok=True)
+    console.print(
+        f"wrote {out} (best: "
+        + ", ".join(f"{k} {v['val_score']:.3f}" for k, v in record["best"].items())
+        + ")"
+    )
+    return out
+
+
+def _init_backbone(model: PrimitiveClassifier, backbone: str, cfg: SupervisedConfig) -> None:
+    """Load ``cfg.init_from``'s backbone weights in ``cfg.backbone_mode``."""
+    if not cfg.init_from:
+        raise DatasetError(
+            f"backbone_mode={cfg.backbone_mode} needs init_from=RUN (a finished run to start from)"
+        )
+    source, source_cfg = load_run(Path(cfg.init_from))
+    if source_cfg["backbone"] != backbone:
+        raise DatasetError(
+            f"init_from={cfg.init_from}: it trained backbone {source_cfg['backbone']!r}, "
+            f"not {backbone!r}"
+        )
+    if source.backbone.features_dim != model.backbone.features_dim:
+        raise DatasetError(
+            f"init_from={cfg.init_from}: features_dim {source.backbone.features_dim}, "
+            f"expected {model.backbone.features_dim}"
+        )
+    model.backbone.set_mode(cfg.backbone_mode, source.backbone.state_dict())
+
+
+def _best_epochs(history: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per phase, the selected epoch (best validation score, first on ties) and its score."""
+    best: dict[str, dict[str, Any]] = {}
+    for row in history:
+        kept = best.get(row["phase"])
+        if kept is None or row["val_score"] > kept["val_score"]:
+            best[row["phase"]] = {"val_score": row["val_score"], "epoch": row["epoch"]}
+    return best
+
+
+def _epoch(
+    model: PrimitiveClassifier,
+    phase: _Phase,
+    optim: torch.optim.Optimizer,
+    train: FrameDataset,
+    val: FrameDataset,
+    cfg: SupervisedConfig,
+    seed: int,
+    p_index: int,
+    epoch: int,
+) -> dict[str, Any]:
+    # Every epoch draws from its own stream (seed, phase, epoch): a resumed run is identical.
+    rng = np.random.default_rng([seed, p_index, epoch])
+    torch.manual_seed(int(rng.integers(2**31)))
+    order = rng.permutation(len(train))
+    flips = rng.random(len(train)) < 0.5 if cfg.flip else np.zeros(len(train), bool)
+    model.train()
+    t0 = time.perf_counter()
+    wait, total_loss = 0.0, 0.0
+    for start in range(0, len(order), cfg.batch_size):
+        idx = order[start : start + cfg.batch_size]
+        t_data = time.perf_counter()
+        obs, label = to_batch(train.take(idx, BATCH_FIELDS), flips[idx])
+        wait += time.perf_counter() - t_data
+        loss = _loss(model, phase.name, obs, label)
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        optim.step()
+        total_loss += float(loss.detach()) * len(idx)
+    elapsed = time.perf_counter() - t0
+    val_loss, val_score = _validate(model, phase.name, val, 256)
+    return {
+        "phase": phase.name,
+        "epoch": epoch,
+        "train_loss": total_loss / len(order),
+        "val_loss": val_loss,
+        "val_score": val_score,
+        "samples_per_s": len(order) / elapsed,
+        "data_wait_share": wait / elapsed,
+    }
+
+
+def _write_csv(path: Path, history: list[dict[str, Any]]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(history[0]))
+        writer.writeheader()
+        writer.writerows(history)
+    tmp.replace(path)
+
+
+def _checkpoint(
+    path: Path,
+    model: nn.Module,
+    optim: torch.optim.Optimizer,
+    phase: int,
+    epoch: int,
+    best: dict[str, Any],
+    history: list[dict[str, Any]],
+) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "optim": optim.state_dict(),
+            "phase": phase,
+            "epoch": epoch,
+            "best_state": best["state"],
+            "best_score": best["score"],
+            "history": json.dumps(history),
+        },
+        tmp,
+    )
+    tmp.replace(path)
+
+
+def load_run(run: Path) -> tuple[PrimitiveClassifier, dict[str, Any]]:
+    """A finished run's classifier (weights from safetensors) and its config."""
+    run = Path(run)
+    cfg_path = run / "config.json"
+    if not cfg_path.is_file() or not (run / "model.safetensors").is_file():
+        raise DatasetError(
+            f"{run}: not a finished supervised run (config.json and model.safetensors expected)"
+        )
+    config = json.loads(cfg_path.read_text())
+    h, w = config["image_size"]
+    model = build_model(config["backbone"], config["recipe"]["features_dim"], h, w)
+    model.load_state_dict(load_file(str(run / "model.safetensors")))
+    model.eval()
+    return model, config
+
+
+def backbone_of(model: PrimitiveClassifier) -> Backbone:
+    """The classifier's backbone."""
+    return model.backbone

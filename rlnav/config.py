@@ -1,0 +1,81 @@
+"""Typed recipes read from YAML: a dataclass per component, validated on load.
+
+A misspelt key, a value of the wrong type or one out of its declared range is a
+:class:`rlnav.world.config.ConfigError` that names the file, the key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+from pathlib import Path
+from typing import Any, get_type_hints
+
+import yaml
+
+from rlnav.world.config import ConfigError, unknown_key_error
+
+
+def recipes_dir(folder: str) -> Path:
+    """A top-level data folder (``policies``, ``baselines``) of the checkout or the install."""
+    root = Path(__file__).resolve().parents[1]
+    if (root / "pyproject.toml").is_file() and (root / folder).is_dir():
+        return root / folder
+    return Path(str(importlib.resources.files("rlnav") / "_data" / folder))
+
+
+def load_recipe[T](cls: type[T], path: Path, overrides: dict[str, Any] | None = None) -> T:
+    """Read ``path`` into the dataclass ``cls``; ``overrides`` (key: value) win over the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such recipe file")
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of key: value")
+    raw.update(overrides or {})
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    hints = get_type_hints(cls)
+    values = {}
+    for key, value in raw.items():
+        if key not in fields:
+            raise unknown_key_error(path, str(key), "a setting of " + cls.__name__, list(fields))
+        want = hints[key]
+        ok = (
+            (isinstance(value, want) and not (want is int and isinstance(value, bool)))
+            if (want in (int, str, bool))
+            else (want is float and isinstance(value, int | float) and not isinstance(value, bool))
+        )
+        if not ok:
+            raise ConfigError(
+                f"{path}: key '{key}' = {value!r} is not valid; expected "
+                f"{getattr(want, '__name__', want)}"
+            )
+        low, high = fields[key].metadata.get("low"), fields[key].metadata.get("high")
+        if low is not None and not low <= value <= high:
+            raise ConfigError(
+                f"{path}: key '{key}' = {value!r} is out of range; expected "
+                f"{getattr(want, '__name__', want)} in [{low}, {high}]"
+            )
+        choices = fields[key].metadata.get("choices")
+        if choices is not None and value not in choices:
+            raise ConfigError(
+                f"{path}: key '{key}' = {value!r} is not valid; expected one of "
+                + ", ".join(map(str, choices))
+            )
+        values[key] = float(value) if want is float else value
+    return cls(**values)
+
+
+def setting(
+    default: Any,
+    low: float | None = None,
+    high: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+) -> Any:
+    """A recipe setting with an optional allowed range or set of allowed values."""
+    return dataclasses.field(
+        default=default, metadata={"low": low, "high": high, "choices": choices}
+    )

@@ -1,0 +1,282 @@
+"""Backbones: a name -> a module that turns observations into a feature vector.
+
+Each backbone declares the observation keys it needs, its feature size and optional auxiliary
+losses, and is a stable-baselines3 ``BaseFeaturesExtractor`` (so PPO can use it as its features
+extractor). Built-ins register themselves; a user's backbone registers through the Python entry
+point group ``rlnav.backbones`` or is named directly as ``package.module:Class``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+from collections.abc import Callable
+from typing import ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, NatureCNN
+from torch import Tensor, nn
+
+from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
+from rlnav.perception.nets import DepthNormalNet, PathNet
+
+ENTRY_POINT_GROUP = "rlnav.backbones"
+MODES = ("scratch", "finetune", "frozen")
+MAX_DEPTH_M = 10.0  # depth inputs are divided by this
+_REGISTRY: dict[str, type[Backbone]] = {}
+
+
+def register_backbone(name: str) -> Callable[[type[Backbone]], type[Backbone]]:
+    """Class decorator: make a backbone available under ``name``."""
+
+    def wrap(cls: type[Backbone]) -> type[Backbone]:
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return wrap
+
+
+def known_backbones() -> list[str]:
+    """Built-in and entry-point backbone names."""
+    eps = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
+    return sorted(set(_REGISTRY) | {ep.name for ep in eps})
+
+
+def get_backbone(name: str) -> type[Backbone]:
+    """The backbone class for a registered name, an entry point or ``package.module:Class``."""
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == name:
+            return _checked(ep.load(), name)
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        try:
+            return _checked(getattr(importlib.import_module(module), attr), name)
+        except (ImportError, AttributeError) as exc:
+            raise KeyError(f"backbone {name!r} could not be imported: {exc}") from None
+    raise KeyError(
+        f"unknown backbone {name!r}; known: {', '.join(known_backbones())} "
+        "(or give package.module:Class)"
+    )
+
+
+def _checked(obj: object, name: str) -> type[Backbone]:
+    if not (isinstance(obj, type) and issubclass(obj, Backbone)):
+        raise KeyError(f"backbone {name!r} is {obj!r}, not a subclass of rlnav Backbone")
+    return obj
+
+
+def _space(keys: tuple[str, ...], height: int, width: int) -> gym.spaces.Dict:
+    boxes: dict[str, gym.spaces.Space] = {
+        "rgb": gym.spaces.Box(0, 255, (height, width, 3), np.uint8),
+        "depth": gym.spaces.Box(0.0, MAX_DEPTH_M, (height, width, 1), np.float32),
+        "normal": gym.spaces.Box(-1.0, 1.0, (height, width, 3), np.float32),
+    }
+    return gym.spaces.Dict({k: boxes[k] for k in keys})
+
+
+def to_chw(x: Tensor, channels: int) -> Tensor:
+    """(B, H, W, C), (B, C, H, W) or (B, H, W) -> (B, C, H, W) float."""
+    if x.dim() == 3:
+        x = x.unsqueeze(-1)
+    if x.shape[1] == channels and x.shape[-1] != channels:
+        return x.float()
+    return x.permute(0, 3, 1, 2).float()
+
+
+class Backbone(BaseFeaturesExtractor):
+    """Base class: observation dict -> features (B, features_dim).
+
+    Observations are float tensors: ``rgb`` in [0, 1], ``depth`` in metres, ``normal`` unit
+    vectors, channels last (B, H, W, C) or first (as stable-baselines3 hands image spaces).
+
+    Attributes:
+        name: registry name. obs_keys: the observation keys it reads.
+    """
+
+    name: ClassVar[str] = ""
+    obs_keys: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space | None = None,
+        features_dim: int = 256,
+        height: int = 64,
+        width: int = 80,
+    ) -> None:
+        if observation_space is None:
+            observation_space = _space(self.obs_keys, height, width)
+        super().__init__(observation_space, features_dim)
+        self.height, self.width = height, width
+        self.mode = "scratch"
+
+    def aux_losses(self, obs: dict[str, Tensor], targets: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Auxiliary losses (e.g. depth and normals); none by default."""
+        return {}
+
+    def set_mode(self, mode: str, state: dict[str, Tensor] | None = None) -> None:
+        """``scratch`` (as initialised), ``finetune`` (load ``state``, train) or ``frozen``
+        (load ``state``, no gradients, eval mode)."""
+        if mode not in MODES:
+            raise ValueError(f"mode {mode!r} not known; choose from {', '.join(MODES)}")
+        if mode != "scratch":
+            if state is None:
+                raise ValueError(f"mode {mode!r} needs weights to start from")
+            self.load_state_dict(state)
+        for p in self.parameters():
+            p.requires_grad_(mode != "frozen")
+        if mode == "frozen":
+            self.eval()
+        self.mode = mode
+
+    def train(self, mode: bool = True) -> Backbone:
+        return super().train(mode and self.mode != "frozen")
+
+
+def _depth3(depth: Tensor) -> Tensor:
+    """Depth (metres) -> the three replicated channels stage 2 reads, scaled to ~[0, 1]."""
+    return (to_chw(depth, 1) / MAX_DEPTH_M).clamp(0.0, 1.0).expand(-1, 3, -1, -1)
+
+
+@register_backbone("oracle")
+class OracleBackbone(Backbone):
+    """Stage 2 alone, on true depth and normals (the upper bound)."""
+
+    obs_keys: ClassVar[tuple[str, ...]] = ("depth", "normal")
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space | None = None,
+        features_dim: int = 256,
+        height: int = 64,
+        width: int = 80,
+    ) -> None:
+        super().__init__(observation_space, features_dim, height, width)
+        self.stage2 = PathNet(2, height, width, features_dim=features_dim)
+
+    def from_geometry(self, depth: Tensor, normal: Tensor) -> Tensor:
+        """Features from depth (metres) and normals, any layout."""
+        return self.stage2(_depth3(depth), to_chw(normal, 3))
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        return self.from_geometry(obs["depth"], obs["normal"])
+
+
+@register_backbone("two-stage")
+class TwoStageBackbone(OracleBackbone):
+    """The paper's chain: stage 1 predicts depth and normals from RGB, stage 2 the primitive.
+
+    ``aux_losses`` are stage 1's losses against the true depth and normals.
+    """
+
+    obs_keys: ClassVar[tuple[str, ...]] = ("rgb",)
+    uses_normals = True
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space | None = None,
+        features_dim: int = 256,
+        height: int = 64,
+        width: int = 80,
+    ) -> None:
+        super().__init__(observation_space, features_dim, height, width)
+        self.stage1 = DepthNormalNet(height, width)
+        if not self.uses_normals:
+            self.stage2 = PathNet(1, height, width, features_dim=features_dim)
+
+    def predict_geometry(self, rgb: Tensor) -> tuple[Tensor, Tensor]:
+        """(depth (B, H, W) metres, normal (B, H, W, 3)) from RGB."""
+        log_depth, normal = self.stage1(to_chw(rgb, 3))
+        return log_depth.exp().clamp(0.05, MAX_DEPTH_M), normal
+
+    def from_geometry(self, depth: Tensor, normal: Tensor) -> Tensor:
+        if self.uses_normals:
+            return super().from_geometry(depth, normal)
+        return self.stage2(_depth3(depth))
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        depth, normal = self.predict_geometry(obs["rgb"])
+        return self.from_geometry(depth, normal)
+
+    def aux_losses(self, obs: dict[str, Tensor], targets: dict[str, Tensor]) -> dict[str, Tensor]:
+        log_depth, normal = self.stage1(to_chw(obs["rgb"], 3))
+        depth = to_chw(targets["depth"], 1)[:, 0]
+        out = {"depth": scale_invariant_depth_loss(log_depth, depth)}
+        if self.uses_normals:
+            out["normal"] = normal_loss(normal, to_chw(targets["normal"], 3).permute(0, 2, 3, 1))
+        return out
+
+
+@register_backbone("two-stage-depth")
+class TwoStageDepthBackbone(TwoStageBackbone):
+    """The chain with depth only: stage 2 has one branch and no normals."""
+
+    uses_normals = False
+
+
+@register_backbone("direct-rgb")
+class DirectRGBBackbone(Backbone):
+    """The baseline: the AlexNet-style stage-2 network on raw RGB, one branch."""
+
+    obs_keys: ClassVar[tuple[str, ...]] = ("rgb",)
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space | None = None,
+        features_dim: int = 256,
+        height: int = 64,
+        width: int = 80,
+    ) -> None:
+        super().__init__(observation_space, features_dim, height, width)
+        self.net = PathNet(1, height, width, features_dim=features_dim)
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        return self.net(to_chw(obs["rgb"], 3))
+
+
+@register_backbone("nature-cnn")
+class NatureCNNBackbone(Backbone):
+    """stable-baselines3's NatureCNN (Mnih et al. 2015) on RGB, for the RL side."""
+
+    obs_keys: ClassVar[tuple[str, ...]] = ("rgb",)
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space | None = None,
+        features_dim: int = 256,
+        height: int = 64,
+        width: int = 80,
+    ) -> None:
+        super().__init__(observation_space, features_dim, height, width)
+        box = gym.spaces.Box(0, 255, (3, height, width), np.uint8)
+        self.net = NatureCNN(box, features_dim=features_dim)
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        return self.net(to_chw(obs["rgb"], 3))
+
+
+class PrimitiveClassifier(nn.Module):
+    """A backbone and a linear five-way head: observations -> logits (B, n_primitives)."""
+
+    def __init__(self, backbone: Backbone, n_primitives: int = 5) -> None:
+        super().__init__()
+        self.backbone = backbone
+        self.head = nn.Linear(backbone.features_dim, n_primitives)
+        # NHWC activations: measured 2-3x faster for these small convolutions on a CPU.
+        self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        return self.head(self.backbone(obs))
+
+    def from_geometry(self, depth: Tensor, normal: Tensor) -> Tensor:
+        """Logits from given depth and normals (stage 2 alone; two-stage backbones only)."""
+        return self.head(self.backbone.from_geometry(depth, normal))  # type: ignore[operator]
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Trainable parameters."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)

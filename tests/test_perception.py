@@ -1,0 +1,316 @@
+import json
+import sys
+import textwrap
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from rich.console import Console
+from safetensors.torch import save_file
+
+from rlnav.algos import supervised
+from rlnav.algos.supervised import (
+    build_model,
+    load_config,
+    load_run,
+    predict_logits,
+    to_batch,
+    train_supervised,
+)
+from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.evaluate_offline import evaluate_run
+from rlnav.perception import get_backbone, known_backbones
+from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
+from rlnav.perception.registry import Backbone, PrimitiveClassifier
+
+QUIET = Console(quiet=True)
+BUILTIN = ["direct-rgb", "nature-cnn", "oracle", "two-stage", "two-stage-depth"]
+
+
+def test_depth_loss_by_hand() -> None:
+    # 1 image of 1x2 pixels: d = log(pred) - log(true) = (log 2, 0)
+    true = torch.tensor([[[1.0, 1.0]]])
+    log_pred = torch.log(torch.tensor([[[2.0, 1.0]]]))
+    d = np.array([np.log(2.0), 0.0])
+    n = 2
+    expected = (d**2).sum() / n - d.sum() ** 2 / (2 * n**2) + (d[1] - d[0]) ** 2 / n
+    assert float(scale_invariant_depth_loss(log_pred, true)) == pytest.approx(expected)
+    # a global scale costs only through the first two terms: equal to 0 + 1/2 mean^2 ... here
+    scaled = torch.log(torch.tensor([[[3.0, 3.0]]]))
+    s = np.log(3.0)
+    assert float(scale_invariant_depth_loss(scaled, true)) == pytest.approx(s**2 - s**2 / 2)
+
+
+def test_depth_loss_ignores_unknown_pixels() -> None:
+    true = torch.tensor([[[1.0, 0.0]]])  # second pixel unknown
+    pred = torch.log(torch.tensor([[[2.0, 100.0]]]))
+    d = np.log(2.0)
+    assert float(scale_invariant_depth_loss(pred, true)) == pytest.approx(d**2 - d**2 / 2)
+
+
+def test_normal_loss_by_hand() -> None:
+    true = torch.tensor([[[[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]]])  # (1, 1, 2, 3)
+    pred = torch.tensor([[[[0.0, 0.0, 2.0], [0.0, 1.0, 0.0]]]])  # normalised inside
+    assert float(normal_loss(pred, true)) == pytest.approx(-(1.0 + 0.0) / 2)
+
+
+def test_flip_augmentation_maps_images_normals_and_labels() -> None:
+    rng = np.random.default_rng(0)
+    arrays = {
+        "rgb": rng.integers(0, 255, (2, 4, 6, 3), dtype=np.uint8),
+        "depth": rng.random((2, 4, 6)).astype(np.float32),
+        "normal": rng.normal(size=(2, 4, 6, 3)).astype(np.float32),
+        "label": np.array([0, 3]),
+    }
+    obs, label = to_batch(arrays, np.array([True, False]))
+    assert label.tolist() == [4, 3]
+    np.testing.assert_allclose(obs["rgb"][0].numpy(), arrays["rgb"][0, :, ::-1] / 255.0, rtol=1e-6)
+    np.testing.assert_array_equal(obs["depth"][0].numpy(), arrays["depth"][0, :, ::-1])
+    flipped = arrays["normal"][0, :, ::-1] * np.array([-1.0, 1.0, 1.0], np.float32)
+    np.testing.assert_array_equal(obs["normal"][0].numpy(), flipped)
+    np.testing.assert_array_equal(obs["normal"][1].numpy(), arrays["normal"][1])
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_every_backbone_forward_backward_and_feature_size(name) -> None:
+    cls = get_backbone(name)
+    backbone = cls(features_dim=32, height=40, width=48)
+    obs = {
+        "rgb": torch.rand(3, 40, 48, 3),
+        "depth": torch.rand(3, 40, 48, 1) * 4 + 0.5,
+        "normal": torch.nn.functional.normalize(torch.randn(3, 40, 48, 3), dim=-1),
+    }
+    feats = backbone({k: obs[k] for k in cls.obs_keys})
+    assert feats.shape == (3, 32) == (3, backbone.features_dim)
+    model = PrimitiveClassifier(backbone)
+    loss = model({k: obs[k] for k in cls.obs_keys}).logsumexp(1).mean()
+    for aux in backbone.aux_losses(obs, obs).values():
+        loss = loss + aux
+    loss.backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert grads and all(g is not None for g in grads)
+    # channels-first input, as stable-baselines3 hands image spaces, gives the same features
+    backbone.eval()
+    first = {k: obs[k].permute(0, 3, 1, 2) for k in cls.obs_keys}
+    torch.testing.assert_close(backbone(first), backbone({k: obs[k] for k in cls.obs_keys}))
+
+
+def test_frozen_mode_has_no_gradients() -> None:
+    backbone = get_backbone("direct-rgb")(features_dim=16)
+    with pytest.raises(ValueError, match="needs weights"):
+        backbone.set_mode("frozen")
+    backbone.set_mode("frozen", backbone.state_dict())
+    assert not any(p.requires_grad for p in backbone.parameters())
+    backbone.train()
+    assert not backbone.training
+    with pytest.raises(ValueError, match="scratch, finetune, frozen"):
+        backbone.set_mode("thawed")
+
+
+def test_unknown_backbone_lists_known() -> None:
+    with pytest.raises(KeyError, match="known: direct-rgb, nature-cnn, oracle, two-stage"):
+        get_backbone("resnet-9000")
+
+
+def test_entry_point_and_module_path_backbones(tmp_path, monkeypatch) -> None:
+    pkg = tmp_path / "mybackbones"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(
+        textwrap.dedent("""
+        import torch
+        from rlnav.perception.registry import Backbone
+
+        class Tiny(Backbone):
+            obs_keys = ("rgb",)
+
+            def __init__(self, observation_space=None, features_dim=8, height=64, width=80):
+                super().__init__(observation_space, features_dim, height, width)
+                self.fc = torch.nn.Linear(3, features_dim)
+
+            def forward(self, obs):
+                return self.fc(obs["rgb"].float().mean(dim=(1, 2)))
+    """)
+    )
+    dist = tmp_path / "mybackbones-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: mybackbones\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[rlnav.backbones]\ntiny = mybackbones:Tiny\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "tiny" in known_backbones()
+    cls = get_backbone("tiny")
+    assert issubclass(cls, Backbone) and cls is get_backbone("mybackbones:Tiny")
+    assert cls()({"rgb": torch.rand(2, 64, 80, 3)}).shape == (2, 8)
+    sys.modules.pop("mybackbones", None)
+
+
+def test_backbone_is_an_sb3_features_extractor() -> None:
+    from stable_baselines3 import PPO
+
+    env = gym.make("rlnav/Corridor-v0", obs_keys=["rgb"])
+    model = PPO(
+        "MultiInputPolicy",
+        env,
+        n_steps=16,
+        batch_size=8,
+        n_epochs=1,
+        seed=0,
+        policy_kwargs={
+            "features_extractor_class": get_backbone("direct-rgb"),
+            "features_extractor_kwargs": {"features_dim": 32},
+        },
+    )
+    assert isinstance(model.policy.features_extractor, Backbone)
+    model.learn(16)
+
+
+def test_checkpoint_round_trip_gives_identical_predictions(tiny_data, tmp_path) -> None:
+    torch.manual_seed(0)
+    model = build_model("two-stage", 16).eval()
+    run = tmp_path / "run"
+    run.mkdir()
+    save_file(
+        {k: v.contiguous() for k, v in model.state_dict().items()}, str(run / "model.safetensors")
+    )
+    (run / "config.json").write_text(
+        json.dumps(
+            {
+                "backbone": "two-stage",
+                "seed": 0,
+                "image_size": [64, 80],
+                "recipe": {"features_dim": 16},
+            }
+        )
+    )
+    loaded, _ = load_run(run)
+    ds = FrameDataset.open(tiny_data["val"])
+    np.testing.assert_array_equal(predict_logits(model, ds), predict_logits(loaded, ds))
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    from rlnav.data.collect import CollectConfig, collect
+
+    root = tmp_path_factory.mktemp("data")
+    collect(CollectConfig("corridor", "train", 96, 0), root / "train", console=QUIET)
+    collect(CollectConfig("corridor", "val", 32, 1), root / "val", console=QUIET)
+    return {"train": root / "train", "val": root / "val"}
+
+
+def _cfg(tiny_data, **kw):
+    return load_config(
+        overrides={
+            "epochs": 3,
+            "stage1_epochs": 2,
+            "batch_size": 16,
+            "train_data": str(tiny_data["train"]),
+            "val_data": str(tiny_data["val"]),
+            "features_dim": 32,
+            **kw,
+        }
+    )
+
+
+@pytest.mark.expensive
+def test_tiny_training_lowers_loss_is_deterministic_and_resumes(
+    tiny_data, tmp_path, monkeypatch
+) -> None:
+    cfg = _cfg(tiny_data)
+    a = train_supervised("two-stage", 7, tmp_path / "a", cfg, console=QUIET)
+    b = train_supervised("two-stage", 7, tmp_path / "b", cfg, console=QUIET)
+    assert (a / "model.safetensors").read_bytes() == (b / "model.safetensors").read_bytes()
+    rows = (a / "metrics.csv").read_text().splitlines()[1:]
+    stage2 = [float(r.split(",")[2]) for r in rows if r.startswith("stage2")]
+    stage1 = [float(r.split(",")[2]) for r in rows if r.startswith("stage1")]
+    assert stage1[-1] < stage1[0] and stage2[-1] < stage2[0]
+    assert (a / "tb").is_dir() and not (a / "checkpoint.pt").exists()
+
+    # Interrupt a third run after its third epoch, then resume: the same weights as a.
+    calls = {"n": 0}
+    real_epoch = supervised._epoch
+
+    def crashing(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return real_epoch(*args, **kwargs)
+
+    monkeypatch.setattr(supervised, "_epoch", crashing)
+    with pytest.raises(KeyboardInterrupt):
+        train_supervised("two-stage", 7, tmp_path / "c", cfg, console=QUIET)
+    monkeypatch.setattr(supervised, "_epoch", real_epoch)
+    assert (tmp_path / "c" / "checkpoint.pt").exists()
+    c = train_supervised("two-stage", 7, tmp_path / "c", cfg, resume=True, console=QUIET)
+    assert (a / "model.safetensors").read_bytes() == (c / "model.safetensors").read_bytes()
+
+    result = evaluate_run(str(a), tiny_data["val"])
+    for key in ("accuracy", "top2_accuracy", "safe", "safe2m"):
+        assert 0.0 <= result[key] <= 1.0
+    assert result["top2_accuracy"] >= result["accuracy"]
+    assert np.array(result["confusion"]).sum() == 32
+    assert "geometry" in result and result["geometry"]["abs_rel"] > 0
+    for name in ("eval_test.json", "confusion_test.png", "examples_test.png"):
+        assert (a / name).stat().st_size > 0
+
+
+def test_random_baseline_eval(tiny_data, tmp_path) -> None:
+    r = evaluate_run("random", tiny_data["val"], tmp_path / "r", seed=3)
+    again = evaluate_run("random", tiny_data["val"], tmp_path / "r2", seed=3)
+    assert r["accuracy"] == again["accuracy"] and r["variant"] == "random"
+
+
+def test_recipe_errors(tmp_path) -> None:
+    from rlnav.world import ConfigError
+
+    bad = tmp_path / "r.yaml"
+    bad.write_text("epocs: 3\n")
+    with pytest.raises(ConfigError, match="did you mean 'epochs'"):
+        load_config(bad)
+    bad.write_text("lr: fast\n")
+    with pytest.raises(ConfigError, match="'lr' = 'fast' is not valid; expected float"):
+        load_config(bad)
+    bad.write_text("batch_size: 0\n")
+    with pytest.raises(ConfigError, match="out of range"):
+        load_config(bad)
+    bad.write_text("backbone_mode: thawed\n")
+    with pytest.raises(ConfigError, match="expected one of scratch, finetune, frozen"):
+        load_config(bad)
+
+
+@pytest.mark.expensive
+def test_frozen_and_finetune_start_from_another_run(tiny_data, tmp_path) -> None:
+    from safetensors.torch import load_file
+
+    base = train_supervised("direct-rgb", 0, tmp_path / "base", _cfg(tiny_data, epochs=1), QUIET)
+    base_w = load_file(str(base / "model.safetensors"))
+
+    frozen_cfg = _cfg(tiny_data, epochs=2, backbone_mode="frozen", init_from=str(base))
+    frozen = load_file(
+        str(
+            train_supervised("direct-rgb", 1, tmp_path / "fr", frozen_cfg, QUIET)
+            / "model.safetensors"
+        )
+    )
+    for key, value in base_w.items():  # the backbone is the base run's, untouched; the head trained
+        if key.startswith("backbone."):
+            torch.testing.assert_close(frozen[key], value, rtol=0, atol=0)
+    assert not torch.equal(frozen["head.weight"], base_w["head.weight"])
+
+    fine_cfg = _cfg(tiny_data, epochs=1, backbone_mode="finetune", init_from=str(base))
+    fine = load_file(
+        str(
+            train_supervised("direct-rgb", 1, tmp_path / "ft", fine_cfg, QUIET)
+            / "model.safetensors"
+        )
+    )
+    changed = [
+        k for k in base_w if k.startswith("backbone.") and not torch.equal(fine[k], base_w[k])
+    ]
+    assert changed  # the backbone trained on from the base weights
+
+    with pytest.raises(DatasetError, match="trained backbone 'direct-rgb', not 'oracle'"):
+        train_supervised("oracle", 0, tmp_path / "x", frozen_cfg, QUIET)
+    with pytest.raises(DatasetError, match="needs init_from"):
+        train_supervised(
+            "oracle", 0, tmp_path / "y", _cfg(tiny_data, backbone_mode="frozen"), QUIET
+        )
