@@ -6,11 +6,13 @@ Targets are in ISSUES / PERF.md; these functions only measure. Every figure is t
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.env import NavEnv
@@ -208,3 +210,106 @@ def bench_labels(repeats: int = 3, seconds: float = 1.0, frames: int = 1024) -> 
             for name, (_, fn) in passes.items():
                 results[name].values.append(fn())
     return list(results.values())
+
+
+def _alexnet_reference() -> torch.nn.Module:
+    """PERF.md's reference: an AlexNet-widths 5-conv classifier at 3x64x80."""
+    from torch import nn
+
+    def conv(a: int, b: int, k: int, s: int = 1) -> list[nn.Module]:
+        return [nn.Conv2d(a, b, k, s, k // 2), nn.ReLU(True)]
+
+    return nn.Sequential(
+        *conv(3, 64, 11, 4),
+        nn.MaxPool2d(2),
+        *conv(64, 192, 5),
+        nn.MaxPool2d(2),
+        *conv(192, 384, 3),
+        *conv(384, 256, 3),
+        *conv(256, 256, 3),
+        nn.AdaptiveAvgPool2d(1),
+        nn.Flatten(),
+        nn.Linear(256, 5),
+    )
+
+
+def latency_ms(fn: Callable[[], object], batch: int, seconds: float) -> float:
+    """Median milliseconds per frame of ``fn`` (one call = ``batch`` frames)."""
+    for _ in range(3):
+        fn()
+    times: list[float] = []
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds or len(times) < 5:
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)) / batch * 1e3
+
+
+def bench_perception(
+    repeats: int = 3, seconds: float = 1.0, threads: int = 2
+) -> tuple[list[Measurement], dict[str, float]]:
+    """Latency of the two-stage chain and the AlexNet reference at batch 1 and 64, and
+    training throughput with the share of time spent waiting for data."""
+    import tempfile
+    from pathlib import Path
+
+    from rich.console import Console
+
+    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.perception.registry import PrimitiveClassifier, get_backbone
+
+    torch.set_num_threads(threads)
+    chain = PrimitiveClassifier(get_backbone("two-stage")()).eval()
+    ref = _alexnet_reference().eval()
+    passes: dict[str, tuple[str, Callable[[], float]]] = {}
+    for batch in (1, 64):
+        rgb = torch.rand(batch, 64, 80, 3)
+        img = rgb.permute(0, 3, 1, 2).contiguous()
+
+        def run_chain(x: torch.Tensor = rgb) -> object:
+            with torch.inference_mode():
+                return chain({"rgb": x})
+
+        def run_ref(x: torch.Tensor = img) -> object:
+            with torch.inference_mode():
+                return ref(x)
+
+        passes[f"two-stage chain, batch {batch}"] = (
+            "ms/frame",
+            functools.partial(latency_ms, run_chain, batch, seconds),
+        )
+        passes[f"AlexNet-widths reference, batch {batch}"] = (
+            "ms/frame",
+            functools.partial(latency_ms, run_ref, batch, seconds),
+        )
+    results = {name: Measurement(name, unit, []) for name, (unit, _) in passes.items()}
+    for _ in range(repeats):
+        for name, (_, fn) in passes.items():
+            results[name].values.append(fn())
+    training: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="rlnav-bench-") as tmp:
+        cfg = load_config(
+            overrides={
+                "epochs": 2,
+                "stage1_epochs": 2,
+                "train_frames": 1024,
+                "val_frames": 128,
+                "train_data": f"{tmp}/train",
+                "val_data": f"{tmp}/val",
+                "threads": threads,
+            }
+        )
+        run = train_supervised("two-stage", 0, Path(tmp) / "run", cfg, console=Console(quiet=True))
+        import csv
+
+        rows = list(csv.DictReader((run / "metrics.csv").open()))
+        for phase in ("stage1", "stage2"):
+            sel = [r for r in rows if r["phase"] == phase]
+            training[f"{phase} training samples/s"] = float(
+                np.median([float(r["samples_per_s"]) for r in sel])
+            )
+            training[f"{phase} data-wait share"] = float(
+                np.mean([float(r["data_wait_share"]) for r in sel])
+            )
+    return list(results.values()), training

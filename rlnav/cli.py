@@ -144,6 +144,42 @@ def _cmd_bench_labels(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.bench import bench_perception
+
+    console.print(
+        f"measuring: {args.repeats} interleaved passes, torch on {args.threads} "
+        "threads, then a short two-stage training run"
+    )
+    measured, training = bench_perception(args.repeats, args.seconds, args.threads)
+    results = {m.name: m for m in measured}
+    table = Table(title="rlnav bench perception (median of passes)")
+    for col in ("benchmark", "median", "range", "unit"):
+        table.add_column(col)
+    for m in results.values():
+        table.add_row(m.name, f"{m.median:.2f}", f"{min(m.values):.2f}-{max(m.values):.2f}", m.unit)
+    console.print(table)
+    for batch, target in ((1, 10.0), (64, 2.0)):
+        chain = results[f"two-stage chain, batch {batch}"].median
+        ref = results[f"AlexNet-widths reference, batch {batch}"].median
+        console.print(
+            f"batch {batch}: chain {chain:.2f} ms/frame (target < {target:g}), "
+            f"{chain / ref:.2f}x the AlexNet-widths reference"
+        )
+    for k, v in training.items():
+        console.print(f"{k}: {v:.1%}" if "share" in k else f"{k}: {v:,.0f}")
+    if args.out:
+        _write_bench(
+            Path(args.out),
+            f"rlnav bench perception --repeats {args.repeats} "
+            f"--seconds {args.seconds:g} --threads {args.threads} --out {args.out}",
+            results,
+            {"training": training},
+        )
+        console.print(f"wrote {args.out}")
+    return 0
+
+
 def _write_bench(path: Path, command: str, results: dict, extra: dict) -> None:
     import json
     import platform
@@ -270,10 +306,96 @@ def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace, console: Console) -> int:
+    if args.algo != "supervised":
+        raise ConfigError(f"--algo {args.algo}: not built yet; available now: supervised")
+    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.perception.registry import get_backbone
+
+    try:
+        get_backbone(args.backbone)  # before any data is collected
+    except KeyError as exc:  # unknown backbone: the message lists the known ones
+        raise ConfigError(str(exc.args[0])) from None
+    bad = [kv for kv in args.set if "=" not in kv]
+    if bad:
+        raise ConfigError(f"--set {bad[0]}: expected KEY=VALUE, e.g. --set epochs=3")
+    overrides = dict(kv.split("=", 1) for kv in args.set)
+    parsed = {k: _yaml_value(v) for k, v in overrides.items()}
+    cfg = load_config(Path(args.recipe) if args.recipe else None, parsed)
+    out = Path(args.out or f"runs/supervised/{args.backbone.replace(':', '.')}-seed{args.seed}")
+    train_supervised(args.backbone, args.seed, out, cfg, resume=args.resume, console=console)
+    return 0
+
+
+def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.evaluate_offline import evaluate_run
+
+    data = args.data
+    if data is None:  # the run's family, this split: collected on first use
+        import json
+
+        from rlnav.algos.supervised import ensure_dataset
+
+        if args.run == "random":
+            raise ConfigError("eval-offline random needs --data (a labelled dataset)")
+        cfg_path = Path(args.run) / "config.json"
+        if not cfg_path.is_file():
+            raise ConfigError(f"{cfg_path}: no such file; is {args.run} a run folder?")
+        recipe = json.loads(cfg_path.read_text())["recipe"]
+        data = f"data/{recipe['family']}-{args.split}"
+        ensure_dataset(data, recipe["family"], args.split, 2000, recipe["data_seed"] + 2, console)
+    r = evaluate_run(
+        args.run, Path(data), Path(args.out) if args.out else None, seed=args.seed, split=args.split
+    )
+    table = Table(title=f"{r['variant']} seed {r['seed']} on {data} ({r['frames']} frames)")
+    for col in ("accuracy", "top-2", "safe", "safe@2m"):
+        table.add_column(col)
+    table.add_row(*(f"{100 * r[k]:.2f}" for k in ("accuracy", "top2_accuracy", "safe", "safe2m")))
+    console.print(table)
+    conf = Table(title="confusion (rows: label, columns: prediction)")
+    conf.add_column("")
+    from rlnav.primitives import DEFAULT_PRIMITIVES
+
+    for name in DEFAULT_PRIMITIVES.names:
+        conf.add_column(name)
+    for name, row in zip(DEFAULT_PRIMITIVES.names, r["confusion"], strict=True):
+        conf.add_row(name, *(str(v) for v in row))
+    console.print(conf)
+    if "geometry" in r:
+        console.print("stage 1: " + ", ".join(f"{k} {v:.3f}" for k, v in r["geometry"].items()))
+    return 0
+
+
+def _cmd_paper_table(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.paper_table import build_table
+
+    build_table(Path(args.runs), Path(args.out))
+    console.print((Path(args.out) / "table.md").read_text())
+    console.print(f"wrote {args.out}/table.md, table.json, table.png")
+    return 0
+
+
+def _yaml_value(text: str) -> object:
+    """A ``--set`` value as YAML reads it (3 -> int, true -> bool); otherwise the text."""
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
 def _cmd_compare(args: argparse.Namespace, console: Console) -> int:
     from rlnav.compare import run_compare
 
-    run_compare(Path(args.out), episodes=args.episodes, seed=args.seed, console=console)
+    run_compare(
+        Path(args.out),
+        episodes=args.episodes,
+        seed=args.seed,
+        console=console,
+        supervised_frames=args.supervised_frames,
+        supervised_epochs=args.supervised_epochs,
+    )
     return 0
 
 
@@ -282,10 +404,51 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rlnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
+    tr = sub.add_parser("train", help="train a policy")
+    tr.add_argument("--algo", required=True, choices=("supervised", "bc", "ppo"))
+    tr.add_argument(
+        "--backbone", required=True, help="registered name, entry point or package.module:Class"
+    )
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", default=None, help="run folder (default runs/ALGO/BACKBONE-seedS)")
+    tr.add_argument("--recipe", default=None, help="recipe YAML (default policies/ALGO.yaml)")
+    tr.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a recipe setting, e.g. --set epochs=3",
+    )
+    tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    tr.set_defaults(func=_cmd_train)
+
+    ev = sub.add_parser("eval-offline", help="the paper's offline table for a run")
+    ev.add_argument("run", help="a run folder, or 'random' for uniform predictions")
+    ev.add_argument(
+        "--data",
+        default=None,
+        help="labelled dataset (default data/FAMILY-SPLIT, collected if absent)",
+    )
+    ev.add_argument("--split", default="test", choices=("train", "val", "test"))
+    ev.add_argument("--seed", type=int, default=0, help="for 'random'")
+    ev.add_argument("--out", default=None, help="output folder (default: the run folder)")
+    ev.set_defaults(func=_cmd_eval_offline)
+    pt = sub.add_parser("paper-table", help="the paper's comparison over seeds")
+    pt.add_argument("runs", help="folder of VARIANT-seedS runs with eval_test.json")
+    pt.add_argument("--out", required=True)
+    pt.set_defaults(func=_cmd_paper_table)
+
     compare = sub.add_parser("compare", help="the main job: gallery + closed-loop comparison")
     compare.add_argument("--out", default="results/quickstart", help="output folder")
     compare.add_argument("--episodes", type=int, default=25, help="test worlds per family")
     compare.add_argument("--seed", type=int, default=0)
+    compare.add_argument(
+        "--supervised-frames",
+        type=int,
+        default=1500,
+        help="training frames for the supervised policies (0: skip them)",
+    )
+    compare.add_argument("--supervised-epochs", type=int, default=6)
     compare.set_defaults(func=_cmd_compare)
 
     env = sub.add_parser("env", help="inspect the envs").add_subparsers(
@@ -315,6 +478,13 @@ def build_parser() -> argparse.ArgumentParser:
     blab.add_argument("--seconds", type=float, default=1.0, help="length of each pass")
     blab.add_argument("--out", default=None, help="also write the results to this JSON file")
     blab.set_defaults(func=_cmd_bench_labels)
+
+    bper = bench.add_parser("perception", help="two-stage latency and training throughput")
+    bper.add_argument("--repeats", type=int, default=3)
+    bper.add_argument("--seconds", type=float, default=1.0, help="length of each pass")
+    bper.add_argument("--threads", type=int, default=2, help="torch threads")
+    bper.add_argument("--out", default=None, help="also write the results to this JSON file")
+    bper.set_defaults(func=_cmd_bench_perception)
 
     data = sub.add_parser("data", help="labelled datasets").add_subparsers(
         dest="data_command", required=True

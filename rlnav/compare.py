@@ -1,9 +1,10 @@
 """The main job: a small end-to-end comparison on the built-in worlds.
 
-Until the learning algos land it renders a gallery of every family and evaluates the reference
-policies (uniform random, always straight, and the privileged route follower that reads the map)
-in closed loop on fixed test worlds, writing
-``gallery.png``, ``closed_loop.json``, ``closed_loop.md`` and ``closed_loop.png``.
+It renders a gallery of every family, trains the supervised two-stage and direct-RGB policies
+on a small cost-labelled dataset (the algos that have landed), and evaluates them with the
+reference policies (uniform random, always straight, and the privileged route follower that
+reads the map) in closed loop on fixed test worlds, writing ``gallery.png``,
+``closed_loop.json``, ``closed_loop.md`` and ``closed_loop.png``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -24,6 +26,7 @@ from rlnav.world.config import known_families, load_family
 from rlnav.world.families import generate_world
 
 POLICIES = REFERENCE_POLICIES
+SUPERVISED_BACKBONES = ("two-stage", "direct-rgb")
 
 
 @dataclass
@@ -72,12 +75,58 @@ def run_episode(env: NavEnv, policy: ReferencePolicy, world_seed: int, seed: int
     )
 
 
+def network_policy(model: torch.nn.Module) -> ReferencePolicy:
+    """A trained classifier as a policy: the env's current frame -> its argmax primitive."""
+
+    def act(env: NavEnv, rng: np.random.Generator) -> int:
+        f = env.frame
+        obs = {
+            "rgb": torch.from_numpy(f.rgb[None].astype(np.float32) / 255.0),
+            "depth": torch.from_numpy(f.depth[None].copy()),
+            "normal": torch.from_numpy(f.normal[None].copy()),
+        }
+        with torch.inference_mode():
+            return int(model(obs).argmax(1)[0])
+
+    return act
+
+
+def train_supervised_policies(
+    seed: int, frames: int, epochs: int, console: Console
+) -> dict[str, ReferencePolicy]:
+    """Train (or reuse) the small supervised runs of the main job; their policies by name."""
+    from rlnav.algos.supervised import load_config, load_run, train_supervised
+
+    cfg = load_config(
+        overrides={
+            "epochs": epochs,
+            "stage1_epochs": epochs,
+            "train_frames": frames,
+            "val_frames": max(frames // 5, 32),
+            "train_data": f"data/quickstart-{frames}/train",
+            "val_data": f"data/quickstart-{frames}/val",
+        }
+    )
+    policies = {}
+    for backbone in SUPERVISED_BACKBONES:
+        run = Path(f"runs/quickstart/{backbone}-seed{seed}-{frames}x{epochs}")
+        train_supervised(backbone, seed, run, cfg, resume=True, console=console)
+        model, _ = load_run(run)
+        policies[f"supervised {backbone}"] = network_policy(model)
+    return policies
+
+
 def evaluate(
-    families: list[str], episodes: int, seed: int, console: Console
+    families: list[str],
+    episodes: int,
+    seed: int,
+    console: Console,
+    policies: dict[str, ReferencePolicy] | None = None,
 ) -> list[EpisodeResult]:
     """Every policy on the first ``episodes`` test worlds of every family."""
+    policies = policies or POLICIES
     results = []
-    total = len(families) * len(POLICIES) * episodes
+    total = len(families) * len(policies) * episodes
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -90,7 +139,7 @@ def evaluate(
         for family in families:
             env = NavEnv(family, split="test")
             first = env.seeds.start
-            for name, policy in POLICIES.items():
+            for name, policy in policies.items():
                 for i in range(episodes):
                     r = run_episode(env, policy, first + i, seed + i)
                     r.policy = name
@@ -157,13 +206,18 @@ def run_compare(
     seed: int = 0,
     families: list[str] | None = None,
     console: Console | None = None,
+    supervised_frames: int = 1500,
+    supervised_epochs: int = 6,
 ) -> list[dict]:
-    """The whole main job; returns the summary rows."""
+    """The whole main job; returns the summary rows (``supervised_frames=0``: no training)."""
     console = console or Console()
     families = families or [f for f in known_families() if f != "mixed"] + ["mixed"]
     out.mkdir(parents=True, exist_ok=True)
     console.print(f"gallery -> {gallery(out, families)}")
-    results = evaluate(families, episodes, seed, console)
+    policies = dict(POLICIES)
+    if supervised_frames > 0:
+        policies |= train_supervised_policies(seed, supervised_frames, supervised_epochs, console)
+    results = evaluate(families, episodes, seed, console, policies)
     rows = summarise(results)
     atomic_write(
         out / "closed_loop.json",
@@ -171,7 +225,9 @@ def run_compare(
             {
                 "episodes": [asdict(r) for r in results],
                 "summary": rows,
-                "command": f"rlnav compare --out {out} --episodes {episodes} --seed {seed}",
+                "command": f"rlnav compare --out {out} --episodes {episodes} --seed {seed} "
+                f"--supervised-frames {supervised_frames} --supervised-epochs "
+                f"{supervised_epochs}",
             },
             indent=2,
         ).encode(),

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rlnav.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Scene
+from rlnav.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Frame, Scene
 from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
 from rlnav.sim import Simulator
 from rlnav.topdown import draw_topdown
@@ -250,6 +250,23 @@ class NavEnv(gym.Env):
             np.array(self._history),
             self._sim.time,
         )
+
+    @property
+    def frame(self) -> Frame:
+        """The last rendered frame: RGB, depth and normals (camera buffers; copy to keep)."""
+        return self._frame
+
+    @property
+    def pose(self) -> np.ndarray:
+        """The robot's (x, y, heading) in metres and radians."""
+        if self._sim is None:
+            raise gym.error.ResetNeeded("call reset() first")
+        return self._sim.pose
+
+    @property
+    def route_s(self) -> float:
+        """The robot's arc length along the route, metres."""
+        return self._s
 
     # -- helpers ---------------------------------------------------------------------------
     def _check_action(self, action: Any) -> int:

@@ -30,9 +30,9 @@ def straight_policy(env: NavEnv, rng: np.random.Generator) -> int:
 
 def route_follower(env: NavEnv, rng: np.random.Generator) -> int:
     """The primitive whose commit-length end point lands closest to the route 1 m ahead."""
-    assert env.world is not None and env._sim is not None
-    x, y, heading = env._sim.pose
-    target = env.world.route.point_at(env._s + LOOKAHEAD_M)
+    assert env.world is not None
+    x, y, heading = env.pose
+    target = env.world.route.point_at(env.route_s + LOOKAHEAD_M)
     c, s = np.cos(heading), np.sin(heading)
     best, best_d = 0, np.inf
     for k in range(len(env.primitives)):

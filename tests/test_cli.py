@@ -67,14 +67,36 @@ def test_bad_yaml_key_from_the_command_line(tmp_path) -> None:
     assert "params.segment_lenght_m" in proc.stderr and "segment_length_m" in proc.stderr
 
 
-def test_compare_smoke(tmp_path) -> None:
-    """The main job end to end at a tiny budget: gallery, closed-loop table, plot."""
-    assert main(["compare", "--out", str(tmp_path), "--episodes", "1"]) == 0
-    summary = json.loads((tmp_path / "closed_loop.json").read_text())["summary"]
+def test_compare_smoke(tmp_path, monkeypatch) -> None:
+    """The main job end to end at a tiny budget: gallery, supervised training, closed loop."""
+    monkeypatch.chdir(tmp_path)  # its data/ and runs/ go here
+    out = tmp_path / "out"
+    assert (
+        main(
+            [
+                "compare",
+                "--out",
+                str(out),
+                "--episodes",
+                "1",
+                "--supervised-frames",
+                "64",
+                "--supervised-epochs",
+                "1",
+            ]
+        )
+        == 0
+    )
+    summary = json.loads((out / "closed_loop.json").read_text())["summary"]
     assert {(r["family"], r["policy"]) for r in summary} >= {
         ("corridor", "random"),
         ("office", "straight"),
+        ("clutter", "supervised two-stage"),
+        ("mixed", "supervised direct-rgb"),
     }
+    run = tmp_path / "runs" / "quickstart" / "two-stage-seed0-64x1"
+    assert (run / "model.safetensors").is_file()
+    tmp_path = out
     assert all(0.0 <= r["route_progress"] <= 1.0 for r in summary)
     for name in ("gallery.png", "closed_loop.png", "closed_loop.md"):
         assert (tmp_path / name).stat().st_size > 0

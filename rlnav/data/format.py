@@ -185,6 +185,22 @@ class FrameDataset:
         parts = [s[name] for s in self.shards]
         return np.asarray(parts[0]) if len(parts) == 1 else np.concatenate(parts)
 
+    def take(self, indices: np.ndarray, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Frames ``indices`` (any order) of the given fields, gathered shard by shard."""
+        indices = np.asarray(indices, dtype=np.int64)
+        shard = np.searchsorted(self.offsets, indices, side="right") - 1
+        out = {
+            f: np.empty((len(indices), *self.shards[0][f].shape[1:]), dtype=self.shards[0][f].dtype)
+            for f in fields
+        }
+        for s in np.unique(shard):
+            sel = np.nonzero(shard == s)[0]
+            rows = indices[sel] - self.offsets[s]
+            order = np.argsort(rows)  # ascending reads from the memory map
+            for f in fields:
+                out[f][sel[order]] = self.shards[s][f][rows[order]]
+        return out
+
     def families(self) -> list[str]:
         """Family name per index of the ``family`` field."""
         return list(self.meta.get("families", []))

@@ -1,0 +1,189 @@
+"""``rlnav eval-offline``: the paper's offline table for one run on labelled test frames.
+
+Columns as the paper's: accuracy (the predicted primitive is the label), top-2 accuracy (it is
+one of the two cheapest by the cost), safe (its swept disc clears the true world, or the frame's
+point cloud for real frames), safe@2m (the first 2 m do); plus the 5x5 confusion matrix (rows:
+label, columns: prediction), and for two-stage runs stage 1's own metrics (abs-rel, RMSE,
+delta < 1.25 for depth; mean and median angular error for normals). Written as
+``eval_<split>.json`` with ``confusion_<split>.png`` and ``examples_<split>.png`` beside.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from rlnav.data.format import FrameDataset
+from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.viz import atomic_write, depth_image, normal_image, save_png
+
+EXAMPLES = 6  # frames in the examples figure
+
+
+def classification_metrics(pred: np.ndarray, ds: FrameDataset) -> dict[str, Any]:
+    """Accuracy, top-2, safe, safe@2m (fractions) and the confusion matrix."""
+    label = ds.field("label").astype(np.int64)
+    costs = ds.field("costs")
+    top2 = np.argsort(costs, axis=1, kind="stable")[:, :2]
+    rows = np.arange(len(pred))
+    confusion = np.zeros((5, 5), dtype=np.int64)
+    np.add.at(confusion, (label, pred), 1)
+    return {
+        "frames": len(pred),
+        "accuracy": float((pred == label).mean()),
+        "top2_accuracy": float((top2 == pred[:, None]).any(axis=1).mean()),
+        "safe": float(ds.field("safe")[rows, pred].mean()),
+        "safe2m": float(ds.field("safe2m")[rows, pred].mean()),
+        "confusion": confusion.tolist(),
+        "prediction_distribution": (np.bincount(pred, minlength=5) / len(pred)).tolist(),
+    }
+
+
+def geometry_metrics(
+    depth_pred: np.ndarray, normal_pred: np.ndarray, ds: FrameDataset
+) -> dict[str, float]:
+    """Stage 1's metrics over valid pixels: abs-rel, RMSE (m), delta < 1.25, angle errors (deg)."""
+    depth = ds.field("depth")
+    valid = depth > 0
+    p, t = depth_pred[valid], depth[valid]
+    ratio = np.maximum(p / t, t / p)
+    normal = ds.field("normal")
+    nv = np.linalg.norm(normal, axis=-1) > 0.5
+    cos = np.clip((normal_pred[nv] * normal[nv]).sum(-1), -1.0, 1.0)
+    angle = np.degrees(np.arccos(cos))
+    return {
+        "abs_rel": float(np.mean(np.abs(p - t) / t)),
+        "rmse_m": float(np.sqrt(np.mean((p - t) ** 2))),
+        "delta_1.25": float(np.mean(ratio < 1.25)),
+        "normal_mean_deg": float(angle.mean()),
+        "normal_median_deg": float(np.median(angle)),
+    }
+
+
+def _project_path(
+    points: np.ndarray, k: dict[str, float], scale: int, drop: float = 0.3
+) -> np.ndarray:
+    """Robot-frame path points (n, 2), drawn ``drop`` m below the camera, -> pixels (m, 2)."""
+    x, z = -points[:, 1], points[:, 0] + 0.1
+    keep = z > 0.3
+    u = (k["fx"] * x[keep] / z[keep] + k["cx"]) * scale
+    v = (k["fy"] * drop / z[keep] + k["cy"]) * scale
+    return np.stack([u, v], 1)
+
+
+def examples_figure(
+    ds: FrameDataset,
+    pred: np.ndarray,
+    depth_pred: np.ndarray | None,
+    normal_pred: np.ndarray | None,
+    path: Path,
+    scale: int = 3,
+) -> Path:
+    """Rows of: RGB with the chosen (red) and the best (green) primitive drawn 0.3 m below the
+    camera, predicted depth, predicted normals (as the paper's Fig. 5)."""
+    k = ds.meta["intrinsics"]
+    paths = DEFAULT_PRIMITIVES.sample()
+    idx = np.linspace(0, len(ds) - 1, EXAMPLES).astype(int)
+    rows = []
+    for i in idx:
+        f = ds[int(i)]
+        rgb = cv2.resize(f["rgb"], None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+        rgb = np.ascontiguousarray(rgb)
+        for prim, colour in ((int(f["label"]), (40, 200, 40)), (int(pred[i]), (230, 30, 30))):
+            pts = _project_path(paths[prim], k, scale)
+            cv2.polylines(rgb, [np.round(pts).astype(np.int32)], False, colour, 3, cv2.LINE_AA)
+        panels = [rgb]
+        if depth_pred is not None and normal_pred is not None:
+            for img in (depth_image(depth_pred[i]), normal_image(normal_pred[i])):
+                panels.append(
+                    cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+                )
+        gap = np.full((rgb.shape[0], 6, 3), 255, np.uint8)
+        rows.append(np.concatenate([x for p in panels for x in (p, gap)][:-1], 1))
+        rows.append(np.full((6, rows[-1].shape[1], 3), 255, np.uint8))
+    return save_png(path, np.concatenate(rows[:-1], 0))
+
+
+def confusion_figure(confusion: np.ndarray, title: str, path: Path) -> Path:
+    """The 5x5 confusion matrix as a heat map with counts."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n.replace("_", "\n") for n in DEFAULT_PRIMITIVES.names]
+    share = confusion / np.maximum(confusion.sum(1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(4.6, 4.2), dpi=120)
+    ax.imshow(share, cmap="Blues", vmin=0, vmax=1)
+    for (r, c), v in np.ndenumerate(confusion):
+        ax.text(
+            c,
+            r,
+            str(v),
+            ha="center",
+            va="center",
+            fontsize=8,
+            color="white" if share[r, c] > 0.5 else "black",
+        )
+    ax.set_xticks(range(5), names, fontsize=7)
+    ax.set_yticks(range(5), names, fontsize=7)
+    ax.set_xlabel("prediction")
+    ax.set_ylabel("label (cheapest by the cost)")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+@torch.inference_mode()
+def _predict_geometry(model: Any, ds: FrameDataset) -> tuple[np.ndarray, np.ndarray]:
+    from rlnav.algos.supervised import BATCH_FIELDS, to_batch
+
+    depths, normals = [], []
+    for start in range(0, len(ds), 256):
+        obs, _ = to_batch(ds.take(np.arange(start, min(start + 256, len(ds))), BATCH_FIELDS))
+        d, n = model.backbone.predict_geometry(obs["rgb"])
+        depths.append(d.numpy())
+        normals.append(n.numpy())
+    return np.concatenate(depths), np.concatenate(normals)
+
+
+def evaluate_run(
+    run: str, data: Path, out: Path | None = None, seed: int = 0, split: str = "test"
+) -> dict[str, Any]:
+    """Evaluate a finished run (or ``"random"``, uniform predictions under ``seed``)."""
+    from rlnav.algos.supervised import load_run, predict_logits
+    from rlnav.perception.registry import TwoStageBackbone
+
+    ds = FrameDataset.open(data)
+    depth_pred = normal_pred = None
+    if run == "random":
+        pred = np.random.default_rng(seed).integers(5, size=len(ds))
+        out = Path(out or f"runs/random-seed{seed}")
+        info: dict[str, Any] = {"variant": "random", "seed": seed}
+    else:
+        model, config = load_run(Path(run))
+        out = Path(out or run)
+        pred = predict_logits(model, ds).argmax(axis=1)
+        info = {"variant": config["backbone"], "seed": config["seed"]}
+    result = {**info, "data": str(data), "split": split, **classification_metrics(pred, ds)}
+    if run != "random" and isinstance(model.backbone, TwoStageBackbone):
+        depth_pred, normal_pred = _predict_geometry(model, ds)
+        result["geometry"] = geometry_metrics(depth_pred, normal_pred, ds)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / f"eval_{split}.json", json.dumps(result, indent=2).encode())
+    confusion_figure(
+        np.array(result["confusion"]),
+        f"{result['variant']} seed {result['seed']}: accuracy {result['accuracy']:.1%}",
+        out / f"confusion_{split}.png",
+    )
+    examples_figure(ds, pred, depth_pred, normal_pred, out / f"examples_{split}.png")
+    return result

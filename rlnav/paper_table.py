@@ -1,0 +1,133 @@
+"""``rlnav paper-table``: the paper's comparison over training seeds, beside its NYUv2 numbers.
+
+Reads ``eval_test.json`` of every run under a folder (named ``VARIANT-seedS``), and writes
+``table.md``, ``table.json`` and ``table.png``: mean and 95% interval (Student's t over seeds)
+of accuracy, top-2 accuracy, safe and safe@2m per variant.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from scipy import stats
+
+from rlnav.config import recipes_dir
+from rlnav.viz import atomic_write
+
+COLUMNS = ("accuracy", "top2_accuracy", "safe", "safe2m")
+ORDER = ("two-stage", "two-stage-depth", "direct-rgb", "random", "oracle")
+
+
+def interval(values: list[float]) -> tuple[float, float]:
+    """(mean, half width of the 95% Student-t interval); half width 0 for one value."""
+    v = np.asarray(values, dtype=np.float64)
+    if len(v) < 2:
+        return float(v.mean()), 0.0
+    return float(v.mean()), float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))
+
+
+def collect_results(runs: Path, split: str = "test") -> dict[str, list[dict[str, Any]]]:
+    """Variant -> the eval results of its seeds."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for path in sorted(Path(runs).glob(f"*/eval_{split}.json")):
+        result = json.loads(path.read_text())
+        out.setdefault(result["variant"], []).append(result)
+    return out
+
+
+def build_table(runs: Path, out: Path, split: str = "test") -> dict[str, Any]:
+    """Write the table files; returns the table as a dict."""
+    results = collect_results(runs, split)
+    if not results:
+        raise FileNotFoundError(f"{runs}: no */eval_{split}.json (run rlnav eval-offline first)")
+    paper = yaml.safe_load((recipes_dir("baselines") / "paper_nyuv2.yaml").read_text())
+    variants = [v for v in ORDER if v in results] + sorted(set(results) - set(ORDER))
+    table: dict[str, Any] = {"split": split, "variants": {}}
+    for v in variants:
+        table["variants"][v] = {
+            "seeds": sorted(r["seed"] for r in results[v]),
+            **{c: interval([100 * r[c] for r in results[v]]) for c in COLUMNS},
+            "frames": results[v][0]["frames"],
+        }
+        geo = [r["geometry"] for r in results[v] if "geometry" in r]
+        if geo:
+            table["variants"][v]["geometry"] = {k: interval([g[k] for g in geo]) for k in geo[0]}
+    lines = [
+        "| variant | seeds | accuracy | top-2 accuracy | safe | safe@2m | paper (NYUv2): "
+        "acc / top-2 / safe |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for v, row in table["variants"].items():
+        cells = [f"{row[c][0]:.1f} ± {row[c][1]:.1f}" for c in COLUMNS]
+        ref = paper.get(v)
+        ref_text = (
+            f"{ref['accuracy']:.2f} / {ref['top2_accuracy']:.2f} / {ref['safe']:.2f}"
+            if ref
+            else "—"
+        )
+        lines.append(f"| {v} | {len(row['seeds'])} | " + " | ".join(cells) + f" | {ref_text} |")
+    geo_lines = [
+        "",
+        "Stage 1 on the test frames (mean ± 95% interval over seeds):",
+        "",
+        "| variant | abs-rel | RMSE (m) | delta < 1.25 | normal mean (deg) | normal median (deg) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v, row in table["variants"].items():
+        if "geometry" in row:
+            g = row["geometry"]
+            geo_lines.append(
+                f"| {v} | "
+                + " | ".join(
+                    f"{g[k][0]:.3f} ± {g[k][1]:.3f}"
+                    for k in (
+                        "abs_rel",
+                        "rmse_m",
+                        "delta_1.25",
+                        "normal_mean_deg",
+                        "normal_median_deg",
+                    )
+                )
+                + " |"
+            )
+    text = "\n".join(lines + (geo_lines if len(geo_lines) > 6 else [])) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "table.md", text.encode())
+    atomic_write(out / "table.json", json.dumps(table, indent=2).encode())
+    _plot(table, paper, out / "table.png")
+    return table
+
+
+def _plot(table: dict[str, Any], paper: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    variants = list(table["variants"])
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.2), dpi=120, sharey=True)
+    for ax, col, title in zip(
+        axes, COLUMNS[:3], ("accuracy", "top-2 accuracy", "safe"), strict=True
+    ):
+        x = np.arange(len(variants))
+        means = [table["variants"][v][col][0] for v in variants]
+        errs = [table["variants"][v][col][1] for v in variants]
+        ax.bar(x - 0.2, means, 0.4, yerr=errs, capsize=3, label="rlnav test worlds")
+        ref = [paper.get(v, {}).get(col, np.nan) for v in variants]
+        ax.bar(x + 0.2, ref, 0.4, label="paper, NYUv2")
+        ax.set_xticks(
+            x, [v.replace("two-stage", "2-stage") for v in variants], rotation=30, fontsize=7
+        )
+        ax.set_title(title, fontsize=9)
+        ax.set_ylim(0, 100)
+    axes[0].set_ylabel("%")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
