@@ -258,8 +258,9 @@ def bench_perception(
 
     from rlnav.algos.supervised import load_config, train_supervised
     from rlnav.perception.registry import PrimitiveClassifier, get_backbone
+    from rlnav.torch_setup import configure_torch
 
-    torch.set_num_threads(threads)
+    configure_torch(threads)
     chain = PrimitiveClassifier(get_backbone("two-stage")()).eval()
     ref = _alexnet_reference().eval()
     passes: dict[str, tuple[str, Callable[[], float]]] = {}

@@ -45,21 +45,27 @@ def classification_metrics(pred: np.ndarray, ds: FrameDataset) -> dict[str, Any]
 
 
 def geometry_metrics(
-    depth_pred: np.ndarray, normal_pred: np.ndarray, ds: FrameDataset
+    depth_pred: np.ndarray, normal_pred: np.ndarray | None, ds: FrameDataset
 ) -> dict[str, float]:
-    """Stage 1's metrics over valid pixels: abs-rel, RMSE (m), delta < 1.25, angle errors (deg)."""
+    """Stage 1's metrics over valid pixels: abs-rel, RMSE (m), delta < 1.25, and with
+    ``normal_pred`` the normals' mean and median angular error (deg)."""
     depth = ds.field("depth")
     valid = depth > 0
     p, t = depth_pred[valid], depth[valid]
     ratio = np.maximum(p / t, t / p)
+    metrics = {
+        "abs_rel": float(np.mean(np.abs(p - t) / t)),
+        "rmse_m": float(np.sqrt(np.mean((p - t) ** 2))),
+        "delta_1.25": float(np.mean(ratio < 1.25)),
+    }
+    if normal_pred is None:
+        return metrics
     normal = ds.field("normal")
     nv = np.linalg.norm(normal, axis=-1) > 0.5
     cos = np.clip((normal_pred[nv] * normal[nv]).sum(-1), -1.0, 1.0)
     angle = np.degrees(np.arccos(cos))
     return {
-        "abs_rel": float(np.mean(np.abs(p - t) / t)),
-        "rmse_m": float(np.sqrt(np.mean((p - t) ** 2))),
-        "delta_1.25": float(np.mean(ratio < 1.25)),
+        **metrics,
         "normal_mean_deg": float(angle.mean()),
         "normal_median_deg": float(np.median(angle)),
     }
@@ -85,7 +91,8 @@ def examples_figure(
     scale: int = 3,
 ) -> Path:
     """Rows of: RGB with the chosen (red) and the best (green) primitive drawn 0.3 m below the
-    camera, predicted depth, predicted normals (as the paper's Fig. 5)."""
+    camera (red over green where they agree), then, where given, predicted depth beside the true
+    depth and predicted normals beside the true normals (as the paper's Fig. 5)."""
     k = ds.meta["intrinsics"]
     paths = DEFAULT_PRIMITIVES.sample()
     idx = np.linspace(0, len(ds) - 1, EXAMPLES).astype(int)
@@ -98,11 +105,13 @@ def examples_figure(
             pts = _project_path(paths[prim], k, scale)
             cv2.polylines(rgb, [np.round(pts).astype(np.int32)], False, colour, 3, cv2.LINE_AA)
         panels = [rgb]
-        if depth_pred is not None and normal_pred is not None:
-            for img in (depth_image(depth_pred[i]), normal_image(normal_pred[i])):
-                panels.append(
-                    cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-                )
+        images = [] if depth_pred is None else [depth_image(depth_pred[i]), depth_image(f["depth"])]
+        if normal_pred is not None:
+            images += [normal_image(normal_pred[i]), normal_image(f["normal"])]
+        for img in images:
+            panels.append(
+                cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+            )
         gap = np.full((rgb.shape[0], 6, 3), 255, np.uint8)
         rows.append(np.concatenate([x for p in panels for x in (p, gap)][:-1], 1))
         rows.append(np.full((6, rows[-1].shape[1], 3), 255, np.uint8))
@@ -177,6 +186,8 @@ def evaluate_run(
     result = {**info, "data": str(data), "split": split, **classification_metrics(pred, ds)}
     if run != "random" and isinstance(model.backbone, TwoStageBackbone):
         depth_pred, normal_pred = _predict_geometry(model, ds)
+        if not model.backbone.uses_normals:  # depth-only: its normal head is never trained
+            normal_pred = None
         result["geometry"] = geometry_metrics(depth_pred, normal_pred, ds)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / f"eval_{split}.json", json.dumps(result, indent=2).encode())

@@ -83,7 +83,7 @@ def build_table(runs: Path, out: Path, split: str = "test") -> dict[str, Any]:
             geo_lines.append(
                 f"| {v} | "
                 + " | ".join(
-                    f"{g[k][0]:.3f} ± {g[k][1]:.3f}"
+                    f"{g[k][0]:.3f} ± {g[k][1]:.3f}" if k in g else "—"
                     for k in (
                         "abs_rel",
                         "rmse_m",

@@ -22,6 +22,8 @@ import hashlib
 import json
 import platform
 import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +44,7 @@ from rlnav.perception.registry import (
     TwoStageBackbone,
     get_backbone,
 )
+from rlnav.torch_setup import configure_torch
 from rlnav.viz import atomic_write
 
 BATCH_FIELDS = ("rgb", "depth", "normal", "label")
@@ -210,8 +213,7 @@ def train_supervised(
     out = Path(out)
     if (out / "config.json").exists() and not resume:
         raise DatasetError(f"{out}: a run is already there; use --resume or another --out")
-    torch.set_num_threads(cfg.threads)
-    torch.use_deterministic_algorithms(True)
+    configure_torch(cfg.threads, deterministic=True)
     train = ensure_dataset(
         cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console
     )
@@ -357,16 +359,14 @@ def _epoch(
     model.train()
     t0 = time.perf_counter()
     wait, total_loss = 0.0, 0.0
-    for start in range(0, len(order), cfg.batch_size):
-        idx = order[start : start + cfg.batch_size]
-        t_data = time.perf_counter()
-        obs, label = to_batch(train.take(idx, BATCH_FIELDS), flips[idx])
-        wait += time.perf_counter() - t_data
+    batches = [order[i : i + cfg.batch_size] for i in range(0, len(order), cfg.batch_size)]
+    for obs, label, waited in _prefetched(train, batches, flips):
+        wait += waited
         loss = _loss(model, phase.name, obs, label)
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
-        total_loss += float(loss.detach()) * len(idx)
+        total_loss += float(loss.detach()) * len(label)
     elapsed = time.perf_counter() - t0
     val_loss, val_score = _validate(model, phase.name, val, 256)
     return {
@@ -378,6 +378,27 @@ def _epoch(
         "samples_per_s": len(order) / elapsed,
         "data_wait_share": wait / elapsed,
     }
+
+
+def _prefetched(
+    ds: FrameDataset, batches: list[np.ndarray], flips: np.ndarray
+) -> Iterator[tuple[dict[str, Tensor], Tensor, float]]:
+    """(observations, labels, seconds waited) per batch; the next batch is read and converted in
+    a background thread while the model trains on this one (torch and numpy's copies release
+    the GIL), so the trainer waits only when reading is slower than a step."""
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rlnav-data") as pool:
+
+        def load(idx: np.ndarray) -> tuple[dict[str, Tensor], Tensor]:
+            return to_batch(ds.take(idx, BATCH_FIELDS), flips[idx])
+
+        pending = pool.submit(load, batches[0]) if batches else None
+        for i in range(len(batches)):
+            assert pending is not None
+            t_wait = time.perf_counter()
+            obs, label = pending.result()
+            waited = time.perf_counter() - t_wait
+            pending = pool.submit(load, batches[i + 1]) if i + 1 < len(batches) else None
+            yield obs, label, waited
 
 
 def _write_csv(path: Path, history: list[dict[str, Any]]) -> None:
