@@ -314,3 +314,12 @@ def test_frozen_and_finetune_start_from_another_run(tiny_data, tmp_path) -> None
         train_supervised(
             "oracle", 0, tmp_path / "y", _cfg(tiny_data, backbone_mode="frozen"), QUIET
         )
+
+
+def test_configure_torch_flushes_denormals() -> None:
+    from rlnav.torch_setup import configure_torch
+
+    tiny = torch.tensor([1e-39], dtype=torch.float32)  # a float32 denormal
+    configure_torch(torch.get_num_threads())
+    assert float(tiny * 1.0) == 0.0
+    assert float(torch.tensor([1e-30]) * 1.0) == pytest.approx(1e-30)  # normal values untouched
