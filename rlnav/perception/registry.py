@@ -94,6 +94,9 @@ class Backbone(BaseFeaturesExtractor):
     Observations are float tensors: ``rgb`` in [0, 1], ``depth`` in metres, ``normal`` unit
     vectors, channels last (B, H, W, C) or first (as stable-baselines3 hands image spaces).
 
+    A subclass declares ``obs_keys``, creates its layers in ``build()`` (``self.features_dim``,
+    ``self.height`` and ``self.width`` are set by then) and implements ``forward``.
+
     Attributes:
         name: registry name. obs_keys: the observation keys it reads.
     """
@@ -113,6 +116,10 @@ class Backbone(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim)
         self.height, self.width = height, width
         self.mode = "scratch"
+        self.build()
+
+    def build(self) -> None:
+        """Create the layers (subclasses); ``features_dim``, ``height`` and ``width`` are set."""
 
     def aux_losses(self, obs: dict[str, Tensor], targets: dict[str, Tensor]) -> dict[str, Tensor]:
         """Auxiliary losses (e.g. depth and normals); none by default."""
@@ -148,15 +155,8 @@ class OracleBackbone(Backbone):
 
     obs_keys: ClassVar[tuple[str, ...]] = ("depth", "normal")
 
-    def __init__(
-        self,
-        observation_space: gym.spaces.Space | None = None,
-        features_dim: int = 256,
-        height: int = 64,
-        width: int = 80,
-    ) -> None:
-        super().__init__(observation_space, features_dim, height, width)
-        self.stage2 = PathNet(2, height, width, features_dim=features_dim)
+    def build(self) -> None:
+        self.stage2 = PathNet(2, self.height, self.width, features_dim=self.features_dim)
 
     def from_geometry(self, depth: Tensor, normal: Tensor) -> Tensor:
         """Features from depth (metres) and normals, any layout."""
@@ -176,17 +176,11 @@ class TwoStageBackbone(OracleBackbone):
     obs_keys: ClassVar[tuple[str, ...]] = ("rgb",)
     uses_normals = True
 
-    def __init__(
-        self,
-        observation_space: gym.spaces.Space | None = None,
-        features_dim: int = 256,
-        height: int = 64,
-        width: int = 80,
-    ) -> None:
-        super().__init__(observation_space, features_dim, height, width)
-        self.stage1 = DepthNormalNet(height, width)
+    def build(self) -> None:
+        super().build()
+        self.stage1 = DepthNormalNet(self.height, self.width)
         if not self.uses_normals:
-            self.stage2 = PathNet(1, height, width, features_dim=features_dim)
+            self.stage2 = PathNet(1, self.height, self.width, features_dim=self.features_dim)
 
     def predict_geometry(self, rgb: Tensor) -> tuple[Tensor, Tensor]:
         """(depth (B, H, W) metres, normal (B, H, W, 3)) from RGB."""
@@ -224,15 +218,8 @@ class DirectRGBBackbone(Backbone):
 
     obs_keys: ClassVar[tuple[str, ...]] = ("rgb",)
 
-    def __init__(
-        self,
-        observation_space: gym.spaces.Space | None = None,
-        features_dim: int = 256,
-        height: int = 64,
-        width: int = 80,
-    ) -> None:
-        super().__init__(observation_space, features_dim, height, width)
-        self.net = PathNet(1, height, width, features_dim=features_dim)
+    def build(self) -> None:
+        self.net = PathNet(1, self.height, self.width, features_dim=self.features_dim)
 
     def forward(self, obs: dict[str, Tensor]) -> Tensor:
         return self.net(to_chw(obs["rgb"], 3))
@@ -244,16 +231,9 @@ class NatureCNNBackbone(Backbone):
 
     obs_keys: ClassVar[tuple[str, ...]] = ("rgb",)
 
-    def __init__(
-        self,
-        observation_space: gym.spaces.Space | None = None,
-        features_dim: int = 256,
-        height: int = 64,
-        width: int = 80,
-    ) -> None:
-        super().__init__(observation_space, features_dim, height, width)
-        box = gym.spaces.Box(0, 255, (3, height, width), np.uint8)
-        self.net = NatureCNN(box, features_dim=features_dim)
+    def build(self) -> None:
+        box = gym.spaces.Box(0, 255, (3, self.height, self.width), np.uint8)
+        self.net = NatureCNN(box, features_dim=self.features_dim)
 
     def forward(self, obs: dict[str, Tensor]) -> Tensor:
         return self.net(to_chw(obs["rgb"], 3))
