@@ -94,7 +94,8 @@ def build_table(runs: Path, out: Path, split: str = "test") -> dict[str, Any]:
                 )
                 + " |"
             )
-    text = "\n".join(lines + (geo_lines if len(geo_lines) > 6 else [])) + "\n"
+    has_geometry = any("geometry" in row for row in table["variants"].values())
+    text = "\n".join(lines + (geo_lines if has_geometry else [])) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "table.md", text.encode())
     atomic_write(out / "table.json", json.dumps(table, indent=2).encode())

@@ -323,3 +323,40 @@ def test_configure_torch_flushes_denormals() -> None:
     configure_torch(torch.get_num_threads())
     assert float(tiny * 1.0) == 0.0
     assert float(torch.tensor([1e-30]) * 1.0) == pytest.approx(1e-30)  # normal values untouched
+
+
+def test_paper_table_means_intervals_and_geometry(tmp_path) -> None:
+    from scipy import stats
+
+    from rlnav.paper_table import build_table
+
+    def write(variant: str, seed: int, acc: float, geometry: bool) -> None:
+        run = tmp_path / f"{variant}-seed{seed}"
+        run.mkdir()
+        result = {
+            "variant": variant,
+            "seed": seed,
+            "frames": 10,
+            "accuracy": acc,
+            "top2_accuracy": acc,
+            "safe": 0.5,
+            "safe2m": 0.5,
+        }
+        if geometry:
+            result["geometry"] = {"abs_rel": 0.1 * (seed + 1), "rmse_m": 1.0, "delta_1.25": 0.5}
+        (run / "eval_test.json").write_text(json.dumps(result))
+
+    for seed, acc in enumerate((0.60, 0.70)):
+        write("two-stage", seed, acc, geometry=True)
+        write("direct-rgb", seed, acc + 0.1, geometry=False)
+    table = build_table(tmp_path, tmp_path / "out")
+    mean, half = table["variants"]["two-stage"]["accuracy"]
+    assert mean == pytest.approx(65.0)
+    assert half == pytest.approx(stats.t.ppf(0.975, 1) * np.std([60, 70], ddof=1) / np.sqrt(2))
+    assert table["variants"]["direct-rgb"]["accuracy"][0] == pytest.approx(75.0)
+    assert list(table["variants"]) == ["two-stage", "direct-rgb"]  # the paper's order
+    text = (tmp_path / "out" / "table.md").read_text()
+    assert "| two-stage | 2 | 65.0 ± " in text and "64.07 / 82.11 / 92.08" in text
+    assert "| two-stage | 0.150 ± " in text  # stage 1's table, even for one variant
+    assert "normal mean" in text and "| — | — |" in text  # no normal metrics given
+    assert (tmp_path / "out" / "table.png").stat().st_size > 0

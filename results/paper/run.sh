@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduces results/paper/ from a clean checkout (CPU, about 25 minutes on 2 cores):
+# Reproduces results/paper/ from a clean checkout (CPU, about 31 minutes on 2 cores):
 #   python3 -m pip install uv && python3 -m uv run --frozen bash results/paper/run.sh
 # Every step is seeded; finished steps are skipped when it is run again.
 set -euo pipefail
@@ -28,4 +28,8 @@ if [ "${1:-}" != "--train-only" ]; then
     rlnav eval-offline random --seed $seed --data $DATA/test --out runs/paper/random-seed$seed
   done
   rlnav paper-table runs/paper --out results/paper
+  for run in two-stage-seed0 direct-rgb-seed0 oracle-seed0; do
+    cp runs/paper/$run/confusion_test.png results/paper/${run}_confusion.png
+  done
+  cp runs/paper/two-stage-seed0/examples_test.png results/paper/two-stage-seed0_examples.png
 fi
