@@ -180,7 +180,7 @@ def plot(rows: list[dict], path: Path) -> None:
 
     families = sorted({r["family"] for r in rows})
     policies = sorted({r["policy"] for r in rows})
-    fig, ax = plt.subplots(figsize=(7, 3.2), dpi=120)
+    fig, ax = plt.subplots(figsize=(9, 3.4), dpi=120)
     width = 0.8 / len(policies)
     for k, policy in enumerate(policies):
         vals = [
@@ -191,8 +191,8 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set_xticks(np.arange(len(families)) + width * (len(policies) - 1) / 2, families)
     ax.set_ylabel("mean route progress")
     ax.set_ylim(0, 1)
-    ax.set_title("Closed loop on test worlds (reference policies)")
-    ax.legend()
+    ax.set_title("Closed loop on test worlds")
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
     fig.tight_layout()
     tmp = path.with_suffix(".tmp.png")
     fig.savefig(tmp)
