@@ -39,7 +39,6 @@ from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.perception.registry import (
     MODES,
-    Backbone,
     PrimitiveClassifier,
     TwoStageBackbone,
     get_backbone,
@@ -449,8 +448,3 @@ def load_run(run: Path) -> tuple[PrimitiveClassifier, dict[str, Any]]:
     model.load_state_dict(load_file(str(run / "model.safetensors")))
     model.eval()
     return model, config
-
-
-def backbone_of(model: PrimitiveClassifier) -> Backbone:
-    """The classifier's backbone."""
-    return model.backbone

@@ -255,8 +255,3 @@ class PrimitiveClassifier(nn.Module):
     def from_geometry(self, depth: Tensor, normal: Tensor) -> Tensor:
         """Logits from given depth and normals (stage 2 alone; two-stage backbones only)."""
         return self.head(self.backbone.from_geometry(depth, normal))  # type: ignore[operator]
-
-
-def count_parameters(module: nn.Module) -> int:
-    """Trainable parameters."""
-    return sum(p.numel() for p in module.parameters() if p.requires_grad)
