@@ -82,13 +82,13 @@ def _cmd_env_show(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
-def _print_measurements(title: str, results: dict, console: Console) -> None:
+def _print_measurements(title: str, results: dict, console: Console, fmt: str = ",.0f") -> None:
     table = Table(title=title)
     for col in ("benchmark", "median", "range", "unit"):
         table.add_column(col)
     for m in results.values():
         table.add_row(
-            m.name, f"{m.median:,.0f}", f"{min(m.values):,.0f}-{max(m.values):,.0f}", m.unit
+            m.name, f"{m.median:{fmt}}", f"{min(m.values):{fmt}}-{max(m.values):{fmt}}", m.unit
         )
     console.print(table)
 
@@ -153,12 +153,7 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
     )
     measured, training = bench_perception(args.repeats, args.seconds, args.threads)
     results = {m.name: m for m in measured}
-    table = Table(title="rlnav bench perception (median of passes)")
-    for col in ("benchmark", "median", "range", "unit"):
-        table.add_column(col)
-    for m in results.values():
-        table.add_row(m.name, f"{m.median:.2f}", f"{min(m.values):.2f}-{max(m.values):.2f}", m.unit)
-    console.print(table)
+    _print_measurements("rlnav bench perception (median of passes)", results, console, ".2f")
     for batch, target in ((1, 10.0), (64, 2.0)):
         chain = results[f"two-stage chain, batch {batch}"].median
         ref = results[f"AlexNet-widths reference, batch {batch}"].median

@@ -78,13 +78,12 @@ def run_episode(env: NavEnv, policy: ReferencePolicy, world_seed: int, seed: int
 def network_policy(model: torch.nn.Module) -> ReferencePolicy:
     """A trained classifier as a policy: the env's current frame -> its argmax primitive."""
 
+    from rlnav.algos.supervised import to_batch
+
     def act(env: NavEnv, rng: np.random.Generator) -> int:
-        f = env.frame
-        obs = {
-            "rgb": torch.from_numpy(f.rgb[None].astype(np.float32) / 255.0),
-            "depth": torch.from_numpy(f.depth[None].copy()),
-            "normal": torch.from_numpy(f.normal[None].copy()),
-        }
+        f = env.frame  # converted exactly as the training batches are
+        arrays = {"rgb": f.rgb[None], "depth": f.depth[None], "normal": f.normal[None]}
+        obs, _ = to_batch({**arrays, "label": np.zeros(1, np.int64)})
         with torch.inference_mode():
             return int(model(obs).argmax(1)[0])
 

@@ -153,16 +153,19 @@ def confusion_figure(confusion: np.ndarray, title: str, path: Path) -> Path:
 
 
 @torch.inference_mode()
-def _predict_geometry(model: Any, ds: FrameDataset) -> tuple[np.ndarray, np.ndarray]:
+def _predict_chain(model: Any, ds: FrameDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A two-stage run in one pass: (logits (N, P), depth (N, H, W) m, normals (N, H, W, 3))."""
     from rlnav.algos.supervised import BATCH_FIELDS, to_batch
 
-    depths, normals = [], []
+    model.eval()
+    logits, depths, normals = [], [], []
     for start in range(0, len(ds), 256):
         obs, _ = to_batch(ds.take(np.arange(start, min(start + 256, len(ds))), BATCH_FIELDS))
         d, n = model.backbone.predict_geometry(obs["rgb"])
+        logits.append(model.from_geometry(d, n).numpy())  # = model(obs), stage 1 run once
         depths.append(d.numpy())
         normals.append(n.numpy())
-    return np.concatenate(depths), np.concatenate(normals)
+    return np.concatenate(logits), np.concatenate(depths), np.concatenate(normals)
 
 
 def evaluate_run(
@@ -181,13 +184,16 @@ def evaluate_run(
     else:
         model, config = load_run(Path(run))
         out = Path(out or run)
-        pred = predict_logits(model, ds).argmax(axis=1)
         info = {"variant": config["backbone"], "seed": config["seed"]}
+        if isinstance(model.backbone, TwoStageBackbone):
+            logits, depth_pred, normal_pred = _predict_chain(model, ds)
+            if not model.backbone.uses_normals:  # depth-only: its normal head is never trained
+                normal_pred = None
+        else:
+            logits = predict_logits(model, ds)
+        pred = logits.argmax(axis=1)
     result = {**info, "data": str(data), "split": split, **classification_metrics(pred, ds)}
-    if run != "random" and isinstance(model.backbone, TwoStageBackbone):
-        depth_pred, normal_pred = _predict_geometry(model, ds)
-        if not model.backbone.uses_normals:  # depth-only: its normal head is never trained
-            normal_pred = None
+    if depth_pred is not None:
         result["geometry"] = geometry_metrics(depth_pred, normal_pred, ds)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / f"eval_{split}.json", json.dumps(result, indent=2).encode())

@@ -190,9 +190,13 @@ def _validate(
     for start in range(0, len(ds), batch):
         idx = np.arange(start, min(start + batch, len(ds)))
         obs, label = to_batch(ds.take(idx, BATCH_FIELDS))
-        losses.append(float(_loss(model, phase, obs, label)) * len(idx))
-        if phase != "stage1":
-            correct += int((model(obs).argmax(1) == label).sum())  # the whole chain
+        if phase == "stage1":
+            losses.append(float(_loss(model, phase, obs, label)) * len(idx))
+            continue
+        chain = model(obs)  # the score is the whole chain's accuracy
+        logits = model.from_geometry(obs["depth"], obs["normal"]) if phase == "stage2" else chain
+        losses.append(float(nn.functional.cross_entropy(logits, label)) * len(idx))
+        correct += int((chain.argmax(1) == label).sum())
     loss = sum(losses) / len(ds)
     return loss, (-loss if phase == "stage1" else correct / len(ds))
 
