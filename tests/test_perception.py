@@ -259,21 +259,21 @@ def test_random_baseline_eval(tiny_data, tmp_path) -> None:
     assert r["accuracy"] == again["accuracy"] and r["variant"] == "random"
 
 
-def test_recipe_errors(tmp_path) -> None:
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("epocs: 3\n", "did you mean 'epochs'"),
+        ("lr: fast\n", "'lr' = 'fast' is not valid; expected float"),
+        ("batch_size: 0\n", "out of range"),
+        ("backbone_mode: thawed\n", "expected one of scratch, finetune, frozen"),
+    ],
+)
+def test_recipe_errors(tmp_path, text, message) -> None:
     from rlnav.world import ConfigError
 
     bad = tmp_path / "r.yaml"
-    bad.write_text("epocs: 3\n")
-    with pytest.raises(ConfigError, match="did you mean 'epochs'"):
-        load_config(bad)
-    bad.write_text("lr: fast\n")
-    with pytest.raises(ConfigError, match="'lr' = 'fast' is not valid; expected float"):
-        load_config(bad)
-    bad.write_text("batch_size: 0\n")
-    with pytest.raises(ConfigError, match="out of range"):
-        load_config(bad)
-    bad.write_text("backbone_mode: thawed\n")
-    with pytest.raises(ConfigError, match="expected one of scratch, finetune, frozen"):
+    bad.write_text(text)
+    with pytest.raises(ConfigError, match=message):
         load_config(bad)
 
 
