@@ -24,6 +24,10 @@ from rich.table import Table
 from rlnav.world.config import ConfigError
 
 EXIT_USER_ERROR = 2
+FAST_HELP = (
+    "skip the reproducible mode: 2-3x faster training, but the weights then depend on the CPU "
+    "(see docs/reproducibility.md)"
+)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -316,6 +320,8 @@ def _cmd_train(args: argparse.Namespace, console: Console) -> int:
         raise ConfigError(f"--set {bad[0]}: expected KEY=VALUE, e.g. --set epochs=3")
     overrides = dict(kv.split("=", 1) for kv in args.set)
     parsed = {k: _yaml_value(v) for k, v in overrides.items()}
+    if args.fast:
+        parsed["reproducible"] = False
     cfg = load_config(Path(args.recipe) if args.recipe else None, parsed)
     out = Path(args.out or f"runs/supervised/{args.backbone.replace(':', '.')}-seed{args.seed}")
     train_supervised(args.backbone, args.seed, out, cfg, resume=args.resume, console=console)
@@ -390,6 +396,8 @@ def _cmd_compare(args: argparse.Namespace, console: Console) -> int:
         console=console,
         supervised_frames=args.supervised_frames,
         supervised_epochs=args.supervised_epochs,
+        supervised_seeds=args.seeds,
+        reproducible=not args.fast,
     )
     return 0
 
@@ -415,6 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a recipe setting, e.g. --set epochs=3",
     )
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    tr.add_argument("--fast", action="store_true", help=FAST_HELP)
     tr.set_defaults(func=_cmd_train)
 
     ev = sub.add_parser("eval-offline", help="the paper's offline table for a run")
@@ -444,6 +453,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="training frames for the supervised policies (0: skip them)",
     )
     compare.add_argument("--supervised-epochs", type=int, default=6)
+    compare.add_argument(
+        "--seeds", type=int, default=3, help="training seeds per supervised policy (default 3)"
+    )
+    compare.add_argument("--fast", action="store_true", help=FAST_HELP)
     compare.set_defaults(func=_cmd_compare)
 
     env = sub.add_parser("env", help="inspect the envs").add_subparsers(
@@ -548,6 +561,11 @@ def main(argv: list[str] | None = None) -> int:
     from rlnav.world.world import WorldGenerationError
 
     args = build_parser().parse_args(argv)
+    if args.command not in ("bench",) and not getattr(args, "fast", False):
+        # Before torch computes anything: ATen's and MKL's kernels are fixed per process.
+        from rlnav.torch_setup import apply_reproducible_env
+
+        apply_reproducible_env()
     console = Console(width=max(Console().width, 110))
     try:
         return int(args.func(args, console))

@@ -145,7 +145,15 @@ class NavEnv(gym.Env):
         self.camera = Camera(CameraSpec(height=h, width=w, hfov_deg=float(fov)))
         self.commit_length = float(commit_length)
         self.moving_obstacles = int(moving_obstacles)
-        self.max_steps_arg = max_steps
+        if max_steps is not None and not (
+            isinstance(max_steps, int | np.integer)
+            and not isinstance(max_steps, bool)
+            and max_steps >= 1
+        ):
+            raise ConfigError(
+                f"NavEnv: max_steps must be a whole number >= 1 or None, got {max_steps!r}"
+            )
+        self.max_steps_arg = None if max_steps is None else int(max_steps)
         self.collision_penalty = float(collision_penalty)
         self.time_cost = float(time_cost)
         self.action_space: spaces.Discrete = spaces.Discrete(len(self.primitives))
@@ -163,6 +171,7 @@ class NavEnv(gym.Env):
         self._worlds: OrderedDict[int, tuple[World, Scene]] = OrderedDict()
         self.world: World | None = None
         self._sim: Simulator | None = None
+        self._frame: Frame | None = None
 
     # -- world management ------------------------------------------------------------------
     def _world(self, seed: int) -> tuple[World, Scene]:
@@ -208,7 +217,9 @@ class NavEnv(gym.Env):
         self._last_action: int | None = None
         self._history = [self._sim.pose[:2].copy()]
         self._max_steps = (
-            self.max_steps_arg or math.ceil(3 * self.world.route.length / self.commit_length) + 10
+            self.max_steps_arg
+            if self.max_steps_arg is not None
+            else math.ceil(3 * self.world.route.length / self.commit_length) + 10
         )
         obs = self._observe()
         return obs, self._info({"progress": 0.0, "collision": 0.0, "time": 0.0}, False)
@@ -254,6 +265,8 @@ class NavEnv(gym.Env):
     @property
     def frame(self) -> Frame:
         """The last rendered frame: RGB, depth and normals (camera buffers; copy to keep)."""
+        if self._frame is None:
+            raise gym.error.ResetNeeded("call reset() before reading frame")
         return self._frame
 
     @property
@@ -307,5 +320,6 @@ class NavEnv(gym.Env):
             "reward_terms": dict(terms),
         }
         for key in self.info_images:
-            info[key] = (self._frame.depth if key == "depth" else self._frame.normal).copy()
+            frame = self.frame
+            info[key] = (frame.depth if key == "depth" else frame.normal).copy()
         return info

@@ -176,6 +176,7 @@ def evaluate_run(
     from rlnav.perception.registry import TwoStageBackbone
 
     ds = FrameDataset.open(data)
+    ds.require_split(split, f"--split {split}")
     depth_pred = normal_pred = None
     if run == "random":
         pred = np.random.default_rng(seed).integers(5, size=len(ds))

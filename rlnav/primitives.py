@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import TypeVar
 
 import numpy as np
 
@@ -23,12 +24,13 @@ class Primitive(IntEnum):
     | value | name            | curvature (rad/m)            | heading change |
     |-------|-----------------|------------------------------|----------------|
     | 0     | LEFT_TURN       | +0.755                       | +105.5 deg     |
-    | 1     | LEFT_FORWARD    | +0.476 for 0.66 m, then +0.23 | +41 deg        |
+    | 1     | LEFT_FORWARD    | +0.476 for 0.625 m, then +0.23 | +41 deg       |
     | 2     | STRAIGHT        | 0                            | 0              |
     | 3     | RIGHT_FORWARD   | mirror of LEFT_FORWARD       | -41 deg        |
     | 4     | RIGHT_TURN      | mirror of LEFT_TURN          | -105.5 deg     |
 
-    A horizontal flip maps primitive ``k`` to ``4 - k`` (:meth:`flipped`).
+    A horizontal flip maps primitive ``k`` to ``4 - k`` (:meth:`flipped`;
+    :meth:`PrimitiveSet.flip_index` for a set of any odd size).
     """
 
     LEFT_TURN = 0
@@ -44,6 +46,7 @@ class Primitive(IntEnum):
 
 # A primitive is a chain of constant-curvature pieces: (length m, curvature rad/m).
 Profile = tuple[tuple[float, float], ...]
+IndexLike = TypeVar("IndexLike", int, np.ndarray)
 
 
 def _mirror(profile: Profile) -> Profile:
@@ -96,8 +99,8 @@ class PrimitiveSet:
         """Points sampled evenly in arc length, (n_primitives, n_points, 2), robot frame (m)."""
         return sample_profiles(self.profiles, n_points)
 
-    def flip_index(self, k: int) -> int:
-        """Index of the mirror image of primitive ``k``."""
+    def flip_index(self, k: IndexLike) -> IndexLike:
+        """Index of the mirror image of primitive ``k`` (an int or an integer array)."""
         return len(self) - 1 - k
 
     def mirrored(self) -> PrimitiveSet:
@@ -130,19 +133,22 @@ def max_dispersion_set(
         n: set size, odd (straight plus mirrored pairs), at least 1.
         length: path length in metres.
         max_heading_change_deg: widest heading change of any candidate (180 gives a U-turn).
-        n_candidates: candidates per family of the fan.
+        n_candidates: candidates per family of the fan; an even count is rounded up to the
+            next odd one, so that the fan holds straight and every candidate's mirror image.
     """
     if n < 1 or n % 2 != 1:
         raise ValueError(f"max_dispersion_set: n must be odd and >= 1, got {n}")
     kappa_max = np.deg2rad(max_heading_change_deg) / length
-    kappas = np.linspace(-kappa_max, kappa_max, n_candidates)
+    # Built from one half and its mirror, so that the fan is exactly symmetric about straight.
+    positive = np.linspace(0.0, kappa_max, n_candidates // 2 + 1)
+    kappas = np.concatenate([-positive[:0:-1], positive])
     candidates: list[Profile] = [((length, float(k)),) for k in kappas]
     # Two-piece candidates: a sharper first third, then straighter (the released set's shape).
     candidates += [
         ((length / 3, float(k)), (2 * length / 3, float(k) / 2)) for k in kappas if k != 0.0
     ]
     points = sample_profiles(candidates)  # (C, P, 2)
-    straight = int(np.argmin(np.abs(kappas)))
+    straight = len(positive) - 1  # kappas[straight] == 0.0
     chosen = [straight]
     while len(chosen) < n:
         dist = np.linalg.norm(points[:, None] - points[chosen][None], axis=-1).mean(-1)

@@ -1,24 +1,141 @@
-"""Process-wide torch settings for training and benchmarks on a CPU."""
+"""Torch settings for training and benchmarks on a CPU: scoped, and reproducible across machines.
+
+Two layers, because torch reads some settings once per process and others at any time:
+
+- **Process settings** (``REPRODUCIBLE_ENV``), read by the libraries under torch when they first
+  run, so they must be in the environment before torch computes anything:
+  ``ATEN_CPU_CAPABILITY=avx2`` (ATen's vectorised kernels: the AVX2 build on every AVX2 machine,
+  not the AVX-512 one where the CPU has it) and ``MKL_CBWR=COMPATIBLE`` (MKL's conditional
+  numerical reproducibility on its SSE2 branch: the one branch MKL supports on Intel and AMD
+  processors alike, with fixed cache sizes, deterministic reductions and static scheduling).
+  ``rlnav`` commands that train set them before importing torch (``apply_reproducible_env``).
+- **Scoped settings** (``torch_settings``): intra-op threads, deterministic algorithms, denormals
+  flushed to zero, and in reproducible mode oneDNN and NNPACK off (both pick kernels and
+  blocking from the CPU they run on; oneDNN promises bit-identical results only on one
+  platform), so convolutions run as im2col + MKL GEMM; restored on exit so that a caller's
+  process is unchanged.
+
+Measured on this project's machine (AMD EPYC, AVX2), with 15 Adam steps of the two-stage and
+direct-RGB classifiers: each of the ATen capability, MKL's branch, oneDNN's ISA and the thread
+count changes the weights when varied alone; in reproducible mode no outside setting that can be
+varied here does (``tests/test_reproducible.py``). It costs 2.5-3x in training speed. Bit-identity
+on a second machine kind could not be tried here; ``docs/reproducibility.md`` says what is and is
+not promised.
+"""
 
 from __future__ import annotations
+
+import os
+import platform
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 import torch
 
+REPRODUCIBLE_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "COMPATIBLE"}
+SETTINGS_ENV = (*REPRODUCIBLE_ENV, "ONEDNN_MAX_CPU_ISA", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
-def configure_torch(threads: int, deterministic: bool = False) -> None:
-    """Use ``threads`` intra-op threads and flush denormal floats to zero.
 
-    Without the flush, training slows 3-5x after a dozen epochs: Adam's moment estimates of units
-    whose gradients stay zero decay geometrically into the denormal range (below 1.2e-38 for
-    float32), and x86 CPUs compute on denormals an order of magnitude slower. Flushing them
-    changes values smaller than float32 can represent at full precision, nothing a model uses.
+def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:
+    """Put ``REPRODUCIBLE_ENV`` into ``environ`` (default ``os.environ``), overriding.
+
+    Takes effect only if torch has not computed anything yet in this process: call it before
+    ``import torch`` (the ``rlnav`` command does), or in the environment of a child process.
     """
+    target = os.environ if environ is None else environ
+    target.update(REPRODUCIBLE_ENV)
+
+
+def process_is_reproducible() -> bool:
+    """Whether this process runs ATen's AVX2 kernels and MKL's COMPATIBLE branch."""
+    return (
+        torch.backends.cpu.get_cpu_capability() == "AVX2"
+        and os.environ.get("MKL_CBWR", "").split(",")[0].upper() == "COMPATIBLE"
+    )
+
+
+def _flush_denormal_on() -> None:
     # numpy computes (and caches) its float limits on first use; doing that with denormals
     # flushed makes it warn that the smallest subnormal is zero.
     for dtype in (np.float16, np.float32, np.float64, np.longdouble):
         np.finfo(dtype)
     torch.set_flush_denormal(True)
+
+
+@contextmanager
+def torch_settings(
+    threads: int, deterministic: bool = True, reproducible: bool = False
+) -> Iterator[dict[str, Any]]:
+    """Run a block with ``threads`` intra-op threads, denormals flushed, deterministic algorithms
+    (if asked) and, in ``reproducible`` mode, oneDNN and NNPACK off; restored on exit.
+
+    Yields the provenance of the settings in force (``machine_provenance``). Without the flush,
+    training slows 3-5x after a dozen epochs: Adam's moment estimates of units whose gradients
+    stay zero decay into the float32 denormal range, on which x86 CPUs compute an order of
+    magnitude slower; flushing changes nothing a model can use.
+    """
+    saved = (
+        torch.get_num_threads(),
+        torch.are_deterministic_algorithms_enabled(),
+        torch.backends.mkldnn.enabled,
+        torch._C._get_nnpack_enabled(),
+    )
+    _flush_denormal_on()
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(deterministic)
+    torch.backends.mkldnn.enabled = bool(saved[2]) and not reproducible  # type: ignore[assignment]
+    torch.backends.nnpack.set_flags(saved[3] and not reproducible)
+    try:
+        yield machine_provenance(reproducible)
+    finally:
+        torch.set_num_threads(saved[0])
+        torch.use_deterministic_algorithms(saved[1])
+        torch.backends.mkldnn.enabled = saved[2]
+        torch.backends.nnpack.set_flags(saved[3])
+        # Nothing can ask torch whether denormals were flushed before; a flush is harmless to
+        # keep (see above), so it stays on.
+
+
+def configure_torch(threads: int, deterministic: bool = False) -> None:
+    """Process-wide: ``threads`` intra-op threads, denormals flushed (benchmarks only)."""
+    _flush_denormal_on()
     torch.set_num_threads(threads)
     if deterministic:
         torch.use_deterministic_algorithms(True)
+
+
+def _cpu_model() -> tuple[str, str]:
+    """(vendor id, model name) from /proc/cpuinfo; empty strings where it is absent."""
+    found: dict[str, str] = {}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                found.setdefault(key.strip(), value.strip())
+                if "vendor_id" in found and "model name" in found:
+                    break
+    except OSError:
+        pass
+    return found.get("vendor_id", platform.processor()), found.get("model name", "")
+
+
+def machine_provenance(reproducible: bool | None = None) -> dict[str, Any]:
+    """What decides the numbers on this machine: CPU, torch's kernels, the settings in force."""
+    vendor, model = _cpu_model()
+    record: dict[str, Any] = {
+        "cpu_vendor": vendor,
+        "cpu_model": model,
+        "machine": platform.machine(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "torch_threads": torch.get_num_threads(),
+        "deterministic_algorithms": torch.are_deterministic_algorithms_enabled(),
+        "mkldnn_enabled": bool(torch.backends.mkldnn.enabled),
+        "nnpack_enabled": bool(torch._C._get_nnpack_enabled()),
+        "env": {k: os.environ[k] for k in SETTINGS_ENV if k in os.environ},
+        "process_reproducible": process_is_reproducible(),
+    }
+    if reproducible is not None:
+        record["reproducible_mode"] = reproducible and record["process_reproducible"]
+    return record

@@ -83,6 +83,8 @@ def test_compare_smoke(tmp_path, monkeypatch) -> None:
                 "64",
                 "--supervised-epochs",
                 "1",
+                "--seeds",
+                "1",
             ]
         )
         == 0
@@ -97,7 +99,9 @@ def test_compare_smoke(tmp_path, monkeypatch) -> None:
     run = tmp_path / "runs" / "quickstart" / "two-stage-seed0-64x1"
     assert (run / "model.safetensors").is_file()
     tmp_path = out
-    assert all(0.0 <= r["route_progress"] <= 1.0 for r in summary)
+    for r in summary:  # [estimate, low, high]
+        low, high = r["route_progress"][1:]
+        assert 0.0 <= low <= r["route_progress"][0] <= high <= 1.0
     for name in ("gallery.png", "closed_loop.png", "closed_loop.md"):
         assert (tmp_path / name).stat().st_size > 0
 

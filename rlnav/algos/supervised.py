@@ -43,7 +43,8 @@ from rlnav.perception.registry import (
     TwoStageBackbone,
     get_backbone,
 )
-from rlnav.torch_setup import configure_torch
+from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
+from rlnav.torch_setup import torch_settings
 from rlnav.viz import atomic_write
 
 BATCH_FIELDS = ("rgb", "depth", "normal", "label")
@@ -71,6 +72,8 @@ class SupervisedConfig:
     # the whole loaded chain end to end; "frozen" trains the linear head only (a probe).
     backbone_mode: str = setting("scratch", choices=MODES)
     init_from: str = ""
+    # Weights that do not depend on the CPU (rlnav.torch_setup); about 2-3x slower to train.
+    reproducible: bool = True
 
 
 def load_config(
@@ -83,12 +86,14 @@ def load_config(
 
 
 def to_batch(
-    arrays: dict[str, np.ndarray], flip: np.ndarray | None = None
+    arrays: dict[str, np.ndarray],
+    flip: np.ndarray | None = None,
+    primitives: PrimitiveSet = DEFAULT_PRIMITIVES,
 ) -> tuple[dict[str, Tensor], Tensor]:
     """Arrays from a dataset -> (float observation tensors, labels), flipping ``flip`` rows.
 
     A flip mirrors rgb, depth and normals left-right, negates the normals' x and maps label k
-    to 4 - k (n - 1 - k for n primitives).
+    to its mirror image, ``primitives.flip_index(k)`` (4 - k of the five).
     """
     rgb = arrays["rgb"].astype(np.float32) / 255.0
     depth = arrays["depth"].astype(np.float32)
@@ -100,7 +105,7 @@ def to_batch(
         mirrored = normal[flip][:, :, ::-1].copy()
         mirrored[..., 0] *= -1.0
         normal[flip] = mirrored
-        label[flip] = 4 - label[flip]
+        label[flip] = primitives.flip_index(label[flip])
     obs = {
         "rgb": torch.from_numpy(rgb),
         "depth": torch.from_numpy(depth),
@@ -209,20 +214,45 @@ def train_supervised(
     resume: bool = False,
     console: Console | None = None,
 ) -> Path:
-    """Train, select on validation, and write the run directory ``out``; returns it."""
-    from torch.utils.tensorboard import SummaryWriter
+    """Train, select on validation, and write the run directory ``out``; returns it.
 
+    Torch's settings (threads, deterministic algorithms, oneDNN) hold for the call only.
+    """
     console = console or Console()
     out = Path(out)
     if (out / "config.json").exists() and not resume:
         raise DatasetError(f"{out}: a run is already there; use --resume or another --out")
-    configure_torch(cfg.threads, deterministic=True)
     train = ensure_dataset(
         cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console
     )
     val = ensure_dataset(
         cfg.val_data, cfg.family, "val", cfg.val_frames, cfg.data_seed + 1, console
     )
+    train.require_split("train", "train_data")
+    val.require_split("val", "val_data")
+    with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
+        if cfg.reproducible and not machine["reproducible_mode"]:
+            console.print(
+                "[yellow]warning: reproducible=true, but this process did not start with "
+                "ATEN_CPU_CAPABILITY=avx2 MKL_CBWR=COMPATIBLE (rlnav's command sets them): "
+                "the weights may differ on another CPU"
+            )
+        return _train(backbone, seed, out, cfg, train, val, machine, resume, console)
+
+
+def _train(
+    backbone: str,
+    seed: int,
+    out: Path,
+    cfg: SupervisedConfig,
+    train: FrameDataset,
+    val: FrameDataset,
+    machine: dict[str, Any],
+    resume: bool,
+    console: Console,
+) -> Path:
+    from torch.utils.tensorboard import SummaryWriter
+
     h, w = train.shards[0]["depth"].shape[1:]
     torch.manual_seed(seed)
     model = build_model(backbone, cfg.features_dim, h, w)
@@ -245,6 +275,7 @@ def train_supervised(
         },
         "image_size": [int(h), int(w)],
         "versions": {"torch": torch.__version__, "python": platform.python_version()},
+        "machine": machine,
         "command": f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}",
         "finished": False,
     }

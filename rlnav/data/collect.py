@@ -130,7 +130,8 @@ class Collector:
                 sim, scene = Simulator(world), Scene(world)
             assert world is not None
             poses = self._window_poses(world, sim, rng)
-            window_id = index * n_windows + w
+            # Ids count in full shards, so a smaller last shard cannot reuse an earlier one's.
+            window_id = index * (cfg.frames_per_shard // k) + w
             for step, pose in enumerate(poses):
                 frame = self.camera.render(scene, pose)
                 out["rgb"].append(frame.rgb.copy())

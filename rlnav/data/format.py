@@ -201,6 +201,20 @@ class FrameDataset:
                 out[f][sel[order]] = self.shards[s][f][rows[order]]
         return out
 
+    @property
+    def split(self) -> str | None:
+        """The split the frames come from (``train``, ``val``, ``test``), None if unrecorded."""
+        split = self.meta.get("split", self.meta.get("collect", {}).get("split"))
+        return None if split is None else str(split)
+
+    def require_split(self, split: str, role: str) -> None:
+        """A DatasetError unless the frames are of ``split`` (``role`` names the setting)."""
+        if self.split != split:
+            raise DatasetError(
+                f"{self.root}/meta.json: key 'split' is {self.split!r}, but {role} needs "
+                f"{split!r} frames"
+            )
+
     def families(self) -> list[str]:
         """Family name per index of the ``family`` field."""
         return list(self.meta.get("families", []))

@@ -88,11 +88,36 @@ def to_chw(x: Tensor, channels: int) -> Tensor:
     return x.permute(0, 3, 1, 2).float()
 
 
-class Backbone(BaseFeaturesExtractor):
-    """Base class: observation dict -> features (B, features_dim).
+def image_size(space: gym.spaces.Space) -> tuple[int, int]:
+    """(height, width) of an image Box, channels last (H, W, C) or first (C, H, W)."""
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) not in (2, 3):
+        raise ValueError(f"expected an image Box of shape (H, W, C) or (C, H, W), got {space}")
+    shape = space.shape
+    if len(shape) == 2:
+        return int(shape[0]), int(shape[1])
+    if shape[0] in (1, 3) and shape[-1] not in (1, 3):
+        return int(shape[1]), int(shape[2])
+    return int(shape[0]), int(shape[1])
 
-    Observations are float tensors: ``rgb`` in [0, 1], ``depth`` in metres, ``normal`` unit
-    vectors, channels last (B, H, W, C) or first (as stable-baselines3 hands image spaces).
+
+def _box_key(space: gym.spaces.Box) -> str:
+    """Which observation a single image Box is: uint8 3-channel rgb, 1-channel depth, normal."""
+    channels = min(space.shape[0], space.shape[-1]) if len(space.shape) == 3 else 1
+    if space.dtype == np.uint8:
+        return "rgb"
+    return "depth" if channels == 1 else "normal"
+
+
+class Backbone(BaseFeaturesExtractor):
+    """Base class: observations -> features (B, features_dim).
+
+    Observations are a dict of float tensors: ``rgb`` in [0, 1], ``depth`` in metres, ``normal``
+    unit vectors, channels last (B, H, W, C) or first (as stable-baselines3 hands image spaces);
+    a backbone reading one key also takes that image alone, as a tensor (an env whose
+    observation is one image Box).
+
+    The image size comes from ``observation_space`` when one is given (stable-baselines3 passes
+    the env's, a Dict or a single image Box), else from ``height`` and ``width``.
 
     A subclass declares ``obs_keys``, creates its layers in ``build()`` (``self.features_dim``,
     ``self.height`` and ``self.width`` are set by then) and implements ``forward``.
@@ -113,10 +138,34 @@ class Backbone(BaseFeaturesExtractor):
     ) -> None:
         if observation_space is None:
             observation_space = _space(self.obs_keys, height, width)
+        elif isinstance(observation_space, gym.spaces.Dict):
+            missing = [k for k in self.obs_keys if k not in observation_space.spaces]
+            if missing:
+                raise ValueError(
+                    f"backbone {self.name!r} reads {', '.join(self.obs_keys)}; the observation "
+                    f"space has {', '.join(observation_space.spaces)} "
+                    f"(missing {', '.join(missing)})"
+                )
+            height, width = image_size(observation_space.spaces[self.obs_keys[0]])
+        else:
+            key = _box_key(observation_space)  # type: ignore[arg-type]
+            if self.obs_keys != (key,):
+                raise ValueError(
+                    f"backbone {self.name!r} reads {', '.join(self.obs_keys)}; a single image "
+                    f"observation {observation_space} is {key!r} (use a Dict observation)"
+                )
+            height, width = image_size(observation_space)
         super().__init__(observation_space, features_dim)
         self.height, self.width = height, width
         self.mode = "scratch"
         self.build()
+
+    def __call__(self, obs: dict[str, Tensor] | Tensor, *args: object, **kwargs: object) -> Tensor:
+        if isinstance(obs, Tensor):
+            if len(self.obs_keys) != 1:
+                raise ValueError(f"backbone {self.name!r} needs a dict of {self.obs_keys}")
+            obs = {self.obs_keys[0]: obs}
+        return super().__call__(obs, *args, **kwargs)
 
     def build(self) -> None:
         """Create the layers (subclasses); ``features_dim``, ``height`` and ``width`` are set."""

@@ -49,10 +49,6 @@ class Appearance:
     light: np.ndarray
     ambient: float
 
-    def textureless(self) -> Appearance:
-        """The same colours and light with every texture removed (the paper's Gazebo test)."""
-        return replace(self, contrast=np.zeros_like(self.contrast))
-
     def mirrored(self) -> Appearance:
         """Appearance for the world mirrored about the x axis (y -> -y).
 

@@ -1,0 +1,109 @@
+"""The reproducible mode: weights that do not depend on how the CPU's libraries dispatch.
+
+A second machine kind is not at hand in a test, so the test changes what differs between
+machines from outside, in the environment: ATen's kernel capability, MKL's code branch and
+oneDNN's instruction set, as another CPU would choose them. In reproducible mode (the default of
+``rlnav train``) the weights stay byte-identical; with ``--fast`` the same changes alter them,
+which shows the check can fail.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+from rich.console import Console
+
+from rlnav.data.collect import CollectConfig, collect
+
+QUIET = Console(quiet=True)
+OTHER_CPU = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "AVX", "ONEDNN_MAX_CPU_ISA": "SSE41"}
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("repro")
+    collect(CollectConfig("corridor", "train", 48, 0), root / "train", console=QUIET)
+    collect(CollectConfig("corridor", "val", 16, 1), root / "val", console=QUIET)
+    return root
+
+
+def _train(data, out, extra_env, *flags):
+    env = {k: v for k, v in os.environ.items() if k not in OTHER_CPU} | extra_env
+    settings = {
+        "train_data": data / "train",
+        "val_data": data / "val",
+        "epochs": 1,
+        "stage1_epochs": 1,
+        "batch_size": 16,
+        "features_dim": 16,
+        "threads": 1,
+    }
+    sets = [a for k, v in settings.items() for a in ("--set", f"{k}={v}")]
+    cmd = [sys.executable, "-m", "rlnav.cli", "train", "--algo", "supervised"]
+    cmd += ["--backbone", "two-stage", "--out", str(out), *sets, *flags]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return (out / "model.safetensors").read_bytes(), json.loads((out / "config.json").read_text())
+
+
+@pytest.mark.expensive
+def test_reproducible_mode_is_immune_to_the_cpu_dispatch(data, tmp_path) -> None:
+    here, cfg = _train(data, tmp_path / "a", {})
+    there, cfg_b = _train(data, tmp_path / "b", OTHER_CPU)
+    assert here == there
+    machine = cfg["machine"]
+    assert machine["reproducible_mode"] and not machine["mkldnn_enabled"]
+    assert machine["env"]["ATEN_CPU_CAPABILITY"] == "avx2" and machine["cpu_vendor"]
+    assert cfg_b["machine"]["env"]["ONEDNN_MAX_CPU_ISA"] == "SSE41"  # recorded as found
+
+    fast_here, fast_cfg = _train(data, tmp_path / "c", {}, "--fast")
+    fast_there, _ = _train(data, tmp_path / "d", OTHER_CPU, "--fast")
+    assert fast_here != fast_there  # without the mode the dispatch changes the weights
+    assert not fast_cfg["machine"]["reproducible_mode"] and fast_cfg["machine"]["mkldnn_enabled"]
+
+
+def test_torch_settings_are_scoped() -> None:
+    from rlnav.torch_setup import torch_settings
+
+    before = (
+        torch.get_num_threads(),
+        torch.are_deterministic_algorithms_enabled(),
+        torch.backends.mkldnn.enabled,
+        torch._C._get_nnpack_enabled(),
+    )
+    with torch_settings(1, deterministic=not before[1], reproducible=True) as machine:
+        assert torch.get_num_threads() == 1 and machine["torch_threads"] == 1
+        assert torch.are_deterministic_algorithms_enabled() == (not before[1])
+        assert not torch.backends.mkldnn.enabled and not torch._C._get_nnpack_enabled()
+    after = (
+        torch.get_num_threads(),
+        torch.are_deterministic_algorithms_enabled(),
+        torch.backends.mkldnn.enabled,
+        torch._C._get_nnpack_enabled(),
+    )
+    assert after == before
+
+
+def test_training_leaves_the_process_settings_as_they_were(data, tmp_path) -> None:
+    from rlnav.algos.supervised import load_config, train_supervised
+
+    torch.set_num_threads(2)
+    deterministic = torch.are_deterministic_algorithms_enabled()
+    cfg = load_config(
+        overrides={
+            "train_data": str(data / "train"),
+            "val_data": str(data / "val"),
+            "epochs": 1,
+            "features_dim": 8,
+            "threads": 1,
+        }
+    )
+    run = train_supervised("direct-rgb", 0, tmp_path / "r", cfg, console=QUIET)
+    assert torch.get_num_threads() == 2
+    assert torch.are_deterministic_algorithms_enabled() == deterministic
+    assert torch.backends.mkldnn.enabled
+    machine = json.loads((run / "config.json").read_text())["machine"]
+    assert machine["torch_threads"] == 1 and "cpu_capability" in machine

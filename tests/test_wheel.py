@@ -1,0 +1,98 @@
+"""The built wheel carries everything an installed ``rlnav`` reads: envs, recipes, baselines."""
+
+import os
+import shutil
+import site
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.expensive
+def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
+    found = os.environ.get("UV") or shutil.which("uv")  # `uv run` sets UV to its own binary
+    assert found, "uv is needed to build the wheel (python3 -m pip install uv)"
+    uv = [found]
+    subprocess.run(
+        [*uv, "build", "--wheel", "--out-dir", str(tmp_path / "dist"), str(ROOT)],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    wheel = next((tmp_path / "dist").glob("rlnav-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    for folder in ("envs", "policies", "baselines"):
+        assert any(n.startswith(f"rlnav/_data/{folder}/") for n in names), folder
+
+    # A fresh venv with the wheel; its dependencies come from this environment's site-packages
+    # through a .pth file (whose own .pth files, this checkout's editable rlnav among them, are
+    # not processed there), so only the wheel's rlnav can be imported.
+    venv = tmp_path / "venv"
+    subprocess.run(
+        [*uv, "venv", "--python", sys.executable, str(venv)],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+    python = venv / "bin" / "python"
+    subprocess.run(
+        [*uv, "pip", "install", "--python", str(python), "--no-deps", str(wheel)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    Path(purelib, "deps.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+
+    where = subprocess.run(
+        [str(python), "-c", "import rlnav; print(rlnav.__file__)"],
+        cwd=work,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    assert str(venv) in where
+
+    proc = subprocess.run(
+        [
+            str(python),
+            "-m",
+            "rlnav.cli",
+            "train",
+            "--algo",
+            "supervised",
+            "--backbone",
+            "direct-rgb",
+            "--set",
+            "epocs=1",
+        ],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert (
+        "_data/policies/supervised.yaml" in proc.stderr and "did you mean 'epochs'" in proc.stderr
+    )
+    listing = subprocess.run(
+        [str(python), "-m", "rlnav.cli", "env", "list"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert listing.returncode == 0 and "corridor" in listing.stdout
+    shutil.rmtree(venv)
