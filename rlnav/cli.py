@@ -15,6 +15,7 @@ User errors (bad names, files, keys, values) print one line and exit with status
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -24,10 +25,20 @@ from rich.table import Table
 from rlnav.world.config import ConfigError
 
 EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
 FAST_HELP = (
     "skip the reproducible mode: 2-3x faster training, but the weights then depend on the CPU "
     "(see docs/reproducibility.md)"
 )
+
+
+class _DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that shows each option's default, except where there is none to show."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default in (None, False, argparse.SUPPRESS):
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -276,21 +287,56 @@ def _cmd_data_label_check(args: argparse.Namespace, console: Console) -> int:
 def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
     from rlnav.data.rgbd import (
         NYU_INTRINSICS,
+        SEVEN_SCENES_INTRINSICS,
         import_rgbd,
+        read_7scenes,
         read_nyu_mat,
         read_rgbd_folder,
+        sha256_file,
     )
     from rlnav.labels import Intrinsics
 
+    given = [n for n in ("fx", "fy", "cx", "cy") if getattr(args, n) is not None]
+    files: dict[str, str] = {}
+    scale = args.depth_scale
     if args.kind == "nyu":
+        ignored = [f"--{n}" for n in given]
+        if args.depth_scale is not None:
+            ignored.append("--depth-scale")
+        if args.depth_encoding != "plain":
+            ignored.append("--depth-encoding")
+        if ignored:
+            raise ConfigError(
+                f"import-rgbd nyu: {', '.join(ignored)} cannot be used: the .mat file holds "
+                "depth in metres, registered to the Kinect colour camera (fx 518.86)"
+            )
         count, frames = read_nyu_mat(Path(args.source))
         k = NYU_INTRINSICS
+        files[Path(args.source).name] = sha256_file(Path(args.source))
     else:
-        missing = [n for n in ("fx", "fy", "cx", "cy") if getattr(args, n) is None]
-        if missing:
-            raise ConfigError(f"import-rgbd folder needs the intrinsics: --{', --'.join(missing)}")
-        count, frames = read_rgbd_folder(Path(args.source), args.depth_scale)
-        k = Intrinsics(args.fx, args.fy, args.cx, args.cy)
+        if args.kind == "7scenes":
+            values = {
+                n: getattr(SEVEN_SCENES_INTRINSICS, n)
+                if getattr(args, n) is None
+                else getattr(args, n)
+                for n in ("fx", "fy", "cx", "cy")
+            }
+            k = Intrinsics(**values)
+            scale = 1000.0 if scale is None else scale
+            count, frames = read_7scenes(Path(args.source), scale)
+        else:
+            missing = [n for n in ("fx", "fy", "cx", "cy") if n not in given]
+            if missing:
+                raise ConfigError(
+                    f"import-rgbd folder needs the intrinsics: --{', --'.join(missing)}"
+                )
+            if scale is None:
+                scale = 1000.0 if args.depth_encoding == "sunrgbd" else 5000.0
+            count, frames = read_rgbd_folder(Path(args.source), scale, args.depth_encoding)
+            k = Intrinsics(args.fx, args.fy, args.cx, args.cy)
+        for name in ("fx", "fy"):
+            if not getattr(k, name) > 0:
+                raise ConfigError(f"--{name} {getattr(k, name)}: must be positive (pixels)")
     import_rgbd(
         count,
         frames,
@@ -301,6 +347,10 @@ def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
         cost=args.cost,
         overwrite=args.overwrite,
         console=console,
+        depth_scale=scale,
+        depth_encoding=args.depth_encoding,
+        source_files=files,
+        split=args.split,
     )
     return 0
 
@@ -531,25 +581,52 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--cost", default="authors", choices=("authors", "paper"))
     chk.add_argument("--out", default=None, help="also write the table to this JSON file")
     chk.set_defaults(func=_cmd_data_label_check)
-    imp = data.add_parser("import-rgbd", help="real RGB-D frames into the dataset format")
+    imp = data.add_parser(
+        "import-rgbd",
+        help="real RGB-D frames into the dataset format",
+        formatter_class=_DefaultsHelp,
+    )
     imp.add_argument(
         "kind",
-        choices=("nyu", "folder"),
-        help="nyu: nyu_depth_v2_labeled.mat; folder: DIR/rgb + DIR/depth PNGs",
+        choices=("nyu", "folder", "7scenes"),
+        help="nyu: nyu_depth_v2_labeled.mat; folder: DIR/rgb (or image) + DIR/depth, paired by "
+        "name or TUM timestamp; 7scenes: frame-N.color.png + frame-N.depth.png",
     )
     imp.add_argument("source", help="the .mat file or the folder")
     imp.add_argument("--out", required=True, help="dataset folder to write")
-    imp.add_argument("--size", type=_size, default=(64, 80))
-    imp.add_argument("--cost", default="authors", choices=("authors", "paper"))
+    imp.add_argument("--size", type=_size, default="64x80", help="HxW of the dataset")
+    imp.add_argument(
+        "--cost", default="authors", choices=("authors", "paper"), help="cost label variant"
+    )
+    imp.add_argument(
+        "--split",
+        default="test",
+        choices=("train", "val", "test"),
+        help="the split the frames are recorded as",
+    )
     imp.add_argument(
         "--depth-scale",
         type=float,
-        default=5000.0,
-        help="folder: depth PNG value per metre (TUM: 5000)",
+        default=None,
+        help="depth image value per metre (default: folder 5000 as TUM, 1000 with "
+        "--depth-encoding sunrgbd, 7scenes 1000; nyu: metres already)",
+    )
+    imp.add_argument(
+        "--depth-encoding",
+        default="plain",
+        choices=("plain", "sunrgbd"),
+        help="sunrgbd: SUN RGB-D's 3-bit-rotated 16-bit values",
     )
     for name in ("fx", "fy", "cx", "cy"):
-        imp.add_argument(f"--{name}", type=float, default=None, help="folder: intrinsics (px)")
-    imp.add_argument("--overwrite", action="store_true")
+        imp.add_argument(
+            f"--{name}",
+            type=float,
+            default=None,
+            help="intrinsics in pixels (folder: required; 7scenes: 585/585/320/240)",
+        )
+    imp.add_argument(
+        "--overwrite", action="store_true", help="replace an existing rlnav dataset at --out"
+    )
     imp.set_defaults(func=_cmd_data_import)
     return parser
 
@@ -561,6 +638,7 @@ def main(argv: list[str] | None = None) -> int:
     from rlnav.world.world import WorldGenerationError
 
     args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)  # cleanup handlers run, as on Ctrl-C
     if args.command not in ("bench",) and not getattr(args, "fast", False):
         # Before torch computes anything: ATen's and MKL's kernels are fixed per process.
         from rlnav.torch_setup import apply_reproducible_env
@@ -578,6 +656,13 @@ def main(argv: list[str] | None = None) -> int:
     ) as exc:
         print(f"rlnav: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("rlnav: interrupted; finished parts are kept (see --resume)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

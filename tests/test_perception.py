@@ -243,19 +243,19 @@ def test_tiny_training_lowers_loss_is_deterministic_and_resumes(
     c = train_supervised("two-stage", 7, tmp_path / "c", cfg, resume=True, console=QUIET)
     assert (a / "model.safetensors").read_bytes() == (c / "model.safetensors").read_bytes()
 
-    result = evaluate_run(str(a), tiny_data["val"])
+    result = evaluate_run(str(a), tiny_data["val"], split="val")
     for key in ("accuracy", "top2_accuracy", "safe", "safe2m"):
         assert 0.0 <= result[key] <= 1.0
     assert result["top2_accuracy"] >= result["accuracy"]
     assert np.array(result["confusion"]).sum() == 32
     assert "geometry" in result and result["geometry"]["abs_rel"] > 0
-    for name in ("eval_test.json", "confusion_test.png", "examples_test.png"):
+    for name in ("eval_val.json", "confusion_val.png", "examples_val.png"):
         assert (a / name).stat().st_size > 0
 
 
 def test_random_baseline_eval(tiny_data, tmp_path) -> None:
-    r = evaluate_run("random", tiny_data["val"], tmp_path / "r", seed=3)
-    again = evaluate_run("random", tiny_data["val"], tmp_path / "r2", seed=3)
+    r = evaluate_run("random", tiny_data["val"], tmp_path / "r", seed=3, split="val")
+    again = evaluate_run("random", tiny_data["val"], tmp_path / "r2", seed=3, split="val")
     assert r["accuracy"] == again["accuracy"] and r["variant"] == "random"
 
 

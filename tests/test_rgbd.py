@@ -56,7 +56,7 @@ def test_nyu_mat_round_trip(frames, tmp_path) -> None:
     n, it = read_nyu_mat(mat)
     got = list(it)
     assert n == 3
-    for (rgb, depth, _), (g_rgb, g_depth, _) in zip(frames, got, strict=True):
+    for (rgb, depth, _), (g_rgb, g_depth, *_) in zip(frames, got, strict=True):
         np.testing.assert_array_equal(g_rgb, rgb)  # MATLAB's axes undone
         np.testing.assert_array_equal(g_depth, depth)
     n, it = read_nyu_mat(mat)
@@ -154,10 +154,10 @@ def test_bad_folder_inputs(frames, tmp_path) -> None:
     cv2.imwrite(str(folder / "rgb" / "0.png"), frames[0][0])
     cv2.imwrite(str(folder / "depth" / "0.png"), (frames[0][1] * 10).astype(np.uint8))
     _, it = read_rgbd_folder(folder, 5000.0)
-    with pytest.raises(RGBDImportError, match="16-bit depth PNG, got uint8"):
+    with pytest.raises(RGBDImportError, match="16-bit depth PNG or PGM, got uint8"):
         list(it)
     cv2.imwrite(str(folder / "rgb" / "1.png"), frames[0][0])
-    with pytest.raises(RGBDImportError, match="2 colour and 1 depth"):
+    with pytest.raises(RGBDImportError, match="1 of 2 colour and 1 depth images have no partner"):
         read_rgbd_folder(folder, 5000.0)
 
 

@@ -13,6 +13,8 @@ an existing dataset untouched.
 
 from __future__ import annotations
 
+import hashlib
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -23,7 +25,15 @@ import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-from rlnav.data.format import FIELDS, FORMAT, VERSION, DatasetError, write_meta, write_shard
+from rlnav.data.format import (
+    FIELDS,
+    FORMAT,
+    VERSION,
+    DatasetError,
+    read_meta,
+    write_meta,
+    write_shard,
+)
 from rlnav.labels import CostParams, Intrinsics, Labeller
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.world import ROBOT_RADIUS_M
@@ -31,10 +41,19 @@ from rlnav.world.world import ROBOT_RADIUS_M
 # NYUv2's Kinect RGB camera (the labelled frames are registered to it), 640 x 480.
 NYU_INTRINSICS = Intrinsics(fx=518.86, fy=519.47, cx=325.58, cy=253.74)
 TUM_DEPTH_SCALE = 5000.0  # TUM RGB-D: 16-bit depth value / 5000 = metres
+SEVEN_SCENES_INTRINSICS = Intrinsics(fx=585.0, fy=585.0, cx=320.0, cy=240.0)
 PLANE_WINDOW = 5  # pixels on a side of the neighbourhood a normal's plane is fitted to
 FRAMES_PER_SHARD = 256
+MIN_VALID_SHARE = 0.05  # of pixels with depth, for a frame to be imported
+PLAUSIBLE_MEDIAN_M = (0.6, 10.0)  # an indoor frame's median depth, metres (Kinect: 0.5-10 m)
+COMMON_DEPTH_SCALES = (1.0, 1000.0, 5000.0)  # raw units per metre: metres, millimetres, TUM
+TUM_MAX_DIFFERENCE_S = 0.02  # TUM's associate.py: colour and depth at most this far apart
+COLOUR_SUFFIXES = (".png", ".jpg", ".jpeg", ".ppm")
+DEPTH_SUFFIXES = (".png", ".pgm")
+DEPTH_ENCODINGS = ("plain", "sunrgbd")
 
-Frame = tuple[np.ndarray, np.ndarray, str]  # rgb (H, W, 3) uint8, depth (H, W) m, name
+# rgb (H, W, 3) uint8, depth (H, W) metres, a display name, the source files (name -> sha256)
+Frame = tuple[np.ndarray, np.ndarray, str, dict[str, str]]
 
 
 class RGBDImportError(DatasetError):
@@ -81,8 +100,9 @@ def crop_resize(
 ) -> tuple[np.ndarray, np.ndarray, Intrinsics]:
     """Centre-crop to the aspect of ``size`` (H, W), resize, and adjust the intrinsics.
 
-    RGB is area-averaged; depth takes the nearest pixel (never averages across edges or with
-    unknown pixels).
+    RGB is area-averaged; depth takes, for each output pixel, the source pixel nearest to its
+    centre (it never averages across edges or with unknown pixels). Both keep the pixel-centre
+    convention of the intrinsics: output pixel ``i`` covers source ``[i s, (i + 1) s)``.
     """
     h, w = depth.shape
     th, tw = size
@@ -96,8 +116,54 @@ def crop_resize(
     depth = depth[y0 : y0 + ch, x0 : x0 + cw]
     k = k.cropped(x0, y0).scaled(tw / cw, th / ch)
     rgb = cv2.resize(rgb, (tw, th), interpolation=cv2.INTER_AREA)
-    depth = cv2.resize(depth, (tw, th), interpolation=cv2.INTER_NEAREST)
+    # cv2's INTER_NEAREST takes floor(i * s), the corner of each block, (s - 1) / 2 px off centre.
+    rows = np.minimum(((np.arange(th) + 0.5) * ch / th).astype(np.int64), ch - 1)
+    cols = np.minimum(((np.arange(tw) + 0.5) * cw / tw).astype(np.int64), cw - 1)
+    depth = np.ascontiguousarray(depth[rows[:, None], cols[None, :]])
     return rgb, depth, k
+
+
+def check_depth(depth: np.ndarray, name: str, scale: float | None = None) -> None:
+    """An RGBDImportError unless ``depth`` (metres) looks like an indoor RGB-D frame.
+
+    At least ``MIN_VALID_SHARE`` of the pixels must have depth and their median must lie in
+    ``PLAUSIBLE_MEDIAN_M``. With the ``scale`` (raw units per metre) it was decoded with, the
+    error names the scale that would make the median plausible.
+    """
+    valid = np.isfinite(depth) & (depth > 0)
+    share = float(valid.mean()) if depth.size else 0.0
+    if share < MIN_VALID_SHARE:
+        raise RGBDImportError(
+            f"{name}: only {share:.1%} of the pixels have depth; expected at least "
+            f"{MIN_VALID_SHARE:.0%} in an RGB-D frame (all zero or NaN?)"
+        )
+    median = float(np.median(depth[valid]))
+    low, high = PLAUSIBLE_MEDIAN_M
+    if low <= median <= high:
+        return
+    hint = ""
+    if scale is not None:
+        raw = median * scale
+        fits = [c for c in COMMON_DEPTH_SCALES if low <= raw / c <= high]
+        best = min(fits, key=lambda c: abs(np.log(raw / c / 2.0))) if fits else None
+        hint = (
+            f" with --depth-scale {scale:g}; --depth-scale {best:g} would give {raw / best:.2f} m"
+            if best is not None
+            else f" with --depth-scale {scale:g}"
+        )
+    raise RGBDImportError(
+        f"{name}: median depth {median:,.3g} m{hint}; an indoor frame's median lies in "
+        f"[{low}, {high}] m"
+    )
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file, read in chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def read_nyu_mat(path: Path) -> tuple[int, Iterator[Frame]]:
@@ -147,50 +213,170 @@ def read_nyu_mat(path: Path) -> tuple[int, Iterator[Frame]]:
                         f"{path}: frame {i} unreadable (truncated file?): "
                         f"{str(exc).splitlines()[0]}"
                     ) from None
-                yield np.ascontiguousarray(rgb.astype(np.uint8)), depth, f"{path.name}[{i}]"
+                yield np.ascontiguousarray(rgb.astype(np.uint8)), depth, f"{path.name}[{i}]", {}
         finally:
             f.close()
 
     return n, frames()
 
 
-def read_rgbd_folder(folder: Path, depth_scale: float) -> tuple[int, Iterator[Frame]]:
-    """(count, frames) of ``folder/rgb/*.png`` paired with ``folder/depth/*.png`` by order."""
-    folder = Path(folder)
-    rgb_dir, depth_dir = folder / "rgb", folder / "depth"
-    for d in (rgb_dir, depth_dir):
-        if not d.is_dir():
-            raise RGBDImportError(
-                f"{d}: no such folder; expected {folder}/rgb/*.png and {folder}/depth/*.png"
+def _images(folder: Path, suffixes: tuple[str, ...]) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes)
+
+
+def _timestamp(stem: str) -> float | None:
+    try:
+        return float(stem)
+    except ValueError:
+        return None
+
+
+def pair_by_name(rgbs: list[Path], depths: list[Path], where: Path) -> list[tuple[Path, Path]]:
+    """Colour and depth files paired by name; TUM-style timestamp names by nearest time.
+
+    Files with the same stem pair. If the stems are timestamps (seconds, as TUM RGB-D names its
+    frames) and do not all match, each colour frame is paired with the nearest depth frame no
+    more than ``TUM_MAX_DIFFERENCE_S`` away, closest pairs first, each frame used once (TUM's
+    ``associate.py``). Any frame left unpaired is an error that names it.
+    """
+    by_stem = {p.stem: p for p in depths}
+    pairs = [(r, by_stem[r.stem]) for r in rgbs if r.stem in by_stem]
+    stamps_r = [_timestamp(p.stem) for p in rgbs]
+    stamps_d = [_timestamp(p.stem) for p in depths]
+    timestamps = None not in stamps_r + stamps_d
+    if len(pairs) < max(len(rgbs), len(depths)) and timestamps:
+        times_r = np.array(stamps_r, dtype=np.float64)
+        times_d = np.array(stamps_d, dtype=np.float64)
+        order = np.argsort(times_d)
+        candidates = []
+        for i, t in enumerate(times_r):  # only depth frames within the window can pair
+            lo, hi = np.searchsorted(
+                times_d[order], [t - TUM_MAX_DIFFERENCE_S, t + TUM_MAX_DIFFERENCE_S]
             )
-    rgbs = sorted(p for p in rgb_dir.iterdir() if p.suffix.lower() in (".png", ".jpg"))
-    deps = sorted(p for p in depth_dir.iterdir() if p.suffix.lower() == ".png")
-    if len(rgbs) != len(deps) or not rgbs:
-        raise RGBDImportError(
-            f"{folder}: {len(rgbs)} colour and {len(deps)} depth images; "
-            "expected the same number (at least one), paired by name order"
+            candidates += [
+                (abs(t - times_d[j]), i, int(j))
+                for j in order[lo : hi + 1]
+                if abs(t - times_d[j]) <= TUM_MAX_DIFFERENCE_S
+            ]
+        candidates.sort()
+        used_r: set[int] = set()
+        used_d: set[int] = set()
+        matched = []
+        for _, i, j in candidates:
+            if i not in used_r and j not in used_d:
+                used_r.add(i)
+                used_d.add(j)
+                matched.append((rgbs[i], depths[j]))
+        pairs = sorted(matched)
+    paired_r, paired_d = {r for r, _ in pairs}, {d for _, d in pairs}
+    lone = [p.name for p in rgbs if p not in paired_r]
+    lone += [p.name for p in depths if p not in paired_d]
+    if lone or not pairs:
+        rule = (
+            f"same name, or timestamps at most {TUM_MAX_DIFFERENCE_S} s apart"
+            if timestamps
+            else "same name"
         )
-    if depth_scale <= 0:
-        raise RGBDImportError(f"--depth-scale must be positive, got {depth_scale}")
+        raise RGBDImportError(
+            f"{where}: {len(lone)} of {len(rgbs)} colour and {len(depths)} depth images have no "
+            f"partner ({rule})" + (f", e.g. {', '.join(lone[:3])}" if lone else "")
+        )
+    return pairs
 
-    def frames() -> Iterator[Frame]:
-        for rp, dp in zip(rgbs, deps, strict=True):
-            bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
-            raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
-            if bgr is None:
-                raise RGBDImportError(f"{rp}: not a readable image")
-            if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
-                got = "unreadable" if raw is None else f"{raw.dtype} {raw.shape}"
-                raise RGBDImportError(
-                    f"{dp}: expected a single-channel 16-bit depth PNG, got {got}"
-                )
-            if raw.shape != bgr.shape[:2]:
-                raise RGBDImportError(
-                    f"{rp} {bgr.shape[:2]} and {dp} {raw.shape}: colour and depth sizes differ"
-                )
-            yield bgr[..., ::-1].copy(), raw.astype(np.float32) / depth_scale, rp.name
 
-    return len(rgbs), frames()
+def decode_depth(raw: np.ndarray, scale: float, encoding: str = "plain") -> np.ndarray:
+    """16-bit depth image -> metres (float32): ``value / scale``; 0 and 65535 are unknown.
+
+    ``encoding="sunrgbd"``: SUN RGB-D stores each value rotated left by 3 bits (its toolbox
+    reads ``bitor(bitshift(d, -3), bitshift(d, 16 - 3))``), undone before scaling.
+    """
+    if encoding == "sunrgbd":
+        raw = ((raw >> 3) | (raw << 13)).astype(np.uint16)
+    depth = raw.astype(np.float32) / scale
+    depth[(raw == 0) | (raw == np.iinfo(np.uint16).max)] = 0.0
+    return depth
+
+
+def read_rgbd_pairs(
+    pairs: list[tuple[Path, Path]], depth_scale: float, encoding: str = "plain"
+) -> Iterator[Frame]:
+    """Frames of (colour file, 16-bit depth file) pairs, depth decoded to metres."""
+    for rp, dp in pairs:
+        bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
+        raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
+        if bgr is None:
+            raise RGBDImportError(f"{rp}: not a readable image")
+        if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
+            got = "unreadable" if raw is None else f"{raw.dtype} {raw.shape}"
+            raise RGBDImportError(
+                f"{dp}: expected a single-channel 16-bit depth PNG or PGM, got {got}"
+            )
+        if raw.shape != bgr.shape[:2]:
+            raise RGBDImportError(
+                f"{rp} {bgr.shape[:2]} and {dp} {raw.shape}: colour and depth sizes differ"
+            )
+        sources = {rp.name: sha256_file(rp), dp.name: sha256_file(dp)}
+        yield bgr[..., ::-1].copy(), decode_depth(raw, depth_scale, encoding), rp.name, sources
+
+
+def _check_scale(depth_scale: float, encoding: str) -> None:
+    if not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise RGBDImportError(f"--depth-scale must be a positive number, got {depth_scale}")
+    if encoding not in DEPTH_ENCODINGS:
+        raise RGBDImportError(
+            f"--depth-encoding {encoding!r} not known; choose from {', '.join(DEPTH_ENCODINGS)}"
+        )
+
+
+def read_rgbd_folder(
+    folder: Path, depth_scale: float, encoding: str = "plain"
+) -> tuple[int, Iterator[Frame]]:
+    """(count, frames) of ``folder/rgb`` (or ``folder/image``) colour images paired by name with
+    ``folder/depth`` 16-bit PNG or PGM depth images (see :func:`pair_by_name`)."""
+    folder = Path(folder)
+    _check_scale(depth_scale, encoding)
+    rgb_dir = next((folder / n for n in ("rgb", "image") if (folder / n).is_dir()), None)
+    depth_dir = folder / "depth"
+    if rgb_dir is None or not depth_dir.is_dir():
+        raise RGBDImportError(
+            f"{folder}: expected folders {folder}/rgb (or image) and {folder}/depth"
+        )
+    pairs = pair_by_name(
+        _images(rgb_dir, COLOUR_SUFFIXES), _images(depth_dir, DEPTH_SUFFIXES), folder
+    )
+    return len(pairs), read_rgbd_pairs(pairs, depth_scale, encoding)
+
+
+SEVEN_SCENES_RE = re.compile(r"^(frame-\d+)\.(color|depth)\.png$")
+
+
+def read_7scenes(folder: Path, depth_scale: float = 1000.0) -> tuple[int, Iterator[Frame]]:
+    """(count, frames) of a 7-Scenes sequence: ``frame-NNNNNN.color.png`` beside
+    ``frame-NNNNNN.depth.png`` (millimetres, 65535 unknown), in ``folder`` or its ``seq-*``."""
+    folder = Path(folder)
+    _check_scale(depth_scale, "plain")
+    if not folder.is_dir():
+        raise RGBDImportError(f"{folder}: no such folder")
+    seqs = sorted(p for p in folder.glob("seq-*") if p.is_dir()) or [folder]
+    pairs: list[tuple[Path, Path]] = []
+    for seq in seqs:
+        found: dict[str, dict[str, Path]] = {}
+        for p in sorted(seq.iterdir()):
+            m = SEVEN_SCENES_RE.match(p.name)
+            if m:
+                found.setdefault(m.group(1), {})[m.group(2)] = p
+        lone = [f"{seq.name}/{stem}" for stem, d in found.items() if len(d) != 2]
+        if lone:
+            raise RGBDImportError(
+                f"{seq}: {len(lone)} frames lack their colour or depth image, e.g. "
+                + ", ".join(lone[:3])
+            )
+        pairs += [(d["color"], d["depth"]) for _, d in sorted(found.items())]
+    if not pairs:
+        raise RGBDImportError(
+            f"{folder}: no 7-Scenes frames (frame-NNNNNN.color.png and .depth.png)"
+        )
+    return len(pairs), read_rgbd_pairs(pairs, depth_scale)
 
 
 def import_rgbd(
@@ -203,12 +389,39 @@ def import_rgbd(
     cost: str = "authors",
     overwrite: bool = False,
     console: Console | None = None,
+    depth_scale: float | None = None,
+    depth_encoding: str = "plain",
+    source_files: dict[str, str] | None = None,
+    split: str = "test",
 ) -> Path:
-    """Convert, label and write real frames as an rlnav dataset at ``out`` (atomically)."""
+    """Convert, label and write real frames as an rlnav dataset at ``out`` (atomically).
+
+    Every frame's depth must look like an indoor frame (:func:`check_depth`). ``meta.json``
+    records the source, the depth scale (raw units per metre) and encoding, the split, and every
+    source file's SHA-256 (``source_files`` plus those the frames name). ``overwrite`` replaces
+    only an rlnav dataset, never another folder.
+    """
     console = console or Console()
     out = Path(out)
     if out.exists() and not overwrite:
         raise RGBDImportError(f"{out}: already exists; pass --overwrite to replace it")
+    if out.exists():
+        try:
+            read_meta(out)
+        except DatasetError:
+            raise RGBDImportError(
+                f"{out}: --overwrite replaces only an rlnav dataset, and this folder is not one "
+                "(no valid meta.json); choose another --out"
+            ) from None
+    if (
+        not (intrinsics.fx > 0 and intrinsics.fy > 0)
+        or not np.isfinite([intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy]).all()
+    ):
+        raise RGBDImportError(
+            f"intrinsics fx={intrinsics.fx}, fy={intrinsics.fy}, cx={intrinsics.cx}, "
+            f"cy={intrinsics.cy}: fx and fy must be positive, all finite"
+        )
+    files: dict[str, str] = dict(source_files or {})
     params = CostParams.named(cost)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
@@ -220,11 +433,13 @@ def import_rgbd(
             TextColumn("[bold]import"), BarColumn(), MofNCompleteColumn(), console=console
         ) as progress:
             task = progress.add_task("import", total=count)
-            for i, (rgb, depth, name) in enumerate(frames):
+            for i, (rgb, depth, name, sources) in enumerate(frames):
                 if rgb.shape[:2] != depth.shape:
                     raise RGBDImportError(
                         f"{name}: colour {rgb.shape[:2]} and depth {depth.shape} sizes differ"
                     )
+                check_depth(depth, name, depth_scale)
+                files.update(sources)
                 rgb_s, depth_s, k = crop_resize(rgb, depth, intrinsics, size)
                 depth_s = np.where(np.isfinite(depth_s) & (depth_s > 0), depth_s, 0.0)
                 if labeller is None:
@@ -263,6 +478,10 @@ def import_rgbd(
                 "format": FORMAT,
                 "version": VERSION,
                 "source": source,
+                "split": split,
+                "depth_scale": depth_scale,
+                "depth_encoding": depth_encoding,
+                "source_files": files,
                 "frames": count,
                 "shards": shard,
                 "families": [source],
