@@ -47,7 +47,7 @@ def frames():
 def _folder(root, frames, names, depth_names=None, scale=5000.0, suffix=".png"):
     (root / "rgb").mkdir(parents=True)
     (root / "depth").mkdir()
-    for (rgb, depth), name in zip(frames, names, strict=False):
+    for (rgb, _), name in zip(frames, names, strict=False):
         cv2.imwrite(str(root / "rgb" / f"{name}.png"), rgb[..., ::-1])
     for (_, depth), name in zip(frames, depth_names or names, strict=False):
         raw = np.round(depth * scale).astype(np.uint16)
@@ -124,8 +124,8 @@ def test_tum_timestamps_pair_by_nearest_time(frames, tmp_path) -> None:
     _, it = read_rgbd_folder(folder, 5000.0)
     got = list(it)
     assert [sorted(g[3]) for g in got] == [
-        ["1305031102.160407.png", "1305031102.175304.png"],
-        ["1305031102.211214.png", "1305031102.226738.png"],
+        ["depth/1305031102.160407.png", "rgb/1305031102.175304.png"],
+        ["depth/1305031102.226738.png", "rgb/1305031102.211214.png"],
     ]
     far = _folder(tmp_path / "far", frames, ["10.0", "20.0"], depth_names=["10.01", "20.5"])
     with pytest.raises(RGBDImportError, match=r"at most 0.02 s apart.*20.0.png, 20.5.png"):
@@ -168,19 +168,20 @@ def test_meta_records_scale_encoding_split_and_source_hashes(frames, tmp_path) -
 
     folder = _folder(tmp_path / "src", frames, ["a", "b"])
     proc = _cli(
-        "folder", folder, "--out", tmp_path / "ds", *"--fx 200 --fy 200 --cx 80 --cy 60".split()
+        "folder",
+        folder,
+        "--out",
+        tmp_path / "ds",
+        *["--fx", "200", "--fy", "200", "--cx", "80", "--cy", "60"],
     )
     assert proc.returncode == 0, proc.stderr
     meta = json.loads((tmp_path / "ds" / "meta.json").read_text())
     assert meta["depth_scale"] == 5000.0 and meta["depth_encoding"] == "plain"
     assert meta["split"] == "test"
-    digest = hashlib.sha256((folder / "depth" / "a.png").read_bytes()).hexdigest()
-    assert (
-        meta["source_files"]["a.png"]
-        == hashlib.sha256((folder / "rgb" / "a.png").read_bytes()).hexdigest()
-        or meta["source_files"]["a.png"] == digest
-    )
-    assert len(meta["source_files"]) == 2  # same names in rgb/ and depth/: one entry each
+    for name in ("rgb/a.png", "depth/a.png", "rgb/b.png", "depth/b.png"):
+        digest = hashlib.sha256((folder / name).read_bytes()).hexdigest()
+        assert meta["source_files"][name] == digest
+    assert len(meta["source_files"]) == 4
 
 
 @pytest.mark.parametrize(
@@ -189,10 +190,13 @@ def test_meta_records_scale_encoding_split_and_source_hashes(frames, tmp_path) -
         (["nyu", "x.mat", "--fx", "500"], "--fx cannot be used"),
         (["nyu", "x.mat", "--depth-scale", "1000"], "--depth-scale cannot be used"),
         (
-            ["folder", "src", *"--fx -500 --fy 500 --cx 1 --cy 1".split()],
+            ["folder", "src", *["--fx", "-500", "--fy", "500", "--cx", "1", "--cy", "1"]],
             "--fx -500.0: must be positive",
         ),
-        (["folder", "src", *"--fx 0 --fy 500 --cx 1 --cy 1".split()], "--fx 0.0: must be positive"),
+        (
+            ["folder", "src", *["--fx", "0", "--fy", "500", "--cx", "1", "--cy", "1"]],
+            "--fx 0.0: must be positive",
+        ),
     ],
 )
 def test_cli_refuses_settings_it_would_ignore_or_misuse(frames, tmp_path, args, message) -> None:
@@ -233,7 +237,7 @@ def test_a_killed_import_leaves_no_temporary_and_no_traceback(frames, tmp_path, 
             str(tmp_path / "ds"),
             "--size",
             "120x160",
-            *"--fx 200 --fy 200 --cx 80 --cy 60".split(),
+            *["--fx", "200", "--fy", "200", "--cx", "80", "--cy", "60"],
         ],
         stderr=subprocess.PIPE,
         stdout=subprocess.DEVNULL,

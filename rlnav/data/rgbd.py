@@ -315,7 +315,7 @@ def read_rgbd_pairs(
             raise RGBDImportError(
                 f"{rp} {bgr.shape[:2]} and {dp} {raw.shape}: colour and depth sizes differ"
             )
-        sources = {rp.name: sha256_file(rp), dp.name: sha256_file(dp)}
+        sources = {f"{p.parent.name}/{p.name}": sha256_file(p) for p in (rp, dp)}
         yield bgr[..., ::-1].copy(), decode_depth(raw, depth_scale, encoding), rp.name, sources
 
 
