@@ -1,6 +1,6 @@
 """Benchmarks: rendered frames per second, env steps per second, and ViZDoom in the same run.
 
-Targets are in ISSUES / PERF.md; these functions only measure. Every figure is the median of
+The README lists the targets; these functions only measure. Every figure is the median of
 ``repeats`` interleaved passes, so rlnav and its reference see the same machine drift.
 """
 
@@ -10,6 +10,7 @@ import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -198,8 +199,17 @@ def bench_labels(repeats: int = 3, seconds: float = 1.0, frames: int = 1024) -> 
     with tempfile.TemporaryDirectory(prefix="rlnav-bench-") as tmp:
         root = Path(tmp) / "ds"
         collect(CollectConfig("corridor", "train", frames, 0), root, console=Console(quiet=True))
+        folder = _rgbd_folder(Path(tmp) / "tum", 16)
         passes = {
             "labels 64x80, batch 64 (authors cost)": ("labels/s", label_rate(seconds)),
+            "import-rgbd 640x480 PNG pairs -> 64x80": (
+                "frames/s",
+                import_rate(folder, Path(tmp) / "imp", (64, 80), 64),
+            ),
+            "import-rgbd 640x480 PNG pairs -> 480x640": (
+                "frames/s",
+                import_rate(folder, Path(tmp) / "imp", (480, 640), 8),
+            ),
             "dataset read, random batches of 64": (
                 "frames/s",
                 dataset_read_rate(str(root), seconds),
@@ -212,8 +222,62 @@ def bench_labels(repeats: int = 3, seconds: float = 1.0, frames: int = 1024) -> 
     return list(results.values())
 
 
+def _rgbd_folder(root: Path, n: int) -> Path:
+    """A TUM-style folder of ``n`` rendered 640x480 colour / 16-bit depth PNG pairs."""
+    import cv2
+
+    spec = CameraSpec(height=480, width=640, hfov_deg=2 * np.degrees(np.arctan(320 / 518.86)))
+    world = generate_world(load_family("office"), 0)
+    cam, scene = Camera(spec), Scene(world)
+    (root / "rgb").mkdir(parents=True)
+    (root / "depth").mkdir()
+    for i in range(n):
+        s = world.route.length * (i + 0.5) / n
+        p = world.route.point_at(s)
+        f = cam.render(scene, np.array([p[0], p[1], world.route.heading_at(s)]))
+        cv2.imwrite(str(root / "rgb" / f"{i:04d}.png"), f.rgb[..., ::-1])
+        cv2.imwrite(
+            str(root / "depth" / f"{i:04d}.png"), np.round(f.depth * 5000).astype(np.uint16)
+        )
+    return root
+
+
+def import_rate(folder: Path, out: Path, size: tuple[int, int], frames: int) -> Callable[[], float]:
+    """A pass: ``rlnav data import-rgbd folder`` of ``frames`` frames (cycling the folder's
+    pairs), reading, labelling and writing included; frames/s."""
+    import shutil
+
+    from rich.console import Console
+
+    from rlnav.data.rgbd import import_rgbd, pair_by_name, read_rgbd_pairs
+    from rlnav.labels import Intrinsics
+
+    files = pair_by_name(
+        sorted((folder / "rgb").iterdir()), sorted((folder / "depth").iterdir()), folder
+    )
+    pairs = [files[i % len(files)] for i in range(frames)]
+    k = Intrinsics(518.86, 518.86, 320.0, 240.0)
+
+    def run() -> float:
+        shutil.rmtree(out, ignore_errors=True)
+        t = time.perf_counter()
+        import_rgbd(
+            frames,
+            read_rgbd_pairs(pairs, 5000.0),
+            k,
+            out,
+            "bench",
+            size=size,
+            depth_scale=5000.0,
+            console=Console(quiet=True),
+        )
+        return frames / (time.perf_counter() - t)
+
+    return run
+
+
 def _alexnet_reference() -> torch.nn.Module:
-    """PERF.md's reference: an AlexNet-widths 5-conv classifier at 3x64x80."""
+    """A reference network: an AlexNet-widths 5-conv classifier at 3x64x80."""
     from torch import nn
 
     def conv(a: int, b: int, k: int, s: int = 1) -> list[nn.Module]:

@@ -5,7 +5,7 @@ row by row, whether a pixel sees the wall or the floor / ceiling plane, whose de
 closed-form. The per-column kernel is compiled with numba (cached on disk), which measured several
 times faster than the same work as numpy array expressions at these image sizes (see
 ``rlnav bench env``). Pinhole model with square pixels; OpenCV camera axes: x right, y down,
-z forward. See DESIGN.md, "The camera".
+z forward. See docs/design.md, "The world and the camera".
 """
 
 from __future__ import annotations

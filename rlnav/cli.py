@@ -147,6 +147,9 @@ def _cmd_bench_labels(args: argparse.Namespace, console: Console) -> int:
     _print_measurements("rlnav bench labels (median of passes)", results, console)
     rate = results["labels 64x80, batch 64 (authors cost)"].median
     console.print(f"labels/s vs target 1,000: ratio {rate / 1000:.2f}")
+    for size, target in (("64x80", 100), ("480x640", 10)):
+        got = results[f"import-rgbd 640x480 PNG pairs -> {size}"].median
+        console.print(f"import-rgbd to {size}: {got:,.1f} frames/s vs target {target}")
     if args.out:
         _write_bench(
             Path(args.out),

@@ -24,6 +24,7 @@ from rich.table import Table
 from rlnav.bootstrap import bootstrap_interval, mean_of, ratio_of
 from rlnav.env import NavEnv
 from rlnav.reference_policies import REFERENCE_POLICIES, ReferencePolicy
+from rlnav.torch_setup import torch_settings
 from rlnav.viz import atomic_write, save_png, stack_rows, world_sheet
 from rlnav.world.config import known_families, load_family
 from rlnav.world.families import generate_world
@@ -268,7 +269,10 @@ def run_compare(
             console,
             reproducible,
         )
-    results = evaluate(families, episodes, seed, console, policies)
+    # One thread for batch-1 decisions; the same kernels as training, so that another CPU makes
+    # the same decisions (a single flipped argmax changes a whole trajectory).
+    with torch_settings(1, deterministic=True, reproducible=reproducible):
+        results = evaluate(families, episodes, seed, console, policies)
     rows = summarise(results)
     command = (
         f"rlnav compare --out {out} --episodes {episodes} --seed {seed} "

@@ -1,5 +1,6 @@
 """The paper's cost label: from a depth image, the primitive with the lowest obstacle-plus-
-smoothness cost (Yang et al., section "Create Dataset"; DESIGN.md, "The cost label").
+smoothness cost (Yang et al., section "Create Dataset"; docs/design.md, "Primitives and the cost
+label").
 
 Depth image + pinhole intrinsics -> point cloud -> for every sampled point of every primitive the
 distance to the nearest obstacle point (scipy's KD-tree: the same distance a distance transform of
@@ -15,7 +16,7 @@ Two cost variants:
     f_smooth = 1/2 integral_0^1 |xi'(t)|^2 dt            (equal for equal-length paths)
 
 ``authors`` (default) — what the authors' released label code (shichaoy/depth_to_pathlabel) does
-instead, as DESIGN.md describes it: the obstacle cost is the *mean* of ``c_obs`` over the path's
+instead: the obstacle cost is the *mean* of ``c_obs`` over the path's
 points with ``d_max = 3.6 m``, a point within 0.1 m of an obstacle is a collision, distances come
 from the cloud quantised to 2 cm voxels; each image's obstacle costs are min-normalised to
 [0, 1] (minus the image's cheapest, over what is left of the cap d_max^2) with colliding

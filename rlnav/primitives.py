@@ -1,9 +1,9 @@
 """The motion primitives: the paper's five-way action space and a maximum-dispersion generator.
 
 The default set reproduces the library the paper's authors released with their label code
-(``path_library/path_five.txt``: 28 points a path, about 2.44 m long); see DESIGN.md, "The five
-primitives", and the paper, section "Create Dataset". Paths are in the robot frame: x forward,
-y to the left, metres; headings in radians, positive to the left.
+(``path_library/path_five.txt``: 28 points a path, about 2.44 m long); see docs/design.md,
+"Primitives and the cost label", and the paper, section "Create Dataset". Paths are in the robot
+frame: x forward, y to the left, metres; headings in radians, positive to the left.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ TRAIN_SETTINGS="--set train_data=$DATA/train --set val_data=$DATA/val --set epoc
 for seed in 0 1 2; do
   for backbone in two-stage direct-rgb; do
     run=runs/paper-longer/$backbone-seed$seed
-    [ -f $run/model.safetensors ] || rlnav train --algo supervised --backbone $backbone \
+    [ -f $run/model.safetensors ] || rlnav train --fast --algo supervised --backbone $backbone \
       --seed $seed --out $run --resume $TRAIN_SETTINGS
     rlnav eval-offline $run --data $DATA/test > /dev/null
   done

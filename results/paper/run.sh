@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Reproduces results/paper/ from a clean checkout (CPU, about 31 minutes on 2 cores):
 #   python3 -m pip install uv && python3 -m uv run --frozen bash results/paper/run.sh
-# Every step is seeded; finished steps are skipped when it is run again.
+# Every step is seeded; finished steps are skipped when it is run again. The committed table was
+# trained before rlnav had its reproducible mode, so the script trains with --fast (oneDNN on) to
+# give the same digits on the machine kind that made them; drop --fast for weights that do not
+# depend on the CPU (about 3x the training time; docs/reproducibility.md).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 SEEDS="0 1 2"
@@ -16,7 +19,7 @@ TRAIN_SETTINGS="--set train_data=$DATA/train --set val_data=$DATA/val --set epoc
 for seed in $SEEDS; do
   for backbone in $BACKBONES; do
     run=runs/paper/$backbone-seed$seed
-    [ -f $run/model.safetensors ] || rlnav train --algo supervised --backbone $backbone \
+    [ -f $run/model.safetensors ] || rlnav train --fast --algo supervised --backbone $backbone \
       --seed $seed --out $run --resume $TRAIN_SETTINGS
   done
 done

@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
+import numba
 import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -87,12 +88,63 @@ def normals_from_depth(depth: np.ndarray, k: Intrinsics, window: int = PLANE_WIN
             cov[..., i, j] = cov[..., j, i] = (
                 box(p[..., i] * p[..., j] * wgt) / np.maximum(n, 1) - mean[..., i] * mean[..., j]
             )
-    _, vecs = np.linalg.eigh(cov)
-    normal = vecs[..., :, 0]  # eigenvector of the smallest eigenvalue
+    normal = smallest_eigenvector(cov.reshape(-1, 3, 3)).reshape(h, w, 3)
     flip = (normal * p).sum(-1) > 0  # face the camera
     normal[flip] *= -1
     normal[~valid | (n < 3)] = 0.0
     return normal.astype(np.float32)
+
+
+@numba.njit(cache=True)
+def _smallest_eigenvectors(cov: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    for n in range(cov.shape[0]):
+        a = cov[n]
+        q = (a[0, 0] + a[1, 1] + a[2, 2]) / 3.0
+        b00, b11, b22 = a[0, 0] - q, a[1, 1] - q, a[2, 2] - q
+        b01, b02, b12 = a[0, 1], a[0, 2], a[1, 2]
+        p = np.sqrt(
+            (b00 * b00 + b11 * b11 + b22 * b22 + 2 * (b01 * b01 + b02 * b02 + b12 * b12)) / 6.0
+        )
+        if p == 0.0:
+            out[n, 0] = out[n, 1] = out[n, 2] = 0.0
+            continue
+        det = (
+            b00 * (b11 * b22 - b12 * b12)
+            - b01 * (b01 * b22 - b12 * b02)
+            + b02 * (b01 * b12 - b11 * b02)
+        )
+        r = min(max(det / (2.0 * p * p * p), -1.0), 1.0)
+        lam = q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0)
+        m00, m11, m22 = a[0, 0] - lam, a[1, 1] - lam, a[2, 2] - lam
+        # cross products of the rows of A - lam I: (r0 x r1), (r0 x r2), (r1 x r2)
+        best, bx, by, bz = -1.0, 0.0, 0.0, 0.0
+        for x, y, z in (
+            (b01 * b12 - b02 * m11, b02 * b01 - m00 * b12, m00 * m11 - b01 * b01),
+            (b01 * m22 - b02 * b12, b02 * b02 - m00 * m22, m00 * b12 - b01 * b02),
+            (m11 * m22 - b12 * b12, b12 * b02 - b01 * m22, b01 * b12 - m11 * b02),
+        ):
+            norm = x * x + y * y + z * z
+            if norm > best:
+                best, bx, by, bz = norm, x, y, z
+        if best <= 1e-24 * p**4:
+            out[n, 0] = out[n, 1] = out[n, 2] = 0.0
+        else:
+            length = np.sqrt(best)
+            out[n, 0], out[n, 1], out[n, 2] = bx / length, by / length, bz / length
+
+
+def smallest_eigenvector(cov: np.ndarray) -> np.ndarray:
+    """Unit eigenvectors (N, 3) of the smallest eigenvalue of symmetric matrices (N, 3, 3).
+
+    Closed form, compiled with numba (``np.linalg.eigh`` on many small matrices took most of
+    an import's time): the eigenvalues by the trigonometric solution of the characteristic
+    cubic, then the eigenvector as the largest cross product of two rows of ``A - lambda I``
+    (each row is orthogonal to it). Where that is degenerate (no plane) the result is 0.
+    """
+    cov = np.ascontiguousarray(cov, dtype=np.float64)
+    out = np.empty((len(cov), 3))
+    _smallest_eigenvectors(cov, out)
+    return out
 
 
 def crop_resize(
@@ -430,9 +482,14 @@ def import_rgbd(
         buffer: dict[str, list] = {f: [] for f in FIELDS}
         shard = 0
         with Progress(
-            TextColumn("[bold]import"), BarColumn(), MofNCompleteColumn(), console=console
+            TextColumn("[bold]import"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"),
+            console=console,
+            refresh_per_second=4,
         ) as progress:
-            task = progress.add_task("import", total=count)
+            task = progress.add_task("import", total=count, rate="")
             for i, (rgb, depth, name, sources) in enumerate(frames):
                 if rgb.shape[:2] != depth.shape:
                     raise RGBDImportError(
@@ -467,6 +524,8 @@ def import_rgbd(
                     write_shard(tmp, shard, _stack(buffer))
                     shard, buffer = shard + 1, {f: [] for f in FIELDS}
                 progress.advance(task)
+                speed = progress.tasks[0].speed
+                progress.update(task, rate=f"{speed:,.1f} frames/s" if speed else "")
         if buffer["label"]:
             write_shard(tmp, shard, _stack(buffer))
             shard += 1

@@ -1,6 +1,7 @@
 """Perception: the paper's two-stage networks, direct-RGB baselines and the backbone registry.
 
-Torch modules only; nothing here imports an algo. See DESIGN.md, "Perception".
+Torch modules only; nothing here imports an algo. See docs/design.md, "Perception and supervised
+training".
 """
 
 from rlnav.perception.registry import Backbone, get_backbone, known_backbones, register_backbone
