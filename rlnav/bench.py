@@ -314,7 +314,9 @@ def bench_perception(
     repeats: int = 3, seconds: float = 1.0, threads: int = 2
 ) -> tuple[list[Measurement], dict[str, float]]:
     """Latency of the two-stage chain and the AlexNet reference at batch 1 and 64, and
-    training throughput with the share of time spent waiting for data."""
+    training throughput with the share of time spent waiting for data, with and without the
+    reproducible mode's oneDNN and NNPACK switch (the same process: its MKL branch and ATen
+    capability are the ones it started with)."""
     import tempfile
     from pathlib import Path
 
@@ -354,27 +356,36 @@ def bench_perception(
             results[name].values.append(fn())
     training: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="rlnav-bench-") as tmp:
-        cfg = load_config(
-            overrides={
-                "epochs": 2,
-                "stage1_epochs": 2,
-                "train_frames": 1024,
-                "val_frames": 128,
-                "train_data": f"{tmp}/train",
-                "val_data": f"{tmp}/val",
-                "threads": threads,
-            }
-        )
-        run = train_supervised("two-stage", 0, Path(tmp) / "run", cfg, console=Console(quiet=True))
-        import csv
-
-        rows = list(csv.DictReader((run / "metrics.csv").open()))
-        for phase in ("stage1", "stage2"):
-            sel = [r for r in rows if r["phase"] == phase]
-            training[f"{phase} training samples/s"] = float(
-                np.median([float(r["samples_per_s"]) for r in sel])
+        for mode in ("fast", "reproducible"):
+            cfg = load_config(
+                overrides={
+                    "epochs": 2,
+                    "stage1_epochs": 2,
+                    "train_frames": 1024,
+                    "val_frames": 128,
+                    "train_data": f"{tmp}/train",
+                    "val_data": f"{tmp}/val",
+                    "threads": threads,
+                    "reproducible": mode == "reproducible",
+                }
             )
-            training[f"{phase} data-wait share"] = float(
-                np.mean([float(r["data_wait_share"]) for r in sel])
+            run = train_supervised(
+                "two-stage", 0, Path(tmp) / mode, cfg, console=Console(quiet=True)
+            )
+            import csv
+
+            rows = list(csv.DictReader((run / "metrics.csv").open()))
+            for phase in ("stage1", "stage2"):
+                sel = [r for r in rows if r["phase"] == phase]
+                training[f"{phase} training samples/s ({mode})"] = float(
+                    np.median([float(r["samples_per_s"]) for r in sel])
+                )
+                training[f"{phase} data-wait share ({mode})"] = float(
+                    np.mean([float(r["data_wait_share"]) for r in sel])
+                )
+        for phase in ("stage1", "stage2"):
+            training[f"{phase} reproducible-mode cost (fast / reproducible)"] = (
+                training[f"{phase} training samples/s (fast)"]
+                / training[f"{phase} training samples/s (reproducible)"]
             )
     return list(results.values()), training

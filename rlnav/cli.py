@@ -180,7 +180,8 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
             f"{chain / ref:.2f}x the AlexNet-widths reference"
         )
     for k, v in training.items():
-        console.print(f"{k}: {v:.1%}" if "share" in k else f"{k}: {v:,.0f}")
+        text = f"{v:.1%}" if "share" in k else (f"{v:.2f}x" if "cost" in k else f"{v:,.0f}")
+        console.print(f"{k}: {text}")
     if args.out:
         _write_bench(
             Path(args.out),

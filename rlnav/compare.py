@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from rlnav.bootstrap import bootstrap_interval, mean_of, ratio_of
+from rlnav.bootstrap import bootstrap_interval, intervals_overlap, mean_of, ratio_of
 from rlnav.env import NavEnv
 from rlnav.reference_policies import REFERENCE_POLICIES, ReferencePolicy
 from rlnav.torch_setup import torch_settings
@@ -321,4 +321,32 @@ def markdown_table(rows: list[dict], command: str) -> str:
             f"{_cell(r['success'], 2)} | {_cell(r['route_progress'], 2)} | "
             f"{_cell(r['collisions_per_100m'], 1)} |"
         )
+    lines += ["", "Differences outside the intervals (the two 95% intervals do not overlap):", ""]
+    lines += [f"- {text}" for text in separated_pairs(rows)] or ["- none"]
+    lines += [
+        "",
+        "Every other difference in the table lies inside the intervals and is not a finding.",
+    ]
     return "\n".join(lines) + "\n"
+
+
+def separated_pairs(rows: list[dict]) -> list[str]:
+    """Per family and metric, the pairs of policies whose 95% intervals do not overlap."""
+    names = {
+        "success": "success",
+        "route_progress": "route progress",
+        "collisions_per_100m": "collisions / 100 m",
+    }
+    out = []
+    for family in sorted({r["family"] for r in rows}):
+        sel = [r for r in rows if r["family"] == family]
+        for key, label in names.items():
+            for i, a in enumerate(sel):
+                for b in sel[i + 1 :]:
+                    if not intervals_overlap(tuple(a[key]), tuple(b[key])):
+                        hi, lo = (a, b) if a[key][0] > b[key][0] else (b, a)
+                        out.append(
+                            f"{family}, {label}: {hi['policy']} {hi[key][0]:.2f} > "
+                            f"{lo['policy']} {lo[key][0]:.2f}"
+                        )
+    return out

@@ -66,33 +66,57 @@ def normals_from_depth(depth: np.ndarray, k: Intrinsics, window: int = PLANE_WIN
 
     Each pixel's normal is the eigenvector of the smallest eigenvalue of the covariance of the
     valid back-projected points around it, turned to face the camera. Pixels without depth, or
-    with fewer than 3 valid neighbours, get (0, 0, 0).
+    with fewer than 3 valid neighbours, get (0, 0, 0). The window sums are box filters (cv2);
+    the per-pixel 3x3 eigenproblem is solved in closed form (:func:`smallest_eigenvector`).
     """
     h, w = depth.shape
     valid = np.isfinite(depth) & (depth > 0)
     z = np.where(valid, depth, 0.0).astype(np.float64)
     u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    p = np.stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z], axis=-1)
-    wgt = valid.astype(np.float64)
+    p = ((u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z)  # zero where there is no depth
 
     def box(a: np.ndarray) -> np.ndarray:
         return cv2.boxFilter(
             a, -1, (window, window), normalize=False, borderType=cv2.BORDER_CONSTANT
-        )
+        ).ravel()
 
-    n = box(wgt)
-    mean = np.stack([box(p[..., i] * wgt) for i in range(3)], -1) / np.maximum(n, 1)[..., None]
-    cov = np.empty((h, w, 3, 3))
+    sums = np.empty((10, h * w))
+    sums[0] = box(valid.astype(np.float64))
     for i in range(3):
-        for j in range(i, 3):
-            cov[..., i, j] = cov[..., j, i] = (
-                box(p[..., i] * p[..., j] * wgt) / np.maximum(n, 1) - mean[..., i] * mean[..., j]
-            )
-    normal = smallest_eigenvector(cov.reshape(-1, 3, 3)).reshape(h, w, 3)
-    flip = (normal * p).sum(-1) > 0  # face the camera
-    normal[flip] *= -1
-    normal[~valid | (n < 3)] = 0.0
-    return normal.astype(np.float32)
+        sums[1 + i] = box(p[i])
+    for n, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+        sums[4 + n] = box(p[i] * p[j])
+    points = np.stack([c.ravel() for c in p], axis=1)
+    normal = np.empty((h * w, 3))
+    _plane_normals(sums, points, valid.ravel(), normal)
+    return normal.reshape(h, w, 3).astype(np.float32)
+
+
+@numba.njit(cache=True)
+def _plane_normals(
+    sums: np.ndarray, points: np.ndarray, valid: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover
+    cov = np.empty((1, 3, 3))
+    vec = np.empty((1, 3))
+    for q in range(sums.shape[1]):
+        n = sums[0, q]
+        if not valid[q] or n < 3:
+            out[q, 0] = out[q, 1] = out[q, 2] = 0.0
+            continue
+        mx, my, mz = sums[1, q] / n, sums[2, q] / n, sums[3, q] / n
+        cov[0, 0, 0] = sums[4, q] / n - mx * mx
+        cov[0, 0, 1] = cov[0, 1, 0] = sums[5, q] / n - mx * my
+        cov[0, 0, 2] = cov[0, 2, 0] = sums[6, q] / n - mx * mz
+        cov[0, 1, 1] = sums[7, q] / n - my * my
+        cov[0, 1, 2] = cov[0, 2, 1] = sums[8, q] / n - my * mz
+        cov[0, 2, 2] = sums[9, q] / n - mz * mz
+        _smallest_eigenvectors(cov, vec)
+        sign = (
+            -1.0
+            if vec[0, 0] * points[q, 0] + vec[0, 1] * points[q, 1] + vec[0, 2] * points[q, 2] > 0
+            else 1.0
+        )
+        out[q, 0], out[q, 1], out[q, 2] = sign * vec[0, 0], sign * vec[0, 1], sign * vec[0, 2]
 
 
 @numba.njit(cache=True)

@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+from scipy import stats
+
+from rlnav.bootstrap import bootstrap_interval, intervals_overlap, mean_of, ratio_of
+from rlnav.compare import markdown_table, separated_pairs
+
+
+def test_constant_results_have_no_width() -> None:
+    cells = {"success": np.ones((3, 10))}
+    assert bootstrap_interval(cells, mean_of("success")) == (1.0, 1.0, 1.0)
+
+
+def test_one_seed_matches_scipys_percentile_bootstrap() -> None:
+    x = np.random.default_rng(0).random(40)
+    est, lo, hi = bootstrap_interval({"v": x[None]}, mean_of("v"), n_boot=4000)
+    ref = stats.bootstrap((x,), np.mean, n_resamples=4000, method="percentile", random_state=1)
+    assert est == pytest.approx(x.mean())
+    assert lo == pytest.approx(ref.confidence_interval.low, abs=0.01)
+    assert hi == pytest.approx(ref.confidence_interval.high, abs=0.01)
+
+
+def test_seed_to_seed_spread_widens_the_interval() -> None:
+    rng = np.random.default_rng(1)
+    worlds = rng.random(25)
+    same = np.tile(worlds, (3, 1))
+    spread = same + np.array([[-0.2], [0.0], [0.2]])  # seeds differ systematically
+    _, lo_a, hi_a = bootstrap_interval({"v": same}, mean_of("v"))
+    _, lo_b, hi_b = bootstrap_interval({"v": spread}, mean_of("v"))
+    assert hi_b - lo_b > 1.5 * (hi_a - lo_a)
+
+
+def test_collision_rate_is_a_ratio_of_sums() -> None:
+    cells = {"collided": np.array([[1.0, 0.0, 1.0]]), "distance_m": np.array([[2.0, 10.0, 8.0]])}
+    est, lo, hi = bootstrap_interval(cells, ratio_of("collided", "distance_m", 100.0))
+    assert est == pytest.approx(100.0 * 2 / 20) and lo <= est <= hi
+
+
+def test_separated_pairs_and_table() -> None:
+    def row(policy, success):
+        return {
+            "family": "corridor",
+            "policy": policy,
+            "episodes": 10,
+            "train_seeds": 1,
+            "success": success,
+            "route_progress": [0.5, 0.4, 0.6],
+            "collisions_per_100m": [1.0, 0.5, 1.5],
+        }
+
+    rows = [row("a", [0.9, 0.8, 1.0]), row("b", [0.2, 0.1, 0.3]), row("c", [0.85, 0.6, 0.95])]
+    assert separated_pairs(rows) == [
+        "corridor, success: a 0.90 > b 0.20",
+        "corridor, success: c 0.85 > b 0.20",
+    ]
+    assert intervals_overlap((0.9, 0.8, 1.0), (0.85, 0.6, 0.95))
+    text = markdown_table(rows, "rlnav compare")
+    assert "| corridor | a | 1 | 10 | 0.90 [0.80, 1.00] |" in text and "- corridor, success" in text
