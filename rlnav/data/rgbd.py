@@ -17,7 +17,9 @@ import hashlib
 import re
 import shutil
 import tempfile
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -92,69 +94,74 @@ def normals_from_depth(depth: np.ndarray, k: Intrinsics, window: int = PLANE_WIN
     return normal.reshape(h, w, 3).astype(np.float32)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def _eig_min(
+    a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
+) -> tuple[float, float, float]:  # pragma: no cover
+    """Unit eigenvector of the smallest eigenvalue of a symmetric 3x3 matrix; 0 if degenerate."""
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6.0)
+    if p == 0.0:
+        return 0.0, 0.0, 0.0
+    det = (
+        b00 * (b11 * b22 - a12 * a12)
+        - a01 * (a01 * b22 - a12 * a02)
+        + a02 * (a01 * a12 - b11 * a02)
+    )
+    r = min(max(det / (2.0 * p * p * p), -1.0), 1.0)
+    lam = q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0)
+    m00, m11, m22 = a00 - lam, a11 - lam, a22 - lam
+    # each row of A - lam I is orthogonal to the eigenvector: take the largest cross product
+    x0, y0, z0 = a01 * a12 - a02 * m11, a02 * a01 - m00 * a12, m00 * m11 - a01 * a01
+    x1, y1, z1 = a01 * m22 - a02 * a12, a02 * a02 - m00 * m22, m00 * a12 - a01 * a02
+    x2, y2, z2 = m11 * m22 - a12 * a12, a12 * a02 - a01 * m22, a01 * a12 - m11 * a02
+    n0, n1, n2 = (
+        x0 * x0 + y0 * y0 + z0 * z0,
+        x1 * x1 + y1 * y1 + z1 * z1,
+        x2 * x2 + y2 * y2 + z2 * z2,
+    )
+    if n0 >= n1 and n0 >= n2:
+        best, x, y, z = n0, x0, y0, z0
+    elif n1 >= n2:
+        best, x, y, z = n1, x1, y1, z1
+    else:
+        best, x, y, z = n2, x2, y2, z2
+    if best <= 1e-24 * p**4:
+        return 0.0, 0.0, 0.0
+    length = np.sqrt(best)
+    return x / length, y / length, z / length
+
+
+@numba.njit(cache=True, parallel=True)
 def _plane_normals(
     sums: np.ndarray, points: np.ndarray, valid: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover
-    cov = np.empty((1, 3, 3))
-    vec = np.empty((1, 3))
-    for q in range(sums.shape[1]):
+    for q in numba.prange(sums.shape[1]):
         n = sums[0, q]
         if not valid[q] or n < 3:
             out[q, 0] = out[q, 1] = out[q, 2] = 0.0
             continue
         mx, my, mz = sums[1, q] / n, sums[2, q] / n, sums[3, q] / n
-        cov[0, 0, 0] = sums[4, q] / n - mx * mx
-        cov[0, 0, 1] = cov[0, 1, 0] = sums[5, q] / n - mx * my
-        cov[0, 0, 2] = cov[0, 2, 0] = sums[6, q] / n - mx * mz
-        cov[0, 1, 1] = sums[7, q] / n - my * my
-        cov[0, 1, 2] = cov[0, 2, 1] = sums[8, q] / n - my * mz
-        cov[0, 2, 2] = sums[9, q] / n - mz * mz
-        _smallest_eigenvectors(cov, vec)
-        sign = (
-            -1.0
-            if vec[0, 0] * points[q, 0] + vec[0, 1] * points[q, 1] + vec[0, 2] * points[q, 2] > 0
-            else 1.0
+        x, y, z = _eig_min(
+            sums[4, q] / n - mx * mx,
+            sums[5, q] / n - mx * my,
+            sums[6, q] / n - mx * mz,
+            sums[7, q] / n - my * my,
+            sums[8, q] / n - my * mz,
+            sums[9, q] / n - mz * mz,
         )
-        out[q, 0], out[q, 1], out[q, 2] = sign * vec[0, 0], sign * vec[0, 1], sign * vec[0, 2]
+        sign = -1.0 if x * points[q, 0] + y * points[q, 1] + z * points[q, 2] > 0 else 1.0
+        out[q, 0], out[q, 1], out[q, 2] = sign * x, sign * y, sign * z
 
 
 @numba.njit(cache=True)
 def _smallest_eigenvectors(cov: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     for n in range(cov.shape[0]):
         a = cov[n]
-        q = (a[0, 0] + a[1, 1] + a[2, 2]) / 3.0
-        b00, b11, b22 = a[0, 0] - q, a[1, 1] - q, a[2, 2] - q
-        b01, b02, b12 = a[0, 1], a[0, 2], a[1, 2]
-        p = np.sqrt(
-            (b00 * b00 + b11 * b11 + b22 * b22 + 2 * (b01 * b01 + b02 * b02 + b12 * b12)) / 6.0
+        out[n, 0], out[n, 1], out[n, 2] = _eig_min(
+            a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]
         )
-        if p == 0.0:
-            out[n, 0] = out[n, 1] = out[n, 2] = 0.0
-            continue
-        det = (
-            b00 * (b11 * b22 - b12 * b12)
-            - b01 * (b01 * b22 - b12 * b02)
-            + b02 * (b01 * b12 - b11 * b02)
-        )
-        r = min(max(det / (2.0 * p * p * p), -1.0), 1.0)
-        lam = q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0)
-        m00, m11, m22 = a[0, 0] - lam, a[1, 1] - lam, a[2, 2] - lam
-        # cross products of the rows of A - lam I: (r0 x r1), (r0 x r2), (r1 x r2)
-        best, bx, by, bz = -1.0, 0.0, 0.0, 0.0
-        for x, y, z in (
-            (b01 * b12 - b02 * m11, b02 * b01 - m00 * b12, m00 * m11 - b01 * b01),
-            (b01 * m22 - b02 * b12, b02 * b02 - m00 * m22, m00 * b12 - b01 * b02),
-            (m11 * m22 - b12 * b12, b12 * b02 - b01 * m22, b01 * b12 - m11 * b02),
-        ):
-            norm = x * x + y * y + z * z
-            if norm > best:
-                best, bx, by, bz = norm, x, y, z
-        if best <= 1e-24 * p**4:
-            out[n, 0] = out[n, 1] = out[n, 2] = 0.0
-        else:
-            length = np.sqrt(best)
-            out[n, 0], out[n, 1], out[n, 2] = bx / length, by / length, bz / length
 
 
 def smallest_eigenvector(cov: np.ndarray) -> np.ndarray:
@@ -373,26 +380,39 @@ def decode_depth(raw: np.ndarray, scale: float, encoding: str = "plain") -> np.n
     return depth
 
 
+def _read_pair(rp: Path, dp: Path, depth_scale: float, encoding: str) -> Frame:
+    bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
+    raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
+    if bgr is None:
+        raise RGBDImportError(f"{rp}: not a readable image")
+    if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
+        got = "unreadable" if raw is None else f"{raw.dtype} {raw.shape}"
+        raise RGBDImportError(f"{dp}: expected a single-channel 16-bit depth PNG or PGM, got {got}")
+    if raw.shape != bgr.shape[:2]:
+        raise RGBDImportError(
+            f"{rp} {bgr.shape[:2]} and {dp} {raw.shape}: colour and depth sizes differ"
+        )
+    sources = {f"{p.parent.name}/{p.name}": sha256_file(p) for p in (rp, dp)}
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return rgb, decode_depth(raw, depth_scale, encoding), rp.name, sources
+
+
 def read_rgbd_pairs(
-    pairs: list[tuple[Path, Path]], depth_scale: float, encoding: str = "plain"
+    pairs: list[tuple[Path, Path]], depth_scale: float, encoding: str = "plain", ahead: int = 4
 ) -> Iterator[Frame]:
-    """Frames of (colour file, 16-bit depth file) pairs, depth decoded to metres."""
-    for rp, dp in pairs:
-        bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
-        raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
-        if bgr is None:
-            raise RGBDImportError(f"{rp}: not a readable image")
-        if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
-            got = "unreadable" if raw is None else f"{raw.dtype} {raw.shape}"
-            raise RGBDImportError(
-                f"{dp}: expected a single-channel 16-bit depth PNG or PGM, got {got}"
-            )
-        if raw.shape != bgr.shape[:2]:
-            raise RGBDImportError(
-                f"{rp} {bgr.shape[:2]} and {dp} {raw.shape}: colour and depth sizes differ"
-            )
-        sources = {f"{p.parent.name}/{p.name}": sha256_file(p) for p in (rp, dp)}
-        yield bgr[..., ::-1].copy(), decode_depth(raw, depth_scale, encoding), rp.name, sources
+    """Frames of (colour file, 16-bit depth file) pairs, depth decoded to metres, in order.
+
+    Up to ``ahead`` pairs are read and decoded in two background threads (image decoding
+    releases the GIL) while the caller converts the previous ones.
+    """
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="rlnav-read") as pool:
+        pending: deque[Future[Frame]] = deque()
+        for rp, dp in pairs:
+            pending.append(pool.submit(_read_pair, rp, dp, depth_scale, encoding))
+            if len(pending) > ahead:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
 
 def _check_scale(depth_scale: float, encoding: str) -> None:
