@@ -27,7 +27,7 @@ from rlnav.world.config import ConfigError
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 FAST_HELP = (
-    "skip the reproducible mode: 2-3x faster training, but the weights then depend on the CPU "
+    "skip the reproducible mode: about 2x faster training, but the weights then depend on the CPU "
     "(see docs/reproducibility.md)"
 )
 

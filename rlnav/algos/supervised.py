@@ -72,7 +72,7 @@ class SupervisedConfig:
     # the whole loaded chain end to end; "frozen" trains the linear head only (a probe).
     backbone_mode: str = setting("scratch", choices=MODES)
     init_from: str = ""
-    # Weights that do not depend on the CPU (rlnav.torch_setup); about 2-3x slower to train.
+    # Weights that do not depend on the CPU (rlnav.torch_setup); about 2x slower to train.
     reproducible: bool = True
 
 

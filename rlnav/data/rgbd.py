@@ -90,7 +90,8 @@ def normals_from_depth(depth: np.ndarray, k: Intrinsics, window: int = PLANE_WIN
         sums[4 + n] = box(p[i] * p[j])
     points = np.stack([c.ravel() for c in p], axis=1)
     normal = np.empty((h * w, 3))
-    _plane_normals(sums, points, valid.ravel(), normal)
+    kernel = _plane_normals_parallel if h * w >= PARALLEL_MIN_PIXELS else _plane_normals_serial
+    kernel(sums, points, valid.ravel(), normal)
     return normal.reshape(h, w, 3).astype(np.float32)
 
 
@@ -133,8 +134,7 @@ def _eig_min(
     return x / length, y / length, z / length
 
 
-@numba.njit(cache=True, parallel=True)
-def _plane_normals(
+def _plane_normals_py(
     sums: np.ndarray, points: np.ndarray, valid: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover
     for q in numba.prange(sums.shape[1]):
@@ -153,6 +153,16 @@ def _plane_normals(
         )
         sign = -1.0 if x * points[q, 0] + y * points[q, 1] + z * points[q, 2] > 0 else 1.0
         out[q, 0], out[q, 1], out[q, 2] = sign * x, sign * y, sign * z
+
+
+# Threads pay off only on large images: at 64x80 waking numba's pool costs more than it saves.
+# numba's OpenMP layer leaves its threads spinning after each call, taking the cores that the
+# image-reading threads need; the workqueue layer does not spin.
+if numba.config.THREADING_LAYER == "default":
+    numba.config.THREADING_LAYER = "workqueue"
+_plane_normals_parallel = numba.njit(cache=True, parallel=True)(_plane_normals_py)
+_plane_normals_serial = numba.njit(cache=True)(_plane_normals_py)
+PARALLEL_MIN_PIXELS = 100_000
 
 
 @numba.njit(cache=True)
