@@ -158,8 +158,8 @@ def _plane_normals_py(
 # Threads pay off only on large images: at 64x80 waking numba's pool costs more than it saves.
 # numba's OpenMP layer leaves its threads spinning after each call, taking the cores that the
 # image-reading threads need; the workqueue layer does not spin.
-if numba.config.THREADING_LAYER == "default":
-    numba.config.THREADING_LAYER = "workqueue"
+if getattr(numba.config, "THREADING_LAYER", "default") == "default":
+    numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]
 _plane_normals_parallel = numba.njit(cache=True, parallel=True)(_plane_normals_py)
 _plane_normals_serial = numba.njit(cache=True)(_plane_normals_py)
 PARALLEL_MIN_PIXELS = 100_000
