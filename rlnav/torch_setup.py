@@ -7,7 +7,8 @@ Two layers, because torch reads some settings once per process and others at any
   ``ATEN_CPU_CAPABILITY=avx2`` (ATen's vectorised kernels: the AVX2 build on every AVX2 machine,
   not the AVX-512 one where the CPU has it) and ``MKL_CBWR=COMPATIBLE`` (MKL's conditional
   numerical reproducibility on its SSE2 branch: the one branch MKL supports on Intel and AMD
-  processors alike, with fixed cache sizes, deterministic reductions and static scheduling).
+  processors alike, with fixed cache sizes, deterministic reductions and static scheduling), and
+  ``MKL_DYNAMIC=FALSE OMP_DYNAMIC=FALSE`` (no thread counts chosen at run time).
   ``rlnav`` commands that train set them before importing torch (``apply_reproducible_env``).
 - **Scoped settings** (``torch_settings``): intra-op threads, deterministic algorithms, denormals
   flushed to zero, and in reproducible mode oneDNN and NNPACK off (both pick kernels and
@@ -34,7 +35,13 @@ from typing import Any
 import numpy as np
 import torch
 
-REPRODUCIBLE_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "COMPATIBLE"}
+# MKL's reproducibility conditions also ask that it never change its thread count at run time.
+REPRODUCIBLE_ENV = {
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "MKL_CBWR": "COMPATIBLE",
+    "MKL_DYNAMIC": "FALSE",
+    "OMP_DYNAMIC": "FALSE",
+}
 SETTINGS_ENV = (*REPRODUCIBLE_ENV, "ONEDNN_MAX_CPU_ISA", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 

@@ -57,6 +57,7 @@ def test_reproducible_mode_is_immune_to_the_cpu_dispatch(data, tmp_path) -> None
     machine = cfg["machine"]
     assert machine["reproducible_mode"] and not machine["mkldnn_enabled"]
     assert machine["env"]["ATEN_CPU_CAPABILITY"] == "avx2" and machine["cpu_vendor"]
+    assert machine["env"]["MKL_CBWR"] == "COMPATIBLE" and machine["env"]["MKL_DYNAMIC"] == "FALSE"
     assert cfg_b["machine"]["env"]["ONEDNN_MAX_CPU_ISA"] == "SSE41"  # recorded as found
 
     fast_here, fast_cfg = _train(data, tmp_path / "c", {}, "--fast")
