@@ -435,9 +435,15 @@ def _yaml_value(text: str) -> object:
     import yaml
 
     try:
-        return yaml.safe_load(text)
+        value = yaml.safe_load(text)
     except yaml.YAMLError:
         return text
+    if isinstance(value, str):  # YAML 1.1 reads 1e-3 (no dot) as text; a number was meant
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 def _cmd_compare(args: argparse.Namespace, console: Console) -> int:

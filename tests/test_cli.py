@@ -159,3 +159,11 @@ def test_data_collect_and_stats(tmp_path, capsys) -> None:
         "8",
     )
     assert proc.returncode == 2 and "--resume" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_set_values_are_read_as_yaml_numbers_included() -> None:
+    from rlnav.cli import _yaml_value
+
+    assert _yaml_value("1e-3") == pytest.approx(1e-3)  # YAML 1.1 alone reads this as text
+    assert _yaml_value("3") == 3 and _yaml_value("true") is True
+    assert _yaml_value("two-stage") == "two-stage"
