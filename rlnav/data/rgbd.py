@@ -69,7 +69,8 @@ def normals_from_depth(depth: np.ndarray, k: Intrinsics, window: int = PLANE_WIN
     Each pixel's normal is the eigenvector of the smallest eigenvalue of the covariance of the
     valid back-projected points around it, turned to face the camera. Pixels without depth, or
     with fewer than 3 valid neighbours, get (0, 0, 0). The window sums are box filters (cv2);
-    the per-pixel 3x3 eigenproblem is solved in closed form (:func:`smallest_eigenvector`).
+    the per-pixel 3x3 eigenproblem is solved in closed form, compiled (``np.linalg.eigh`` on
+    many small matrices took most of an import's time).
     """
     h, w = depth.shape
     valid = np.isfinite(depth) & (depth > 0)
@@ -163,29 +164,6 @@ if getattr(numba.config, "THREADING_LAYER", "default") == "default":
 _plane_normals_parallel = numba.njit(cache=True, parallel=True)(_plane_normals_py)
 _plane_normals_serial = numba.njit(cache=True)(_plane_normals_py)
 PARALLEL_MIN_PIXELS = 100_000
-
-
-@numba.njit(cache=True)
-def _smallest_eigenvectors(cov: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
-    for n in range(cov.shape[0]):
-        a = cov[n]
-        out[n, 0], out[n, 1], out[n, 2] = _eig_min(
-            a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]
-        )
-
-
-def smallest_eigenvector(cov: np.ndarray) -> np.ndarray:
-    """Unit eigenvectors (N, 3) of the smallest eigenvalue of symmetric matrices (N, 3, 3).
-
-    Closed form, compiled with numba (``np.linalg.eigh`` on many small matrices took most of
-    an import's time): the eigenvalues by the trigonometric solution of the characteristic
-    cubic, then the eigenvector as the largest cross product of two rows of ``A - lambda I``
-    (each row is orthogonal to it). Where that is degenerate (no plane) the result is 0.
-    """
-    cov = np.ascontiguousarray(cov, dtype=np.float64)
-    out = np.empty((len(cov), 3))
-    _smallest_eigenvectors(cov, out)
-    return out
 
 
 def crop_resize(
