@@ -78,21 +78,27 @@ def normals_from_depth(depth: np.ndarray, k: Intrinsics, window: int = PLANE_WIN
     u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
     p = ((u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z)  # zero where there is no depth
 
-    def box(a: np.ndarray) -> np.ndarray:
-        return cv2.boxFilter(
-            a, -1, (window, window), normalize=False, borderType=cv2.BORDER_CONSTANT
-        ).ravel()
+    sums = np.empty((10, h, w))
 
-    sums = np.empty((10, h * w))
-    sums[0] = box(valid.astype(np.float64))
+    def box(a: np.ndarray, row: int) -> None:
+        cv2.boxFilter(
+            a,
+            -1,
+            (window, window),
+            dst=sums[row],
+            normalize=False,
+            borderType=cv2.BORDER_CONSTANT,
+        )
+
+    box(valid.astype(np.float64), 0)
     for i in range(3):
-        sums[1 + i] = box(p[i])
+        box(p[i], 1 + i)
     for n, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
-        sums[4 + n] = box(p[i] * p[j])
-    points = np.stack([c.ravel() for c in p], axis=1)
+        box(p[i] * p[j], 4 + n)
     normal = np.empty((h * w, 3))
     kernel = _plane_normals_parallel if h * w >= PARALLEL_MIN_PIXELS else _plane_normals_serial
-    kernel(sums, points, valid.ravel(), normal)
+    px, py, pz = (c.ravel() for c in p)
+    kernel(sums.reshape(10, h * w), px, py, pz, valid.ravel(), normal)
     return normal.reshape(h, w, 3).astype(np.float32)
 
 
@@ -136,7 +142,12 @@ def _eig_min(
 
 
 def _plane_normals_py(
-    sums: np.ndarray, points: np.ndarray, valid: np.ndarray, out: np.ndarray
+    sums: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+    pz: np.ndarray,
+    valid: np.ndarray,
+    out: np.ndarray,
 ) -> None:  # pragma: no cover
     for q in numba.prange(sums.shape[1]):
         n = sums[0, q]
@@ -152,7 +163,7 @@ def _plane_normals_py(
             sums[8, q] / n - my * mz,
             sums[9, q] / n - mz * mz,
         )
-        sign = -1.0 if x * points[q, 0] + y * points[q, 1] + z * points[q, 2] > 0 else 1.0
+        sign = -1.0 if x * px[q] + y * py[q] + z * pz[q] > 0 else 1.0
         out[q, 0], out[q, 1], out[q, 2] = sign * x, sign * y, sign * z
 
 
