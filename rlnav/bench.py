@@ -6,6 +6,7 @@ The README lists the targets; these functions only measure. Every figure is the 
 
 from __future__ import annotations
 
+import csv
 import functools
 import time
 from collections.abc import Callable
@@ -190,7 +191,6 @@ def dataset_read_rate(root: str, seconds: float = 1.0, batch: int = 64) -> Calla
 def bench_labels(repeats: int = 3, seconds: float = 1.0, frames: int = 1024) -> list[Measurement]:
     """Labels per second and dataset read throughput, interleaved passes."""
     import tempfile
-    from pathlib import Path
 
     from rich.console import Console
 
@@ -318,7 +318,6 @@ def bench_perception(
     reproducible mode's oneDNN and NNPACK switch (the same process: its MKL branch and ATen
     capability are the ones it started with)."""
     import tempfile
-    from pathlib import Path
 
     from rich.console import Console
 
@@ -372,8 +371,6 @@ def bench_perception(
             run = train_supervised(
                 "two-stage", 0, Path(tmp) / mode, cfg, console=Console(quiet=True)
             )
-            import csv
-
             rows = list(csv.DictReader((run / "metrics.csv").open()))
             for phase in ("stage1", "stage2"):
                 sel = [r for r in rows if r["phase"] == phase]

@@ -56,10 +56,10 @@ def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:
 
 
 def process_is_reproducible() -> bool:
-    """Whether this process runs ATen's AVX2 kernels and MKL's COMPATIBLE branch."""
-    return (
-        torch.backends.cpu.get_cpu_capability() == "AVX2"
-        and os.environ.get("MKL_CBWR", "").split(",")[0].upper() == "COMPATIBLE"
+    """Whether this process started with ``REPRODUCIBLE_ENV`` and runs ATen's AVX2 kernels."""
+    return torch.backends.cpu.get_cpu_capability() == "AVX2" and all(
+        os.environ.get(k, "").split(",")[0].upper() == v.upper()
+        for k, v in REPRODUCIBLE_ENV.items()
     )
 
 
@@ -105,12 +105,10 @@ def torch_settings(
         # keep (see above), so it stays on.
 
 
-def configure_torch(threads: int, deterministic: bool = False) -> None:
+def configure_torch(threads: int) -> None:
     """Process-wide: ``threads`` intra-op threads, denormals flushed (benchmarks only)."""
     _flush_denormal_on()
     torch.set_num_threads(threads)
-    if deterministic:
-        torch.use_deterministic_algorithms(True)
 
 
 def _cpu_model() -> tuple[str, str]:

@@ -44,7 +44,7 @@ from rlnav.perception.registry import (
     get_backbone,
 )
 from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
-from rlnav.torch_setup import torch_settings
+from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.viz import atomic_write
 
 BATCH_FIELDS = ("rgb", "depth", "normal", "label")
@@ -232,10 +232,10 @@ def train_supervised(
     val.require_split("val", "val_data")
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
         if cfg.reproducible and not machine["reproducible_mode"]:
+            wanted = " ".join(f"{k}={v}" for k, v in REPRODUCIBLE_ENV.items())
             console.print(
-                "[yellow]warning: reproducible=true, but this process did not start with "
-                "ATEN_CPU_CAPABILITY=avx2 MKL_CBWR=COMPATIBLE (rlnav's command sets them): "
-                "the weights may differ on another CPU"
+                f"[yellow]warning: reproducible=true, but this process did not start with "
+                f"{wanted} (rlnav's command sets them): the weights may differ on another CPU"
             )
         return _train(backbone, seed, out, cfg, train, val, machine, resume, console)
 
