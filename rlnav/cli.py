@@ -22,7 +22,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from rlnav.world.config import ConfigError
+from rlnav.world.config import ConfigError, load_family
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -383,7 +383,7 @@ def _cmd_train(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.evaluate_offline import evaluate_run
+    from rlnav.eval.offline import evaluate_run
 
     data = args.data
     if data is None:  # the run's family, this split: collected on first use
@@ -418,6 +418,32 @@ def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
     console.print(conf)
     if "geometry" in r:
         console.print("stage 1: " + ", ".join(f"{k} {v:.3f}" for k, v in r["geometry"].items()))
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.eval.closed_loop import EvalSpec
+    from rlnav.eval.run import evaluate_targets, print_summary, record_video, resolve, write_results
+
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    families = args.family or ["corridor", "office", "clutter", "mixed"]
+    for family in families:
+        load_family(family)  # a bad name fails before anything runs
+    policies = [resolve(t) for t in args.targets]
+    specs = [EvalSpec(f, args.task, args.split, args.episodes, args.seed) for f in families]
+    episodes = evaluate_targets(policies, specs, console, reproducible=not args.fast)
+    command = "rlnav eval " + " ".join(args.targets) + "".join(
+        f" --family {f}" for f in families
+    ) + (
+        f" --task {args.task} --split {args.split} --episodes {args.episodes} --seed {args.seed}"
+    )
+    rows = write_results(episodes, Path(args.out), command)
+    print_summary(rows, console)
+    if args.video:
+        path = record_video(policies[0][1], specs[0], Path(args.video))
+        console.print(f"video -> {path}")
+    console.print(f"wrote {args.out}/episodes.jsonl, summary.json, summary.md, trajectories.png")
     return 0
 
 
@@ -485,6 +511,30 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--fast", action="store_true", help=FAST_HELP)
     tr.set_defaults(func=_cmd_train)
+
+    cl = sub.add_parser(
+        "eval",
+        help="closed loop: runs and reference policies on the same held-out episodes",
+        formatter_class=_DefaultsHelp,
+    )
+    cl.add_argument(
+        "targets",
+        nargs="+",
+        help="run folders (several seeds of one algo pool into one row) or "
+        "random / straight / route-follower / expert",
+    )
+    cl.add_argument(
+        "--family", action="append", default=None,
+        help="world family (repeat for several; default: corridor office clutter mixed)",
+    )
+    cl.add_argument("--task", default="route", choices=("route", "roam"))
+    cl.add_argument("--split", default="test", choices=("train", "val", "test"))
+    cl.add_argument("--episodes", type=int, default=20, help="episodes per family")
+    cl.add_argument("--seed", type=int, default=0, help="start seed of episode 0")
+    cl.add_argument("--out", default="runs/eval", help="output folder")
+    cl.add_argument("--video", default=None, help="also write an MP4 of the first episode here")
+    cl.add_argument("--fast", action="store_true", help=FAST_HELP)
+    cl.set_defaults(func=_cmd_eval)
 
     ev = sub.add_parser("eval-offline", help="the paper's offline table for a run")
     ev.add_argument("run", help="a run folder, or 'random' for uniform predictions")
@@ -645,6 +695,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: run a subcommand; user errors exit 2 with one line, no traceback."""
     from rlnav.data.format import DatasetError
     from rlnav.env import InvalidActionError
+    from rlnav.runs.schema import RunError
     from rlnav.world.world import WorldGenerationError
 
     args = build_parser().parse_args(argv)
@@ -662,6 +713,7 @@ def main(argv: list[str] | None = None) -> int:
         DatasetError,
         WorldGenerationError,
         InvalidActionError,
+        RunError,
         FileNotFoundError,
     ) as exc:
         print(f"rlnav: error: {exc}", file=sys.stderr)

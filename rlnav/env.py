@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
+import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -21,6 +23,11 @@ from rlnav.world.world import World
 
 OBS_KEYS = ("rgb", "depth", "normal")
 TEXTURES = ("random", "textureless")
+TASKS = ("route", "roam")
+RENDER_VIEWS = ("topdown", "camera", "both")
+GOAL_AHEAD_M = 2.0  # the goal observation points at the route 2 m ahead of the robot
+GOAL_MAX_M = 20.0  # upper bound of the goal distance in the observation space
+ROAM_STEPS = 60  # roam episodes fly this many steps unless max_steps says otherwise
 GOAL_TOLERANCE_M = 0.4  # success within this arc length of the route's end
 WORLD_CACHE_SIZE = 32  # generated worlds kept per env
 START_JITTER = (0.1, 0.15)  # lateral metres, heading radians
@@ -28,6 +35,37 @@ START_JITTER = (0.1, 0.15)  # lateral metres, heading radians
 
 class InvalidActionError(ValueError):
     """An action outside the env's action space."""
+
+
+@dataclass(frozen=True)
+class PrivilegedView:
+    """The state a privileged policy (the expert, the route follower) reads instead of images.
+
+    Attributes:
+        world: the map and the route. pose: (x, y, heading) m and rad. s: arc length along the
+        route, m. primitives, commit_length: the action set and metres flown per step.
+        time_s: simulated time (moving obstacles' positions depend on it).
+    """
+
+    world: World
+    pose: np.ndarray
+    s: float
+    primitives: PrimitiveSet
+    commit_length: float
+    time_s: float
+
+
+def letterbox(img: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``img`` scaled to fit (height, width) keeping its aspect ratio, centred on grey."""
+    h, w = img.shape[:2]
+    scale = min(height / h, width / w)
+    nh, nw = max(1, round(h * scale)), max(1, round(w * scale))
+    interp = cv2.INTER_NEAREST if scale >= 1 else cv2.INTER_AREA
+    resized = cv2.resize(img, (nw, nh), interpolation=interp)
+    out = np.full((height, width, 3), 236, np.uint8)
+    top, left = (height - nh) // 2, (width - nw) // 2
+    out[top : top + nh, left : left + nw] = resized
+    return out
 
 
 class NavEnv(gym.Env):
@@ -48,17 +86,28 @@ class NavEnv(gym.Env):
     ``rgb`` (H, W, 3) uint8 by default; with several ``obs_keys`` a ``Dict`` of any of
     ``rgb``, ``depth`` (H, W, 1) float32 metres in [0, max range] and ``normal`` (H, W, 3)
     float32 unit vectors in the camera frame (OpenCV axes: x right, y down, z forward).
+    With ``goal=True`` the Dict also holds ``goal`` (2,) float32: the distance (m) and the
+    bearing (rad, positive to the left) of the route point 2 m ahead of the robot, as Habitat's
+    PointGoal GPS+compass sensor gives.
+
+    ## Tasks
+    ``route`` (default): reach the route's end. ``roam`` (the paper's flight test): fly
+    ``max_steps`` steps (60 by default) without a goal; the score is the distance flown before
+    the first collision and the clearance kept.
 
     ## Rewards
-    ``progress`` (metres gained along the route's arc length), ``collision`` (-10 on contact)
-    and ``time`` (-0.01 a step), each term reported in ``info["reward_terms"]``.
+    ``progress`` (metres gained along the route's arc length; in ``roam`` the metres flown),
+    ``collision`` (-10 on contact) and ``time`` (-0.01 a step), each term reported in
+    ``info["reward_terms"]``.
 
     ## Starting State
     The route's start, heading along it, jittered by up to 0.1 m sideways and 0.15 rad.
 
     ## Episode End
-    Termination: a collision (pymunk contact with any obstacle), or success (within 0.4 m of
-    the route's end). Truncation: ``max_steps`` steps.
+    Termination: a collision (pymunk contact with any obstacle), or (``route``) success: within
+    0.4 m of the route's end. Truncation: ``max_steps`` steps. ``info["is_success"]`` (read by
+    stable-baselines3's ``Monitor`` and rl-zoo3) is True at the end of a successful episode: the
+    route's end reached, or in ``roam`` all steps flown without a collision.
 
     ## Arguments
     | Parameter | Type | Default | Description |
@@ -76,6 +125,11 @@ class NavEnv(gym.Env):
     | info_images | list | () | "depth" and / or "normal" to add true images to ``info`` |
     | collision_penalty | float | 10.0 | subtracted on a collision |
     | time_cost | float | 0.01 | subtracted every step |
+    | task | str | "route" | "route" or "roam" |
+    | goal | bool | False | add the ``goal`` observation (makes the observation a Dict) |
+    | num_worlds | int or None | None | None: every world of the split; N: its first N worlds |
+    | render_size | (int, int) | (240, 320) | ``render()`` height and width, pixels (fixed) |
+    | render_view | str | "topdown" | "topdown", "camera" (the robot's RGB) or "both" |
 
     ## Version History
     * v0: initial version.
@@ -99,6 +153,11 @@ class NavEnv(gym.Env):
         collision_penalty: float = 10.0,
         time_cost: float = 0.01,
         render_mode: str | None = None,
+        task: str = "route",
+        goal: bool = False,
+        num_worlds: int | None = None,
+        render_size: Sequence[int] = (240, 320),
+        render_view: str = "topdown",
     ) -> None:
         self.config: FamilyConfig = load_family(family)
         if split not in SPLITS:
@@ -107,6 +166,29 @@ class NavEnv(gym.Env):
             )
         self.split = split
         self.seeds = self.config.splits[split]
+        if num_worlds is not None:
+            if isinstance(num_worlds, bool) or not isinstance(num_worlds, int | np.integer) or not (
+                1 <= num_worlds <= len(self.seeds)
+            ):
+                raise ConfigError(
+                    f"NavEnv: num_worlds must be a whole number in [1, {len(self.seeds)}] "
+                    f"(the {split} split's size) or None, got {num_worlds!r}"
+                )
+            self.seeds = range(self.seeds.start, self.seeds.start + int(num_worlds))
+        if task not in TASKS:
+            raise ConfigError(f"NavEnv: task {task!r} not known; choose from {', '.join(TASKS)}")
+        self.task = task
+        self.goal = bool(goal)
+        if render_view not in RENDER_VIEWS:
+            raise ConfigError(
+                f"NavEnv: render_view {render_view!r} not known; "
+                f"choose from {', '.join(RENDER_VIEWS)}"
+            )
+        rh, rw = (int(v) for v in render_size)
+        if not (16 <= rh <= 4096 and 16 <= rw <= 4096):
+            raise ConfigError(f"NavEnv: render_size must be in [16, 4096] px, got {render_size}")
+        self.render_size = (rh, rw)
+        self.render_view = render_view
         keys = [obs_keys] if isinstance(obs_keys, str) else list(obs_keys)
         bad = [k for k in keys + list(info_images) if k not in OBS_KEYS]
         if bad or not keys:
@@ -115,7 +197,7 @@ class NavEnv(gym.Env):
                 f"choose from {', '.join(OBS_KEYS)}"
             )
         self.obs_keys = tuple(keys)
-        self.dict_obs = not isinstance(obs_keys, str)
+        self.dict_obs = not isinstance(obs_keys, str) or self.goal
         self.info_images = tuple(info_images)
         if textures not in TEXTURES:
             raise ConfigError(
@@ -163,8 +245,14 @@ class NavEnv(gym.Env):
             "depth": spaces.Box(0.0, max_depth, (h, w, 1), np.float32),
             "normal": spaces.Box(-1.0, 1.0, (h, w, 3), np.float32),
         }
+        goal_box = spaces.Box(
+            np.array([0.0, -math.pi], np.float32), np.array([GOAL_MAX_M, math.pi], np.float32)
+        )
+        members: dict[str, spaces.Space] = {k: boxes[k] for k in self.obs_keys}
+        if self.goal:
+            members["goal"] = goal_box
         self.observation_space = (
-            spaces.Dict({k: boxes[k] for k in self.obs_keys})
+            spaces.Dict(members)
             if self.dict_obs
             else boxes[self.obs_keys[0]]
         )
@@ -216,11 +304,12 @@ class NavEnv(gym.Env):
         self._steps = 0
         self._last_action: int | None = None
         self._history = [self._sim.pose[:2].copy()]
-        self._max_steps = (
-            self.max_steps_arg
-            if self.max_steps_arg is not None
-            else math.ceil(3 * self.world.route.length / self.commit_length) + 10
-        )
+        if self.max_steps_arg is not None:
+            self._max_steps = self.max_steps_arg
+        elif self.task == "roam":
+            self._max_steps = ROAM_STEPS
+        else:
+            self._max_steps = math.ceil(3 * self.world.route.length / self.commit_length) + 10
         obs = self._observe()
         return obs, self._info({"progress": 0.0, "collision": 0.0, "time": 0.0}, False)
 
@@ -233,7 +322,7 @@ class NavEnv(gym.Env):
         flight = sim.fly(self.primitives, a, self.commit_length)
         s_new, _ = route.project(sim.pose[:2], s_hint=self._s)
         terms = {
-            "progress": s_new - self._s,
+            "progress": flight.distance if self.task == "roam" else s_new - self._s,
             "collision": -self.collision_penalty if flight.collided else 0.0,
             "time": -self.time_cost,
         }
@@ -241,24 +330,60 @@ class NavEnv(gym.Env):
         self._steps += 1
         self._last_action = a
         self._history.extend(flight.trajectory)
-        success = (not flight.collided) and s_new >= route.length - GOAL_TOLERANCE_M
-        terminated = flight.collided or success
-        truncated = (not terminated) and self._steps >= self._max_steps
+        if self.task == "route":
+            success = (not flight.collided) and s_new >= route.length - GOAL_TOLERANCE_M
+            terminated = flight.collided or success
+            truncated = (not terminated) and self._steps >= self._max_steps
+        else:
+            terminated = flight.collided
+            truncated = (not terminated) and self._steps >= self._max_steps
+            success = truncated
         obs = self._observe()
         info = self._info(terms, success)
         info["distance"] = flight.distance
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
-        """Top-down view (``rgb_array``): map, route, robot, primitives (chosen in red), history."""
+        """An ``rgb_array`` of ``render_size``: the top view (map, route, robot, primitives with
+        the chosen one in red, history), the camera's RGB, or both side by side."""
         if self.render_mode != "rgb_array" or self._sim is None or self.world is None:
             return None
-        return draw_topdown(
-            self.world,
-            self._sim.pose,
-            self.primitives,
-            self._last_action,
-            np.array(self._history),
+        return self.view()
+
+    def view(self, kind: str | None = None) -> np.ndarray:
+        """The ``render_size`` image ``render()`` gives, for ``kind`` (default ``render_view``)."""
+        if self._sim is None or self.world is None:
+            raise gym.error.ResetNeeded("call reset() before view()")
+        kind = kind or self.render_view
+        h, w = self.render_size
+        if kind == "both":
+            left = self._panel("camera", h, w // 2)
+            return np.concatenate([left, self._panel("topdown", h, w - w // 2)], axis=1)
+        return self._panel(kind, h, w)
+
+    def _panel(self, kind: str, h: int, w: int) -> np.ndarray:
+        assert self._sim is not None and self.world is not None
+        if kind == "camera":
+            img = self.frame.rgb
+        else:
+            img = draw_topdown(
+                self.world,
+                self._sim.pose,
+                self.primitives,
+                self._last_action,
+                np.array(self._history),
+                self._sim.time,
+                size=max(w, 64),
+            )
+        return letterbox(img, h, w)
+
+    def privileged_view(self) -> PrivilegedView:
+        """What a privileged policy may read: the world (map and route), the pose, the route
+        position, the primitives and the sim time. Learned policies never get it."""
+        if self._sim is None or self.world is None:
+            raise gym.error.ResetNeeded("call reset() first")
+        return PrivilegedView(
+            self.world, self._sim.pose.copy(), self._s, self.primitives, self.commit_length,
             self._sim.time,
         )
 
@@ -301,8 +426,21 @@ class NavEnv(gym.Env):
         self._frame = frame
         images = {"rgb": frame.rgb, "depth": frame.depth[..., None], "normal": frame.normal}
         if self.dict_obs:
-            return {k: images[k].copy() for k in self.obs_keys}
+            obs = {k: images[k].copy() for k in self.obs_keys}
+            if self.goal:
+                obs["goal"] = self.goal_vector()
+            return obs
         return images[self.obs_keys[0]].copy()
+
+    def goal_vector(self) -> np.ndarray:
+        """(distance m, bearing rad left-positive) of the route point 2 m ahead, float32 (2,)."""
+        assert self._sim is not None and self.world is not None
+        x, y, heading = self._sim.pose
+        target = self.world.route.point_at(self._s + GOAL_AHEAD_M)
+        dx, dy = float(target[0] - x), float(target[1] - y)
+        bearing = math.atan2(dy, dx) - heading
+        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        return np.array([min(math.hypot(dx, dy), GOAL_MAX_M), bearing], np.float32)
 
     def _info(self, terms: dict[str, float], success: bool) -> dict[str, Any]:
         assert self._sim is not None and self.world is not None
@@ -314,6 +452,8 @@ class NavEnv(gym.Env):
             "clearance": self._sim.clearance(),
             "collided": self._sim.collided,
             "success": success,
+            "is_success": success,
+            "task": self.task,
             "world_seed": self.world.seed,
             "family": self.world.family,
             "time_s": self._sim.time,

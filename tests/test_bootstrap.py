@@ -3,7 +3,7 @@ import pytest
 from scipy import stats
 
 from rlnav.bootstrap import bootstrap_interval, intervals_overlap, mean_of, ratio_of
-from rlnav.compare import markdown_table, separated_pairs
+from rlnav.eval.summary import markdown_table, separated_pairs
 
 
 def test_constant_results_have_no_width() -> None:
@@ -40,9 +40,12 @@ def test_separated_pairs_and_table() -> None:
     def row(policy, success):
         return {
             "family": "corridor",
+            "task": "route",
             "policy": policy,
             "episodes": 10,
-            "train_seeds": 1,
+            "train_seeds": [0],
+            "latency_ms_median": 1.0,
+            "latency_ms_p95": 2.0,
             "success": success,
             "route_progress": [0.5, 0.4, 0.6],
             "collisions_per_100m": [1.0, 0.5, 1.5],
@@ -50,9 +53,10 @@ def test_separated_pairs_and_table() -> None:
 
     rows = [row("a", [0.9, 0.8, 1.0]), row("b", [0.2, 0.1, 0.3]), row("c", [0.85, 0.6, 0.95])]
     assert separated_pairs(rows) == [
-        "corridor, success: a 0.90 > b 0.20",
-        "corridor, success: c 0.85 > b 0.20",
+        "corridor (route), success: a 0.90 > b 0.20",
+        "corridor (route), success: c 0.85 > b 0.20",
     ]
     assert intervals_overlap((0.9, 0.8, 1.0), (0.85, 0.6, 0.95))
-    text = markdown_table(rows, "rlnav compare")
-    assert "| corridor | a | 1 | 10 | 0.90 [0.80, 1.00] |" in text and "- corridor, success" in text
+    text = markdown_table(rows, "rlnav compare", ["success", "route_progress"])
+    assert "| corridor | route | a | 1 | 10 | 0.90 [0.80, 1.00] | 0.50 [0.40, 0.60] |" in text
+    assert "- corridor (route), success" in text

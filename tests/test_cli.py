@@ -89,20 +89,23 @@ def test_compare_smoke(tmp_path, monkeypatch) -> None:
         )
         == 0
     )
-    summary = json.loads((out / "closed_loop.json").read_text())["summary"]
+    summary = json.loads((out / "summary.json").read_text())["summary"]
     assert {(r["family"], r["policy"]) for r in summary} >= {
         ("corridor", "random"),
         ("office", "straight"),
+        ("clutter", "expert"),
         ("clutter", "supervised two-stage"),
         ("mixed", "supervised direct-rgb"),
     }
+    keys = {(r["algo"], r["backbone"], r["fusion"], tuple(r["train_seeds"])) for r in summary}
+    assert ("supervised", "two-stage", "none", (0,)) in keys
     run = tmp_path / "runs" / "quickstart" / "two-stage-seed0-64x1"
     assert (run / "model.safetensors").is_file()
     tmp_path = out
     for r in summary:  # [estimate, low, high]
         low, high = r["route_progress"][1:]
         assert 0.0 <= low <= r["route_progress"][0] <= high <= 1.0
-    for name in ("gallery.png", "closed_loop.png", "closed_loop.md"):
+    for name in ("gallery.png", "closed_loop.png", "summary.md", "trajectories.png"):
         assert (tmp_path / name).stat().st_size > 0
 
 

@@ -6,9 +6,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
+from rlnav.agents import PRIVILEGED_KEY, RouteFollower
 from rlnav.env import InvalidActionError, NavEnv
 from rlnav.primitives import Primitive
-from rlnav.reference_policies import route_follower
 from rlnav.world import ConfigError
 
 from .conftest import ENV_IDS
@@ -106,8 +106,9 @@ def test_reaching_the_end_is_success() -> None:
     env = NavEnv("corridor", **SMALL)
     env.reset(seed=0, options={"world_seed": 0})
     route = env.world.route
+    follower = RouteFollower()
     for _ in range(200):  # the privileged follower knows the route
-        action = route_follower(env, np.random.default_rng(0))
+        action = follower.act(None, {PRIVILEGED_KEY: env.privileged_view()})
         _, _, term, trunc, info = env.step(action)
         if term or trunc:
             break
@@ -132,8 +133,30 @@ def test_render_rgb_array_top_down() -> None:
     env.reset(seed=0)
     env.step(2)
     img = env.render()
-    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[1] == 480
+    assert img.dtype == np.uint8 and img.shape == (240, 320, 3)
     assert (img == np.array([220, 40, 40], np.uint8)).all(-1).any()  # chosen primitive in red
+
+
+@pytest.mark.parametrize("family", ["corridor", "office", "clutter", "mixed"])
+def test_render_size_is_fixed_across_worlds(family) -> None:
+    """Video recorders (gymnasium's RecordVideo, rl-zoo3) need one frame size per env."""
+    env = NavEnv(family, render_mode="rgb_array", render_size=(120, 200), **SMALL)
+    shapes = set()
+    for seed in range(4):
+        env.reset(seed=seed)
+        shapes.add(env.render().shape)
+    assert shapes == {(120, 200, 3)}
+
+
+def test_camera_view_is_the_robots_rgb_scaled() -> None:
+    env = NavEnv("office", render_mode="rgb_array", render_view="camera", render_size=(48, 64),
+                 **SMALL)
+    env.reset(seed=0)
+    img = env.render()
+    rgb = env.frame.rgb  # 24 x 32: exactly 2x in each direction, nearest neighbour
+    np.testing.assert_array_equal(img[::2, ::2], rgb)
+    both = env.view("both")
+    assert both.shape == (48, 64, 3)
 
 
 @pytest.mark.parametrize("action", [7, -1, 2.5, "left", [1, 2]])

@@ -14,7 +14,7 @@ from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.data.truth import primitive_safety
 from rlnav.env import NavEnv
-from rlnav.evaluate_offline import classification_metrics
+from rlnav.eval.offline import classification_metrics
 from rlnav.perception.losses import scale_invariant_depth_loss
 from rlnav.primitives import DEFAULT_PRIMITIVES, Primitive, max_dispersion_set
 from rlnav.world import ConfigError, generate_world, load_family
@@ -170,7 +170,7 @@ def test_window_ids_are_unique_when_the_last_shard_is_smaller(tmp_path) -> None:
 
 def test_split_mismatches_are_errors(tmp_path) -> None:
     from rlnav.algos.supervised import load_config, train_supervised
-    from rlnav.evaluate_offline import evaluate_run
+    from rlnav.eval.offline import evaluate_run
 
     val = collect(CollectConfig("corridor", "val", 16, 1), tmp_path / "val", console=QUIET)
     assert FrameDataset.open(val).split == "val"

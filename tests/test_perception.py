@@ -10,19 +10,15 @@ from rich.console import Console
 from safetensors.torch import save_file
 
 from rlnav.algos import supervised
-from rlnav.algos.supervised import (
-    build_model,
-    load_config,
-    load_run,
-    predict_logits,
-    to_batch,
-    train_supervised,
-)
+from rlnav.algos.supervised import load_config, train_supervised
+from rlnav.data.batch import to_batch
 from rlnav.data.format import DatasetError, FrameDataset
-from rlnav.evaluate_offline import evaluate_run
+from rlnav.eval.offline import evaluate_run, predict_logits
 from rlnav.perception import get_backbone, known_backbones
 from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
 from rlnav.perception.registry import Backbone, PrimitiveClassifier
+from rlnav.perception.registry import build_classifier as build_model
+from rlnav.runs.load import load_classifier as load_run
 
 QUIET = Console(quiet=True)
 BUILTIN = ["direct-rgb", "nature-cnn", "oracle", "two-stage", "two-stage-depth"]

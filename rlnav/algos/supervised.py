@@ -20,7 +20,6 @@ import copy
 import csv
 import hashlib
 import json
-import platform
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -32,22 +31,22 @@ import numpy as np
 import torch
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from rlnav.config import load_recipe, recipes_dir, setting
+from rlnav.data.batch import BATCH_FIELDS, to_batch
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.perception.registry import (
     MODES,
     PrimitiveClassifier,
     TwoStageBackbone,
-    get_backbone,
+    build_classifier,
 )
-from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
+from rlnav.runs.load import load_classifier
+from rlnav.runs.schema import base_record
 from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.viz import atomic_write
-
-BATCH_FIELDS = ("rgb", "depth", "normal", "label")
 
 
 @dataclass(frozen=True)
@@ -85,43 +84,6 @@ def load_config(
     )
 
 
-def to_batch(
-    arrays: dict[str, np.ndarray],
-    flip: np.ndarray | None = None,
-    primitives: PrimitiveSet = DEFAULT_PRIMITIVES,
-) -> tuple[dict[str, Tensor], Tensor]:
-    """Arrays from a dataset -> (float observation tensors, labels), flipping ``flip`` rows.
-
-    A flip mirrors rgb, depth and normals left-right, negates the normals' x and maps label k
-    to its mirror image, ``primitives.flip_index(k)`` (4 - k of the five).
-    """
-    rgb = arrays["rgb"].astype(np.float32) / 255.0
-    depth = arrays["depth"].astype(np.float32)
-    normal = arrays["normal"].astype(np.float32)
-    label = arrays["label"].astype(np.int64)
-    if flip is not None and flip.any():
-        rgb[flip] = rgb[flip][:, :, ::-1]
-        depth[flip] = depth[flip][:, :, ::-1]
-        mirrored = normal[flip][:, :, ::-1].copy()
-        mirrored[..., 0] *= -1.0
-        normal[flip] = mirrored
-        label[flip] = primitives.flip_index(label[flip])
-    obs = {
-        "rgb": torch.from_numpy(rgb),
-        "depth": torch.from_numpy(depth),
-        "normal": torch.from_numpy(normal),
-    }
-    return obs, torch.from_numpy(label)
-
-
-def build_model(
-    backbone: str, features_dim: int = 256, height: int = 64, width: int = 80
-) -> PrimitiveClassifier:
-    """A five-way classifier on the named backbone."""
-    cls = get_backbone(backbone)
-    return PrimitiveClassifier(cls(features_dim=features_dim, height=height, width=width))
-
-
 def dataset_hash(ds: FrameDataset) -> str:
     """Short hash of a dataset's meta.json and shard sizes (its identity, cheaply)."""
     h = hashlib.sha256((ds.root / "meta.json").read_bytes())
@@ -140,23 +102,6 @@ def ensure_dataset(
         console.print(f"{root}: not there yet; collecting {frames} {family} {split} frames")
         collect(CollectConfig(family, split, frames, seed), root, console=console)
     return FrameDataset.open(root)
-
-
-@torch.inference_mode()
-def predict_logits(
-    model: PrimitiveClassifier, ds: FrameDataset, batch_size: int = 256, geometry: str = "observed"
-) -> np.ndarray:
-    """Logits (N, P) for every frame; ``geometry="true"`` feeds stage 2 the true geometry."""
-    model.eval()
-    out = []
-    for start in range(0, len(ds), batch_size):
-        idx = np.arange(start, min(start + batch_size, len(ds)))
-        obs, _ = to_batch(ds.take(idx, BATCH_FIELDS))
-        if geometry == "true":
-            out.append(model.from_geometry(obs["depth"], obs["normal"]))
-        else:
-            out.append(model(obs))
-    return torch.cat(out).numpy()
 
 
 @dataclass
@@ -255,17 +200,20 @@ def _train(
 
     h, w = train.shards[0]["depth"].shape[1:]
     torch.manual_seed(seed)
-    model = build_model(backbone, cfg.features_dim, h, w)
+    model = build_classifier(backbone, cfg.features_dim, h, w)
     if cfg.backbone_mode != "scratch":
         _init_backbone(model, backbone, cfg)
     phases = _phases(model, cfg)
     out.mkdir(parents=True, exist_ok=True)
-    record: dict[str, Any] = {
-        "algo": "supervised",
-        "backbone": backbone,
-        "seed": seed,
-        "recipe": asdict(cfg),
-        "datasets": {
+    record = base_record(
+        "supervised",
+        backbone,
+        seed,
+        asdict(cfg),
+        machine,
+        f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}",
+        env={"size": [int(h), int(w)], "obs_keys": list(model.backbone.obs_keys)},
+        datasets={
             "train": {
                 "path": str(cfg.train_data),
                 "hash": dataset_hash(train),
@@ -273,12 +221,8 @@ def _train(
             },
             "val": {"path": str(cfg.val_data), "hash": dataset_hash(val), "frames": len(val)},
         },
-        "image_size": [int(h), int(w)],
-        "versions": {"torch": torch.__version__, "python": platform.python_version()},
-        "machine": machine,
-        "command": f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}",
-        "finished": False,
-    }
+    )
+    record["image_size"] = [int(h), int(w)]
     start_phase, start_epoch, history = 0, 0, []
     best: dict[str, Any] = {}
     ckpt_path = out / "checkpoint.pt"
@@ -350,7 +294,7 @@ def _init_backbone(model: PrimitiveClassifier, backbone: str, cfg: SupervisedCon
         raise DatasetError(
             f"backbone_mode={cfg.backbone_mode} needs init_from=RUN (a finished run to start from)"
         )
-    source, source_cfg = load_run(Path(cfg.init_from))
+    source, source_cfg = load_classifier(Path(cfg.init_from))
     if source_cfg["backbone"] != backbone:
         raise DatasetError(
             f"init_from={cfg.init_from}: it trained backbone {source_cfg['backbone']!r}, "
@@ -467,19 +411,3 @@ def _checkpoint(
         tmp,
     )
     tmp.replace(path)
-
-
-def load_run(run: Path) -> tuple[PrimitiveClassifier, dict[str, Any]]:
-    """A finished run's classifier (weights from safetensors) and its config."""
-    run = Path(run)
-    cfg_path = run / "config.json"
-    if not cfg_path.is_file() or not (run / "model.safetensors").is_file():
-        raise DatasetError(
-            f"{run}: not a finished supervised run (config.json and model.safetensors expected)"
-        )
-    config = json.loads(cfg_path.read_text())
-    h, w = config["image_size"]
-    model = build_model(config["backbone"], config["recipe"]["features_dim"], h, w)
-    model.load_state_dict(load_file(str(run / "model.safetensors")))
-    model.eval()
-    return model, config

@@ -304,3 +304,11 @@ class PrimitiveClassifier(nn.Module):
     def from_geometry(self, depth: Tensor, normal: Tensor) -> Tensor:
         """Logits from given depth and normals (stage 2 alone; two-stage backbones only)."""
         return self.head(self.backbone.from_geometry(depth, normal))  # type: ignore[operator]
+
+
+def build_classifier(
+    backbone: str, features_dim: int = 256, height: int = 64, width: int = 80
+) -> PrimitiveClassifier:
+    """A five-way classifier on the named backbone for (height, width) images."""
+    cls = get_backbone(backbone)
+    return PrimitiveClassifier(cls(features_dim=features_dim, height=height, width=width))

@@ -67,6 +67,26 @@ class Route:
         i = int(np.argmin(dist))
         return float(self.cumulative[i] + lam[i] * np.sqrt(seg_len2[i])), float(dist[i])
 
+    def project_many(
+        self, p: np.ndarray, s_hint: float, window: tuple[float, float] = (-2.0, 3.0)
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`project` for many points (N, 2) with one ``s_hint``: arc lengths and
+        distances, each (N,)."""
+        a, b = self.points[:-1], self.points[1:]
+        lo, hi = s_hint + window[0], s_hint + window[1]
+        keep = ~((self.cumulative[1:] < lo) | (self.cumulative[:-1] > hi))
+        if not keep.any():
+            keep[:] = True
+        a, b, start = a[keep], b[keep], self.cumulative[:-1][keep]
+        ab = b - a
+        seg_len2 = np.maximum((ab**2).sum(1), 1e-12)
+        rel = p[:, None, :] - a[None]
+        lam = np.clip((rel * ab[None]).sum(-1) / seg_len2, 0.0, 1.0)  # (N, M)
+        dist = np.linalg.norm(rel - lam[..., None] * ab[None], axis=-1)
+        i = np.argmin(dist, axis=1)
+        rows = np.arange(len(p))
+        return start[i] + lam[rows, i] * np.sqrt(seg_len2[i]), dist[rows, i]
+
     def transformed(self, matrix: np.ndarray, offset: np.ndarray) -> Route:
         """The route under p -> matrix @ p + offset."""
         return Route(self.points @ matrix.T + offset)

@@ -153,9 +153,28 @@ def confusion_figure(confusion: np.ndarray, title: str, path: Path) -> Path:
 
 
 @torch.inference_mode()
+def predict_logits(
+    model: Any, ds: FrameDataset, batch_size: int = 256, geometry: str = "observed"
+) -> np.ndarray:
+    """Logits (N, P) for every frame; ``geometry="true"`` feeds stage 2 the true geometry."""
+    from rlnav.data.batch import BATCH_FIELDS, to_batch
+
+    model.eval()
+    out = []
+    for start in range(0, len(ds), batch_size):
+        idx = np.arange(start, min(start + batch_size, len(ds)))
+        obs, _ = to_batch(ds.take(idx, BATCH_FIELDS))
+        if geometry == "true":
+            out.append(model.from_geometry(obs["depth"], obs["normal"]))
+        else:
+            out.append(model(obs))
+    return torch.cat(out).numpy()
+
+
+@torch.inference_mode()
 def _predict_chain(model: Any, ds: FrameDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A two-stage run in one pass: (logits (N, P), depth (N, H, W) m, normals (N, H, W, 3))."""
-    from rlnav.algos.supervised import BATCH_FIELDS, to_batch
+    from rlnav.data.batch import BATCH_FIELDS, to_batch
 
     model.eval()
     logits, depths, normals = [], [], []
@@ -172,8 +191,8 @@ def evaluate_run(
     run: str, data: Path, out: Path | None = None, seed: int = 0, split: str = "test"
 ) -> dict[str, Any]:
     """Evaluate a finished run (or ``"random"``, uniform predictions under ``seed``)."""
-    from rlnav.algos.supervised import load_run, predict_logits
     from rlnav.perception.registry import TwoStageBackbone
+    from rlnav.runs.load import load_classifier
 
     ds = FrameDataset.open(data)
     ds.require_split(split, f"--split {split}")
@@ -183,7 +202,7 @@ def evaluate_run(
         out = Path(out or f"runs/random-seed{seed}")
         info: dict[str, Any] = {"variant": "random", "seed": seed}
     else:
-        model, config = load_run(Path(run))
+        model, config = load_classifier(Path(run))
         out = Path(out or run)
         info = {"variant": config["backbone"], "seed": config["seed"]}
         if isinstance(model.backbone, TwoStageBackbone):

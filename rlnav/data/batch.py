@@ -1,0 +1,59 @@
+"""Arrays -> torch tensors, the one conversion every algo and every policy adapter uses.
+
+Datasets, env observations and LeRobot frames all reach a network through these functions, so a
+policy sees in closed loop exactly what it was trained on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
+
+BATCH_FIELDS = ("rgb", "depth", "normal", "label")
+
+
+def obs_to_tensors(obs: Mapping[str, np.ndarray]) -> dict[str, Tensor]:
+    """Batched observation arrays (B, H, W, C) -> float tensors: rgb / 255, depth in metres
+    (B, H, W) or (B, H, W, 1), normals as they are; other keys (``goal``) as float32."""
+    out: dict[str, Tensor] = {}
+    for key, value in obs.items():
+        arr = np.asarray(value)
+        if key == "rgb":
+            out[key] = torch.from_numpy(arr.astype(np.float32) / 255.0)
+        else:
+            out[key] = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))
+    return out
+
+
+def to_batch(
+    arrays: dict[str, np.ndarray],
+    flip: np.ndarray | None = None,
+    primitives: PrimitiveSet = DEFAULT_PRIMITIVES,
+) -> tuple[dict[str, Tensor], Tensor]:
+    """Arrays from a dataset -> (float observation tensors, labels), flipping ``flip`` rows.
+
+    A flip mirrors rgb, depth and normals left-right, negates the normals' x and maps label k
+    to its mirror image, ``primitives.flip_index(k)`` (4 - k of the five).
+    """
+    rgb = arrays["rgb"].astype(np.float32) / 255.0
+    depth = arrays["depth"].astype(np.float32)
+    normal = arrays["normal"].astype(np.float32)
+    label = arrays["label"].astype(np.int64)
+    if flip is not None and flip.any():
+        rgb[flip] = rgb[flip][:, :, ::-1]
+        depth[flip] = depth[flip][:, :, ::-1]
+        mirrored = normal[flip][:, :, ::-1].copy()
+        mirrored[..., 0] *= -1.0
+        normal[flip] = mirrored
+        label[flip] = primitives.flip_index(label[flip])
+    obs = {
+        "rgb": torch.from_numpy(rgb),
+        "depth": torch.from_numpy(depth),
+        "normal": torch.from_numpy(normal),
+    }
+    return obs, torch.from_numpy(label)

@@ -1,0 +1,119 @@
+"""``rlnav eval``: fly runs and reference policies on the same held-out episodes and write
+``episodes.jsonl`` (one line per episode), ``summary.json`` / ``summary.md`` (95% intervals),
+``trajectories.png`` and, with ``--video``, an MP4 of the first episode."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from rlnav.agents import REFERENCE_NAMES, Policy, reference_policy
+from rlnav.eval.closed_loop import (
+    EpisodeRecord,
+    EvalSpec,
+    PolicyKey,
+    env_for,
+    evaluate_policy,
+    run_episode,
+)
+from rlnav.eval.figures import trajectories_figure, write_mp4
+from rlnav.eval.summary import cell, markdown_table, summarise
+from rlnav.torch_setup import torch_settings
+from rlnav.viz import atomic_write
+
+
+def resolve(target: str) -> tuple[PolicyKey, Policy]:
+    """A reference policy's name or a run folder -> (its key, the policy)."""
+    if target in REFERENCE_NAMES:
+        return PolicyKey(target), reference_policy(target)
+    from rlnav.runs import load_policy, read_record
+
+    record = read_record(Path(target))
+    key = PolicyKey(
+        record["algo"], record["backbone"], record.get("fusion", "none"), int(record["seed"])
+    )
+    return key, load_policy(target)
+
+
+def progress_bar(console: Console) -> Progress:
+    """The bar every closed-loop loop shows: done / total, episodes/s, elapsed."""
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        console=console,
+    )
+
+
+def evaluate_targets(
+    policies: Sequence[tuple[PolicyKey, Policy]],
+    specs: Sequence[EvalSpec],
+    console: Console,
+    reproducible: bool = True,
+) -> list[EpisodeRecord]:
+    """Every policy on every spec, with a progress bar; torch runs one thread, deterministic
+    kernels (one flipped argmax changes a whole trajectory)."""
+    total = sum(s.episodes for s in specs) * len(policies)
+    out: list[EpisodeRecord] = []
+    with torch_settings(1, deterministic=True, reproducible=reproducible), progress_bar(
+        console
+    ) as bar:
+        task = bar.add_task("closed loop", total=total, rate="")
+
+        def tick() -> None:
+            bar.advance(task)
+            speed = bar.tasks[0].speed
+            bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+
+        for spec in specs:
+            for key, policy in policies:
+                out += evaluate_policy(policy, key, spec, progress=tick)
+    return out
+
+
+def record_video(policy: Policy, spec: EvalSpec, path: Path) -> Path:
+    """Episode 0 of ``spec``: the camera's view beside the top view, one frame per step."""
+    env = env_for(policy, spec, render_size=(240, 640), render_view="both")
+    frames: list[Any] = []
+    capture: Callable[[Any], None] = lambda e: frames.append(e.view())  # noqa: E731
+    run_episode(env, policy, env.seeds.start, spec.seed, on_step=capture)
+    return write_mp4(frames, path)
+
+
+def write_results(
+    episodes: Sequence[EpisodeRecord], out: Path, command: str
+) -> list[dict[str, Any]]:
+    """``episodes.jsonl``, ``summary.json``, ``summary.md`` and ``trajectories.png`` in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = summarise(episodes)
+    lines = "".join(json.dumps(e.to_json()) + "\n" for e in episodes)
+    atomic_write(out / "episodes.jsonl", lines.encode())
+    atomic_write(
+        out / "summary.json", json.dumps({"command": command, "summary": rows}, indent=2).encode()
+    )
+    atomic_write(out / "summary.md", markdown_table(rows, command).encode())
+    trajectories_figure(episodes, out / "trajectories.png")
+    return rows
+
+
+def print_summary(rows: Sequence[dict[str, Any]], console: Console) -> None:
+    """The main columns of the summary as a rich table."""
+    table = Table(title="closed loop (95% intervals over worlds and training seeds)")
+    for col in ("family", "task", "policy", "n", "success", "progress", "SPL", "coll/100m",
+                "clear m", "ms p50"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            r["family"], r["task"], r["policy"], str(r["episodes"]), cell(r["success"], 2),
+            cell(r["route_progress"], 2), cell(r["spl"], 2), cell(r["collisions_per_100m"], 1),
+            cell(r["mean_clearance_m"], 2), f"{r['latency_ms_median']:.2f}",
+        )
+    console.print(table)

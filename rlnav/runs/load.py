@@ -1,0 +1,43 @@
+"""``load_policy(run_dir)``: any finished run as a :class:`rlnav.agents.Policy`, by its algo."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from rlnav.agents.base import Policy
+from rlnav.perception.registry import PrimitiveClassifier, build_classifier
+from rlnav.runs.schema import RunError, load_weights, read_record
+
+
+def load_classifier(run: Path) -> tuple[PrimitiveClassifier, dict]:
+    """A finished supervised run's classifier (weights from safetensors) and its config."""
+    record = read_record(run)
+    if record["algo"] != "supervised":
+        raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
+    h, w = record["image_size"]
+    model = build_classifier(record["backbone"], record["recipe"]["features_dim"], h, w)
+    try:
+        model.load_state_dict(load_weights(run))
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        msg = f"{run}/model.safetensors: does not fit {record['backbone']} ({first})"
+        raise RunError(msg) from None
+    model.eval()
+    return model, record
+
+
+def load_policy(run: Path | str) -> Policy:
+    """The policy of a finished run folder, whatever its algo (``supervised``, ``ppo``)."""
+    from rlnav.agents.classifier import ClassifierPolicy
+
+    run = Path(run)
+    record = read_record(run)
+    if record["algo"] == "supervised":
+        model, record = load_classifier(run)
+        return ClassifierPolicy(model, record, name=f"supervised {record['backbone']}")
+    from rlnav.agents.sb3 import load_ppo_policy
+
+    with torch.inference_mode():
+        return load_ppo_policy(run, record)

@@ -1,0 +1,124 @@
+"""One run-directory schema for every algo.
+
+Every run folder holds ``config.json`` with at least::
+
+    algo      "supervised" | "ppo" | ...        backbone  registered backbone name
+    fusion    "none" (multi-frame fusions later) frames    observations per decision (1)
+    seed      training seed                     recipe    the algo's settings, as used
+    datasets  {role: {path, hash, frames}}      versions  python, torch, rlnav, ...
+    git_commit  the checkout's commit or null   machine   rlnav.torch_setup.machine_provenance()
+    env       the NavEnv settings the policy acts in (image size, obs keys, task, goal)
+    command   how to run it again               finished  true once the weights are final
+
+and the weights as ``model.safetensors`` (tensors only: loading runs no pickled code).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any
+
+ALGOS = ("supervised", "ppo")
+REQUIRED = ("algo", "backbone", "seed", "recipe")
+
+
+class RunError(ValueError):
+    """A run folder that cannot be used: missing, unfinished or corrupt (one-line message)."""
+
+
+def git_commit(cwd: Path | None = None) -> str | None:
+    """The commit of the git checkout around ``cwd`` (default: this package), or None."""
+    where = cwd or Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and the libraries a result depends on."""
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for dist in ("rlnav", "torch", "numpy", "gymnasium", "stable-baselines3", "pymunk"):
+        with contextlib.suppress(md.PackageNotFoundError):
+            out[dist] = md.version(dist)
+    return out
+
+
+def base_record(
+    algo: str,
+    backbone: str,
+    seed: int,
+    recipe: dict[str, Any],
+    machine: dict[str, Any],
+    command: str,
+    env: dict[str, Any],
+    datasets: dict[str, Any] | None = None,
+    fusion: str = "none",
+    frames: int = 1,
+) -> dict[str, Any]:
+    """The fields every run's ``config.json`` starts with (see module doc)."""
+    return {
+        "algo": algo,
+        "backbone": backbone,
+        "fusion": fusion,
+        "frames": frames,
+        "seed": seed,
+        "recipe": recipe,
+        "datasets": datasets or {},
+        "env": env,
+        "versions": versions(),
+        "git_commit": git_commit(),
+        "machine": machine,
+        "command": command,
+        "finished": False,
+    }
+
+
+def read_record(run: Path, finished: bool = True) -> dict[str, Any]:
+    """A run's ``config.json``, checked: a :class:`RunError` names the file and what is wrong."""
+    run = Path(run)
+    path = run / "config.json"
+    if not run.is_dir():
+        raise RunError(f"{run}: no such run folder")
+    if not path.is_file():
+        raise RunError(f"{path}: no such file; is {run} a run folder?")
+    try:
+        record = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise RunError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(record, dict):
+        raise RunError(f"{path}: expected a JSON object")
+    missing = [k for k in REQUIRED if k not in record]
+    if missing:
+        raise RunError(f"{path}: key(s) {', '.join(missing)} missing; is {run} an rlnav run?")
+    if record["algo"] not in ALGOS:
+        raise RunError(
+            f"{path}: key 'algo' = {record['algo']!r} is not known; expected one of "
+            + ", ".join(ALGOS)
+        )
+    if finished and not record.get("finished", False):
+        raise RunError(f"{path}: the run has not finished (key 'finished' is false)")
+    return record
+
+
+def load_weights(run: Path, name: str = "model.safetensors") -> dict[str, Any]:
+    """A run's safetensors weights; a truncated or corrupt file is a :class:`RunError`."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    path = Path(run) / name
+    if not path.is_file():
+        raise RunError(f"{path}: no such file (weights expected)")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise RunError(f"{path}: not a readable safetensors file ({exc})") from None

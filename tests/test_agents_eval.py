@@ -1,0 +1,209 @@
+"""The Policy protocol, load_policy, the expert, the tasks and ``rlnav eval``."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from rlnav.agents import REFERENCE_NAMES, Expert, Policy, reference_policy
+from rlnav.agents.classifier import ClassifierPolicy
+from rlnav.cli import main
+from rlnav.env import GOAL_AHEAD_M, NavEnv
+from rlnav.eval.closed_loop import EvalSpec, PolicyKey, evaluate_policy, spl
+from rlnav.eval.summary import summarise
+from rlnav.runs import RunError, load_policy, read_record
+
+QUIET = Console(quiet=True)
+TIMING = ("latency_ms_median", "latency_ms_p95", "latencies_ms")
+
+
+@pytest.fixture(scope="module")
+def tiny_supervised_run(tmp_path_factory):
+    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.data.collect import CollectConfig, collect
+
+    root = tmp_path_factory.mktemp("sup")
+    collect(CollectConfig("corridor", "train", 48, 0), root / "train", console=QUIET)
+    collect(CollectConfig("corridor", "val", 16, 1), root / "val", console=QUIET)
+    cfg = load_config(
+        overrides={
+            "epochs": 1,
+            "batch_size": 16,
+            "features_dim": 16,
+            "train_data": str(root / "train"),
+            "val_data": str(root / "val"),
+            "reproducible": False,
+        }
+    )
+    return train_supervised("direct-rgb", 3, root / "run", cfg, console=QUIET)
+
+
+def test_every_policy_kind_follows_the_protocol(tiny_supervised_run) -> None:
+    policies = [reference_policy(n) for n in REFERENCE_NAMES] + [load_policy(tiny_supervised_run)]
+    assert isinstance(policies[-1], ClassifierPolicy)
+    env = NavEnv("corridor", split="test", obs_keys=["rgb"])
+    for policy in policies:
+        assert isinstance(policy, Policy)
+        assert policy.n_obs_steps == 1
+        assert policy.privileged == (policy.name in ("route-follower", "expert"))
+        records = evaluate_policy(policy, PolicyKey(policy.name), EvalSpec("corridor", episodes=1),
+                                  env=env)
+        assert records[0].steps >= 1
+
+
+def test_run_record_has_the_shared_schema(tiny_supervised_run) -> None:
+    record = read_record(tiny_supervised_run)
+    for key in ("algo", "backbone", "fusion", "frames", "seed", "recipe", "datasets",
+                "versions", "git_commit", "machine", "env", "command"):
+        assert key in record, key
+    assert (record["algo"], record["backbone"], record["fusion"], record["seed"]) == (
+        "supervised", "direct-rgb", "none", 3
+    )
+
+
+def test_classifier_policy_acts_as_the_network_on_the_same_frame(tiny_supervised_run) -> None:
+    import torch
+
+    policy = load_policy(tiny_supervised_run)
+    env = NavEnv("corridor", split="test", obs_keys=["rgb"])
+    obs, info = env.reset(seed=0)
+    x = {"rgb": torch.from_numpy(obs["rgb"][None].astype(np.float32) / 255.0)}
+    with torch.inference_mode():
+        expected = int(policy.model(x).argmax(1)[0])
+    assert policy.act(obs, info) == expected
+
+
+@pytest.mark.parametrize("family", ["corridor", "office", "clutter", "mixed"])
+def test_expert_reaches_the_end_of_nearly_every_route(family) -> None:
+    records = evaluate_policy(Expert(), PolicyKey("expert"), EvalSpec(family, episodes=10))
+    assert sum(r.success for r in records) >= 9, [(r.world_seed, r.route_progress) for r in records]
+
+
+def test_expert_avoids_a_wall_the_route_follower_hits() -> None:
+    """A known answer: the follower aims at the route and ignores obstacles; in clutter it
+    collides on some test worlds where the expert, which reads the map, does not."""
+    spec = EvalSpec("clutter", episodes=12)
+    follower = evaluate_policy(reference_policy("route-follower"), PolicyKey("rf"), spec)
+    expert = evaluate_policy(Expert(), PolicyKey("expert"), spec)
+    hit = [i for i, r in enumerate(follower) if r.collided]
+    assert hit and not any(expert[i].collided for i in hit)
+
+
+def test_eval_twice_gives_identical_results() -> None:
+    spec = EvalSpec("clutter", episodes=3, seed=5)
+    a = evaluate_policy(reference_policy("random"), PolicyKey("random"), spec)
+    b = evaluate_policy(reference_policy("random"), PolicyKey("random"), spec)
+    strip = [{k: v for k, v in r.to_json().items() if k not in TIMING} for r in a]
+    assert strip == [{k: v for k, v in r.to_json().items() if k not in TIMING} for r in b]
+    assert len({r.world_seed for r in a}) == 3
+
+
+def test_every_policy_flies_the_same_episodes() -> None:
+    spec = EvalSpec("office", episodes=3, seed=2)
+    a = evaluate_policy(reference_policy("straight"), PolicyKey("straight"), spec)
+    b = evaluate_policy(reference_policy("expert"), PolicyKey("expert"), spec)
+    assert [(r.world_seed, r.start_seed) for r in a] == [(r.world_seed, r.start_seed) for r in b]
+    assert [r.trajectory[0] for r in a] == [r.trajectory[0] for r in b]  # same jittered start
+
+
+def test_summary_intervals_match_a_direct_computation() -> None:
+    records = evaluate_policy(reference_policy("straight"), PolicyKey("straight"),
+                              EvalSpec("corridor", episodes=6))
+    row = summarise(records)[0]
+    progress = np.array([r.route_progress for r in records])
+    assert row["route_progress"][0] == pytest.approx(progress.mean())
+    assert row["route_progress"][1] <= progress.mean() <= row["route_progress"][2]
+    collided = sum(r.collided for r in records)
+    assert row["collisions_per_100m"][0] == pytest.approx(
+        100 * collided / sum(r.distance_m for r in records)
+    )
+
+
+def test_spl_known_answers() -> None:
+    assert spl(False, 10.0, 10.0) == 0.0
+    assert spl(True, 10.0, 12.5) == pytest.approx(0.8)
+    assert spl(True, 10.0, 9.0) == 1.0  # cutting a corner cannot beat the route
+
+
+def test_goal_points_at_the_route_two_metres_ahead() -> None:
+    env = NavEnv("corridor", split="test", obs_keys=["rgb"], goal=True)
+    obs, _ = env.reset(seed=0)
+    dist, bearing = obs["goal"]
+    x, y, heading = env.pose
+    target = env.world.route.point_at(env.route_s + GOAL_AHEAD_M)
+    assert dist == pytest.approx(math.hypot(target[0] - x, target[1] - y), abs=1e-5)
+    direction = heading + bearing
+    unit = (target - np.array([x, y])) / dist
+    assert np.allclose([math.cos(direction), math.sin(direction)], unit, atol=1e-5)
+    assert env.observation_space["goal"].contains(obs["goal"])
+
+
+def test_roam_flies_a_fixed_number_of_steps() -> None:
+    env = NavEnv("office", split="test", task="roam", max_steps=6)
+    records = evaluate_policy(Expert(), PolicyKey("expert"), EvalSpec("office", "roam", episodes=2),
+                              env=env)
+    for r in records:
+        assert (r.steps == 6 and r.success and not r.collided) or r.collided
+    env.reset(seed=0)
+    *_, info = env.step(2)
+    assert info["reward_terms"]["progress"] == pytest.approx(info["distance"])
+
+
+def test_num_worlds_limits_training_worlds() -> None:
+    env = NavEnv("clutter", num_worlds=2, size=(16, 20))
+    seen = {env.reset(seed=s)[1]["world_seed"] for s in range(20)}
+    assert seen == {env.seeds.start, env.seeds.start + 1}
+    with pytest.raises(Exception, match="num_worlds"):
+        NavEnv("clutter", num_worlds=0)
+
+
+def test_is_success_is_reported_for_sb3_and_rl_zoo() -> None:
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(NavEnv("corridor", split="test", obs_keys=["rgb"], goal=False),
+                  info_keywords=("is_success",))
+    env.reset(seed=0)
+    expert = Expert()
+    inner = env.unwrapped
+    while True:
+        a = expert.act(None, {"privileged": inner.privileged_view()})
+        *_, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    assert info["is_success"] is True and info["episode"]["is_success"] is True
+
+
+def test_cli_eval_writes_results_and_a_playable_video(tmp_path) -> None:
+    import imageio_ffmpeg
+
+    out = tmp_path / "ev"
+    code = main(["eval", "straight", "expert", "--family", "office", "--episodes", "2",
+                 "--out", str(out), "--video", str(tmp_path / "v.mp4"), "--fast"])
+    assert code == 0
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 4 and json.loads(lines[0])["family"] == "office"
+    summary = json.loads((out / "summary.json").read_text())["summary"]
+    assert {r["policy"] for r in summary} == {"straight", "expert"}
+    assert (out / "trajectories.png").stat().st_size > 0
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "v.mp4"))
+    meta = next(reader)
+    assert meta["codec"].startswith("h264") and "yuv420p" in meta["pix_fmt"]
+    assert sum(1 for _ in reader) >= 2
+
+
+def test_cli_eval_rejects_a_corrupt_checkpoint_in_one_line(tiny_supervised_run, tmp_path,
+                                                          capsys) -> None:
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(tiny_supervised_run, bad)
+    data = (bad / "model.safetensors").read_bytes()
+    (bad / "model.safetensors").write_bytes(data[: len(data) // 2])
+    assert main(["eval", str(bad), "--family", "corridor", "--episodes", "1",
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "model.safetensors" in err[0] and "Traceback" not in err[0]
+    with pytest.raises(RunError, match="no such run folder"):
+        load_policy(tmp_path / "missing")
