@@ -360,9 +360,8 @@ def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_train(args: argparse.Namespace, console: Console) -> int:
-    if args.algo != "supervised":
-        raise ConfigError(f"--algo {args.algo}: not built yet; available now: supervised")
-    from rlnav.algos.supervised import load_config, train_supervised
+    if args.algo not in ("supervised", "ppo"):
+        raise ConfigError(f"--algo {args.algo}: not built yet; available now: supervised, ppo")
     from rlnav.perception.registry import get_backbone
 
     try:
@@ -376,8 +375,20 @@ def _cmd_train(args: argparse.Namespace, console: Console) -> int:
     parsed = {k: _yaml_value(v) for k, v in overrides.items()}
     if args.fast:
         parsed["reproducible"] = False
-    cfg = load_config(Path(args.recipe) if args.recipe else None, parsed)
-    out = Path(args.out or f"runs/supervised/{args.backbone.replace(':', '.')}-seed{args.seed}")
+    recipe = Path(args.recipe) if args.recipe else None
+    name = args.backbone.replace(":", ".")
+    if args.algo == "ppo":
+        from rlnav.algos.ppo import load_config as load_ppo_config
+        from rlnav.algos.ppo import train_ppo
+
+        ppo_cfg = load_ppo_config(recipe, parsed)
+        out = Path(args.out or f"runs/ppo/{name}-{ppo_cfg.backbone_mode}-seed{args.seed}")
+        train_ppo(args.backbone, args.seed, out, ppo_cfg, resume=args.resume, console=console)
+        return 0
+    from rlnav.algos.supervised import load_config, train_supervised
+
+    cfg = load_config(recipe, parsed)
+    out = Path(args.out or f"runs/supervised/{name}-seed{args.seed}")
     train_supervised(args.backbone, args.seed, out, cfg, resume=args.resume, console=console)
     return 0
 

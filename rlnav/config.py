@@ -6,10 +6,11 @@ A misspelt key, a value of the wrong type or one out of its declared range is a
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib.resources
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Any, get_args, get_origin, get_type_hints
 
 import yaml
 
@@ -43,6 +44,9 @@ def load_recipe[T](cls: type[T], path: Path, overrides: dict[str, Any] | None = 
         if key not in fields:
             raise unknown_key_error(path, str(key), "a setting of " + cls.__name__, list(fields))
         want = hints[key]
+        if get_origin(want) in (dict, list):  # nested settings (policy_kwargs, sizes)
+            values[key] = _nested(path, str(key), value, want)
+            continue
         ok = (
             (isinstance(value, want) and not (want is int and isinstance(value, bool)))
             if (want in (int, str, bool))
@@ -69,13 +73,36 @@ def load_recipe[T](cls: type[T], path: Path, overrides: dict[str, Any] | None = 
     return cls(**values)
 
 
+def _nested(path: Path, key: str, value: Any, want: Any) -> Any:
+    """A mapping or list setting: its container type and, for ``list[int]`` and the like, the
+    type of every element."""
+    origin = get_origin(want)
+    if not isinstance(value, origin):
+        kind = "a mapping" if origin is dict else "a list"
+        raise ConfigError(f"{path}: key '{key}' = {value!r} is not valid; expected {kind}")
+    args = get_args(want)
+    if origin is list and args and args[0] in (int, float, str):
+        elem = args[0]
+        bad = [
+            v for v in value
+            if isinstance(v, bool) or not isinstance(v, (int, float) if elem is float else elem)
+        ]
+        if bad:
+            raise ConfigError(
+                f"{path}: key '{key}' holds {bad[0]!r}; expected a list of {elem.__name__}"
+            )
+    return value
+
+
 def setting(
     default: Any,
     low: float | None = None,
     high: float | None = None,
     choices: tuple[Any, ...] | None = None,
 ) -> Any:
-    """A recipe setting with an optional allowed range or set of allowed values."""
-    return dataclasses.field(
-        default=default, metadata={"low": low, "high": high, "choices": choices}
-    )
+    """A recipe setting with an optional allowed range or set of allowed values (a mapping or
+    list default is copied for each recipe)."""
+    metadata = {"low": low, "high": high, "choices": choices}
+    if isinstance(default, dict | list):
+        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)

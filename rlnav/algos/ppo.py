@@ -1,0 +1,480 @@
+"""``rlnav train --algo ppo``: stable-baselines3's PPO on the nav env, any backbone.
+
+The backbone is the actor-critic's features extractor (:class:`rlnav.agents.sb3.NavExtractor`,
+with the ``goal`` observation appended when the task gives one) in one of three modes:
+
+- ``scratch``: initialised at random, trained by PPO;
+- ``finetune``: initialised from a supervised run (``init_from=RUN``), trained by PPO;
+- ``frozen``: initialised from a supervised run and never changed. Its features are computed
+  once per collected step by :class:`FrozenFeatures` (a vec-env wrapper) instead of again in
+  every PPO epoch, so a frozen two-stage chain costs one forward pass per step.
+
+Rollouts run in ``n_envs`` ``SubprocVecEnv`` workers (or in-process with ``vec_env: dummy``).
+Torch runs ``threads`` threads in the learner; the workers use no torch, so threads x learners
+stay within the cores (SB3 with 2 torch threads beside 4 workers on 2 cores ran 6-7x slower).
+Every ``eval_freq`` steps the policy flies ``eval_episodes`` validation episodes through the
+same code as ``rlnav eval``; the best by (success, route progress) is kept. A run folder::
+
+    config.json         the shared run schema (rlnav.runs.schema) + "best" and "timesteps"
+    model.safetensors   the best weights: "policy.*" (actor-critic), "backbone.*" (if frozen)
+    evaluations.csv     the learning curve: timesteps, validation success and progress, ...
+    last/               weights, optimiser state and counters of the last evaluation (--resume)
+    sb3_model.zip       SB3's own save for SB3 users (pickled; rlnav never reads it)
+    tb/                 TensorBoard logs (SB3's rollout/ and train/ scalars, eval/)
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from rich.console import Console
+from safetensors.torch import save_file
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
+
+from rlnav.agents.sb3 import NavExtractor, SB3Policy, image_keys, policy_kwargs, sb3_space
+from rlnav.config import load_recipe, recipes_dir, setting
+from rlnav.data.batch import obs_to_tensors
+from rlnav.env import NavEnv
+from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
+from rlnav.perception.registry import MODES, Backbone, get_backbone
+from rlnav.runs.load import load_classifier
+from rlnav.runs.schema import RunError, base_record, read_record
+from rlnav.torch_setup import torch_settings
+from rlnav.viz import atomic_write
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Settings of a PPO run (``policies/ppo.yaml``); SB3's names where SB3 has one."""
+
+    family: str = "corridor"
+    task: str = setting("route", choices=("route", "roam"))
+    goal: bool = True
+    image_size: list[int] = field(default_factory=lambda: [64, 80])
+    num_worlds: int = setting(0, 0, 10**7)  # 0: every world of the train split
+    max_steps: int = setting(0, 0, 100000)  # 0: the env's default
+    n_envs: int = setting(4, 1, 64)
+    vec_env: str = setting("subproc", choices=("subproc", "dummy"))
+    total_timesteps: int = setting(100_000, 1, 10**9)
+    learning_rate: float = setting(3e-4, 1e-8, 1.0)
+    n_steps: int = setting(256, 2, 1 << 20)
+    batch_size: int = setting(256, 2, 1 << 20)
+    n_epochs: int = setting(4, 1, 1000)
+    gamma: float = setting(0.99, 0.0, 1.0)
+    gae_lambda: float = setting(0.95, 0.0, 1.0)
+    clip_range: float = setting(0.2, 0.0, 10.0)
+    ent_coef: float = setting(0.01, 0.0, 10.0)
+    vf_coef: float = setting(0.5, 0.0, 10.0)
+    max_grad_norm: float = setting(0.5, 0.0, 1000.0)
+    features_dim: int = setting(256, 4, 65536)
+    policy_kwargs: dict[str, Any] = field(
+        default_factory=lambda: {"net_arch": {"pi": [64], "vf": [64]}}
+    )
+    backbone_mode: str = setting("scratch", choices=MODES)
+    init_from: str = ""
+    eval_freq: int = setting(10_000, 0, 10**9)  # env steps between evaluations; 0: at the end
+    eval_episodes: int = setting(10, 1, 100000)
+    threads: int = setting(1, 1, 256)
+    reproducible: bool = True
+
+
+def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> PPOConfig:
+    """The recipe from ``path`` (default ``policies/ppo.yaml``)."""
+    source = path or recipes_dir("policies") / "ppo.yaml"
+    cfg = load_recipe(PPOConfig, source, overrides)
+    if len(cfg.image_size) != 2 or not all(8 <= v <= 1024 for v in cfg.image_size):
+        raise RunError(f"{source}: key 'image_size' = {cfg.image_size}; expected [H, W] in 8..1024")
+    try:
+        policy_kwargs(cfg.policy_kwargs, "", cfg.features_dim)
+    except ValueError as exc:
+        raise RunError(f"{source}: {exc}") from None
+    return cfg
+
+
+def env_kwargs(cfg: PPOConfig, backbone: str, split: str = "train") -> dict[str, Any]:
+    """The NavEnv settings a run trains (split train) or validates (split val) in."""
+    kwargs: dict[str, Any] = {
+        "family": cfg.family,
+        "split": split,
+        "task": cfg.task,
+        "obs_keys": list(get_backbone(backbone).obs_keys),
+        "goal": cfg.goal,
+        "size": list(cfg.image_size),
+    }
+    if cfg.num_worlds and split == "train":
+        kwargs["num_worlds"] = cfg.num_worlds
+    if cfg.max_steps:
+        kwargs["max_steps"] = cfg.max_steps
+    return kwargs
+
+
+class FrozenFeatures(VecEnvWrapper):
+    """Replaces the images of every observation by a frozen backbone's features, computed once
+    per step for all envs: ``{"features": (F,), "goal": (2,)}``."""
+
+    def __init__(self, venv: VecEnv, backbone: Backbone) -> None:
+        self.backbone = backbone.eval()
+        space = venv.observation_space
+        assert isinstance(space, gym.spaces.Dict)
+        self.keys = image_keys(space)
+        members: dict[str, gym.spaces.Space] = {
+            "features": gym.spaces.Box(-np.inf, np.inf, (backbone.features_dim,), np.float32)
+        }
+        if "goal" in space.spaces:
+            members["goal"] = space.spaces["goal"]
+        super().__init__(venv, observation_space=gym.spaces.Dict(members))
+
+    def convert(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """A batch of env observations -> features (and goal)."""
+        with torch.inference_mode():
+            feats = self.backbone(obs_to_tensors({k: obs[k] for k in self.keys})).numpy()
+        out = {"features": feats}
+        if "goal" in obs:
+            out["goal"] = np.asarray(obs["goal"], np.float32)
+        return out
+
+    def reset(self) -> Any:
+        return self.convert(self.venv.reset())  # type: ignore[arg-type]
+
+    def step_wait(self) -> Any:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:  # PPO bootstraps truncated episodes from their last observation
+            if "terminal_observation" in info:
+                last = {k: v[None] for k, v in info["terminal_observation"].items()}
+                info["terminal_observation"] = {
+                    k: v[0] for k, v in self.convert(last).items()
+                }
+        return self.convert(obs), rewards, dones, infos  # type: ignore[arg-type]
+
+
+def _start_backbone(backbone: str, cfg: PPOConfig) -> dict[str, torch.Tensor] | None:
+    """The weights ``init_from`` gives the backbone (None when training from scratch)."""
+    if cfg.backbone_mode == "scratch":
+        return None
+    if not cfg.init_from:
+        raise RunError(
+            f"backbone_mode={cfg.backbone_mode} needs init_from=RUN (a finished supervised run)"
+        )
+    model, record = load_classifier(Path(cfg.init_from))
+    if record["backbone"] != backbone:
+        raise RunError(
+            f"init_from={cfg.init_from}: it trained backbone {record['backbone']!r}, "
+            f"not {backbone!r}"
+        )
+    if model.backbone.features_dim != cfg.features_dim:
+        raise RunError(
+            f"init_from={cfg.init_from}: features_dim {model.backbone.features_dim}; "
+            f"set features_dim={model.backbone.features_dim}"
+        )
+    if list(record["image_size"]) != list(cfg.image_size):
+        raise RunError(
+            f"init_from={cfg.init_from}: image_size {record['image_size']}, "
+            f"the recipe has {cfg.image_size}"
+        )
+    return model.backbone.state_dict()
+
+
+def _frozen_backbone(
+    backbone: str, space: gym.spaces.Dict, features_dim: int, state: dict | None
+) -> Backbone:
+    images = gym.spaces.Dict({k: space.spaces[k] for k in image_keys(space)})
+    net = get_backbone(backbone)(images, features_dim)
+    net.set_mode("frozen", state if state is not None else net.state_dict())
+    return net
+
+
+def build_policy(
+    record: dict[str, Any],
+) -> tuple[ActorCriticPolicy, Backbone | None, tuple[str, ...]]:
+    """A PPO run's actor-critic (and frozen backbone) with fresh weights, from its config:
+    (policy, frozen backbone or None, the env observation keys it reads)."""
+    recipe, backbone = record["recipe"], record["backbone"]
+    space = NavEnv(**record["env"]).observation_space
+    assert isinstance(space, gym.spaces.Dict)
+    frozen = None
+    if recipe["backbone_mode"] == "frozen":
+        frozen = _frozen_backbone(backbone, space, recipe["features_dim"], None)
+        members: dict[str, gym.spaces.Space] = {
+            "features": gym.spaces.Box(-np.inf, np.inf, (frozen.features_dim,), np.float32)
+        }
+        if "goal" in space.spaces:
+            members["goal"] = space.spaces["goal"]
+        policy_space: gym.spaces.Space = gym.spaces.Dict(members)
+    else:
+        policy_space = sb3_space(space)
+    policy = ActorCriticPolicy(
+        policy_space,
+        gym.spaces.Discrete(5),
+        lambda _: 0.0,
+        **policy_kwargs(recipe["policy_kwargs"], backbone, recipe["features_dim"]),
+    )
+    return policy, frozen, tuple(space.spaces)
+
+
+def weights(model: PPO, frozen: Backbone | None) -> dict[str, torch.Tensor]:
+    """What ``model.safetensors`` holds: ``policy.*`` and, if frozen, ``backbone.*``."""
+    parts = {"policy": model.policy} | ({"backbone": frozen} if frozen is not None else {})
+    out = {}
+    for prefix, module in parts.items():
+        for k, v in module.state_dict().items():
+            out[f"{prefix}.{k}"] = v.detach().clone().contiguous()
+    return out
+
+
+def _save_tensors(tensors: dict[str, torch.Tensor], path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file(tensors, str(tmp))
+    tmp.replace(path)
+
+
+class ClosedLoopEval(BaseCallback):
+    """Every ``eval_freq`` env steps: validation episodes in closed loop, the learning curve,
+    the best weights and the resumable ``last/`` state. It runs at the start of a rollout, that
+    is after the previous update, so the weights it scores are the ones it saves."""
+
+    def __init__(self, trainer: PPOTrainer) -> None:
+        super().__init__()
+        self.t = trainer
+        self.next_eval = trainer.next_eval
+
+    def _on_rollout_start(self) -> None:
+        if self.t.cfg.eval_freq and self.num_timesteps >= self.next_eval:
+            self.t.evaluate(self.num_timesteps)
+            while self.next_eval <= self.num_timesteps:
+                self.next_eval += self.t.cfg.eval_freq
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class PPOTrainer:
+    """One PPO run: builds the envs and the model, trains, evaluates and writes the folder."""
+
+    def __init__(
+        self, backbone: str, seed: int, out: Path, cfg: PPOConfig, console: Console
+    ) -> None:
+        self.backbone, self.seed, self.out, self.cfg = backbone, seed, out, cfg
+        self.console = console
+        self.history: list[dict[str, Any]] = []
+        self.best: tuple[float, float] | None = None
+        self.next_eval = cfg.eval_freq or cfg.total_timesteps
+        self.t0 = time.perf_counter()
+        self.wall_before = 0.0  # seconds spent before a resume
+
+    def build(self) -> None:
+        cfg = self.cfg
+        start = _start_backbone(self.backbone, cfg)
+        vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" and cfg.n_envs > 1 else DummyVecEnv
+        self.train_env_kwargs = env_kwargs(cfg, self.backbone, "train")
+        venv = make_vec_env(
+            NavEnv,
+            n_envs=cfg.n_envs,
+            seed=self.seed,
+            env_kwargs=self.train_env_kwargs,
+            vec_env_cls=vec_cls,
+            monitor_kwargs={"info_keywords": ("is_success",)},
+        )
+        self.frozen: Backbone | None = None
+        if cfg.backbone_mode == "frozen":
+            self.frozen = _frozen_backbone(
+                self.backbone, venv.observation_space, cfg.features_dim, start  # type: ignore[arg-type]
+            )
+            venv = FrozenFeatures(venv, self.frozen)
+        self.venv = venv
+        self.model = PPO(
+            ActorCriticPolicy,
+            venv,
+            learning_rate=cfg.learning_rate,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs,
+            gamma=cfg.gamma,
+            gae_lambda=cfg.gae_lambda,
+            clip_range=cfg.clip_range,
+            ent_coef=cfg.ent_coef,
+            vf_coef=cfg.vf_coef,
+            max_grad_norm=cfg.max_grad_norm,
+            policy_kwargs=policy_kwargs(cfg.policy_kwargs, self.backbone, cfg.features_dim),
+            tensorboard_log=str(self.out / "tb"),
+            seed=self.seed,
+            device="cpu",
+            verbose=0,
+        )
+        extractor = self.model.policy.features_extractor
+        if cfg.backbone_mode == "finetune":
+            assert isinstance(extractor, NavExtractor) and extractor.backbone is not None
+            extractor.backbone.set_mode("finetune", start)
+
+    def policy(self) -> SB3Policy:
+        """The live model as an rlnav policy (what ``load_policy`` gives for the saved one)."""
+        venv = self.venv.venv if isinstance(self.venv, FrozenFeatures) else self.venv
+        env_space = venv.observation_space
+        assert isinstance(env_space, gym.spaces.Dict)
+        keys = tuple(env_space.spaces)
+        size = (int(self.cfg.image_size[0]), int(self.cfg.image_size[1]))
+        return SB3Policy(self.model.policy, keys, self.frozen, size, f"ppo {self.backbone}")
+
+    def evaluate(self, timesteps: int) -> dict[str, Any]:
+        """Validation episodes now; appends the learning curve, keeps the best and ``last/``."""
+        cfg = self.cfg
+        spec = EvalSpec(cfg.family, cfg.task, "val", cfg.eval_episodes, seed=10_000)
+        policy = self.policy()
+        env = env_for(policy, spec, max_steps=cfg.max_steps or None)
+        records = evaluate_policy(policy, PolicyKey("ppo", self.backbone), spec, env=env)
+        self.model.policy.set_training_mode(False)
+        ep_rewards = [e["r"] for e in self.model.ep_info_buffer or ()]
+        row = {
+            "timesteps": timesteps,
+            "success": float(np.mean([r.success for r in records])),
+            "route_progress": float(np.mean([r.route_progress for r in records])),
+            "collided": float(np.mean([r.collided for r in records])),
+            "train_episode_reward": float(np.mean(ep_rewards)) if ep_rewards else float("nan"),
+            "wall_s": self.wall_before + time.perf_counter() - self.t0,
+        }
+        self.history.append(row)
+        for k in ("success", "route_progress", "collided"):
+            self.model.logger.record(f"eval/{k}", row[k])
+        score = (row["success"], row["route_progress"])
+        tensors = weights(self.model, self.frozen)
+        if self.best is None or score > self.best:
+            self.best = score
+            _save_tensors(tensors, self.out / "model.safetensors")
+            self.best_row = row
+        self._save_last(tensors, timesteps)
+        self.console.print(
+            f"  {timesteps:>9,} steps: val success {row['success']:.2f}, "
+            f"progress {row['route_progress']:.2f}, collided {row['collided']:.2f}"
+        )
+        return row
+
+    def _save_last(self, tensors: dict[str, torch.Tensor], timesteps: int) -> None:
+        last = self.out / "last"
+        last.mkdir(exist_ok=True)
+        _save_tensors(tensors, last / "weights.safetensors")
+        tmp = last / ".optimizer.pt.tmp"
+        torch.save(self.model.policy.optimizer.state_dict(), tmp)
+        tmp.replace(last / "optimizer.pt")
+        state = {
+            "timesteps": timesteps,
+            "best": list(self.best) if self.best else None,
+            "history": self.history,
+            "wall_s": self.history[-1]["wall_s"],
+        }
+        atomic_write(last / "state.json", json.dumps(state).encode())
+        with (self.out / ".evaluations.csv.tmp").open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
+            writer.writeheader()
+            writer.writerows(self.history)
+        (self.out / ".evaluations.csv.tmp").replace(self.out / "evaluations.csv")
+
+    def resume(self) -> int:
+        """Load ``last/``; returns the timesteps already trained."""
+        from rlnav.runs.schema import load_weights
+
+        last = self.out / "last"
+        state = json.loads((last / "state.json").read_text())
+        tensors = load_weights(last, "weights.safetensors")
+        self.model.policy.load_state_dict(
+            {k[7:]: v for k, v in tensors.items() if k.startswith("policy.")}
+        )
+        optim = torch.load(last / "optimizer.pt", weights_only=True)
+        self.model.policy.optimizer.load_state_dict(optim)
+        self.history = state["history"]
+        self.best = (float(state["best"][0]), float(state["best"][1])) if state["best"] else None
+        if self.best is not None:
+            self.best_row = max(self.history, key=lambda r: (r["success"], r["route_progress"]))
+        self.wall_before = float(state["wall_s"])
+        done = int(state["timesteps"])
+        self.model.num_timesteps = done
+        self.next_eval = done + (self.cfg.eval_freq or self.cfg.total_timesteps)
+        return done
+
+
+def train_ppo(
+    backbone: str,
+    seed: int,
+    out: Path,
+    cfg: PPOConfig,
+    resume: bool = False,
+    console: Console | None = None,
+) -> Path:
+    """Train PPO and write the run folder ``out`` (see module doc); returns it."""
+    console = console or Console()
+    out = Path(out)
+    get_backbone(backbone)  # an unknown name fails before anything starts
+    if (out / "config.json").exists():
+        if not resume:
+            raise RunError(f"{out}: a run is already there; use --resume or another --out")
+        old = read_record(out, finished=False)
+        if old.get("finished"):
+            console.print(f"{out}: already finished")
+            return out
+        if old["algo"] != "ppo" or old["backbone"] != backbone or old["seed"] != seed:
+            raise RunError(
+                f"{out}: holds a {old['algo']} {old['backbone']} seed {old['seed']} run; "
+                f"--resume must continue the same algo, backbone and seed"
+            )
+        if old["recipe"] != asdict(cfg):
+            changed = sorted(k for k, v in asdict(cfg).items() if old["recipe"].get(k) != v)
+            raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
+    out.mkdir(parents=True, exist_ok=True)
+    with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
+        trainer = PPOTrainer(backbone, seed, out, cfg, console)
+        trainer.build()
+        done = trainer.resume() if resume and (out / "last" / "state.json").is_file() else 0
+        record = base_record(
+            "ppo",
+            backbone,
+            seed,
+            asdict(cfg),
+            machine,
+            f"rlnav train --algo ppo --backbone {backbone} --seed {seed} --out {out}",
+            env=trainer.train_env_kwargs,
+            datasets={"init_from": cfg.init_from} if cfg.init_from else {},
+        )
+        atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
+        if done:
+            console.print(f"resuming {out} at {done:,} of {cfg.total_timesteps:,} steps")
+        try:
+            remaining = cfg.total_timesteps - done
+            if remaining > 0:
+                warnings.filterwarnings("ignore", message="rich is experimental")
+                trainer.model.learn(
+                    remaining,
+                    callback=ClosedLoopEval(trainer),
+                    progress_bar=True,
+                    reset_num_timesteps=done == 0,
+                    tb_log_name="ppo",
+                )
+            steps = trainer.model.num_timesteps
+            if remaining > 0 or not trainer.history:  # the weights after the last update
+                trainer.evaluate(steps)
+        finally:
+            trainer.venv.close()
+        if trainer.frozen is None:
+            trainer.model.save(out / "sb3_model.zip")
+        record.update(
+            finished=True,
+            timesteps=int(trainer.model.num_timesteps),
+            best=trainer.best_row,
+            train_wall_s=trainer.history[-1]["wall_s"],
+        )
+        atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
+    console.print(
+        f"wrote {out} (best val success {trainer.best_row['success']:.2f} at "
+        f"{trainer.best_row['timesteps']:,} steps)"
+    )
+    return out

@@ -1,0 +1,176 @@
+"""``rlnav train --algo ppo``: modes, checkpoints that act as the live model, resume."""
+
+import numpy as np
+import pytest
+import torch
+from rich.console import Console
+
+from rlnav.agents.sb3 import SB3Policy
+from rlnav.algos.ppo import load_config, train_ppo
+from rlnav.cli import main
+from rlnav.env import NavEnv
+from rlnav.runs import RunError, load_policy, read_record
+from rlnav.runs.schema import load_weights
+
+QUIET = Console(quiet=True)
+SIZE = [32, 40]
+TINY = {
+    "n_envs": 2,
+    "vec_env": "dummy",
+    "n_steps": 16,
+    "batch_size": 16,
+    "n_epochs": 2,
+    "total_timesteps": 32,
+    "eval_freq": 32,
+    "eval_episodes": 1,
+    "features_dim": 16,
+    "image_size": SIZE,
+    "max_steps": 8,
+    "reproducible": False,
+}
+
+
+@pytest.fixture(scope="module")
+def two_stage_run(tmp_path_factory):
+    """A tiny supervised two-stage run to start PPO's backbone from."""
+    from rlnav.algos.supervised import load_config as sup_config
+    from rlnav.algos.supervised import train_supervised
+    from rlnav.data.collect import CollectConfig, collect
+
+    root = tmp_path_factory.mktemp("init")
+    for split, n, seed in (("train", 32, 0), ("val", 16, 1)):
+        collect(CollectConfig("corridor", split, n, seed, height=SIZE[0], width=SIZE[1]),
+                root / split, console=QUIET)
+    cfg = sup_config(overrides={
+        "epochs": 1, "stage1_epochs": 1, "batch_size": 16, "features_dim": 16,
+        "train_data": str(root / "train"), "val_data": str(root / "val"), "reproducible": False,
+    })
+    return train_supervised("two-stage", 0, root / "run", cfg, console=QUIET)
+
+
+def _observations(n: int = 6):
+    env = NavEnv("corridor", split="test", obs_keys=["rgb"], goal=True, size=SIZE)
+    obs, _ = env.reset(seed=1)
+    seq = [obs]
+    for a in (2, 1, 3, 2, 0)[: n - 1]:
+        obs, *_ = env.step(a)
+        seq.append(obs)
+    return seq
+
+
+def _backbone_weights(tensors: dict, prefix: str) -> dict:
+    return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+
+
+@pytest.mark.expensive
+@pytest.mark.parametrize("mode", ["scratch", "finetune", "frozen"])
+def test_each_mode_checkpoint_loads_and_acts_as_the_live_model(mode, two_stage_run,
+                                                               tmp_path) -> None:
+    from rlnav.algos.ppo import PPOTrainer
+
+    cfg = load_config(overrides={**TINY, "backbone_mode": mode,
+                                 "init_from": "" if mode == "scratch" else str(two_stage_run)})
+    out = train_ppo("two-stage", 0, tmp_path / mode, cfg, console=QUIET)
+    record = read_record(out)
+    assert record["algo"] == "ppo" and record["recipe"]["backbone_mode"] == mode
+    loaded = load_policy(out)
+    assert isinstance(loaded, SB3Policy) and set(loaded.obs_keys) == {"rgb", "goal"}
+    # The live model of a rebuilt trainer with the best weights acts as the loaded policy does.
+    trainer = PPOTrainer("two-stage", 0, tmp_path / "rebuilt", cfg, QUIET)
+    trainer.build()
+    tensors = load_weights(out)
+    trainer.model.policy.load_state_dict(_backbone_weights(tensors, "policy."))
+    if trainer.frozen is not None:
+        trainer.frozen.load_state_dict(_backbone_weights(tensors, "backbone."))
+    live = trainer.policy()
+    trainer.venv.close()
+    seq = _observations()
+    assert [loaded.act(o, {}) for o in seq] == [live.act(o, {}) for o in seq]
+    with torch.inference_mode():
+        a, b = (
+            p.policy.get_distribution(p.policy.obs_to_tensor(p.policy_obs(seq[0]))[0])
+            for p in (loaded, live)
+        )
+    torch.testing.assert_close(a.distribution.logits, b.distribution.logits)
+
+
+@pytest.mark.expensive
+def test_frozen_keeps_the_backbone_and_finetune_changes_it(two_stage_run, tmp_path) -> None:
+    init = _backbone_weights(load_weights(two_stage_run), "backbone.")
+    frozen = train_ppo("two-stage", 0, tmp_path / "frozen", load_config(overrides={
+        **TINY, "backbone_mode": "frozen", "init_from": str(two_stage_run)}), console=QUIET)
+    kept = _backbone_weights(load_weights(frozen), "backbone.")
+    assert kept.keys() == init.keys()
+    for k in init:
+        torch.testing.assert_close(kept[k], init[k], rtol=0, atol=0)
+    tuned = train_ppo("two-stage", 0, tmp_path / "finetune", load_config(overrides={
+        **TINY, "backbone_mode": "finetune", "init_from": str(two_stage_run),
+        "learning_rate": 1e-2}), console=QUIET)
+    after = _backbone_weights(load_weights(tuned), "policy.features_extractor.backbone.")
+    assert after.keys() == init.keys()
+    changed = [k for k in init if not torch.equal(after[k], init[k])]
+    assert changed, "finetune must update the backbone"
+
+
+@pytest.mark.expensive
+def test_subprocess_envs_resume_after_a_kill_and_refuse_other_settings(tmp_path,
+                                                                       monkeypatch) -> None:
+    from rlnav.algos.ppo import PPOTrainer
+
+    cfg = load_config(overrides={**TINY, "vec_env": "subproc", "eval_freq": 32,
+                                 "total_timesteps": 64})
+    out = tmp_path / "run"
+    evaluate = PPOTrainer.evaluate
+
+    def killed_after_first(self, timesteps):
+        evaluate(self, timesteps)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(PPOTrainer, "evaluate", killed_after_first)
+    with pytest.raises(KeyboardInterrupt):
+        train_ppo("direct-rgb", 1, out, cfg, console=QUIET)
+    monkeypatch.setattr(PPOTrainer, "evaluate", evaluate)
+    assert not read_record(out, finished=False)["finished"]
+    assert (out / "last" / "state.json").is_file()
+    other = load_config(overrides={**TINY, "vec_env": "subproc", "total_timesteps": 64,
+                                   "eval_freq": 32, "learning_rate": 1e-3})
+    with pytest.raises(RunError, match=r"other settings \(learning_rate\)"):
+        train_ppo("direct-rgb", 1, out, other, resume=True, console=QUIET)
+    with pytest.raises(RunError, match="already there"):
+        train_ppo("direct-rgb", 1, out, cfg, console=QUIET)
+    train_ppo("direct-rgb", 1, out, cfg, resume=True, console=QUIET)
+    record = read_record(out)
+    assert record["timesteps"] == 64 and (out / "sb3_model.zip").is_file()
+    lines = (out / "evaluations.csv").read_text().splitlines()
+    assert lines[0].startswith("timesteps,success")
+    assert [int(line.split(",")[0]) for line in lines[1:]] == [32, 64]
+
+
+def test_recipe_holds_nested_policy_kwargs_and_rejects_unknown_ones(tmp_path) -> None:
+    cfg = load_config(overrides={"policy_kwargs": {"net_arch": [32, 32], "activation_fn": "relu"}})
+    assert cfg.policy_kwargs["net_arch"] == [32, 32]
+    with pytest.raises(RunError, match="policy_kwargs: key 'features_extractor_class'"):
+        load_config(overrides={"policy_kwargs": {"features_extractor_class": "x"}})
+    with pytest.raises(Exception, match="expected a mapping"):
+        load_config(overrides={"policy_kwargs": "big"})
+    with pytest.raises(RunError, match="needs init_from"):
+        train_ppo("two-stage", 0, tmp_path / "x", load_config(overrides={
+            **TINY, "backbone_mode": "frozen"}), console=QUIET)
+
+
+def test_cli_train_ppo_bad_setting_is_one_line(tmp_path, capsys) -> None:
+    code = main(["train", "--algo", "ppo", "--backbone", "nature-cnn", "--out",
+                 str(tmp_path / "r"), "--set", "n_envs=0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "n_envs" in err[0]
+
+
+def test_corrupt_ppo_checkpoint_is_a_one_line_error(tmp_path) -> None:
+    cfg = load_config(overrides={**TINY, "n_envs": 1, "total_timesteps": 16, "n_steps": 16,
+                                 "eval_freq": 16})
+    out = train_ppo("direct-rgb", 0, tmp_path / "r", cfg, console=QUIET)
+    (out / "model.safetensors").write_bytes(b"\x00" * 64)
+    with pytest.raises(RunError, match=r"model\.safetensors"):
+        load_policy(out)
+    obs = _observations(1)[0]
+    assert np.asarray(obs["goal"]).shape == (2,)
