@@ -458,6 +458,17 @@ def _cmd_eval(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_curves(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.eval.figures import learning_curves
+
+    missing = [r for r in args.runs if not (Path(r) / "evaluations.csv").is_file()]
+    if missing:
+        raise ConfigError(f"{missing[0]}/evaluations.csv: no such file (is it a PPO run?)")
+    path = learning_curves([Path(r) for r in args.runs], Path(args.out), args.metric)
+    console.print(f"wrote {path}")
+    return 0
+
+
 def _cmd_paper_table(args: argparse.Namespace, console: Console) -> int:
     from rlnav.paper_table import build_table
 
@@ -546,6 +557,12 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("--video", default=None, help="also write an MP4 of the first episode here")
     cl.add_argument("--fast", action="store_true", help=FAST_HELP)
     cl.set_defaults(func=_cmd_eval)
+
+    cu = sub.add_parser("curves", help="learning curves of runs (their evaluations.csv)")
+    cu.add_argument("runs", nargs="+", help="run folders with evaluations.csv")
+    cu.add_argument("--metric", default="success", choices=("success", "route_progress"))
+    cu.add_argument("--out", required=True, help="PNG file to write")
+    cu.set_defaults(func=_cmd_curves)
 
     ev = sub.add_parser("eval-offline", help="the paper's offline table for a run")
     ev.add_argument("run", help="a run folder, or 'random' for uniform predictions")

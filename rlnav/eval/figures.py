@@ -121,3 +121,46 @@ def metric_bars(rows: Sequence[dict], path: Path, metric: str, ylabel: str) -> P
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def learning_curves(runs: Sequence[Path], path: Path, metric: str = "success") -> Path:
+    """Validation ``metric`` against env steps from each run's ``evaluations.csv``, one line
+    per run, grouped by (family, backbone, mode) with the mean over seeds drawn bold."""
+    import csv
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for run in runs:
+        record = json.loads((Path(run) / "config.json").read_text())
+        with (Path(run) / "evaluations.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        x = np.array([float(r["timesteps"]) for r in rows])
+        y = np.array([float(r[metric]) for r in rows])
+        recipe = record["recipe"]
+        label = (
+            f"{recipe['family']}: {record['algo']} {record['backbone']} {recipe['backbone_mode']}"
+        )
+        groups.setdefault(label, []).append((x, y))
+    fig, ax = plt.subplots(figsize=(7, 3.6), dpi=120)
+    for i, (label, curves) in enumerate(sorted(groups.items())):
+        colour = plt.get_cmap("tab10")(i % 10)
+        for x, y in curves:
+            ax.plot(x, y, color=colour, alpha=0.35, lw=1)
+        n = min(len(x) for x, _ in curves)
+        mean = np.mean([y[:n] for _, y in curves], axis=0)
+        ax.plot(curves[0][0][:n], mean, color=colour, lw=2, label=f"{label} ({len(curves)} seeds)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(f"validation {metric.replace('_', ' ')}")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

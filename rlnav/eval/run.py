@@ -35,9 +35,9 @@ def resolve(target: str) -> tuple[PolicyKey, Policy]:
     from rlnav.runs import load_policy, read_record
 
     record = read_record(Path(target))
-    key = PolicyKey(
-        record["algo"], record["backbone"], record.get("fusion", "none"), int(record["seed"])
-    )
+    mode = record["recipe"].get("backbone_mode", "scratch")
+    backbone = record["backbone"] + (f"/{mode}" if mode != "scratch" else "")
+    key = PolicyKey(record["algo"], backbone, record.get("fusion", "none"), int(record["seed"]))
     return key, load_policy(target)
 
 

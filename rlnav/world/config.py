@@ -225,9 +225,30 @@ def _parse_splits(raw: Any, path: Path) -> dict[str, range]:
     return splits
 
 
+_FAMILY_CACHE: dict[tuple[str, int, int], FamilyConfig] = {}
+
+
 def load_family(family: str | Path) -> FamilyConfig:
-    """Read and validate a family's YAML file, by family name or by path."""
+    """Read and validate a family's YAML file, by family name or by path.
+
+    Parsed files are kept (keyed by path, size and modification time), so that a mixed world's
+    member family is not parsed again at every reset; an edited file is read again.
+    """
     path = resolve_family_path(family)
+    try:
+        stat = path.stat()
+    except OSError:
+        stat = None
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size) if stat else None
+    if key is not None and key in _FAMILY_CACHE:
+        return _FAMILY_CACHE[key]
+    config = _read_family(path)
+    if key is not None:
+        _FAMILY_CACHE[key] = config
+    return config
+
+
+def _read_family(path: Path) -> FamilyConfig:
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:

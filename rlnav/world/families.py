@@ -25,6 +25,7 @@ from rlnav.world.config import (
 from rlnav.world.geometry import (
     offset_polyline,
     point_segment_distance,
+    polygon_clear_of_route,
     polygon_route_distance,
     polyline_edges,
     segment_set_distance,
@@ -189,7 +190,7 @@ def office_layout(p: OfficeParams, rng: np.random.Generator) -> Layout:
                     and (poly[:, 1] > y0 + t / 2).all()
                     and (poly[:, 1] < y1 - t / 2).all()
                 )
-                if inside and polygon_route_distance(poly, layout.route) >= clearance:
+                if inside and polygon_clear_of_route(poly, layout.route, clearance):
                     layout.add(poly, FURNITURE_MATERIAL)
                     break
     return layout
@@ -234,7 +235,7 @@ def clutter_layout(p: ClutterParams, rng: np.random.Generator) -> Layout:
                 and (poly[:, 1] > y0).all()
                 and (poly[:, 1] < y1).all()
             )
-            if inside and polygon_route_distance(poly, layout.route) >= clearance:
+            if inside and polygon_clear_of_route(poly, layout.route, clearance):
                 layout.add(poly, FURNITURE_MATERIAL)
                 break
     return layout

@@ -43,7 +43,7 @@ def segment_set_distance(p: np.ndarray, q: np.ndarray) -> float:
 
 def polygon_edges(poly: np.ndarray) -> np.ndarray:
     """Edges of a closed polygon (k, 2) as rows (ax, ay, bx, by), (k, 4)."""
-    return np.concatenate([poly, np.roll(poly, -1, axis=0)], axis=1)
+    return np.concatenate([poly, np.concatenate([poly[1:], poly[:1]])], axis=1)
 
 
 def polyline_edges(points: np.ndarray) -> np.ndarray:
@@ -53,7 +53,7 @@ def polyline_edges(points: np.ndarray) -> np.ndarray:
 
 def point_in_polygon(p: np.ndarray, poly: np.ndarray) -> bool:
     """Whether point ``p`` (2,) lies inside the convex counter-clockwise polygon ``poly``."""
-    e = np.roll(poly, -1, axis=0) - poly
+    e = np.concatenate([poly[1:], poly[:1]]) - poly
     w = p - poly
     return bool(((e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0]) >= 0).all())
 
@@ -63,6 +63,23 @@ def polygon_route_distance(poly: np.ndarray, route_points: np.ndarray) -> float:
     if point_in_polygon(route_points[0], poly):
         return 0.0
     return segment_set_distance(polygon_edges(poly), polyline_edges(route_points))
+
+
+def polygon_clear_of_route(poly: np.ndarray, route_points: np.ndarray, clearance: float) -> bool:
+    """``polygon_route_distance(poly, route_points) >= clearance``, decided by cheap bounds
+    where they suffice: the polygon lies within its circumradius of its vertex centroid, and
+    the centroid lies inside it (convex), so the centroid's distance to the route bounds the
+    polygon's from above, and that distance minus the circumradius bounds it from below."""
+    centre = poly.mean(axis=0)
+    reach = float(np.sqrt(((poly - centre) ** 2).sum(axis=1).max()))
+    a, b = route_points[:-1], route_points[1:]
+    d_centre = float(point_segment_distance(centre, a, b).min())
+    slack = 1e-9  # leave the borderline to the exact test
+    if d_centre < clearance - slack:
+        return False
+    if d_centre - reach > clearance + slack:
+        return True
+    return polygon_route_distance(poly, route_points) >= clearance
 
 
 def offset_polyline(points: np.ndarray, offset: float) -> np.ndarray:

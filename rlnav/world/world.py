@@ -60,7 +60,8 @@ def regular_polygon(
 
 def _ccw(poly: np.ndarray) -> np.ndarray:
     x, y = poly[:, 0], poly[:, 1]
-    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    xn, yn = np.concatenate([x[1:], x[:1]]), np.concatenate([y[1:], y[:1]])
+    area2 = float(np.dot(x, yn) - np.dot(xn, y))
     return poly if area2 >= 0 else poly[::-1].copy()
 
 
@@ -137,7 +138,7 @@ class World:
     def edges(self) -> np.ndarray:
         """Every static polygon edge as rows (ax, ay, bx, by), shape (E, 4), float64."""
         return np.concatenate(
-            [np.concatenate([p, np.roll(p, -1, axis=0)], axis=1) for p in self.obstacles]
+            [np.concatenate([p, np.concatenate([p[1:], p[:1]])], axis=1) for p in self.obstacles]
         )
 
     @cached_property
