@@ -71,7 +71,8 @@ def render_rate(height: int, width: int, seconds: float = 1.0) -> Callable[[], f
 def env_step_rate(seconds: float = 1.0, size: tuple[int, int] = (64, 80)) -> Callable[[], float]:
     """A pass of full env steps (physics + render + reward), resets included, in one process.
 
-    The env cycles through a fixed pool of worlds (generated before timing), random actions.
+    The env cycles through a fixed pool of 8 worlds (generated before timing), random actions:
+    the step's own cost. :func:`fresh_world_step_rate` is what training sees.
     """
     env = NavEnv("corridor", size=size)
     rng = np.random.default_rng(0)
@@ -90,6 +91,43 @@ def env_step_rate(seconds: float = 1.0, size: tuple[int, int] = (64, 80)) -> Cal
         return 100
 
     return lambda: _rate(batch, seconds)
+
+
+def fresh_world_step_rate(
+    family: str, seconds: float = 1.0, size: tuple[int, int] = (64, 80)
+) -> Callable[[], float]:
+    """What training sees: random actions, and every reset in a world of the train split the
+    env has not generated before (the split holds far more worlds than a pass can visit)."""
+    env = NavEnv(family, size=size)
+    rng = np.random.default_rng(1)
+    env.reset(seed=0)
+
+    def batch() -> int:
+        for _ in range(50):
+            _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
+            if term or trunc:
+                env.reset()
+        return 50
+
+    return lambda: _rate(batch, seconds)
+
+
+def fresh_reset_ms(family: str, resets: int = 20) -> Callable[[], float]:
+    """Median milliseconds of ``resets`` resets, each in a world not generated before."""
+    env = NavEnv(family)
+    env.reset(seed=0)
+    state = {"seed": env.seeds.start + 500_000}
+
+    def run() -> float:
+        times = []
+        for _ in range(resets):
+            state["seed"] += 1
+            t0 = time.perf_counter()
+            env.reset(options={"world_seed": state["seed"]})
+            times.append((time.perf_counter() - t0) * 1e3)
+        return float(np.median(times))
+
+    return run
 
 
 def vizdoom_rate(seconds: float = 1.0) -> Callable[[], float] | None:
@@ -134,6 +172,11 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
         "env step 64x80 (physics+render)": ("steps/s", env_step_rate(seconds, (64, 80))),
         "env step 120x160 (physics+render)": ("steps/s", env_step_rate(seconds, (120, 160))),
     }
+    for family in ("corridor", "office", "clutter", "mixed"):
+        passes[f"env step 64x80, fresh worlds, {family}"] = (
+            "steps/s", fresh_world_step_rate(family, seconds)
+        )
+        passes[f"reset in a fresh world, {family}"] = ("ms (median)", fresh_reset_ms(family))
     doom = vizdoom_rate(seconds)
     if doom is not None:
         passes["vizdoom basic 160x120 (rgb+depth)"] = ("frames/s", doom)

@@ -5,6 +5,9 @@
     rlnav env show FAMILY --seed N --out FILE.png
     rlnav bench env                        frames/s and steps/s (ViZDoom beside, if installed)
     rlnav bench labels                     labels/s and dataset read frames/s
+    rlnav bench learn                      PPO env steps/s per backbone, zero-cost env beside
+    rlnav train --algo supervised|ppo --backbone NAME [--set KEY=VALUE] [--resume]
+    rlnav eval RUN|random|straight|route-follower|expert --task route|roam --episodes N
     rlnav data collect --family F --split S --frames N --seed S --out DIR
     rlnav data stats DATASET
     rlnav data import-rgbd nyu FILE.mat --out DIR | folder DIR --fx .. --out DIR
@@ -131,6 +134,45 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
             f"rlnav bench env --repeats {args.repeats} --seconds {args.seconds:g} --out {args.out}",
             results,
             {"ratio_render_120x160_vs_vizdoom": ratio},
+        )
+        console.print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_bench_learn(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.bench import Measurement
+    from rlnav.bench_learn import bench_learn
+
+    console.print(
+        f"measuring PPO: {args.updates} updates of 1,024 steps per configuration after a "
+        "warm-up (4 subprocess envs, 1 torch thread)"
+    )
+    rates = bench_learn(args.updates, console)
+    results = {k: Measurement(k, "env steps/s", [v]) for k, v in rates.items()}
+    _print_measurements("rlnav bench learn", results, console)
+    ratios = {
+        "frozen_two_stage_vs_nature_cnn": rates["two-stage frozen on rlnav env"]
+        / rates["nature-cnn scratch on rlnav env"],
+        "nature_cnn_rlnav_env_vs_zero_cost_env": rates["nature-cnn scratch on rlnav env"]
+        / rates["nature-cnn scratch on zero-cost env"],
+        "frozen_two_stage_rlnav_env_vs_zero_cost_env": rates["two-stage frozen on rlnav env"]
+        / rates["two-stage frozen on zero-cost env"],
+    }
+    console.print(
+        f"frozen two-stage / nature-cnn: {ratios['frozen_two_stage_vs_nature_cnn']:.2f} "
+        "(target >= 0.5, aim 1.0)"
+    )
+    for key in ("nature_cnn_rlnav_env_vs_zero_cost_env",
+                "frozen_two_stage_rlnav_env_vs_zero_cost_env"):
+        console.print(
+            f"{key.replace('_', ' ')}: {ratios[key]:.2f} (target >= 0.8: the env costs <= 20%)"
+        )
+    if args.out:
+        _write_bench(
+            Path(args.out),
+            f"rlnav bench learn --updates {args.updates} --out {args.out}",
+            results,
+            ratios,
         )
         console.print(f"wrote {args.out}")
     return 0
@@ -624,6 +666,11 @@ def build_parser() -> argparse.ArgumentParser:
     blab.add_argument("--seconds", type=float, default=1.0, help="length of each pass")
     blab.add_argument("--out", default=None, help="also write the results to this JSON file")
     blab.set_defaults(func=_cmd_bench_labels)
+
+    blearn = bench.add_parser("learn", help="PPO env steps/s per backbone, and the env's cost")
+    blearn.add_argument("--updates", type=int, default=2, help="timed PPO updates per config")
+    blearn.add_argument("--out", default=None, help="also write the results to this JSON file")
+    blearn.set_defaults(func=_cmd_bench_learn)
 
     bper = bench.add_parser("perception", help="two-stage latency and training throughput")
     bper.add_argument("--repeats", type=int, default=3)

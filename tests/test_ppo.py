@@ -174,3 +174,13 @@ def test_corrupt_ppo_checkpoint_is_a_one_line_error(tmp_path) -> None:
         load_policy(out)
     obs = _observations(1)[0]
     assert np.asarray(obs["goal"]).shape == (2,)
+
+
+def test_zero_cost_env_has_rlnavs_spaces() -> None:
+    from rlnav.bench_learn import ZeroCostEnv
+
+    kwargs = {"family": "corridor", "obs_keys": ["rgb"], "goal": True, "size": SIZE}
+    zero, nav = ZeroCostEnv(**kwargs), NavEnv(**kwargs)
+    assert zero.observation_space == nav.observation_space
+    obs, _ = zero.reset(seed=0)
+    assert zero.observation_space.contains(obs)

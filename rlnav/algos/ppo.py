@@ -29,6 +29,7 @@ import csv
 import json
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -274,13 +275,20 @@ class PPOTrainer:
         self.t0 = time.perf_counter()
         self.wall_before = 0.0  # seconds spent before a resume
 
-    def build(self) -> None:
+    def build(
+        self,
+        env_class: Callable[..., gym.Env] = NavEnv,
+        start: dict[str, torch.Tensor] | None = None,
+    ) -> None:
+        """Envs and model. ``env_class`` and ``start`` (the backbone's initial weights, instead
+        of ``init_from``'s) are for benchmarks."""
         cfg = self.cfg
-        start = _start_backbone(self.backbone, cfg)
+        if start is None:
+            start = _start_backbone(self.backbone, cfg)
         vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" and cfg.n_envs > 1 else DummyVecEnv
         self.train_env_kwargs = env_kwargs(cfg, self.backbone, "train")
         venv = make_vec_env(
-            NavEnv,
+            env_class,
             n_envs=cfg.n_envs,
             seed=self.seed,
             env_kwargs=self.train_env_kwargs,

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
+import math
+
 import numpy as np
 
 
@@ -69,11 +72,23 @@ def polygon_clear_of_route(poly: np.ndarray, route_points: np.ndarray, clearance
     """``polygon_route_distance(poly, route_points) >= clearance``, decided by cheap bounds
     where they suffice: the polygon lies within its circumradius of its vertex centroid, and
     the centroid lies inside it (convex), so the centroid's distance to the route bounds the
-    polygon's from above, and that distance minus the circumradius bounds it from below."""
-    centre = poly.mean(axis=0)
-    reach = float(np.sqrt(((poly - centre) ** 2).sum(axis=1).max()))
-    a, b = route_points[:-1], route_points[1:]
-    d_centre = float(point_segment_distance(centre, a, b).min())
+    polygon's from above, and that distance minus the circumradius bounds it from below.
+
+    The bounds run as plain Python on floats: for the few vertices of one obstacle that is
+    about ten times quicker than numpy's per-call overhead (rejection sampling calls this
+    thousands of times per world).
+    """
+    pts = poly.tolist()
+    cx = sum(p[0] for p in pts) / len(pts)
+    cy = sum(p[1] for p in pts) / len(pts)
+    reach = max(math.hypot(p[0] - cx, p[1] - cy) for p in pts)
+    route = route_points.tolist()
+    d_centre = math.inf
+    for (ax, ay), (bx, by) in itertools.pairwise(route):
+        ex, ey = bx - ax, by - ay
+        lam = ((cx - ax) * ex + (cy - ay) * ey) / max(ex * ex + ey * ey, 1e-18)
+        lam = min(1.0, max(0.0, lam))
+        d_centre = min(d_centre, math.hypot(ax + lam * ex - cx, ay + lam * ey - cy))
     slack = 1e-9  # leave the borderline to the exact test
     if d_centre < clearance - slack:
         return False

@@ -1,0 +1,25 @@
+# rl-baselines3-zoo hyperparameters for rlnav's envs with an rlnav backbone as the features
+# extractor on a Dict observation (RGB and the goal: give the env --env-kwargs, below). Change
+# backbone='two-stage' to any registered backbone (rlnav.perception.known_backbones()).
+#   python -m rl_zoo3.train --algo ppo --env rlnav/Corridor-v0 --gym-packages rlnav \
+#     --conf-file policies/rl-zoo3/ppo-backbone.yml \
+#     --env-kwargs "obs_keys:['rgb']" goal:True --eval-freq 10000 --eval-episodes 10 \
+#     --n-eval-envs 1 --vec-env subproc -n 100000
+rlnav/Corridor-v0: &defaults
+  policy: 'MultiInputPolicy'
+  n_envs: 4
+  n_timesteps: !!float 1e5
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 4
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.01
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(features_extractor_class=__import__('rlnav.agents.sb3', fromlist=['NavExtractor']).NavExtractor, features_extractor_kwargs=dict(backbone='two-stage', features_dim=256), net_arch=dict(pi=[64], vf=[64]))"
+rlnav/Office-v0: *defaults
+rlnav/Clutter-v0: *defaults
+rlnav/Mixed-v0: *defaults
