@@ -80,6 +80,9 @@ class CostParams:
         voxel_size: (authors) the cloud is quantised to voxels of this side (m); 0 = raw.
         start_offset: the paths start this far (m) ahead of the camera.
         max_range: depths beyond this (m), zero or NaN are unknown, never obstacles.
+        goal_weight: weight of the optional goal term (the ``route`` task): each primitive
+            pays ``goal_weight * (angle between its end point and the goal bearing / pi)^2``.
+            0 (the default) is the paper's label, untouched.
     """
 
     variant: Literal["paper", "authors"] = "authors"
@@ -89,6 +92,7 @@ class CostParams:
     voxel_size: float = 0.02
     start_offset: float = 0.1
     max_range: float = 10.0
+    goal_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.variant not in ("paper", "authors"):
@@ -277,14 +281,24 @@ class Labeller:
             obstacle = np.where(collides, COLLISION_COST * (1.0 + remaining), obstacle)
         return obstacle, obstacle + self.smooth
 
+    def goal_term(self, bearing: np.ndarray) -> np.ndarray:
+        """(N, P) goal cost for goal bearings (N,) in radians, left positive (the env's ``goal``
+        observation's second value): ``goal_weight * (angle to the primitive's end / pi)^2``."""
+        ends = self.primitives.sample(self.n_points)[:, -1]  # (P, 2) robot frame
+        heading = np.arctan2(ends[:, 1], ends[:, 0])
+        diff = np.asarray(bearing, np.float64)[:, None] - heading[None]
+        diff = (diff + np.pi) % (2 * np.pi) - np.pi
+        return self.params.goal_weight * (diff / np.pi) ** 2
+
     def label_cloud(self, cloud: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(obstacle (P,), costs (P,), min distance (P,)) for one camera-frame point cloud."""
         d = self.distances(cloud)
         obstacle, costs = self.costs_from_distances(d)
         return obstacle, costs, d.min(axis=1)
 
-    def __call__(self, depth: np.ndarray) -> Labels:
-        """Label a batch of depth images, (N, H, W) or (H, W) metres."""
+    def __call__(self, depth: np.ndarray, goal_bearing: np.ndarray | None = None) -> Labels:
+        """Label a batch of depth images, (N, H, W) or (H, W) metres; with ``goal_weight`` > 0
+        and ``goal_bearing`` (N,) radians the goal term is added to the costs."""
         depth = np.asarray(depth)
         if depth.ndim == 4 and depth.shape[-1] == 1:
             depth = depth[..., 0]
@@ -297,6 +311,10 @@ class Labeller:
         min_d = np.empty((n, n_prims))
         for i in range(n):
             obstacle[i], costs[i], min_d[i] = self.label_cloud(self.point_cloud(batch[i]))
+        if self.params.goal_weight > 0:
+            if goal_bearing is None:
+                raise ValueError("goal_weight > 0 needs goal_bearing (one bearing per image)")
+            costs = costs + self.goal_term(np.atleast_1d(goal_bearing))
         return Labels(
             costs=costs,
             label=costs.argmin(axis=1),

@@ -144,3 +144,20 @@ def test_rendered_labels_match_true_geometry_in_view(family, capsys) -> None:
 def test_unknown_cost_variant() -> None:
     with pytest.raises(ValueError, match="known: authors, paper"):
         CostParams.named("chomp")
+
+
+def test_goal_term_weight_zero_is_the_paper_label_and_a_goal_turns_the_label() -> None:
+    from dataclasses import replace
+
+    depth = np.stack([np.zeros((H, W)), plane_x(-0.6, slice(0, W // 2))])
+    paper = Labeller(K)(depth)
+    zero = Labeller(K, replace(CostParams(), goal_weight=0.0))(depth, np.array([1.0, -1.0]))
+    np.testing.assert_array_equal(paper.costs, zero.costs)
+    goal = Labeller(K, replace(CostParams(), goal_weight=2.0))
+    empty = np.zeros((2, H, W))  # nothing in view: only smoothness and the goal count
+    left_right = goal(empty, np.array([1.2, -1.2])).label
+    assert left_right[0] in (Primitive.LEFT_TURN, Primitive.LEFT_FORWARD)
+    assert left_right[1] == 4 - left_right[0]  # mirror-symmetric
+    assert goal(empty[:1], np.array([0.0])).label[0] == Primitive.STRAIGHT
+    with pytest.raises(ValueError, match="goal_bearing"):
+        goal(empty)

@@ -169,6 +169,8 @@ def test_corrupt_ppo_checkpoint_is_a_one_line_error(tmp_path) -> None:
     cfg = load_config(overrides={**TINY, "n_envs": 1, "total_timesteps": 16, "n_steps": 16,
                                  "eval_freq": 16})
     out = train_ppo("direct-rgb", 0, tmp_path / "r", cfg, console=QUIET)
+    assert main(["curves", str(out), "--out", str(tmp_path / "curves.png")]) == 0
+    assert (tmp_path / "curves.png").stat().st_size > 0
     (out / "model.safetensors").write_bytes(b"\x00" * 64)
     with pytest.raises(RunError, match=r"model\.safetensors"):
         load_policy(out)
