@@ -171,10 +171,12 @@ def test_checkpoint_round_trip_gives_identical_predictions(tiny_data, tmp_path) 
     (run / "config.json").write_text(
         json.dumps(
             {
+                "algo": "supervised",
                 "backbone": "two-stage",
                 "seed": 0,
                 "image_size": [64, 80],
                 "recipe": {"features_dim": 16},
+                "finished": True,
             }
         )
     )
