@@ -93,7 +93,8 @@ class NavEnv(gym.Env):
     ## Tasks
     ``route`` (default): reach the route's end. ``roam`` (the paper's flight test): fly
     ``max_steps`` steps (60 by default) without a goal; the score is the distance flown before
-    the first collision and the clearance kept.
+    the first collision and the clearance kept. A roam flight that reaches the route's end stops
+    there unhurt (truncated, a success): past it the worlds are closed.
 
     ## Rewards
     ``progress`` (metres gained along the route's arc length; in ``roam`` the metres flown),
@@ -334,9 +335,10 @@ class NavEnv(gym.Env):
             success = (not flight.collided) and s_new >= route.length - GOAL_TOLERANCE_M
             terminated = flight.collided or success
             truncated = (not terminated) and self._steps >= self._max_steps
-        else:
+        else:  # roam: the worlds are finite, so the route's end also ends the flight, unhurt
             terminated = flight.collided
-            truncated = (not terminated) and self._steps >= self._max_steps
+            at_end = s_new >= route.length - GOAL_TOLERANCE_M
+            truncated = (not terminated) and (self._steps >= self._max_steps or at_end)
             success = truncated
         obs = self._observe()
         info = self._info(terms, success)

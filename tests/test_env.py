@@ -212,3 +212,22 @@ def test_moving_obstacles_move_in_the_image() -> None:
     b = env.camera.render(scene, pose).depth.copy()
     assert len(env.world.moving) == 3
     assert not np.array_equal(a, b)
+
+
+def test_gymnasium_record_video_works_across_worlds(tmp_path) -> None:
+    """RecordVideo (moviepy, the `video` extra) needs one frame size for every episode."""
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(
+        gym.make("rlnav/Clutter-v0", render_mode="rgb_array", render_view="both", **SMALL),
+        str(tmp_path), episode_trigger=lambda e: True,
+    )
+    for seed in range(2):  # two worlds of different sizes
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            *_, term, trunc, _ = env.step(2)
+            done = term or trunc
+    env.close()
+    assert len(list(tmp_path.glob("*.mp4"))) == 2

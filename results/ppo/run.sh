@@ -5,9 +5,10 @@
 # backbones, 3 seeds, on corridor and mixed worlds, against random, straight, the privileged
 # route follower and expert, and the supervised runs of the main job, on the same 20 test
 # episodes per family. The supervised runs (runs/quickstart/*) come from `rlnav compare`; it is
-# run first when they are missing. Each PPO run gets about the same wall-clock budget (6-7 min
-# here): frozen two-stage (initialised from the supervised two-stage run of the same seed)
-# 30,000 env steps, direct-RGB from scratch 15,000 (its updates cost 24 s each against 0.1 s).
+# run first when they are missing. Frozen two-stage (initialised from the supervised two-stage run
+# of the same seed) trains 30,000 env steps (about 7 min here), direct-RGB from scratch 8,192
+# (about 4.5 min: its updates cost 24 s each against the frozen head's 0.1 s). About 70 minutes
+# in all on 2 cores with nothing else running.
 # Every step is seeded; finished runs are skipped when it is run again.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -27,7 +28,7 @@ for family in $FAMILIES; do
       --set total_timesteps=30000 --set eval_freq=5000
     rlnav train --algo ppo --backbone direct-rgb --seed $seed --resume \
       --out runs/ppo/$family/direct-rgb-scratch-seed$seed \
-      --set family=$family --set total_timesteps=15000 --set eval_freq=2500
+      --set family=$family --set total_timesteps=8192 --set eval_freq=2048
   done
 done
 for family in $FAMILIES; do
