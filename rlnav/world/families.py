@@ -26,7 +26,7 @@ from rlnav.world.geometry import (
     offset_polyline,
     point_segment_distance,
     polygon_clear_of_route,
-    polygon_route_distance,
+    polygon_route_distance_small,
     polyline_edges,
     segment_set_distance,
 )
@@ -126,7 +126,7 @@ def corridor_layout(p: CorridorParams, rng: np.random.Generator) -> Layout:
                 wall(q1 - t * d, q2 + t * d, t, wall_side),
             ]
             for poly in alcove:
-                if polygon_route_distance(poly, centre) < width / 2 - 0.05:
+                if polygon_route_distance_small(poly.tolist(), centre.tolist()) < width / 2 - 0.05:
                     raise _Retry("an alcove reaches into another part of the corridor")
                 layout.add(poly)
     layout.add(wall(right[0], left[0], t, 1.0))

@@ -94,7 +94,54 @@ def polygon_clear_of_route(poly: np.ndarray, route_points: np.ndarray, clearance
         return False
     if d_centre - reach > clearance + slack:
         return True
-    return polygon_route_distance(poly, route_points) >= clearance
+    return polygon_route_distance_small(pts, route) >= clearance
+
+
+def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """:func:`point_segment_distance` for one point and segment, the same float operations."""
+    ex, ey = bx - ax, by - ay
+    lam = ((px - ax) * ex + (py - ay) * ey) / max(ex * ex + ey * ey, 1e-18)
+    lam = min(1.0, max(0.0, lam))
+    dx, dy = ax + lam * ex - px, ay + lam * ey - py
+    return math.sqrt(dx * dx + dy * dy)
+
+
+def _cross(ox: float, oy: float, px: float, py: float, qx: float, qy: float) -> float:
+    return (px - ox) * (qy - oy) - (py - oy) * (qx - ox)
+
+
+def polygon_route_distance_small(pts: list[list[float]], route: list[list[float]]) -> float:
+    """:func:`polygon_route_distance` on plain lists (a few vertices and route points), with the
+    same float operations in the same order, so the same result; no numpy per-call overhead."""
+    k = len(pts)
+    rx, ry = route[0]
+    inside = True
+    for i in range(k):
+        (ax, ay), (bx, by) = pts[i], pts[(i + 1) % k]
+        if (bx - ax) * (ry - ay) - (by - ay) * (rx - ax) < 0:
+            inside = False
+            break
+    if inside:
+        return 0.0
+    edges = [(*pts[i], *pts[(i + 1) % k]) for i in range(k)]
+    segs = [(*route[j], *route[j + 1]) for j in range(len(route) - 1)]
+    for ax, ay, bx, by in edges:
+        for cx, cy, dx, dy in segs:
+            d1, d2 = _cross(cx, cy, dx, dy, ax, ay), _cross(cx, cy, dx, dy, bx, by)
+            d3, d4 = _cross(ax, ay, bx, by, cx, cy), _cross(ax, ay, bx, by, dx, dy)
+            if d1 * d2 < 0 and d3 * d4 < 0:
+                return 0.0
+    best = math.inf
+    for ax, ay, bx, by in edges:
+        for cx, cy, dx, dy in segs:
+            best = min(
+                best,
+                _point_segment(ax, ay, cx, cy, dx, dy),
+                _point_segment(bx, by, cx, cy, dx, dy),
+                _point_segment(cx, cy, ax, ay, bx, by),
+                _point_segment(dx, dy, ax, ay, bx, by),
+            )
+    return best
 
 
 def offset_polyline(points: np.ndarray, offset: float) -> np.ndarray:
