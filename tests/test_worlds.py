@@ -157,3 +157,25 @@ def test_impossible_parameters_end_in_a_named_error(tmp_path) -> None:
     with pytest.raises(WorldGenerationError, match="attempts"):
         for seed in range(20):
             generate_world(load_family(path), seed)
+
+
+def test_fast_obstacle_route_distance_equals_the_numpy_one() -> None:
+    """World generation uses the plain-float distance and its bounds; they must decide exactly
+    as the vectorised definition does, or the same seed would give another world."""
+    from rlnav.world.geometry import (
+        polygon_clear_of_route,
+        polygon_route_distance,
+        polygon_route_distance_small,
+    )
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        angles = np.sort(rng.uniform(0, 2 * np.pi, rng.integers(3, 9)))
+        poly = rng.uniform(-3, 3, 2) + rng.uniform(0.1, 0.8) * np.stack(
+            [np.cos(angles), np.sin(angles)], axis=1
+        )
+        route = np.cumsum(rng.uniform(-1.5, 1.5, (rng.integers(2, 12), 2)), axis=0)
+        exact = polygon_route_distance(poly, route)
+        assert polygon_route_distance_small(poly.tolist(), route.tolist()) == exact
+        clearance = float(rng.uniform(0.0, 1.5))
+        assert polygon_clear_of_route(poly, route, clearance) == (exact >= clearance)
