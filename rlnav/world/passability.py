@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
@@ -71,7 +70,8 @@ def check_passable(
     distance, origin = clearance_grid(world, resolution)
     # A cell is safe when the disc centred anywhere in it cannot touch an obstacle cell.
     safe = distance > radius + resolution * 1.5
-    labels, _ = ndimage.label(safe)
+    # 4-connected components, as scipy.ndimage.label's default structure (OpenCV's is faster).
+    _, labels = cv2.connectedComponents(safe.astype(np.uint8), connectivity=4)
     route = world.route
     samples = route.point_at(np.arange(0.0, route.length, resolution / 2))
     samples = np.concatenate([samples, route.points[-1:]])
