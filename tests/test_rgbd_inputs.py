@@ -223,7 +223,9 @@ def test_help_shows_every_default() -> None:
 @pytest.mark.expensive
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_killed_import_leaves_no_temporary_and_no_traceback(frames, tmp_path, sig) -> None:
-    folder = _folder(tmp_path / "src", frames * 40, [f"{i:03d}" for i in range(80)])
+    # 400 frames: several seconds of work, so the signal lands mid-import even on a quiet,
+    # fast machine (80 frames could finish inside the half second below).
+    folder = _folder(tmp_path / "src", frames * 200, [f"{i:03d}" for i in range(400)])
     proc = subprocess.Popen(
         [
             sys.executable,
