@@ -7,8 +7,8 @@
 # episodes per family. The supervised runs (runs/quickstart/*) come from `rlnav compare`; it is
 # run first when they are missing. Frozen two-stage (initialised from the supervised two-stage run
 # of the same seed) trains 30,000 env steps (about 7 min here), direct-RGB from scratch 8,192
-# (about 4.5 min: its updates cost 24 s each against the frozen head's 0.1 s). About 70 minutes
-# in all on 2 cores with nothing else running.
+# (about 4.5 min: its updates cost 24 s each against the frozen head's 0.1 s). It took 87 minutes
+# in all on 2 cores, with other work running beside it.
 # Every step is seeded; finished runs are skipped when it is run again.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
