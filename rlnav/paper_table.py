@@ -16,7 +16,7 @@ import yaml
 from scipy import stats
 
 from rlnav.config import recipes_dir
-from rlnav.viz import atomic_write
+from rlnav.viz import atomic_write, save_figure
 
 COLUMNS = ("accuracy", "top2_accuracy", "safe", "safe2m")
 ORDER = ("two-stage", "two-stage-depth", "direct-rgb", "random", "oracle")
@@ -128,7 +128,4 @@ def _plot(table: dict[str, Any], paper: dict[str, Any], path: Path) -> None:
     axes[0].set_ylabel("%")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)

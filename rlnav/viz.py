@@ -96,3 +96,17 @@ def atomic_write(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def save_figure(fig: object, path: Path) -> Path:
+    """Save a matplotlib figure as PNG at ``path`` through a temporary file, then close it."""
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    try:
+        fig.savefig(tmp)  # type: ignore[attr-defined]
+        tmp.replace(path)
+    finally:
+        plt.close(fig)  # type: ignore[arg-type]
+        tmp.unlink(missing_ok=True)
+    return path

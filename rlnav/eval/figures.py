@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from rlnav.eval.closed_loop import EpisodeRecord
+from rlnav.viz import save_figure
 from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
 
@@ -54,10 +55,7 @@ def trajectories_figure(
     handles = [plt.Line2D([], [], color=colours[p], label=p) for p in policies]
     fig.legend(handles=handles, loc="lower center", ncol=min(5, len(policies)), fontsize=8)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
     return path
 
 
@@ -116,10 +114,7 @@ def metric_bars(rows: Sequence[dict], path: Path, metric: str, ylabel: str) -> P
     ax.set_title("Closed loop on test worlds")
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
     return path
 
 
@@ -159,8 +154,5 @@ def learning_curves(runs: Sequence[Path], path: Path, metric: str = "success") -
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
     return path

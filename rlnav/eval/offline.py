@@ -20,7 +20,7 @@ import torch
 
 from rlnav.data.format import FrameDataset
 from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.viz import atomic_write, depth_image, normal_image, save_png
+from rlnav.viz import atomic_write, depth_image, normal_image, save_figure, save_png
 
 EXAMPLES = 6  # frames in the examples figure
 
@@ -145,10 +145,7 @@ def confusion_figure(confusion: np.ndarray, title: str, path: Path) -> Path:
     ax.set_ylabel("label (cheapest by the cost)")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
     return path
 
 
