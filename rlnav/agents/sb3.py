@@ -152,6 +152,12 @@ class SB3Policy:
         return int(np.asarray(action).reshape(-1)[0])
 
 
+def prefixed(tensors: dict[str, Any], prefix: str) -> dict[str, Any]:
+    """The entries of ``tensors`` under ``prefix``, with the prefix removed (a PPO run's
+    ``model.safetensors`` holds ``policy.*`` and, if frozen, ``backbone.*``)."""
+    return {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+
+
 def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     """A finished PPO run's policy from ``model.safetensors`` and ``config.json`` (no pickle:
     the SB3 zip beside it is for SB3 users and is never read here)."""
@@ -161,11 +167,9 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     weights = load_weights(run)
     policy, frozen, obs_keys = build_policy(record)
     try:
-        policy.load_state_dict({k[7:]: v for k, v in weights.items() if k.startswith("policy.")})
+        policy.load_state_dict(prefixed(weights, "policy."))
         if frozen is not None:
-            frozen.load_state_dict(
-                {k[9:]: v for k, v in weights.items() if k.startswith("backbone.")}
-            )
+            frozen.load_state_dict(prefixed(weights, "backbone."))
     except RuntimeError as exc:
         first = str(exc).splitlines()[0]
         msg = f"{run}/model.safetensors: does not fit the run's config ({first})"

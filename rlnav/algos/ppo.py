@@ -45,7 +45,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
-from rlnav.agents.sb3 import NavExtractor, SB3Policy, image_keys, policy_kwargs, sb3_space
+from rlnav.agents.sb3 import NavExtractor, SB3Policy, image_keys, policy_kwargs, prefixed, sb3_space
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import obs_to_tensors
 from rlnav.env import NavEnv
@@ -122,6 +122,16 @@ def env_kwargs(cfg: PPOConfig, backbone: str, split: str = "train") -> dict[str,
     return kwargs
 
 
+def features_space(space: gym.spaces.Dict, dim: int) -> gym.spaces.Dict:
+    """What a frozen-backbone actor-critic reads: ``features`` (dim,) and the env's ``goal``."""
+    members: dict[str, gym.spaces.Space] = {
+        "features": gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+    }
+    if "goal" in space.spaces:
+        members["goal"] = space.spaces["goal"]
+    return gym.spaces.Dict(members)
+
+
 class FrozenFeatures(VecEnvWrapper):
     """Replaces the images of every observation by a frozen backbone's features, computed once
     per step for all envs: ``{"features": (F,), "goal": (2,)}``."""
@@ -131,12 +141,7 @@ class FrozenFeatures(VecEnvWrapper):
         space = venv.observation_space
         assert isinstance(space, gym.spaces.Dict)
         self.keys = image_keys(space)
-        members: dict[str, gym.spaces.Space] = {
-            "features": gym.spaces.Box(-np.inf, np.inf, (backbone.features_dim,), np.float32)
-        }
-        if "goal" in space.spaces:
-            members["goal"] = space.spaces["goal"]
-        super().__init__(venv, observation_space=gym.spaces.Dict(members))
+        super().__init__(venv, observation_space=features_space(space, backbone.features_dim))
 
     def convert(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """A batch of env observations -> features (and goal)."""
@@ -208,12 +213,7 @@ def build_policy(
     frozen = None
     if recipe["backbone_mode"] == "frozen":
         frozen = _frozen_backbone(backbone, space, recipe["features_dim"], None)
-        members: dict[str, gym.spaces.Space] = {
-            "features": gym.spaces.Box(-np.inf, np.inf, (frozen.features_dim,), np.float32)
-        }
-        if "goal" in space.spaces:
-            members["goal"] = space.spaces["goal"]
-        policy_space: gym.spaces.Space = gym.spaces.Dict(members)
+        policy_space: gym.spaces.Space = features_space(space, frozen.features_dim)
     else:
         policy_space = sb3_space(space)
     policy = ActorCriticPolicy(
@@ -396,7 +396,7 @@ class PPOTrainer:
         state = json.loads((last / "state.json").read_text())
         tensors = load_weights(last, "weights.safetensors")
         self.model.policy.load_state_dict(
-            {k[7:]: v for k, v in tensors.items() if k.startswith("policy.")}
+            prefixed(tensors, "policy.")
         )
         optim = torch.load(last / "optimizer.pt", weights_only=True)
         self.model.policy.optimizer.load_state_dict(optim)
