@@ -6,9 +6,10 @@
     rlnav bench env                        frames/s and steps/s (ViZDoom beside, if installed)
     rlnav bench labels                     labels/s and dataset read frames/s
     rlnav bench learn                      PPO env steps/s per backbone, zero-cost env beside
-    rlnav train --algo supervised|ppo --backbone NAME [--set KEY=VALUE] [--resume]
+    rlnav train --algo supervised|ppo|bc --backbone NAME [--set KEY=VALUE] [--resume]
     rlnav eval RUN|random|straight|route-follower|expert --task route|roam --episodes N
     rlnav data collect --family F --split S --frames N --seed S --out DIR
+    rlnav data demos --family F --episodes N --seed S --out DIR
     rlnav data stats DATASET
     rlnav data import-rgbd nyu FILE.mat --out DIR | folder DIR --fx .. --out DIR
 
@@ -276,6 +277,23 @@ def _cmd_data_collect(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_data_demos(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.data.demos import DemoSpec, record_demos
+
+    spec = DemoSpec(
+        family=args.family,
+        episodes=args.episodes,
+        seed=args.seed,
+        task=args.task,
+        split=args.split,
+        images=tuple(k for k in args.images.split(",") if k),
+        size=args.size,
+        expert=args.expert,
+    )
+    record_demos(spec, Path(args.out), console=console)
+    return 0
+
+
 def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
     import json
 
@@ -402,8 +420,6 @@ def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_train(args: argparse.Namespace, console: Console) -> int:
-    if args.algo not in ("supervised", "ppo"):
-        raise ConfigError(f"--algo {args.algo}: not built yet; available now: supervised, ppo")
     from rlnav.perception.registry import get_backbone
 
     try:
@@ -426,6 +442,14 @@ def _cmd_train(args: argparse.Namespace, console: Console) -> int:
         ppo_cfg = load_ppo_config(recipe, parsed)
         out = Path(args.out or f"runs/ppo/{name}-{ppo_cfg.backbone_mode}-seed{args.seed}")
         train_ppo(args.backbone, args.seed, out, ppo_cfg, resume=args.resume, console=console)
+        return 0
+    if args.algo == "bc":
+        from rlnav.algos.bc import load_config as load_bc_config
+        from rlnav.algos.bc import train_bc
+
+        bc_cfg = load_bc_config(recipe, parsed)
+        out = Path(args.out or f"runs/bc/{name}-{bc_cfg.backbone_mode}-seed{args.seed}")
+        train_bc(args.backbone, args.seed, out, bc_cfg, resume=args.resume, console=console)
         return 0
     from rlnav.algos.supervised import load_config, train_supervised
 
@@ -704,6 +728,17 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--textureless", action="store_true")
     col.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     col.set_defaults(func=_cmd_data_collect)
+    dm = data.add_parser("demos", help="expert demonstrations as a LeRobot dataset")
+    dm.add_argument("--expert", default="privileged", choices=("privileged",))
+    dm.add_argument("--family", required=True, help="family name or a family YAML file")
+    dm.add_argument("--episodes", type=int, required=True)
+    dm.add_argument("--seed", type=int, default=0)
+    dm.add_argument("--task", default="route", choices=("route", "roam"))
+    dm.add_argument("--split", default="train", choices=("train", "val", "test"))
+    dm.add_argument("--images", default="rgb", help="rgb plus optionally depth,normal")
+    dm.add_argument("--size", type=_size, default=(64, 80), help="camera HxW (default 64x80)")
+    dm.add_argument("--out", required=True, help="dataset root (a rerun resumes)")
+    dm.set_defaults(func=_cmd_data_demos)
     st = data.add_parser("stats", help="label distribution table and bar chart")
     st.add_argument("dataset")
     st.add_argument("--out", default=None, help="PNG (default DATASET/label_distribution.png)")

@@ -33,11 +33,19 @@ def resolve(target: str) -> tuple[PolicyKey, Policy]:
     if target in REFERENCE_NAMES:
         return PolicyKey(target), reference_policy(target)
     from rlnav.runs import load_policy, read_record
+    from rlnav.runs.load import is_lerobot_checkpoint
 
+    if is_lerobot_checkpoint(Path(target)):  # a lerobot-train checkpoint: no rlnav record
+        policy = load_policy(target)
+        cfg = policy.policy.config  # type: ignore[attr-defined]
+        mode = cfg.backbone_mode
+        backbone = cfg.backbone + (f"/{mode}" if mode != "scratch" else "")
+        return PolicyKey("bc", backbone), policy
     record = read_record(Path(target))
     mode = record["recipe"].get("backbone_mode", "scratch")
     backbone = record["backbone"] + (f"/{mode}" if mode != "scratch" else "")
-    key = PolicyKey(record["algo"], backbone, record.get("fusion", "none"), int(record["seed"]))
+    algo = record["algo"] + ("+dagger" if record["recipe"].get("dagger_rounds") else "")
+    key = PolicyKey(algo, backbone, record.get("fusion", "none"), int(record["seed"]))
     return key, load_policy(target)
 
 

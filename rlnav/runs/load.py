@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import torch
@@ -28,12 +29,33 @@ def load_classifier(run: Path) -> tuple[PrimitiveClassifier, dict]:
     return model, record
 
 
+def is_lerobot_checkpoint(path: Path) -> bool:
+    """Whether ``path`` is a LeRobot ``pretrained_model`` folder of rlnav's ``rlnav_bc`` policy
+    (from ``rlnav train --algo bc`` or the unmodified ``lerobot-train``)."""
+    config = Path(path) / "config.json"
+    if not config.is_file():
+        return False
+    try:
+        return json.loads(config.read_text()).get("type") == "rlnav_bc"
+    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+        return False
+
+
 def load_policy(run: Path | str) -> Policy:
-    """The policy of a finished run folder, whatever its algo (``supervised``, ``ppo``)."""
+    """The policy of a finished run folder, whatever its algo (``supervised``, ``ppo``, ``bc``),
+    or of a LeRobot ``rlnav_bc`` checkpoint folder (``.../pretrained_model``)."""
     from rlnav.agents.classifier import ClassifierPolicy
 
     run = Path(run)
+    if is_lerobot_checkpoint(run):
+        from rlnav.agents.lerobot import load_lerobot_policy
+
+        return load_lerobot_policy(run)
     record = read_record(run)
+    if record["algo"] == "bc":
+        from rlnav.agents.lerobot import load_lerobot_policy
+
+        return load_lerobot_policy(run / "pretrained_model", name=f"bc {record['backbone']}")
     if record["algo"] == "supervised":
         model, record = load_classifier(run)
         return ClassifierPolicy(model, record, name=f"supervised {record['backbone']}")

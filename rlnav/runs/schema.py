@@ -2,7 +2,7 @@
 
 Every run folder holds ``config.json`` with at least::
 
-    algo      "supervised" | "ppo" | ...        backbone  registered backbone name
+    algo      "supervised" | "ppo" | "bc"       backbone  registered backbone name
     fusion    "none" (multi-frame fusions later) frames    observations per decision (1)
     seed      training seed                     recipe    the algo's settings, as used
     datasets  {role: {path, hash, frames}}      versions  python, torch, rlnav, ...
@@ -10,7 +10,8 @@ Every run folder holds ``config.json`` with at least::
     env       the NavEnv settings the policy acts in (image size, obs keys, task, goal)
     command   how to run it again               finished  true once the weights are final
 
-and the weights as ``model.safetensors`` (tensors only: loading runs no pickled code).
+and the weights as ``model.safetensors`` (tensors only: loading runs no pickled code); a BC run
+keeps them in LeRobot's layout, ``pretrained_model/{config.json, model.safetensors, ...}``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-ALGOS = ("supervised", "ppo")
+ALGOS = ("supervised", "ppo", "bc")
 REQUIRED = ("algo", "backbone", "seed", "recipe")
 
 

@@ -1,0 +1,23 @@
+# Recipe for `rlnav train --algo bc` (behaviour cloning of the privileged expert with LeRobot:
+# the rlnav_bc policy, LeRobot's AdamW + cosine presets and checkpoint layout; keys:
+# rlnav/algos/bc.py, BCConfig). Override any key with --set KEY=VALUE.
+dataset: ""               # demo dataset root from `rlnav data demos` (required: --set dataset=DIR)
+backbone_mode: scratch    # scratch | finetune | frozen (the last two need init_from)
+init_from: ""             # a finished supervised run whose backbone BC starts from
+features_dim: 256         # backbone features (must match init_from's)
+head_hidden: 64           # hidden units of the primitive head (0: linear)
+use_goal: true            # read observation.goal (distance, bearing of the route 2 m ahead)
+steps: 1500               # optimiser steps on the demos
+batch_size: 64
+lr: 0.001                 # AdamW peak rate (cosine decay after warmup_steps)
+weight_decay: 0.0001
+warmup_steps: 50
+label_smoothing: 0.0
+flip: true                # mirror images, negate the goal bearing, action k -> 4 - k
+eval_freq: 500            # steps between closed-loop validation evaluations (0: at the end)
+eval_episodes: 10
+dagger_rounds: 0          # DAgger: rounds of (fly the policy, the expert labels, train on)
+dagger_episodes: 50       # episodes flown per round
+dagger_steps: 500         # optimiser steps after each round
+threads: 2                # torch threads (no data workers: frames are decoded once)
+reproducible: true        # CPU-independent kernels (rlnav.torch_setup); --fast turns it off

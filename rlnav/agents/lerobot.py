@@ -1,0 +1,80 @@
+"""A LeRobot ``rlnav_bc`` policy (rlnav's BC runs, or a ``lerobot-train`` checkpoint) as a
+:class:`rlnav.agents.Policy`.
+
+Env observations become a LeRobot batch exactly as the training frames did (rgb (1, 3, H, W) in
+[0, 1], goal (1, 2), depth and normals channels-last), pass the checkpoint's own preprocessor and
+the policy's ``select_action``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF
+
+
+def lerobot_batch(obs: dict[str, np.ndarray], keys: tuple[str, ...]) -> dict[str, Tensor]:
+    """A batch of env observations (B, H, W, C) -> LeRobot features (the demos' layout)."""
+    out: dict[str, Tensor] = {}
+    for key in keys:
+        arr = np.asarray(obs[key])
+        if key == "rgb":
+            out[FEATURE_OF[key]] = torch.from_numpy(arr).permute(0, 3, 1, 2).float() / 255.0
+        elif key == "depth":
+            out[FEATURE_OF[key]] = torch.from_numpy(
+                np.ascontiguousarray(arr, np.float32).reshape(*arr.shape[:3], 1)
+            )
+        else:
+            out[FEATURE_OF[key]] = torch.from_numpy(np.ascontiguousarray(arr, np.float32))
+    return out
+
+
+class LeRobotPolicy:
+    """argmax of an ``rlnav_bc`` policy's logits on the newest observation."""
+
+    n_obs_steps = 1
+    privileged = False
+
+    def __init__(self, policy: Any, preprocessor: Any, name: str) -> None:
+        self.policy = policy.eval()
+        self.preprocessor = preprocessor
+        self.name = name
+        keys = tuple(policy.backbone.obs_keys) + (("goal",) if policy.use_goal else ())
+        self.obs_keys: tuple[str, ...] = keys
+        self.image_size = (policy.backbone.height, policy.backbone.width)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.policy.reset()
+
+    def logits(self, obs: dict[str, Any]) -> Tensor:
+        """Logits (1, P) for one observation."""
+        batch = lerobot_batch({k: np.asarray(obs[k])[None] for k in self.obs_keys}, self.obs_keys)
+        with torch.inference_mode():
+            return self.policy.logits(self.preprocessor(batch))
+
+    def act(self, obs: Any, info: dict[str, Any]) -> int:
+        return int(self.logits(obs).argmax(1)[0])
+
+
+def load_lerobot_policy(path: Path, name: str = "") -> LeRobotPolicy:
+    """A LeRobot ``pretrained_model`` folder (``config.json`` of type ``rlnav_bc``,
+    ``model.safetensors``, processor files) as a policy; safetensors only, no pickles."""
+    from lerobot.policies.factory import make_pre_post_processors
+    from safetensors import SafetensorError
+
+    from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
+    from rlnav.runs.schema import RunError
+
+    path = Path(path)
+    try:
+        policy = RlnavBCPolicy.from_pretrained(path)
+        pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(path))
+    except (OSError, ValueError, RuntimeError, KeyError, SafetensorError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RunError(f"{path}: not a loadable rlnav_bc checkpoint ({first})") from None
+    return LeRobotPolicy(policy, pre, name or f"bc {policy.config.backbone}")

@@ -1,0 +1,578 @@
+"""``rlnav train --algo bc``: behaviour cloning of the expert with LeRobot, optionally DAgger.
+
+The policy is LeRobot's ``rlnav_bc`` (:mod:`rlnav.lerobot_policy`), built by LeRobot's
+``make_policy`` from the demo dataset's features, with its pre/post-processors, its optimiser and
+scheduler presets (``make_optimizer_and_scheduler``) and its checkpoint layout
+(``save_checkpoint``: ``config.json`` + ``model.safetensors`` + ``train_config.json`` + processor
+files, and ``training_state/``). Frames are read once through ``LeRobotDataset`` (PNG decoding
+would otherwise cost most of each step) and kept as uint8 tensors; with a frozen backbone its
+features are computed once per frame (and per mirrored frame) instead of in every step.
+
+With ``dagger_rounds: R`` each round flies the current policy in ``dagger_episodes`` train
+episodes it has not seen, the privileged expert labels every visited observation, the episodes
+are appended to the run's copy of the dataset and training continues ``dagger_steps`` steps.
+
+A run folder::
+
+    config.json          the shared run schema (rlnav.runs.schema) + best, steps, rounds
+    pretrained_model/    the best checkpoint on validation worlds (LeRobot layout)
+    checkpoints/         LeRobot's <step>/{pretrained_model, training_state}, and last
+    evaluations.csv      step, round, episodes, frames, validation success, progress, loss
+    dataset/             demos + DAgger episodes (DAgger runs only), a LeRobot dataset
+    dagger/round-K/      the episodes round K added
+    state.json           what --resume continues from
+    tb/                  TensorBoard: train/loss, train/accuracy, train/lr, eval/*, data-wait
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from rlnav.config import load_recipe, recipes_dir, setting
+from rlnav.data.demos import REPO_ID, DemoSpec, append_episodes, fly_labelled, open_demos, read_spec
+from rlnav.data.format import DatasetError
+from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
+from rlnav.perception.registry import MODES, get_backbone
+from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.runs.schema import RunError, base_record, read_record
+from rlnav.torch_setup import torch_settings
+from rlnav.viz import atomic_write
+
+BEST = "pretrained_model"
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Settings of a BC run (``policies/bc.yaml``)."""
+
+    dataset: str = ""  # a demo dataset from `rlnav data demos` (required)
+    backbone_mode: str = setting("scratch", choices=MODES)
+    init_from: str = ""  # a finished supervised run (finetune, frozen)
+    features_dim: int = setting(256, 4, 65536)
+    head_hidden: int = setting(64, 0, 65536)
+    use_goal: bool = True
+    steps: int = setting(1500, 1, 10**8)
+    batch_size: int = setting(64, 1, 1 << 16)
+    lr: float = setting(1e-3, 1e-8, 1.0)
+    weight_decay: float = setting(1e-4, 0.0, 1.0)
+    warmup_steps: int = setting(50, 0, 10**8)
+    label_smoothing: float = setting(0.0, 0.0, 0.99)
+    flip: bool = True  # mirror images, negate the goal bearing, action k -> 4 - k
+    eval_freq: int = setting(500, 0, 10**8)  # steps between validation evaluations; 0: at the end
+    eval_episodes: int = setting(10, 1, 100000)
+    dagger_rounds: int = setting(0, 0, 100)
+    dagger_episodes: int = setting(50, 1, 100000)
+    dagger_steps: int = setting(500, 1, 10**8)
+    threads: int = setting(2, 1, 256)
+    reproducible: bool = True
+
+
+def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> BCConfig:
+    """The recipe from ``path`` (default ``policies/bc.yaml``)."""
+    return load_recipe(BCConfig, path or recipes_dir("policies") / "bc.yaml", overrides)
+
+
+class FrameCache:
+    """A demo dataset's frames read once through ``LeRobotDataset``: uint8 images, goals,
+    actions; ``batch(idx, flip)`` rebuilds LeRobot's float features exactly."""
+
+    def __init__(self, root: Path, keys: tuple[str, ...]) -> None:
+        ds = open_demos(root)
+        self.keys, self.n = keys, len(ds)
+        self.meta = ds.meta
+        arrays: dict[str, list[Any]] = {
+            "rgb": [],
+            "depth": [],
+            "normal": [],
+            "goal": [],
+            "action": [],
+        }
+        t0 = time.perf_counter()
+        for i in range(self.n):
+            item = ds[i]
+            arrays["rgb"].append((item["observation.images.rgb"] * 255.0).round().to(torch.uint8))
+            for k in ("depth", "normal"):
+                if k in keys:
+                    arrays[k].append(item[f"observation.{k}"])
+            arrays["goal"].append(item["observation.goal"])
+            arrays["action"].append(item["action"].reshape(()))
+        self.read_s = time.perf_counter() - t0
+        self.data = {k: torch.stack(v) for k, v in arrays.items() if v}
+        self.features: dict[bool, torch.Tensor] = {}
+
+    def batch(self, idx: torch.Tensor, flip: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """LeRobot features for rows ``idx``, mirrored where ``flip`` is True."""
+        rgb = self.data["rgb"][idx].float() / 255.0
+        goal = self.data["goal"][idx].clone()
+        action = self.data["action"][idx].clone()
+        out: dict[str, torch.Tensor] = {}
+        extra = {k: self.data[k][idx].clone() for k in ("depth", "normal") if k in self.data}
+        if flip is not None and bool(flip.any()):
+            rgb[flip] = rgb[flip].flip(-1)  # (B, 3, H, W): mirror the width
+            for k, v in extra.items():  # (B, H, W, C)
+                v[flip] = v[flip].flip(2)
+                if k == "normal":
+                    v[flip, ..., 0] *= -1.0
+            goal[flip, 1] *= -1.0
+            action[flip] = torch.as_tensor(DEFAULT_PRIMITIVES.flip_index(action[flip].numpy()))
+        out["observation.images.rgb"] = rgb
+        for k, v in extra.items():
+            out[f"observation.{k}"] = v
+        out["observation.goal"], out["action"] = goal, action
+        return out
+
+
+class BCTrainer:
+    """One BC run (see module doc)."""
+
+    def __init__(
+        self, backbone: str, seed: int, out: Path, cfg: BCConfig, console: Console
+    ) -> None:
+        self.backbone, self.seed, self.out, self.cfg, self.console = (
+            backbone,
+            seed,
+            out,
+            cfg,
+            console,
+        )
+        self.demos = Path(cfg.dataset)
+        spec = read_spec(self.demos)
+        if spec is None:
+            raise DatasetError(
+                f"{self.demos}/meta/rlnav_demos.json: no such file; "
+                "record demos with `rlnav data demos`"
+            )
+        self.spec = DemoSpec(
+            **{**spec, "images": tuple(spec["images"]), "size": tuple(spec["size"])}
+        )
+        self.keys = tuple(get_backbone(backbone).obs_keys)
+        self.history: list[dict[str, Any]] = []
+        self.best: tuple[float, float] | None = None
+        self.best_row: dict[str, Any] = {}
+        self.step, self.round = 0, 0
+        self.data_wait_s = self.compute_s = 0.0
+        self.wall_before = 0.0
+        self.t0 = time.perf_counter()
+
+    @property
+    def total_steps(self) -> int:
+        return self.cfg.steps + self.cfg.dagger_rounds * self.cfg.dagger_steps
+
+    def dataset_root(self) -> Path:
+        return self.out / "dataset" if self.cfg.dagger_rounds else self.demos
+
+    def build(self) -> None:
+        """The LeRobot policy, processors, optimiser and scheduler, and the train config."""
+        from lerobot.configs.default import DatasetConfig
+        from lerobot.configs.train import TrainPipelineConfig
+        from lerobot.optim.factory import make_optimizer_and_scheduler
+        from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+        from rlnav.lerobot_policy import RlnavBCConfig
+
+        cfg = self.cfg
+        try:
+            self.policy_cfg = RlnavBCConfig(
+                backbone=self.backbone,
+                features_dim=cfg.features_dim,
+                backbone_mode=cfg.backbone_mode,
+                init_from=cfg.init_from,
+                head_hidden=cfg.head_hidden,
+                use_goal=cfg.use_goal,
+                label_smoothing=cfg.label_smoothing,
+                optimizer_lr=cfg.lr,
+                optimizer_weight_decay=cfg.weight_decay,
+                scheduler_warmup_steps=cfg.warmup_steps,
+                scheduler_decay_steps=self.total_steps,
+                device="cpu",
+                push_to_hub=False,
+            )
+        except ValueError as exc:
+            raise RunError(f"bc recipe: {exc}") from None
+        meta = open_demos(self.demos).meta
+        try:
+            self.policy = make_policy(self.policy_cfg, ds_meta=meta)
+        except ValueError as exc:
+            raise RunError(f"{self.demos}: {exc}") from None
+        self.pre, self.post = make_pre_post_processors(self.policy_cfg, dataset_stats=meta.stats)
+        self.train_cfg = TrainPipelineConfig(
+            dataset=DatasetConfig(repo_id=REPO_ID, root=str(self.dataset_root())),
+            policy=self.policy_cfg,
+            output_dir=self.out,
+            seed=self.seed,
+            num_workers=0,
+            batch_size=cfg.batch_size,
+            steps=self.total_steps,
+            save_freq=cfg.eval_freq or self.total_steps,
+            optimizer=self.policy_cfg.get_optimizer_preset(),
+            scheduler=self.policy_cfg.get_scheduler_preset(),
+        )
+        self.optimizer, self.scheduler = make_optimizer_and_scheduler(self.train_cfg, self.policy)
+
+    def load_frames(self) -> None:
+        """Read the training frames (and the frozen backbone's features of them)."""
+        root = self.dataset_root()
+        if root != self.demos and not root.exists():  # DAgger appends to the run's own copy
+            tmp = root.with_name(f".{root.name}.tmp")
+            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.copytree(self.demos, tmp)
+            tmp.rename(root)
+        self.frames = FrameCache(root, self.keys)
+        self.frames.features = {}
+        if self.policy.backbone.mode != "frozen":
+            return
+        from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
+
+        for flipped in (False, True) if self.cfg.flip else (False,):
+            feats = []
+            with torch.inference_mode():
+                for start in range(0, self.frames.n, 256):
+                    idx = torch.arange(start, min(start + 256, self.frames.n))
+                    flip = torch.full((len(idx),), flipped)
+                    feats.append(self.policy.features(self.pre(self.frames.batch(idx, flip))))
+            self.frames.features[flipped] = torch.cat(feats)
+        self.features_key = FEATURES_KEY
+
+    def sample(self, step: int) -> dict[str, torch.Tensor]:
+        """The batch of ``step``: a seeded permutation per epoch, flips seeded per step, so a
+        resumed run sees the batches an uninterrupted one would."""
+        n, b = self.frames.n, min(self.cfg.batch_size, self.frames.n)
+        per_epoch = max(1, n // b)
+        epoch, k = divmod(step, per_epoch)
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch + 7919 * self.round)
+        idx = torch.randperm(n, generator=gen)[k * b : (k + 1) * b]
+        flip = None
+        if self.cfg.flip:
+            flip = torch.rand(len(idx), generator=torch.Generator().manual_seed(step)) < 0.5
+        batch = self.frames.batch(idx, flip)
+        if self.frames.features:
+            f = flip if flip is not None else torch.zeros(len(idx), dtype=torch.bool)
+            feats = torch.where(
+                f[:, None],
+                self.frames.features.get(True, self.frames.features[False])[idx],
+                self.frames.features[False][idx],
+            )
+            batch[self.features_key] = feats
+        return batch
+
+    def train_steps(self, until: int, progress: Any, task: Any, writer: Any) -> None:
+        """Optimiser steps up to global step ``until``, evaluating every ``eval_freq``."""
+        cfg = self.cfg
+        self.policy.train()
+        while self.step < until:
+            t0 = time.perf_counter()
+            batch = self.pre(self.sample(self.step))
+            t1 = time.perf_counter()
+            loss, out = self.policy.forward(batch)
+            self.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(
+                self.policy.get_optim_params(), self.train_cfg.optimizer.grad_clip_norm
+            )
+            self.optimizer.step()
+            if self.scheduler is not None:
+                self.scheduler.step()
+            t2 = time.perf_counter()
+            self.data_wait_s += t1 - t0
+            self.compute_s += t2 - t1
+            self.step += 1
+            self.last_loss, self.last_acc = float(loss.detach()), out["accuracy"]
+            if self.step % 25 == 0:
+                writer.add_scalar("train/loss", self.last_loss, self.step)
+                writer.add_scalar("train/accuracy", self.last_acc, self.step)
+                writer.add_scalar("train/lr", self.optimizer.param_groups[0]["lr"], self.step)
+                writer.add_scalar("train/data_wait_share", self.data_share(), self.step)
+            progress.advance(task)
+            speed = progress.tasks[0].speed
+            progress.update(task, rate=f"{speed * cfg.batch_size:,.0f} samples/s" if speed else "")
+            if cfg.eval_freq and self.step % cfg.eval_freq == 0 and self.step < until:
+                self.evaluate(writer)
+                self.policy.train()
+
+    def data_share(self) -> float:
+        total = self.data_wait_s + self.compute_s
+        return self.data_wait_s / total if total else 0.0
+
+    def live_policy(self) -> Any:
+        from rlnav.agents.lerobot import LeRobotPolicy
+
+        return LeRobotPolicy(self.policy, self.pre, f"bc {self.backbone}")
+
+    def evaluate(self, writer: Any) -> dict[str, Any]:
+        """Validation episodes now; the learning curve, the best checkpoint, a resumable one."""
+        from lerobot.common.train_utils import (
+            get_step_checkpoint_dir,
+            save_checkpoint,
+            update_last_checkpoint,
+        )
+
+        policy = self.live_policy()
+        spec = EvalSpec(
+            self.spec.family, self.spec.task, "val", self.cfg.eval_episodes, seed=10_000
+        )
+        records = evaluate_policy(
+            policy, PolicyKey("bc", self.backbone), spec, env=env_for(policy, spec)
+        )
+        row = {
+            "step": self.step,
+            "round": self.round,
+            "episodes": int(self.frames.meta.total_episodes),
+            "frames": self.frames.n,
+            "success": float(np.mean([r.success for r in records])),
+            "route_progress": float(np.mean([r.route_progress for r in records])),
+            "collided": float(np.mean([r.collided for r in records])),
+            "train_loss": self.last_loss,
+            "train_accuracy": self.last_acc,
+            "samples_per_s": self.step
+            * self.cfg.batch_size
+            / max(1e-9, self.data_wait_s + self.compute_s),
+            "data_wait_share": self.data_share(),
+            "wall_s": self.wall_before + time.perf_counter() - self.t0,
+        }
+        self.history.append(row)
+        for k in ("success", "route_progress", "collided"):
+            writer.add_scalar(f"eval/{k}", row[k], self.step)
+        ckpt = get_step_checkpoint_dir(self.out, self.total_steps, self.step)
+        tmp = ckpt.with_name(f".{ckpt.name}.tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        save_checkpoint(
+            tmp,
+            self.step,
+            self.train_cfg,
+            self.policy,
+            self.optimizer,
+            self.scheduler,
+            self.pre,
+            self.post,
+        )
+        shutil.rmtree(ckpt, ignore_errors=True)
+        tmp.rename(ckpt)
+        score = (row["success"], row["route_progress"])
+        if self.best is None or score > self.best:
+            self.best, self.best_row = score, row
+            _replace_dir(ckpt / "pretrained_model", self.out / BEST)
+        update_last_checkpoint(ckpt)
+        for old in (self.out / "checkpoints").iterdir():  # keep the newest only
+            if old.name not in (ckpt.name, "last") and not old.is_symlink():
+                shutil.rmtree(old, ignore_errors=True)
+        self._save_state()
+        self.console.print(
+            f"  step {self.step:>6,} round {self.round}: val success {row['success']:.2f}, "
+            f"progress {row['route_progress']:.2f}, loss {row['train_loss']:.3f}"
+        )
+        return row
+
+    def _save_state(self) -> None:
+        state = {
+            "step": self.step,
+            "round": self.round,
+            "best": list(self.best) if self.best else None,
+            "best_row": self.best_row,
+            "history": self.history,
+            "data_wait_s": self.data_wait_s,
+            "compute_s": self.compute_s,
+            "wall_s": self.history[-1]["wall_s"] if self.history else 0.0,
+        }
+        atomic_write(self.out / "state.json", json.dumps(state).encode())
+        tmp = self.out / ".evaluations.csv.tmp"
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
+            writer.writeheader()
+            writer.writerows(self.history)
+        tmp.replace(self.out / "evaluations.csv")
+
+    def resume(self) -> None:
+        """Continue from ``state.json`` and the last LeRobot checkpoint."""
+        from lerobot.common.train_utils import load_training_state
+        from safetensors.torch import load_model
+
+        state = json.loads((self.out / "state.json").read_text())
+        last = (self.out / "checkpoints" / "last").resolve()
+        load_model(self.policy, str(last / "pretrained_model" / "model.safetensors"), strict=True)
+        step, self.optimizer, self.scheduler = load_training_state(
+            last, self.optimizer, self.scheduler
+        )
+        self.step, self.round = int(step), int(state["round"])
+        self.history, self.best_row = state["history"], state["best_row"]
+        self.best = (float(state["best"][0]), float(state["best"][1])) if state["best"] else None
+        self.data_wait_s, self.compute_s = state["data_wait_s"], state["compute_s"]
+        self.wall_before = float(state["wall_s"])
+
+    def dagger_round(self, r: int) -> None:
+        """Round ``r``: the policy flies new train episodes, the expert labels them, they join
+        the run's dataset (recorded once per round; a resumed run reuses them)."""
+        from rlnav.agents.expert import Expert
+        from rlnav.data.demos import demo_env
+
+        done = self.out / "dagger" / f"round-{r}.json"
+        root = self.dataset_root()
+        if not done.is_file():
+            spec = DemoSpec(
+                **{**asdict(self.spec), "episodes": self.cfg.dagger_episodes, "offset": 100_000 * r}
+            )
+            pending = done.with_suffix(".pending")
+            before = int(open_demos(root).meta.total_episodes)
+            if pending.is_file() and before > int(json.loads(pending.read_text())["before"]):
+                # killed between the (atomic) append and this round's marker: it is in already
+                atomic_write(done, json.dumps({"episodes": before, "recovered": True}).encode())
+                pending.unlink()
+                self.load_frames()
+                return
+            done.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(pending, json.dumps({"before": before}).encode())
+            env, expert, actor = demo_env(spec), Expert(), self.live_policy()
+            episodes = [
+                fly_labelled(env, expert, *spec.episode_seeds(env, i), actor=actor)
+                for i in range(spec.episodes)
+            ]
+            env.close()
+            count = append_episodes(root, episodes, self.spec)
+            frames = sum(len(e) for e in episodes)
+            agree = float(
+                np.mean([f["action"][0] == f["flown_action"][0] for e in episodes for f in e])
+            )
+            atomic_write(
+                done,
+                json.dumps({"episodes": count, "frames": frames, "policy_agrees": agree}).encode(),
+            )
+            pending.unlink()
+            self.console.print(
+                f"  DAgger round {r}: {len(episodes)} episodes, {frames} frames labelled "
+                f"(the policy agreed with the expert on {agree:.0%})"
+            )
+        self.load_frames()
+
+
+def _replace_dir(src: Path, dst: Path) -> None:
+    """Copy folder ``src`` to ``dst``, replacing it only once the copy is complete."""
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp)
+    old = dst.with_name(f".{dst.name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if dst.exists():
+        dst.rename(old)
+    tmp.rename(dst)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def train_bc(
+    backbone: str,
+    seed: int,
+    out: Path,
+    cfg: BCConfig,
+    resume: bool = False,
+    console: Console | None = None,
+) -> Path:
+    """Train BC (and DAgger rounds) and write the run folder ``out`` (see module doc)."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    console = console or Console()
+    out = Path(out)
+    get_backbone(backbone)
+    if not cfg.dataset:
+        raise RunError(
+            "bc recipe: key 'dataset' is empty; give --set dataset=DIR (from `rlnav data demos`)"
+        )
+    if (out / "config.json").exists():
+        if not resume:
+            raise RunError(f"{out}: a run is already there; use --resume or another --out")
+        old = read_record(out, finished=False)
+        if old.get("finished"):
+            console.print(f"{out}: already finished")
+            return out
+        if old["algo"] != "bc" or old["backbone"] != backbone or old["seed"] != seed:
+            raise RunError(
+                f"{out}: holds a {old['algo']} {old['backbone']} seed {old['seed']} run; "
+                "--resume must continue the same algo, backbone and seed"
+            )
+        if old["recipe"] != asdict(cfg):
+            changed = sorted(k for k, v in asdict(cfg).items() if old["recipe"].get(k) != v)
+            raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
+    out.mkdir(parents=True, exist_ok=True)
+    with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
+        torch.manual_seed(seed)
+        trainer = BCTrainer(backbone, seed, out, cfg, console)
+        trainer.build()
+        if resume and (out / "state.json").is_file():
+            trainer.resume()
+        trainer.t0 = time.perf_counter()
+        record = base_record(
+            "bc",
+            backbone,
+            seed,
+            asdict(cfg),
+            machine,
+            f"rlnav train --algo bc --backbone {backbone} --seed {seed} --out {out}",
+            env={
+                "family": trainer.spec.family,
+                "task": trainer.spec.task,
+                "size": list(trainer.spec.size),
+                "obs_keys": list(trainer.keys),
+                "goal": cfg.use_goal,
+            },
+            datasets={
+                "demos": {
+                    "path": str(trainer.demos),
+                    "episodes": int(open_demos(trainer.demos).meta.total_episodes),
+                }
+            }
+            | ({"init_from": cfg.init_from} if cfg.init_from else {}),
+        )
+        atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
+        if trainer.round:
+            trainer.dagger_round(trainer.round)
+        else:
+            trainer.load_frames()
+        if trainer.step:
+            console.print(f"resuming {out} at step {trainer.step:,} of {trainer.total_steps:,}")
+        columns = (
+            TextColumn("[bold]bc"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"),
+            TimeRemainingColumn(),
+        )
+        writer = SummaryWriter(str(out / "tb"))
+        try:
+            with Progress(*columns, console=console) as progress:
+                task = progress.add_task(
+                    "bc", total=trainer.total_steps, completed=trainer.step, rate=""
+                )
+                for r in range(trainer.round, cfg.dagger_rounds + 1):
+                    if r > trainer.round:
+                        trainer.round = r
+                        trainer.dagger_round(r)
+                    until = cfg.steps + r * cfg.dagger_steps
+                    if trainer.step < until:
+                        trainer.train_steps(until, progress, task, writer)
+                        trainer.evaluate(writer)
+        finally:
+            writer.close()
+        record.update(
+            finished=True,
+            steps=trainer.step,
+            rounds=cfg.dagger_rounds,
+            best=trainer.best_row,
+            train_wall_s=trainer.history[-1]["wall_s"],
+            samples_per_s=trainer.history[-1]["samples_per_s"],
+            data_wait_share=trainer.data_share(),
+            frames_read_s=trainer.frames.read_s,
+        )
+        atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
+    console.print(
+        f"wrote {out} (best val success {trainer.best_row['success']:.2f} at step "
+        f"{trainer.best_row['step']:,}, round {trainer.best_row['round']})"
+    )
+    return out

@@ -1,0 +1,124 @@
+"""The LeRobot config of rlnav's five-primitive classifier policy (type ``rlnav_bc``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import FeatureType, NormalizationMode
+from lerobot.optim.optimizers import AdamWConfig
+from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
+
+from rlnav.perception.registry import MODES
+
+IMAGE_KEY = "observation.images.rgb"
+GOAL_KEY = "observation.goal"
+#: LeRobot feature name of each rlnav observation key.
+FEATURE_OF = {
+    "rgb": IMAGE_KEY,
+    "depth": "observation.depth",
+    "normal": "observation.normal",
+    "goal": GOAL_KEY,
+}
+
+
+@PreTrainedConfig.register_subclass("rlnav_bc")
+@dataclass
+class RlnavBCConfig(PreTrainedConfig):
+    """A registered rlnav backbone on the camera, the scaled ``goal`` beside its features, and an
+    MLP head classifying the five primitives (cross-entropy on the action index).
+
+    Attributes:
+        backbone: an rlnav backbone name (``two-stage``, ``direct-rgb``, ...). features_dim: its
+        feature size. backbone_mode: ``scratch``, ``finetune`` or ``frozen`` (the last two start
+        from ``init_from``, a finished rlnav supervised run folder). head_hidden: hidden units of
+        the head (0: linear). n_primitives: number of actions. use_goal: read
+        ``observation.goal`` when the dataset has it. label_smoothing: cross-entropy's.
+        optimizer_*: the AdamW preset; scheduler_*: the cosine schedule (warm-up, decay steps and
+        final rate).
+
+    A discrete action must not be normalised: LeRobot's normaliser casts its statistics to the
+    tensor's dtype, so every mode but IDENTITY returns wrong int64 actions.
+    """
+
+    n_obs_steps: int = 1
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.IDENTITY,
+            "ACTION": NormalizationMode.IDENTITY,
+        }
+    )
+    backbone: str = "two-stage"
+    features_dim: int = 256
+    backbone_mode: str = "scratch"
+    init_from: str = ""
+    head_hidden: int = 64
+    n_primitives: int = 5
+    use_goal: bool = True
+    label_smoothing: float = 0.0
+    optimizer_lr: float = 1e-3
+    optimizer_weight_decay: float = 1e-4
+    optimizer_grad_clip_norm: float = 10.0
+    scheduler_warmup_steps: int = 50
+    scheduler_decay_steps: int = 3000
+    scheduler_decay_lr: float = 1e-5
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.backbone_mode not in MODES:
+            raise ValueError(
+                f"backbone_mode={self.backbone_mode!r}; expected one of {', '.join(MODES)}"
+            )
+        if self.backbone_mode != "scratch" and not self.init_from:
+            raise ValueError(f"backbone_mode={self.backbone_mode} needs init_from=RUN")
+        if self.n_obs_steps != 1:
+            raise ValueError("rlnav_bc reads one frame (n_obs_steps=1); fusion is not built yet")
+
+    @property
+    def observation_delta_indices(self) -> list[int] | None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> list[int] | None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> list[int] | None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.scheduler_decay_lr,
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,  # shrunk to a shorter run's steps
+        )
+
+    def validate_features(self) -> None:
+        from rlnav.perception.registry import get_backbone
+
+        needed = [FEATURE_OF[k] for k in get_backbone(self.backbone).obs_keys]
+        have = dict(self.input_features or {})
+        missing = [k for k in needed if k not in have]
+        if missing:
+            raise ValueError(
+                f"rlnav_bc with backbone {self.backbone!r} needs the feature(s) "
+                f"{', '.join(missing)}; the dataset has {', '.join(have) or 'none'}"
+            )
+        action = (self.output_features or {}).get("action")
+        if action is None or action.type is not FeatureType.ACTION or tuple(action.shape) != (1,):
+            raise ValueError(f"rlnav_bc needs an 'action' feature of shape (1,), got {action}")
+
+    @property
+    def image_features(self) -> dict:
+        return {
+            k: v for k, v in (self.input_features or {}).items() if v.type is FeatureType.VISUAL
+        }

@@ -1,0 +1,142 @@
+"""rlnav's five-primitive classifier as a LeRobot ``PreTrainedPolicy`` (type ``rlnav_bc``).
+
+LeRobot has no discrete-action policy; this one reads LeRobot batches (``observation.images.rgb``
+as (B, 3, H, W) floats in [0, 1], ``observation.goal`` (B, 2), ``action`` (B,) or (B, 1) int64
+primitive indices), runs a registered rlnav backbone, appends the scaled goal and classifies the
+primitives with cross-entropy. ``select_action`` returns the argmax as (B, 1) int64.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from lerobot.configs.types import FeatureType
+from lerobot.policies.pretrained import PreTrainedPolicy
+from torch import Tensor, nn
+
+from rlnav.agents.sb3 import scaled_goal
+from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF, GOAL_KEY, RlnavBCConfig
+from rlnav.perception.registry import Backbone, get_backbone
+
+FEATURES_KEY = "observation.features"  # a frozen backbone's features, when precomputed
+
+
+def image_hw(config: RlnavBCConfig) -> tuple[int, int]:
+    """(height, width) of the backbone's first image feature: VISUAL features are (C, H, W),
+    float array features (depth, normal) (H, W, C)."""
+    key = FEATURE_OF[get_backbone(config.backbone).obs_keys[0]]
+    ft = (config.input_features or {})[key]
+    shape = tuple(ft.shape)
+    return (shape[1], shape[2]) if ft.type is FeatureType.VISUAL else (shape[0], shape[1])
+
+
+class RlnavBCPolicy(PreTrainedPolicy):
+    """Backbone features (+ scaled goal) -> MLP head -> logits over the primitives."""
+
+    config_class = RlnavBCConfig
+    name = "rlnav_bc"
+
+    def __init__(self, config: RlnavBCConfig, **kwargs: Any) -> None:
+        super().__init__(config)
+        config.validate_features()
+        self.config: RlnavBCConfig = config
+        h, w = image_hw(config)
+        self.backbone: Backbone = get_backbone(config.backbone)(
+            features_dim=config.features_dim, height=h, width=w
+        )
+        self.use_goal = bool(config.use_goal and GOAL_KEY in (config.input_features or {}))
+        dim = config.features_dim + (2 if self.use_goal else 0)
+        if config.head_hidden:
+            self.head: nn.Module = nn.Sequential(
+                nn.Linear(dim, config.head_hidden),
+                nn.ReLU(),
+                nn.Linear(config.head_hidden, config.n_primitives),
+            )
+        else:
+            self.head = nn.Linear(dim, config.n_primitives)
+        if config.backbone_mode != "scratch":
+            # A checkpoint being loaded brings its own weights; only a new run reads init_from.
+            state = self.backbone.state_dict()
+            if config.pretrained_path is None:
+                state = backbone_weights(config)
+            self.backbone.set_mode(config.backbone_mode, state)
+
+    def get_optim_params(self) -> Any:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self) -> None:
+        pass
+
+    def rlnav_obs(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """The backbone's inputs from a LeRobot batch (rlnav key -> tensor)."""
+        # NHWC activations run these small convolutions 2-3x faster on a CPU; the weights stay
+        # contiguous (LeRobot saves the optimiser state with safetensors, which needs that).
+        out = {}
+        for k in self.backbone.obs_keys:
+            x = batch[FEATURE_OF[k]]
+            if x.dim() == 4 and x.shape[1] in (1, 3):
+                x = x.contiguous(memory_format=torch.channels_last)
+            out[k] = x
+        return out
+
+    def features(self, batch: dict[str, Tensor]) -> Tensor:
+        """Backbone features (B, features_dim), or the batch's precomputed ones (frozen)."""
+        if FEATURES_KEY in batch and self.backbone.mode == "frozen":
+            return batch[FEATURES_KEY]
+        return self.backbone(self.rlnav_obs(batch))
+
+    def logits(self, batch: dict[str, Tensor]) -> Tensor:
+        """Logits (B, n_primitives)."""
+        feats = self.features(batch)
+        if self.use_goal:
+            feats = torch.cat([feats, scaled_goal(batch[GOAL_KEY].float())], dim=1)
+        return self.head(feats)
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Any]]:
+        logits = self.logits(batch)
+        target = batch["action"].reshape(-1).long()
+        loss = F.cross_entropy(logits, target, label_smoothing=self.config.label_smoothing)
+        accuracy = (logits.argmax(1) == target).float().mean()
+        return loss, {"accuracy": float(accuracy)}
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        return self.select_action(batch)[:, None]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        return self.logits(batch).argmax(1, keepdim=True)
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs: Any) -> RlnavBCPolicy:
+        """LeRobot's loader, strict (every tensor must fit) and without re-reading ``init_from``."""
+        config = kwargs.pop("config", None)
+        if config is None:
+            config = RlnavBCConfig.from_pretrained(pretrained_name_or_path)
+        if config.pretrained_path is None:
+            config.pretrained_path = Path(pretrained_name_or_path)
+        kwargs.setdefault("strict", True)
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+
+
+def backbone_weights(config: RlnavBCConfig) -> dict[str, Tensor]:
+    """The backbone weights of ``config.init_from`` (a finished rlnav supervised run), checked
+    against the config's backbone and feature size."""
+    from rlnav.runs.load import load_classifier
+    from rlnav.runs.schema import RunError
+
+    model, record = load_classifier(Path(config.init_from))
+    if record["backbone"] != config.backbone:
+        raise RunError(
+            f"init_from={config.init_from}: it trained backbone {record['backbone']!r}, "
+            f"not {config.backbone!r}"
+        )
+    if model.backbone.features_dim != config.features_dim:
+        raise RunError(
+            f"init_from={config.init_from}: features_dim {model.backbone.features_dim}; "
+            f"set features_dim={model.backbone.features_dim}"
+        )
+    return model.backbone.state_dict()

@@ -1,0 +1,303 @@
+"""Behaviour cloning with LeRobot: demos as a LeRobotDataset, the rlnav_bc policy, DAgger."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from rich.console import Console
+
+from rlnav.agents.expert import Expert
+from rlnav.algos.bc import load_config, train_bc
+from rlnav.cli import main
+from rlnav.data import demos as demos_mod
+from rlnav.data.demos import REPO_ID, DemoSpec, demo_env, open_demos, record_demos
+from rlnav.env import NavEnv
+from rlnav.runs import RunError, load_policy, read_record
+
+QUIET = Console(quiet=True)
+SIZE = (32, 40)
+SPEC = DemoSpec(family="corridor", episodes=6, seed=3, size=SIZE)
+TINY = {
+    "steps": 24,
+    "batch_size": 16,
+    "eval_freq": 12,
+    "eval_episodes": 1,
+    "features_dim": 16,
+    "head_hidden": 8,
+    "reproducible": False,
+}
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    """Six expert episodes in corridor worlds at 32x40."""
+    out = tmp_path_factory.mktemp("demos") / "corridor"
+    return record_demos(SPEC, out, console=QUIET)
+
+
+def _frames(root):
+    """Every frame of a dataset through LeRobot's own class, as numpy."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(REPO_ID, root=root, video_backend="pyav")
+    keys = ("episode_index", "action", "flown_action", "pose", "world_seed", "start_seed")
+    return ds, {k: np.stack([np.asarray(ds[i][k]) for i in range(len(ds))]) for k in keys}
+
+
+def test_demos_read_by_lerobot_with_the_expected_features_and_counts(demos):
+    ds, cols = _frames(demos)
+    assert ds.num_episodes == SPEC.episodes
+    assert ds.num_frames == len(ds) == len(cols["action"]) > SPEC.episodes
+    for key in ("observation.images.rgb", "observation.goal", "action", "next.reward",
+                "next.done", "next.success", "world_seed", "start_seed", "pose"):
+        assert key in ds.features, key
+    assert tuple(ds.features["observation.images.rgb"]["shape"]) == (32, 40, 3)
+    item = ds[0]
+    assert item["observation.images.rgb"].shape == (3, 32, 40)
+    assert item["task"] == "fly to the end of the route"
+    # expert demos: the action stored is the action flown
+    assert np.array_equal(cols["action"], cols["flown_action"])
+    assert set(np.unique(cols["episode_index"])) == set(range(SPEC.episodes))
+
+
+def test_demo_actions_replay_the_expert_episode_exactly(demos):
+    _, cols = _frames(demos)
+    env = demo_env(SPEC)
+    for ep in range(SPEC.episodes):
+        rows = np.flatnonzero(cols["episode_index"] == ep)
+        world, start = int(cols["world_seed"][rows[0]]), int(cols["start_seed"][rows[0]])
+        assert (world, start) == SPEC.episode_seeds(env, ep)
+        env.reset(seed=start, options={"world_seed": world})
+        for r in rows:
+            np.testing.assert_allclose(env.pose, cols["pose"][r], atol=1e-5)
+            *_, terminated, truncated, _ = env.step(int(cols["action"][r]))
+        assert terminated or truncated  # the recorded episode ended where the replay does
+
+
+def test_interrupted_recording_resumes_to_the_same_dataset(demos, tmp_path, monkeypatch):
+    monkeypatch.setattr(demos_mod, "CHUNK_EPISODES", 2)
+    real = demos_mod._record_chunk
+    calls = []
+
+    def dies_on_second_chunk(spec, root, episodes, on_episode):
+        calls.append(root.name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real(spec, root, episodes, on_episode)
+
+    monkeypatch.setattr(demos_mod, "_record_chunk", dies_on_second_chunk)
+    out = tmp_path / "demos"
+    with pytest.raises(KeyboardInterrupt):
+        record_demos(SPEC, out, console=QUIET)
+    assert not out.exists()  # nothing half-written under the final name
+    monkeypatch.setattr(demos_mod, "_record_chunk", real)
+    record_demos(SPEC, out, console=QUIET)
+    assert not out.with_name("demos.partial").exists()
+    _, a = _frames(demos)
+    _, b = _frames(out)
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+
+
+def _obs_sequence(n: int = 6):
+    env = NavEnv("corridor", split="test", obs_keys=["rgb"], goal=True, size=SIZE)
+    obs, _ = env.reset(seed=4)
+    seq = [obs]
+    for a in (2, 1, 3, 2, 0)[: n - 1]:
+        obs, *_ = env.step(a)
+        seq.append(obs)
+    return seq
+
+
+@pytest.fixture(scope="module")
+def bc_run(demos, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bc") / "run"
+    cfg = load_config(overrides={**TINY, "dataset": str(demos)})
+    train_bc("direct-rgb", 0, out, cfg, console=QUIET)
+    return out
+
+
+def test_bc_checkpoint_is_lerobot_and_acts_as_load_policy(bc_run):
+    from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
+
+    record = read_record(bc_run)
+    assert record["algo"] == "bc" and record["finished"]
+    ckpt = bc_run / "pretrained_model"
+    for name in ("config.json", "model.safetensors", "train_config.json",
+                 "policy_preprocessor.json", "policy_postprocessor.json"):
+        assert (ckpt / name).is_file(), name
+    assert (bc_run / "checkpoints" / "last" / "training_state").is_dir()
+    native = RlnavBCPolicy.from_pretrained(ckpt)  # LeRobot's own loader
+    policy = load_policy(bc_run)
+    assert policy.obs_keys == ("rgb", "goal")
+    from rlnav.agents.lerobot import lerobot_batch
+
+    for obs in _obs_sequence():
+        keys = policy.obs_keys
+        batch = lerobot_batch({k: np.asarray(obs[k])[None] for k in keys}, keys)
+        with torch.inference_mode():
+            want = int(native.select_action(batch)[0, 0])
+        assert policy.act(obs, {}) == want
+        assert torch.equal(policy.logits(obs), native.logits(batch))
+    rows = (bc_run / "evaluations.csv").read_text().splitlines()
+    assert rows[0].startswith("step,round,episodes,frames,success")
+    assert [r.split(",")[0] for r in rows[1:]] == ["12", "24"]
+
+
+def test_bc_training_changes_weights_and_lowers_the_loss(demos, tmp_path):
+    cfg = load_config(overrides={**TINY, "dataset": str(demos), "steps": 60, "eval_freq": 0,
+                                 "lr": 3e-3})
+    out = train_bc("direct-rgb", 1, tmp_path / "run", cfg, console=QUIET)
+    from rlnav.algos.bc import BCTrainer
+
+    fresh = BCTrainer("direct-rgb", 1, tmp_path / "other", cfg, QUIET)
+    fresh.build()
+    fresh.load_frames()
+    batch = fresh.pre(fresh.frames.batch(torch.arange(fresh.frames.n)))
+    with torch.no_grad():
+        before = float(fresh.policy.forward(batch)[0])
+        trained = load_policy(out).policy  # type: ignore[attr-defined]
+        after = float(trained.forward(batch)[0])
+    assert after < before - 0.1, (before, after)
+
+
+def test_bc_resume_after_an_interruption_gives_the_same_weights(demos, tmp_path, monkeypatch):
+    from safetensors.torch import load_file
+
+    import rlnav.algos.bc as bc
+
+    cfg = load_config(overrides={**TINY, "dataset": str(demos), "reproducible": True})
+    whole = train_bc("direct-rgb", 2, tmp_path / "whole", cfg, console=QUIET)
+    real = bc.BCTrainer.evaluate
+
+    def dies_after_first(self, writer):
+        row = real(self, writer)
+        if self.step == 12:
+            raise KeyboardInterrupt
+        return row
+
+    monkeypatch.setattr(bc.BCTrainer, "evaluate", dies_after_first)
+    with pytest.raises(KeyboardInterrupt):
+        train_bc("direct-rgb", 2, tmp_path / "cut", cfg, console=QUIET)
+    monkeypatch.setattr(bc.BCTrainer, "evaluate", real)
+    with pytest.raises(RunError, match="--resume"):
+        train_bc("direct-rgb", 2, tmp_path / "cut", cfg, console=QUIET)
+    other = load_config(overrides={**TINY, "dataset": str(demos), "lr": 0.01, "reproducible": True})
+    with pytest.raises(RunError, match="lr"):
+        train_bc("direct-rgb", 2, tmp_path / "cut", other, resume=True, console=QUIET)
+    train_bc("direct-rgb", 2, tmp_path / "cut", cfg, resume=True, console=QUIET)
+    last = ("checkpoints", "last", "pretrained_model", "model.safetensors")
+    a = load_file(str(whole.joinpath(*last)))
+    b = load_file(str((tmp_path / "cut").joinpath(*last)))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert read_record(tmp_path / "cut")["steps"] == 24
+
+
+def test_frozen_bc_leaves_the_backbone_unchanged(demos, tmp_path):
+    """A frozen two-stage backbone from a supervised run stays byte-identical under BC."""
+    from safetensors.torch import load_file
+
+    from rlnav.algos.supervised import load_config as sup_config
+    from rlnav.algos.supervised import train_supervised
+    from rlnav.data.collect import CollectConfig, collect
+    from rlnav.runs.load import load_classifier
+
+    for split, n, seed in (("train", 32, 0), ("val", 16, 1)):
+        collect(CollectConfig("corridor", split, n, seed, height=SIZE[0], width=SIZE[1]),
+                tmp_path / split, console=QUIET)
+    sup = train_supervised("two-stage", 0, tmp_path / "sup", sup_config(overrides={
+        "epochs": 1, "stage1_epochs": 1, "batch_size": 16, "features_dim": 16,
+        "train_data": str(tmp_path / "train"), "val_data": str(tmp_path / "val"),
+        "reproducible": False,
+    }), console=QUIET)
+    cfg = load_config(overrides={**TINY, "dataset": str(demos), "backbone_mode": "frozen",
+                                 "init_from": str(sup)})
+    out = train_bc("two-stage", 0, tmp_path / "bc", cfg, console=QUIET)
+    start = load_classifier(sup)[0].backbone.state_dict()
+    saved = load_file(str(out / "pretrained_model" / "model.safetensors"))
+    for k, v in start.items():
+        assert torch.equal(saved[f"backbone.{k}"], v), k
+    assert load_policy(out).name == "bc two-stage"
+
+
+def test_one_dagger_round_adds_expert_labelled_episodes(demos, tmp_path):
+    cfg = load_config(overrides={**TINY, "dataset": str(demos), "dagger_rounds": 1,
+                                 "dagger_episodes": 2, "dagger_steps": 12})
+    out = train_bc("direct-rgb", 0, tmp_path / "run", cfg, console=QUIET)
+    assert open_demos(demos).meta.total_episodes == SPEC.episodes  # the user's demos untouched
+    ds, cols = _frames(out / "dataset")
+    assert ds.num_episodes == SPEC.episodes + 2
+    new = cols["episode_index"] >= SPEC.episodes
+    # the new episodes were flown by the policy; the expert's label is stored as the action
+    env, expert = demo_env(SPEC), Expert()
+    from rlnav.agents.base import PRIVILEGED_KEY
+
+    for ep in (SPEC.episodes, SPEC.episodes + 1):
+        rows = np.flatnonzero(cols["episode_index"] == ep)
+        obs, info = env.reset(seed=int(cols["start_seed"][rows[0]]),
+                              options={"world_seed": int(cols["world_seed"][rows[0]])})
+        for r in rows:
+            label = expert.act(obs, {**info, PRIVILEGED_KEY: env.privileged_view()})
+            assert label == int(cols["action"][r])
+            obs, _, _, _, info = env.step(int(cols["flown_action"][r]))
+    assert new.sum() > 0
+    marker = json.loads((out / "dagger" / "round-1.json").read_text())
+    assert marker["episodes"] == SPEC.episodes + 2
+    rows = (out / "evaluations.csv").read_text().splitlines()
+    assert rows[-1].split(",")[1] == "1"  # the last evaluation is after round 1
+
+
+def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path):
+    """The unmodified ``lerobot-train`` with rlnav installed; the checkpoint goes through
+    ``load_policy`` and ``rlnav eval``."""
+    out = tmp_path / "lerobot"
+    exe = shutil.which("lerobot-train", path=os.path.dirname(sys.executable))
+    assert exe is not None
+    cmd = [exe, "--policy.discover_packages_path=rlnav.lerobot_policy", "--policy.type=rlnav_bc",
+           "--policy.backbone=direct-rgb", "--policy.features_dim=16", "--policy.device=cpu",
+           "--policy.push_to_hub=false", f"--dataset.repo_id={REPO_ID}",
+           f"--dataset.root={demos}", f"--output_dir={out}", "--steps=4", "--batch_size=4",
+           "--save_freq=4", "--num_workers=0", "--wandb.enable=false"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    policy = load_policy(ckpt)
+    obs = _obs_sequence(2)
+    assert policy.act(obs[0], {}) in range(5)
+    assert main(["eval", str(ckpt), "--family", "corridor", "--episodes", "1",
+                 "--out", str(tmp_path / "eval")]) == 0
+    line = json.loads((tmp_path / "eval" / "episodes.jsonl").read_text().splitlines()[0])
+    assert line["algo"] == "bc" and line["backbone"] == "direct-rgb"
+
+
+def test_corrupt_demos_and_checkpoints_give_one_line_errors(demos, bc_run, tmp_path, capsys):
+    broken = tmp_path / "broken"
+    shutil.copytree(demos, broken)
+    parquet = next((broken / "data").rglob("*.parquet"))
+    parquet.write_bytes(parquet.read_bytes()[:100])
+    code = main(["train", "--algo", "bc", "--backbone", "direct-rgb", "--out",
+                 str(tmp_path / "r1"), "--set", f"dataset={broken}"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert str(broken) in err
+    code = main(["train", "--algo", "bc", "--backbone", "direct-rgb", "--out",
+                 str(tmp_path / "r2"), "--set", f"dataset={tmp_path / 'nothing'}"])
+    err = capsys.readouterr().err
+    assert code == 2 and "rlnav_demos.json" in err and len(err.strip().splitlines()) == 1
+    run = tmp_path / "run"
+    shutil.copytree(bc_run, run, symlinks=True)
+    weights = run / "pretrained_model" / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:200])
+    code = main(["eval", str(run), "--family", "corridor", "--episodes", "1",
+                 "--out", str(tmp_path / "ev")])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "pretrained_model" in err
