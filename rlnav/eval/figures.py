@@ -119,7 +119,8 @@ def metric_bars(rows: Sequence[dict], path: Path, metric: str, ylabel: str) -> P
 
 
 def learning_curves(runs: Sequence[Path], path: Path, metric: str = "success") -> Path:
-    """Validation ``metric`` against env steps from each run's ``evaluations.csv``, one line
+    """Validation ``metric`` against env steps (PPO) or optimiser steps (BC) from each run's
+    ``evaluations.csv``, one line
     per run, grouped by (family, backbone, mode) with the mean over seeds drawn bold."""
     import csv
     import json
@@ -130,16 +131,19 @@ def learning_curves(runs: Sequence[Path], path: Path, metric: str = "success") -
     import matplotlib.pyplot as plt
 
     groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    xlabels: set[str] = set()
     for run in runs:
         record = json.loads((Path(run) / "config.json").read_text())
         with (Path(run) / "evaluations.csv").open() as f:
             rows = list(csv.DictReader(f))
-        x = np.array([float(r["timesteps"]) for r in rows])
+        xkey = "timesteps" if rows and "timesteps" in rows[0] else "step"  # PPO / BC
+        x = np.array([float(r[xkey]) for r in rows])
         y = np.array([float(r[metric]) for r in rows])
         recipe = record["recipe"]
-        label = (
-            f"{recipe['family']}: {record['algo']} {record['backbone']} {recipe['backbone_mode']}"
-        )
+        family = recipe.get("family") or record["env"].get("family", "?")
+        algo = record["algo"] + ("+dagger" if recipe.get("dagger_rounds") else "")
+        label = f"{family}: {algo} {record['backbone']} {recipe['backbone_mode']}"
+        xlabels.add("env steps" if xkey == "timesteps" else "optimiser steps")
         groups.setdefault(label, []).append((x, y))
     fig, ax = plt.subplots(figsize=(7, 3.6), dpi=120)
     for i, (label, curves) in enumerate(sorted(groups.items())):
@@ -149,7 +153,7 @@ def learning_curves(runs: Sequence[Path], path: Path, metric: str = "success") -
         n = min(len(x) for x, _ in curves)
         mean = np.mean([y[:n] for _, y in curves], axis=0)
         ax.plot(curves[0][0][:n], mean, color=colour, lw=2, label=f"{label} ({len(curves)} seeds)")
-    ax.set_xlabel("env steps")
+    ax.set_xlabel(" / ".join(sorted(xlabels)) or "steps")
     ax.set_ylabel(f"validation {metric.replace('_', ' ')}")
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=7, loc="upper left")
