@@ -278,7 +278,7 @@ def _cmd_data_collect(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_data_demos(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.data.demos import DemoSpec, record_demos
+    from rlnav.demos import DemoSpec, record_demos
 
     spec = DemoSpec(
         family=args.family,

@@ -11,11 +11,11 @@ import pytest
 import torch
 from rich.console import Console
 
+from rlnav import demos as demos_mod
 from rlnav.agents.expert import Expert
 from rlnav.algos.bc import load_config, train_bc
 from rlnav.cli import main
-from rlnav.data import demos as demos_mod
-from rlnav.data.demos import REPO_ID, DemoSpec, demo_env, open_demos, record_demos
+from rlnav.demos import REPO_ID, DemoSpec, demo_env, open_demos, record_demos
 from rlnav.env import NavEnv
 from rlnav.runs import RunError, load_policy, read_record
 

@@ -10,7 +10,6 @@ on raw env observations.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -23,17 +22,11 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecTransposeImage
 from torch import Tensor, nn
 
-from rlnav.data.batch import obs_to_tensors
+from rlnav.data.batch import obs_to_tensors, scaled_goal
 from rlnav.perception.registry import Backbone, get_backbone
 
-GOAL_SCALE = (2.0, math.pi)  # goal distance (m) and bearing (rad) are divided by these
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 POLICY_KWARGS = ("net_arch", "activation_fn", "ortho_init", "share_features_extractor")
-
-
-def scaled_goal(goal: Tensor) -> Tensor:
-    """(B, 2) distance m, bearing rad -> about [-1, 1]."""
-    return goal / goal.new_tensor(GOAL_SCALE)
 
 
 def no_dropout(module: nn.Module) -> None:

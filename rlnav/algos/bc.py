@@ -40,8 +40,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from rlnav.config import load_recipe, recipes_dir, setting
-from rlnav.data.demos import REPO_ID, DemoSpec, append_episodes, fly_labelled, open_demos, read_spec
 from rlnav.data.format import DatasetError
+from rlnav.demos import REPO_ID, DemoSpec, append_episodes, fly_labelled, open_demos, read_spec
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
@@ -204,7 +204,8 @@ class BCTrainer:
         try:
             self.policy = make_policy(self.policy_cfg, ds_meta=meta)
         except ValueError as exc:
-            raise RunError(f"{self.demos}: {exc}") from None
+            msg = str(exc)
+            raise RunError(msg if msg.startswith("init_from") else f"{self.demos}: {msg}") from None
         self.pre, self.post = make_pre_post_processors(self.policy_cfg, dataset_stats=meta.stats)
         self.train_cfg = TrainPipelineConfig(
             dataset=DatasetConfig(repo_id=REPO_ID, root=str(self.dataset_root())),
@@ -228,16 +229,27 @@ class BCTrainer:
             shutil.rmtree(tmp, ignore_errors=True)
             shutil.copytree(self.demos, tmp)
             tmp.rename(root)
+        previous: FrameCache | None = getattr(self, "frames", None)
         self.frames = FrameCache(root, self.keys)
         self.frames.features = {}
         if self.policy.backbone.mode != "frozen":
             return
         from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 
+        # DAgger appends episodes after the old ones: the old frames' features are kept.
+        first = 0
+        if (
+            previous is not None
+            and previous.features
+            and previous.n <= self.frames.n
+            and torch.equal(previous.data["rgb"], self.frames.data["rgb"][: previous.n])
+        ):
+            # blocks of 256 from 0 as a full pass makes them: the same floats as after --resume
+            first = previous.n // 256 * 256
         for flipped in (False, True) if self.cfg.flip else (False,):
-            feats = []
+            feats = [previous.features[flipped][:first]] if first and previous is not None else []
             with torch.inference_mode():
-                for start in range(0, self.frames.n, 256):
+                for start in range(first, self.frames.n, 256):
                     idx = torch.arange(start, min(start + 256, self.frames.n))
                     flip = torch.full((len(idx),), flipped)
                     feats.append(self.policy.features(self.pre(self.frames.batch(idx, flip))))
@@ -413,7 +425,7 @@ class BCTrainer:
         """Round ``r``: the policy flies new train episodes, the expert labels them, they join
         the run's dataset (recorded once per round; a resumed run reuses them)."""
         from rlnav.agents.expert import Expert
-        from rlnav.data.demos import demo_env
+        from rlnav.demos import demo_env
 
         done = self.out / "dagger" / f"round-{r}.json"
         root = self.dataset_root()

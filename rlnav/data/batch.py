@@ -6,6 +6,7 @@ policy sees in closed loop exactly what it was trained on.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -13,6 +14,8 @@ import torch
 from torch import Tensor
 
 from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
+
+GOAL_SCALE = (2.0, math.pi)  # goal distance (m) and bearing (rad) are divided by these
 
 BATCH_FIELDS = ("rgb", "depth", "normal", "label")
 
@@ -28,6 +31,11 @@ def obs_to_tensors(obs: Mapping[str, np.ndarray]) -> dict[str, Tensor]:
         else:
             out[key] = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))
     return out
+
+
+def scaled_goal(goal: Tensor) -> Tensor:
+    """(B, 2) goal distance m, bearing rad -> about [-1, 1] (what every policy network reads)."""
+    return goal / goal.new_tensor(GOAL_SCALE)
 
 
 def to_batch(

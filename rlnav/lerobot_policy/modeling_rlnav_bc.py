@@ -17,7 +17,7 @@ from lerobot.configs.types import FeatureType
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
-from rlnav.agents.sb3 import scaled_goal
+from rlnav.data.batch import scaled_goal
 from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF, GOAL_KEY, RlnavBCConfig
 from rlnav.perception.registry import Backbone, get_backbone
 
@@ -123,20 +123,28 @@ class RlnavBCPolicy(PreTrainedPolicy):
 
 
 def backbone_weights(config: RlnavBCConfig) -> dict[str, Tensor]:
-    """The backbone weights of ``config.init_from`` (a finished rlnav supervised run), checked
-    against the config's backbone and feature size."""
-    from rlnav.runs.load import load_classifier
-    from rlnav.runs.schema import RunError
+    """The backbone weights of ``config.init_from``, a finished rlnav supervised run folder
+    (its ``config.json`` and the ``backbone.*`` tensors of its ``model.safetensors``), checked
+    against the config's backbone and feature size; a ValueError names what does not fit."""
+    import json
 
-    model, record = load_classifier(Path(config.init_from))
-    if record["backbone"] != config.backbone:
-        raise RunError(
-            f"init_from={config.init_from}: it trained backbone {record['backbone']!r}, "
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    run = Path(config.init_from)
+    try:
+        record = json.loads((run / "config.json").read_text())
+        tensors = load_file(str(run / "model.safetensors"))
+    except (OSError, ValueError, SafetensorError) as exc:
+        raise ValueError(f"init_from={run}: not a readable rlnav run ({exc})") from None
+    if record.get("algo") != "supervised" or not record.get("finished"):
+        raise ValueError(f"init_from={run}: not a finished supervised run")
+    if record.get("backbone") != config.backbone:
+        raise ValueError(
+            f"init_from={run}: it trained backbone {record.get('backbone')!r}, "
             f"not {config.backbone!r}"
         )
-    if model.backbone.features_dim != config.features_dim:
-        raise RunError(
-            f"init_from={config.init_from}: features_dim {model.backbone.features_dim}; "
-            f"set features_dim={model.backbone.features_dim}"
-        )
-    return model.backbone.state_dict()
+    dim = record.get("recipe", {}).get("features_dim")
+    if dim != config.features_dim:
+        raise ValueError(f"init_from={run}: features_dim {dim}; set features_dim={dim}")
+    return {k.removeprefix("backbone."): v for k, v in tensors.items() if k.startswith("backbone.")}

@@ -42,7 +42,7 @@ from rlnav.viz import atomic_write
 
 REPO_ID = "rlnav/demos"
 SPEC_FILE = "rlnav_demos.json"  # in meta/: how the dataset was made
-CHUNK_EPISODES = 25
+CHUNK_EPISODES = 50
 IMAGE_NAMES = ["height", "width", "channels"]
 TASK_PROMPTS = {"route": "fly to the end of the route", "roam": "fly without a collision"}
 DEMO_IMAGES = ("rgb", "depth", "normal")
