@@ -529,8 +529,11 @@ def _cmd_curves(args: argparse.Namespace, console: Console) -> int:
 
     missing = [r for r in args.runs if not (Path(r) / "evaluations.csv").is_file()]
     if missing:
-        raise ConfigError(f"{missing[0]}/evaluations.csv: no such file (is it a PPO run?)")
-    path = learning_curves([Path(r) for r in args.runs], Path(args.out), args.metric)
+        raise ConfigError(f"{missing[0]}/evaluations.csv: no such file (is it a PPO or BC run?)")
+    try:
+        path = learning_curves([Path(r) for r in args.runs], Path(args.out), args.metric, args.x)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     console.print(f"wrote {path}")
     return 0
 
@@ -627,6 +630,7 @@ def build_parser() -> argparse.ArgumentParser:
     cu = sub.add_parser("curves", help="learning curves of runs (their evaluations.csv)")
     cu.add_argument("runs", nargs="+", help="run folders with evaluations.csv")
     cu.add_argument("--metric", default="success", choices=("success", "route_progress"))
+    cu.add_argument("--x", default="steps", choices=("steps", "round"), help="round: DAgger")
     cu.add_argument("--out", required=True, help="PNG file to write")
     cu.set_defaults(func=_cmd_curves)
 

@@ -116,9 +116,14 @@ def _obs_sequence(n: int = 6):
 
 @pytest.fixture(scope="module")
 def bc_run(demos, tmp_path_factory):
+    """A tiny run through the command line, ``rlnav train --algo bc``."""
     out = tmp_path_factory.mktemp("bc") / "run"
-    cfg = load_config(overrides={**TINY, "dataset": str(demos)})
-    train_bc("direct-rgb", 0, out, cfg, console=QUIET)
+    sets = [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in TINY.items()]
+    args = ["train", "--algo", "bc", "--backbone", "direct-rgb", "--seed", "0", "--out", str(out),
+            "--set", f"dataset={demos}"]
+    for kv in sets:
+        args += ["--set", kv]
+    assert main(args) == 0
     return out
 
 
@@ -270,8 +275,15 @@ def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path
     assert done.returncode == 0, done.stderr[-2000:]
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     policy = load_policy(ckpt)
-    obs = _obs_sequence(2)
-    assert policy.act(obs[0], {}) in range(5)
+    from rlnav.agents.lerobot import lerobot_batch
+    from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
+
+    native = RlnavBCPolicy.from_pretrained(ckpt)
+    for obs in _obs_sequence():
+        keys = policy.obs_keys
+        batch = lerobot_batch({k: np.asarray(obs[k])[None] for k in keys}, keys)
+        with torch.inference_mode():
+            assert policy.act(obs, {}) == int(native.select_action(batch)[0, 0])
     assert main(["eval", str(ckpt), "--family", "corridor", "--episodes", "1",
                  "--out", str(tmp_path / "eval")]) == 0
     line = json.loads((tmp_path / "eval" / "episodes.jsonl").read_text().splitlines()[0])

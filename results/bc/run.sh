@@ -42,3 +42,4 @@ for family in $FAMILIES; do
     --family $family --task route --split test --episodes 20 --seed 0 --out results/bc/$family
 done
 rlnav curves runs/bc/*/*-seed? --metric success --out results/bc/learning_curves.png
+rlnav curves runs/bc/*/*dagger-seed? --x round --out results/bc/dagger_rounds.png

@@ -118,8 +118,11 @@ def metric_bars(rows: Sequence[dict], path: Path, metric: str, ylabel: str) -> P
     return path
 
 
-def learning_curves(runs: Sequence[Path], path: Path, metric: str = "success") -> Path:
-    """Validation ``metric`` against env steps (PPO) or optimiser steps (BC) from each run's
+def learning_curves(
+    runs: Sequence[Path], path: Path, metric: str = "success", x: str = "steps"
+) -> Path:
+    """Validation ``metric`` against env steps (PPO), optimiser steps (BC) or, with
+    ``x="round"``, DAgger rounds (the evaluation ending each) from each run's
     ``evaluations.csv``, one line
     per run, grouped by (family, backbone, mode) with the mean over seeds drawn bold."""
     import csv
@@ -136,21 +139,28 @@ def learning_curves(runs: Sequence[Path], path: Path, metric: str = "success") -
         record = json.loads((Path(run) / "config.json").read_text())
         with (Path(run) / "evaluations.csv").open() as f:
             rows = list(csv.DictReader(f))
-        xkey = "timesteps" if rows and "timesteps" in rows[0] else "step"  # PPO / BC
-        x = np.array([float(r[xkey]) for r in rows])
+        if x == "round":  # DAgger: the evaluation that ends each round
+            if not rows or "round" not in rows[0]:
+                raise ValueError(f"{run}/evaluations.csv: no 'round' column (not a BC run)")
+            nxt = [r["round"] for r in rows[1:]] + [None]
+            rows = [r for r, after in zip(rows, nxt, strict=True) if after != r["round"]]
+            xkey = "round"
+        else:
+            xkey = "timesteps" if rows and "timesteps" in rows[0] else "step"  # PPO / BC
+        xs = np.array([float(r[xkey]) for r in rows])
         y = np.array([float(r[metric]) for r in rows])
         recipe = record["recipe"]
         family = recipe.get("family") or record["env"].get("family", "?")
         algo = record["algo"] + ("+dagger" if recipe.get("dagger_rounds") else "")
         label = f"{family}: {algo} {record['backbone']} {recipe['backbone_mode']}"
-        xlabels.add("env steps" if xkey == "timesteps" else "optimiser steps")
-        groups.setdefault(label, []).append((x, y))
+        xlabels.add({"timesteps": "env steps", "step": "optimiser steps"}.get(xkey, "DAgger round"))
+        groups.setdefault(label, []).append((xs, y))
     fig, ax = plt.subplots(figsize=(7, 3.6), dpi=120)
     for i, (label, curves) in enumerate(sorted(groups.items())):
         colour = plt.get_cmap("tab10")(i % 10)
-        for x, y in curves:
-            ax.plot(x, y, color=colour, alpha=0.35, lw=1)
-        n = min(len(x) for x, _ in curves)
+        for xs, y in curves:
+            ax.plot(xs, y, color=colour, alpha=0.35, lw=1, marker="o" if x == "round" else None)
+        n = min(len(xs) for xs, _ in curves)
         mean = np.mean([y[:n] for _, y in curves], axis=0)
         ax.plot(curves[0][0][:n], mean, color=colour, lw=2, label=f"{label} ({len(curves)} seeds)")
     ax.set_xlabel(" / ".join(sorted(xlabels)) or "steps")
