@@ -179,6 +179,50 @@ def _cmd_bench_learn(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_bench_bc(args: argparse.Namespace, console: Console) -> int:
+    import tempfile
+
+    from rlnav.bench import Measurement
+    from rlnav.bench_bc import bench_bc
+    from rlnav.demos import DemoSpec, record_demos
+    from rlnav.torch_setup import torch_settings
+
+    with tempfile.TemporaryDirectory() as tmp:
+        demos = Path(args.demos) if args.demos else Path(tmp) / "demos"
+        if not args.demos:
+            record_demos(DemoSpec("corridor", episodes=30, seed=0), demos, console=console)
+        console.print(
+            f"measuring BC: {args.steps} steps of batch {args.batch_size} per configuration, "
+            "2 torch threads, after 10 warm-up steps"
+        )
+        with torch_settings(2, deterministic=True, reproducible=False):
+            rates = bench_bc(demos, args.steps, args.batch_size, console)
+    def unit(key: str) -> str:
+        return "share" if "share" in key else "s" if key.endswith(" s") else "samples/s"
+
+    results = {
+        f"{config}: {k}": Measurement(f"{config}: {k}", unit(k), [v])
+        for config, row in rates.items()
+        for k, v in row.items()
+    }
+    _print_measurements("rlnav bench bc", results, console, fmt=",.2f")
+    ratios = {
+        f"{config}: rlnav / lerobot samples/s": row["rlnav samples/s"] / row["lerobot samples/s"]
+        for config, row in rates.items()
+    }
+    for k, v in ratios.items():
+        console.print(f"{k}: {v:.2f}")
+    if args.out:
+        _write_bench(
+            Path(args.out),
+            f"rlnav bench bc --steps {args.steps} --batch-size {args.batch_size} --out {args.out}",
+            results,
+            ratios,
+        )
+        console.print(f"wrote {args.out}")
+    return 0
+
+
 def _cmd_bench_labels(args: argparse.Namespace, console: Console) -> int:
     from rlnav.bench import bench_labels
 
@@ -700,6 +744,12 @@ def build_parser() -> argparse.ArgumentParser:
     blearn.add_argument("--out", default=None, help="also write the results to this JSON file")
     blearn.set_defaults(func=_cmd_bench_learn)
 
+    bbc = bench.add_parser("bc", help="BC samples/s and data-wait share (rlnav, LeRobot reading)")
+    bbc.add_argument("--demos", default=None, help="demo dataset (default: 30 corridor episodes)")
+    bbc.add_argument("--steps", type=int, default=30)
+    bbc.add_argument("--batch-size", type=int, default=64)
+    bbc.add_argument("--out", default=None, help="JSON file for the results")
+    bbc.set_defaults(func=_cmd_bench_bc)
     bper = bench.add_parser("perception", help="two-stage latency and training throughput")
     bper.add_argument("--repeats", type=int, default=3)
     bper.add_argument("--seconds", type=float, default=1.0, help="length of each pass")

@@ -313,3 +313,11 @@ def test_corrupt_demos_and_checkpoints_give_one_line_errors(demos, bc_run, tmp_p
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "pretrained_model" in err
+
+
+def test_bench_bc_reports_both_ways(demos, capsys):
+    assert main(["bench", "bc", "--demos", str(demos), "--steps", "2", "--batch-size", "8"]) == 0
+    out = capsys.readouterr().out
+    for key in ("direct-rgb scratch: rlnav samples/s", "two-stage frozen: lerobot data-wait share",
+                "rlnav / lerobot samples/s"):
+        assert key in out, key
