@@ -205,8 +205,9 @@ def test_bc_resume_after_an_interruption_gives_the_same_weights(demos, tmp_path,
     assert read_record(tmp_path / "cut")["steps"] == 24
 
 
-def test_frozen_bc_leaves_the_backbone_unchanged(demos, tmp_path):
-    """A frozen two-stage backbone from a supervised run stays byte-identical under BC."""
+def test_frozen_bc_leaves_the_backbone_unchanged_and_finetune_changes_it(demos, tmp_path):
+    """A frozen two-stage backbone from a supervised run stays byte-identical under BC; a
+    fine-tuned one starts from it and changes."""
     from safetensors.torch import load_file
 
     from rlnav.algos.supervised import load_config as sup_config
@@ -230,6 +231,11 @@ def test_frozen_bc_leaves_the_backbone_unchanged(demos, tmp_path):
     for k, v in start.items():
         assert torch.equal(saved[f"backbone.{k}"], v), k
     assert load_policy(out).name == "bc two-stage"
+    cfg = load_config(overrides={**TINY, "dataset": str(demos), "backbone_mode": "finetune",
+                                 "init_from": str(sup), "lr": 3e-3})
+    out = train_bc("two-stage", 0, tmp_path / "bc-finetune", cfg, console=QUIET)
+    saved = load_file(str(out / "pretrained_model" / "model.safetensors"))
+    assert any(not torch.equal(saved[f"backbone.{k}"], v) for k, v in start.items())
 
 
 def test_one_dagger_round_adds_expert_labelled_episodes(demos, tmp_path):

@@ -87,8 +87,16 @@ class FrameCache:
     """A demo dataset's frames read once through ``LeRobotDataset``: uint8 images, goals,
     actions; ``batch(idx, flip)`` rebuilds LeRobot's float features exactly."""
 
-    def __init__(self, root: Path, keys: tuple[str, ...]) -> None:
-        ds = open_demos(root)
+    def __init__(self, root: Path, keys: tuple[str, ...], policy_cfg: Any = None) -> None:
+        meta = open_demos(root).meta
+        delta = None
+        if policy_cfg is not None:  # LeRobot's frame windows (none while n_obs_steps is 1)
+            from lerobot.datasets.factory import resolve_delta_timestamps
+
+            delta = resolve_delta_timestamps(policy_cfg, meta)
+        if delta:
+            raise NotImplementedError("frame windows (n_obs_steps > 1) come with fusion")
+        ds = open_demos(root, delta_timestamps=delta)
         self.keys, self.n = keys, len(ds)
         self.meta = ds.meta
         arrays: dict[str, list[Any]] = {
@@ -230,7 +238,7 @@ class BCTrainer:
             shutil.copytree(self.demos, tmp)
             tmp.rename(root)
         previous: FrameCache | None = getattr(self, "frames", None)
-        self.frames = FrameCache(root, self.keys)
+        self.frames = FrameCache(root, self.keys, self.policy_cfg)
         self.frames.features = {}
         if self.policy.backbone.mode != "frozen":
             return
