@@ -340,37 +340,41 @@ def open_demos(root: Path, **kwargs: Any) -> Any:
     return ds
 
 
-def append_episodes(
+def write_episodes(
     root: Path, frames_by_episode: Sequence[list[dict[str, Any]]], spec: DemoSpec
-) -> int:
-    """Append episodes (lists of frames from :func:`fly_labelled`) to the dataset at ``root``
-    through a new LeRobot dataset merged in; the old dataset is replaced only once the merged
-    one is complete. Returns the dataset's episode count."""
+) -> Path:
+    """Episodes (lists of frames from :func:`fly_labelled`) as a new LeRobot dataset at
+    ``root``, written beside it and renamed into place once finished."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root = Path(root)
-    work = root.with_name(root.name + ".append")
-    shutil.rmtree(work, ignore_errors=True)
-    work.mkdir(parents=True)
-    meta = open_demos(root).meta
-    part = LeRobotDataset.create(
-        REPO_ID, fps=meta.fps, features=features(spec), root=work / "new", use_videos=False
+    tmp = root.with_name(f".{root.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    env = demo_env(spec)
+    ds = LeRobotDataset.create(
+        REPO_ID, fps=fps(env), features=features(spec), root=tmp, use_videos=False
     )
+    env.close()
     try:
         for frames in frames_by_episode:
             for frame in frames:
-                part.add_frame(dict(frame))
-            part.save_episode()
+                ds.add_frame(dict(frame))
+            ds.save_episode()
     finally:
-        part.finalize()
-    _merge([root, work / "new"], work / "merged")
-    old_spec = read_spec(root)
-    if old_spec is not None:
-        atomic_write(work / "merged" / "meta" / SPEC_FILE, json.dumps(old_spec, indent=2).encode())
-    old = root.with_name(root.name + ".old")
-    shutil.rmtree(old, ignore_errors=True)
-    root.rename(old)
-    (work / "merged").rename(root)
-    shutil.rmtree(old)
-    shutil.rmtree(work)
-    return int(open_demos(root).meta.total_episodes)
+        ds.finalize()
+    atomic_write(tmp / "meta" / SPEC_FILE, json.dumps(spec.to_json(), indent=2).encode())
+    tmp.rename(root)
+    return root
+
+
+def merge_datasets(parts: Sequence[Path], out: Path, spec: DemoSpec | None = None) -> Path:
+    """One LeRobot dataset at ``out`` holding the episodes of ``parts`` in order (LeRobot's
+    ``aggregate_datasets``), renamed into place once complete; ``spec`` is recorded with it."""
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    _merge([Path(p) for p in parts], tmp)
+    if spec is not None:
+        atomic_write(tmp / "meta" / SPEC_FILE, json.dumps(spec.to_json(), indent=2).encode())
+    tmp.rename(out)
+    return out

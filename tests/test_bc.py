@@ -259,8 +259,7 @@ def test_one_dagger_round_adds_expert_labelled_episodes(demos, tmp_path):
             assert label == int(cols["action"][r])
             obs, _, _, _, info = env.step(int(cols["flown_action"][r]))
     assert new.sum() > 0
-    marker = json.loads((out / "dagger" / "round-1.json").read_text())
-    assert marker["episodes"] == SPEC.episodes + 2
+    assert open_demos(out / "dagger" / "round-1").meta.total_episodes == 2
     rows = (out / "evaluations.csv").read_text().splitlines()
     assert rows[-1].split(",")[1] == "1"  # the last evaluation is after round 1
 

@@ -9,8 +9,11 @@ would otherwise cost most of each step) and kept as uint8 tensors; with a frozen
 features are computed once per frame (and per mirrored frame) instead of in every step.
 
 With ``dagger_rounds: R`` each round flies the current policy in ``dagger_episodes`` train
-episodes it has not seen, the privileged expert labels every visited observation, the episodes
-are appended to the run's copy of the dataset and training continues ``dagger_steps`` steps.
+episodes it has not seen, the privileged expert labels every visited observation, the labelled
+episodes become a LeRobot dataset of their own (``dagger/round-K``, so that a round costs seconds
+instead of a merge of the whole dataset) and training continues ``dagger_steps`` steps on the
+demos and every round so far. At the end the demos and the rounds are merged into one LeRobot
+dataset, ``dataset/``: the demos with the DAgger episodes appended.
 
 A run folder::
 
@@ -18,8 +21,8 @@ A run folder::
     pretrained_model/    the best checkpoint on validation worlds (LeRobot layout)
     checkpoints/         LeRobot's <step>/{pretrained_model, training_state}, and last
     evaluations.csv      step, round, episodes, frames, validation success, progress, loss
-    dataset/             demos + DAgger episodes (DAgger runs only), a LeRobot dataset
-    dagger/round-K/      the episodes round K added
+    dataset/             demos + DAgger episodes (DAgger runs, written at the end)
+    dagger/round-K/      the episodes round K added (a LeRobot dataset)
     state.json           what --resume continues from
     tb/                  TensorBoard: train/loss, train/accuracy, train/lr, eval/*, data-wait
 """
@@ -41,7 +44,15 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.format import DatasetError
-from rlnav.demos import REPO_ID, DemoSpec, append_episodes, fly_labelled, open_demos, read_spec
+from rlnav.demos import (
+    REPO_ID,
+    DemoSpec,
+    fly_labelled,
+    merge_datasets,
+    open_demos,
+    read_spec,
+    write_episodes,
+)
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
@@ -89,6 +100,7 @@ class FrameCache:
 
     def __init__(self, root: Path, keys: tuple[str, ...], policy_cfg: Any = None) -> None:
         meta = open_demos(root).meta
+        self.meta = meta
         delta = None
         if policy_cfg is not None:  # LeRobot's frame windows (none while n_obs_steps is 1)
             from lerobot.datasets.factory import resolve_delta_timestamps
@@ -98,7 +110,6 @@ class FrameCache:
             raise NotImplementedError("frame windows (n_obs_steps > 1) come with fusion")
         ds = open_demos(root, delta_timestamps=delta)
         self.keys, self.n = keys, len(ds)
-        self.meta = ds.meta
         arrays: dict[str, list[Any]] = {
             "rgb": [],
             "depth": [],
@@ -116,8 +127,22 @@ class FrameCache:
             arrays["goal"].append(item["observation.goal"])
             arrays["action"].append(item["action"].reshape(()))
         self.read_s = time.perf_counter() - t0
+        self.episodes = int(meta.total_episodes)
         self.data = {k: torch.stack(v) for k, v in arrays.items() if v}
         self.features: dict[bool, torch.Tensor] = {}
+
+    @classmethod
+    def join(cls, parts: list[FrameCache]) -> FrameCache:
+        """The frames of ``parts`` in order, as one cache (features too, when all have them)."""
+        out = cls.__new__(cls)
+        out.keys, out.n = parts[0].keys, sum(p.n for p in parts)
+        out.episodes = sum(p.episodes for p in parts)
+        out.read_s = sum(p.read_s for p in parts)
+        out.data = {k: torch.cat([p.data[k] for p in parts]) for k in parts[0].data}
+        out.features = {}
+        if all(p.features for p in parts):
+            out.features = {f: torch.cat([p.features[f] for p in parts]) for f in parts[0].features}
+        return out
 
     def batch(self, idx: torch.Tensor, flip: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """LeRobot features for rows ``idx``, mirrored where ``flip`` is True."""
@@ -177,8 +202,9 @@ class BCTrainer:
     def total_steps(self) -> int:
         return self.cfg.steps + self.cfg.dagger_rounds * self.cfg.dagger_steps
 
-    def dataset_root(self) -> Path:
-        return self.out / "dataset" if self.cfg.dagger_rounds else self.demos
+    def roots(self) -> list[Path]:
+        """The datasets training reads now: the demos, then each DAgger round so far."""
+        return [self.demos] + [self.out / "dagger" / f"round-{r}" for r in range(1, self.round + 1)]
 
     def build(self) -> None:
         """The LeRobot policy, processors, optimiser and scheduler, and the train config."""
@@ -216,7 +242,7 @@ class BCTrainer:
             raise RunError(msg if msg.startswith("init_from") else f"{self.demos}: {msg}") from None
         self.pre, self.post = make_pre_post_processors(self.policy_cfg, dataset_stats=meta.stats)
         self.train_cfg = TrainPipelineConfig(
-            dataset=DatasetConfig(repo_id=REPO_ID, root=str(self.dataset_root())),
+            dataset=DatasetConfig(repo_id=REPO_ID, root=str(self.demos)),
             policy=self.policy_cfg,
             output_dir=self.out,
             seed=self.seed,
@@ -230,38 +256,29 @@ class BCTrainer:
         self.optimizer, self.scheduler = make_optimizer_and_scheduler(self.train_cfg, self.policy)
 
     def load_frames(self) -> None:
-        """Read the training frames (and the frozen backbone's features of them)."""
-        root = self.dataset_root()
-        if root != self.demos and not root.exists():  # DAgger appends to the run's own copy
-            tmp = root.with_name(f".{root.name}.tmp")
-            shutil.rmtree(tmp, ignore_errors=True)
-            shutil.copytree(self.demos, tmp)
-            tmp.rename(root)
-        previous: FrameCache | None = getattr(self, "frames", None)
-        self.frames = FrameCache(root, self.keys, self.policy_cfg)
-        self.frames.features = {}
-        if self.policy.backbone.mode != "frozen":
-            return
+        """Read the training frames of every root not read yet (and a frozen backbone's
+        features of them, per root in blocks of 256 from its first frame: the same floats
+        whether a run was resumed or not)."""
+        cached: list[FrameCache] = getattr(self, "parts", [])
+        for root in self.roots()[len(cached) :]:
+            part = FrameCache(root, self.keys, self.policy_cfg)
+            if self.policy.backbone.mode == "frozen":
+                self._features(part)
+            cached.append(part)
+        self.parts = cached
+        self.frames = FrameCache.join(cached)
+
+    def _features(self, part: FrameCache) -> None:
         from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 
-        # DAgger appends episodes after the old ones: the old frames' features are kept.
-        first = 0
-        if (
-            previous is not None
-            and previous.features
-            and previous.n <= self.frames.n
-            and torch.equal(previous.data["rgb"], self.frames.data["rgb"][: previous.n])
-        ):
-            # blocks of 256 from 0 as a full pass makes them: the same floats as after --resume
-            first = previous.n // 256 * 256
         for flipped in (False, True) if self.cfg.flip else (False,):
-            feats = [previous.features[flipped][:first]] if first and previous is not None else []
+            feats = []
             with torch.inference_mode():
-                for start in range(first, self.frames.n, 256):
-                    idx = torch.arange(start, min(start + 256, self.frames.n))
+                for start in range(0, part.n, 256):
+                    idx = torch.arange(start, min(start + 256, part.n))
                     flip = torch.full((len(idx),), flipped)
-                    feats.append(self.policy.features(self.pre(self.frames.batch(idx, flip))))
-            self.frames.features[flipped] = torch.cat(feats)
+                    feats.append(self.policy.features(self.pre(part.batch(idx, flip))))
+            part.features[flipped] = torch.cat(feats)
         self.features_key = FEATURES_KEY
 
     def sample(self, step: int) -> dict[str, torch.Tensor]:
@@ -347,7 +364,7 @@ class BCTrainer:
         row = {
             "step": self.step,
             "round": self.round,
-            "episodes": int(self.frames.meta.total_episodes),
+            "episodes": self.frames.episodes,
             "frames": self.frames.n,
             "success": float(np.mean([r.success for r in records])),
             "route_progress": float(np.mean([r.route_progress for r in records])),
@@ -430,48 +447,37 @@ class BCTrainer:
         self.wall_before = float(state["wall_s"])
 
     def dagger_round(self, r: int) -> None:
-        """Round ``r``: the policy flies new train episodes, the expert labels them, they join
-        the run's dataset (recorded once per round; a resumed run reuses them)."""
+        """Round ``r``: the policy flies new train episodes, the expert labels them, they
+        become ``dagger/round-r`` (written once; a resumed run reads it back) and join the
+        training frames."""
         from rlnav.agents.expert import Expert
         from rlnav.demos import demo_env
 
-        done = self.out / "dagger" / f"round-{r}.json"
-        root = self.dataset_root()
-        if not done.is_file():
+        root = self.out / "dagger" / f"round-{r}"
+        if not root.is_dir():
             spec = DemoSpec(
                 **{**asdict(self.spec), "episodes": self.cfg.dagger_episodes, "offset": 100_000 * r}
             )
-            pending = done.with_suffix(".pending")
-            before = int(open_demos(root).meta.total_episodes)
-            if pending.is_file() and before > int(json.loads(pending.read_text())["before"]):
-                # killed between the (atomic) append and this round's marker: it is in already
-                atomic_write(done, json.dumps({"episodes": before, "recovered": True}).encode())
-                pending.unlink()
-                self.load_frames()
-                return
-            done.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(pending, json.dumps({"before": before}).encode())
             env, expert, actor = demo_env(spec), Expert(), self.live_policy()
             episodes = [
                 fly_labelled(env, expert, *spec.episode_seeds(env, i), actor=actor)
                 for i in range(spec.episodes)
             ]
             env.close()
-            count = append_episodes(root, episodes, self.spec)
-            frames = sum(len(e) for e in episodes)
-            agree = float(
-                np.mean([f["action"][0] == f["flown_action"][0] for e in episodes for f in e])
-            )
-            atomic_write(
-                done,
-                json.dumps({"episodes": count, "frames": frames, "policy_agrees": agree}).encode(),
-            )
-            pending.unlink()
+            root.parent.mkdir(parents=True, exist_ok=True)
+            write_episodes(root, episodes, spec)
+            frames = [f for e in episodes for f in e]
+            agree = float(np.mean([f["action"][0] == f["flown_action"][0] for f in frames]))
             self.console.print(
-                f"  DAgger round {r}: {len(episodes)} episodes, {frames} frames labelled "
+                f"  DAgger round {r}: {len(episodes)} episodes, {len(frames)} frames labelled "
                 f"(the policy agreed with the expert on {agree:.0%})"
             )
         self.load_frames()
+
+    def merge_rounds(self) -> None:
+        """``dataset/``: the demos with every round's episodes appended (one LeRobot dataset)."""
+        if self.cfg.dagger_rounds and not (self.out / "dataset").is_dir():
+            merge_datasets(self.roots(), self.out / "dataset", self.spec)
 
 
 def _replace_dir(src: Path, dst: Path) -> None:
@@ -551,10 +557,7 @@ def train_bc(
             | ({"init_from": cfg.init_from} if cfg.init_from else {}),
         )
         atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
-        if trainer.round:
-            trainer.dagger_round(trainer.round)
-        else:
-            trainer.load_frames()
+        trainer.load_frames()
         if trainer.step:
             console.print(f"resuming {out} at step {trainer.step:,} of {trainer.total_steps:,}")
         columns = (
@@ -580,6 +583,7 @@ def train_bc(
                         trainer.evaluate(writer)
         finally:
             writer.close()
+        trainer.merge_rounds()
         record.update(
             finished=True,
             steps=trainer.step,
