@@ -264,6 +264,39 @@ def test_one_dagger_round_adds_expert_labelled_episodes(demos, tmp_path):
     assert rows[-1].split(",")[1] == "1"  # the last evaluation is after round 1
 
 
+def test_dagger_resume_after_a_round_gives_the_same_weights(demos, tmp_path, monkeypatch):
+    """Killed after its first DAgger round's training, a run resumes to the uninterrupted
+    run's weights, reusing the round's recorded episodes."""
+    from safetensors.torch import load_file
+
+    import rlnav.algos.bc as bc
+
+    cfg = load_config(overrides={**TINY, "dataset": str(demos), "dagger_rounds": 2,
+                                 "dagger_episodes": 1, "dagger_steps": 12, "eval_freq": 0,
+                                 "reproducible": True})
+    whole = train_bc("direct-rgb", 3, tmp_path / "whole", cfg, console=QUIET)
+    real = bc.BCTrainer.evaluate
+
+    def dies_after_round_one(self, writer):
+        row = real(self, writer)
+        if self.round == 1:
+            raise KeyboardInterrupt
+        return row
+
+    monkeypatch.setattr(bc.BCTrainer, "evaluate", dies_after_round_one)
+    with pytest.raises(KeyboardInterrupt):
+        train_bc("direct-rgb", 3, tmp_path / "cut", cfg, console=QUIET)
+    monkeypatch.setattr(bc.BCTrainer, "evaluate", real)
+    assert (tmp_path / "cut" / "dagger" / "round-1").is_dir()
+    assert not (tmp_path / "cut" / "dagger" / "round-2").exists()
+    train_bc("direct-rgb", 3, tmp_path / "cut", cfg, resume=True, console=QUIET)
+    last = ("checkpoints", "last", "pretrained_model", "model.safetensors")
+    a, b = load_file(str(whole.joinpath(*last))), load_file(str((tmp_path / "cut").joinpath(*last)))
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert open_demos(tmp_path / "cut" / "dataset").meta.total_episodes == SPEC.episodes + 2
+
+
 def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path):
     """The unmodified ``lerobot-train`` with rlnav installed; the checkpoint goes through
     ``load_policy`` and ``rlnav eval``."""
