@@ -8,6 +8,8 @@ primitives with cross-entropy. ``select_action`` returns the argmax as (B, 1) in
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 from typing import Any
 
@@ -119,7 +121,8 @@ class RlnavBCPolicy(PreTrainedPolicy):
         if config.pretrained_path is None:
             config.pretrained_path = Path(pretrained_name_or_path)
         kwargs.setdefault("strict", True)
-        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        with contextlib.redirect_stdout(io.StringIO()):  # LeRobot prints where it loads from
+            return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
 
 
 def backbone_weights(config: RlnavBCConfig) -> dict[str, Tensor]:
