@@ -98,17 +98,20 @@ class FrameCache:
     """A demo dataset's frames read once through ``LeRobotDataset``: uint8 images, goals,
     actions; ``batch(idx, flip)`` rebuilds LeRobot's float features exactly."""
 
-    def __init__(self, root: Path, keys: tuple[str, ...], policy_cfg: Any = None) -> None:
-        meta = open_demos(root).meta
-        self.meta = meta
+    def __init__(
+        self, root: Path, keys: tuple[str, ...], policy_cfg: Any = None, ds: Any = None
+    ) -> None:
+        # Opening a LeRobotDataset costs about 2 s (its metadata goes through the datasets
+        # library), so an open one (``ds``, without frame windows) is reused.
+        ds = ds if ds is not None else open_demos(root)
         delta = None
         if policy_cfg is not None:  # LeRobot's frame windows (none while n_obs_steps is 1)
             from lerobot.datasets.factory import resolve_delta_timestamps
 
-            delta = resolve_delta_timestamps(policy_cfg, meta)
+            delta = resolve_delta_timestamps(policy_cfg, ds.meta)
         if delta:
             raise NotImplementedError("frame windows (n_obs_steps > 1) come with fusion")
-        ds = open_demos(root, delta_timestamps=delta)
+        meta = ds.meta
         self.keys, self.n = keys, len(ds)
         arrays: dict[str, list[Any]] = {
             "rgb": [],
@@ -234,7 +237,8 @@ class BCTrainer:
             )
         except ValueError as exc:
             raise RunError(f"bc recipe: {exc}") from None
-        meta = open_demos(self.demos).meta
+        self.demos_ds = open_demos(self.demos)
+        meta = self.demos_ds.meta
         try:
             self.policy = make_policy(self.policy_cfg, ds_meta=meta)
         except ValueError as exc:
@@ -261,7 +265,8 @@ class BCTrainer:
         whether a run was resumed or not)."""
         cached: list[FrameCache] = getattr(self, "parts", [])
         for root in self.roots()[len(cached) :]:
-            part = FrameCache(root, self.keys, self.policy_cfg)
+            ds = self.demos_ds if root == self.demos else None
+            part = FrameCache(root, self.keys, self.policy_cfg, ds)
             if self.policy.backbone.mode == "frozen":
                 self._features(part)
             cached.append(part)
@@ -551,7 +556,7 @@ def train_bc(
             datasets={
                 "demos": {
                     "path": str(trainer.demos),
-                    "episodes": int(open_demos(trainer.demos).meta.total_episodes),
+                    "episodes": int(trainer.demos_ds.meta.total_episodes),
                 }
             }
             | ({"init_from": cfg.init_from} if cfg.init_from else {}),
