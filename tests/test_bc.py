@@ -19,6 +19,7 @@ from rlnav.demos import REPO_ID, DemoSpec, demo_env, open_demos, record_demos
 from rlnav.env import NavEnv
 from rlnav.runs import RunError, load_policy, read_record
 
+pytestmark = pytest.mark.expensive  # every test here records demos or trains
 QUIET = Console(quiet=True)
 SIZE = (32, 40)
 SPEC = DemoSpec(family="corridor", episodes=6, seed=3, size=SIZE)

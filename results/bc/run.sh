@@ -6,7 +6,8 @@
 # (two-stage frozen from the main job's supervised run of the same seed; direct-RGB from
 # scratch), 3 seeds, corridor and mixed, without and with 3 DAgger rounds, then one
 # `rlnav eval` per family beside the expert, straight, supervised and PPO (results/ppo/run.sh's
-# runs, trained first when missing) on the same 20 test episodes as results/ppo/.
+# runs, included when runs/ppo/ holds them) on the same 20 test episodes as results/ppo/. It took 2 h
+# 10 min here (CI runs and tests beside it; the 24 trainings sum to 94 min).
 # Every step is seeded; finished runs are skipped when it is run again.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
