@@ -56,7 +56,7 @@ from rlnav.demos import (
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.runs.schema import RunError, base_record, read_record
+from rlnav.runs.schema import RunError, base_record, finished_before
 from rlnav.torch_setup import torch_settings
 from rlnav.viz import atomic_write
 
@@ -516,21 +516,9 @@ def train_bc(
         raise RunError(
             "bc recipe: key 'dataset' is empty; give --set dataset=DIR (from `rlnav data demos`)"
         )
-    if (out / "config.json").exists():
-        if not resume:
-            raise RunError(f"{out}: a run is already there; use --resume or another --out")
-        old = read_record(out, finished=False)
-        if old.get("finished"):
-            console.print(f"{out}: already finished")
-            return out
-        if old["algo"] != "bc" or old["backbone"] != backbone or old["seed"] != seed:
-            raise RunError(
-                f"{out}: holds a {old['algo']} {old['backbone']} seed {old['seed']} run; "
-                "--resume must continue the same algo, backbone and seed"
-            )
-        if old["recipe"] != asdict(cfg):
-            changed = sorted(k for k, v in asdict(cfg).items() if old["recipe"].get(k) != v)
-            raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
+    if finished_before(out, "bc", backbone, seed, asdict(cfg), resume):
+        console.print(f"{out}: already finished")
+        return out
     out.mkdir(parents=True, exist_ok=True)
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
         torch.manual_seed(seed)

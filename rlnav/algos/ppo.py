@@ -52,7 +52,7 @@ from rlnav.env import NavEnv
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
-from rlnav.runs.schema import RunError, base_record, read_record
+from rlnav.runs.schema import RunError, base_record, finished_before
 from rlnav.torch_setup import torch_settings
 from rlnav.viz import atomic_write
 
@@ -423,21 +423,9 @@ def train_ppo(
     console = console or Console()
     out = Path(out)
     get_backbone(backbone)  # an unknown name fails before anything starts
-    if (out / "config.json").exists():
-        if not resume:
-            raise RunError(f"{out}: a run is already there; use --resume or another --out")
-        old = read_record(out, finished=False)
-        if old.get("finished"):
-            console.print(f"{out}: already finished")
-            return out
-        if old["algo"] != "ppo" or old["backbone"] != backbone or old["seed"] != seed:
-            raise RunError(
-                f"{out}: holds a {old['algo']} {old['backbone']} seed {old['seed']} run; "
-                f"--resume must continue the same algo, backbone and seed"
-            )
-        if old["recipe"] != asdict(cfg):
-            changed = sorted(k for k, v in asdict(cfg).items() if old["recipe"].get(k) != v)
-            raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
+    if finished_before(out, "ppo", backbone, seed, asdict(cfg), resume):
+        console.print(f"{out}: already finished")
+        return out
     out.mkdir(parents=True, exist_ok=True)
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
         trainer = PPOTrainer(backbone, seed, out, cfg, console)

@@ -123,3 +123,30 @@ def load_weights(run: Path, name: str = "model.safetensors") -> dict[str, Any]:
         return load_file(str(path))
     except (SafetensorError, OSError, ValueError) as exc:
         raise RunError(f"{path}: not a readable safetensors file ({exc})") from None
+
+
+def finished_before(
+    out: Path, algo: str, backbone: str, seed: int, recipe: dict[str, Any], resume: bool
+) -> bool:
+    """Whether a run folder ``out`` already holds this run, finished (True: nothing to do).
+
+    An existing run is continued only with ``resume`` and only as the same algo, backbone, seed
+    and settings; anything else is a :class:`RunError` naming what differs.
+    """
+    out = Path(out)
+    if not (out / "config.json").exists():
+        return False
+    if not resume:
+        raise RunError(f"{out}: a run is already there; use --resume or another --out")
+    old = read_record(out, finished=False)
+    if old.get("finished"):
+        return True
+    if old["algo"] != algo or old["backbone"] != backbone or old["seed"] != seed:
+        raise RunError(
+            f"{out}: holds a {old['algo']} {old['backbone']} seed {old['seed']} run; "
+            "--resume must continue the same algo, backbone and seed"
+        )
+    if old["recipe"] != recipe:
+        changed = sorted(k for k, v in recipe.items() if old["recipe"].get(k) != v)
+        raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
+    return False
