@@ -360,3 +360,24 @@ def test_bench_bc_reports_both_ways(demos, capsys):
     for key in ("direct-rgb scratch: rlnav samples/s", "two-stage frozen: lerobot data-wait share",
                 "rlnav / lerobot samples/s"):
         assert key in out, key
+
+
+def test_depth_and_normal_demos_train_an_oracle_bc_policy(tmp_path):
+    """--images rgb,depth,normal stores the true geometry; a backbone reading it trains on it
+    and flies with it."""
+    spec = DemoSpec(family="corridor", episodes=1, seed=5, size=SIZE,
+                    images=("rgb", "depth", "normal"))
+    root = record_demos(spec, tmp_path / "demos", console=QUIET)
+    ds = open_demos(root)
+    item = ds[0]
+    assert tuple(item["observation.depth"].shape) == (32, 40, 1)
+    assert tuple(item["observation.normal"].shape) == (32, 40, 3)
+    env = demo_env(spec)
+    world, start = int(item["world_seed"]), int(item["start_seed"])
+    obs, _ = env.reset(seed=start, options={"world_seed": world})
+    np.testing.assert_allclose(item["observation.depth"].numpy(), obs["depth"], atol=1e-6)
+    cfg = load_config(overrides={**TINY, "dataset": str(root), "eval_freq": 0})
+    out = train_bc("oracle", 0, tmp_path / "run", cfg, console=QUIET)
+    policy = load_policy(out)
+    assert set(policy.obs_keys) == {"depth", "normal", "goal"}
+    assert policy.act(obs, {}) in range(5)
