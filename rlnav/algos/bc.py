@@ -54,6 +54,7 @@ from rlnav.demos import (
     write_episodes,
 )
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
+from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.runs.schema import RunError, base_record, finished_before
@@ -274,8 +275,6 @@ class BCTrainer:
         self.frames = FrameCache.join(cached)
 
     def _features(self, part: FrameCache) -> None:
-        from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
-
         for flipped in (False, True) if self.cfg.flip else (False,):
             feats = []
             with torch.inference_mode():
@@ -284,7 +283,6 @@ class BCTrainer:
                     flip = torch.full((len(idx),), flipped)
                     feats.append(self.policy.features(self.pre(part.batch(idx, flip))))
             part.features[flipped] = torch.cat(feats)
-        self.features_key = FEATURES_KEY
 
     def sample(self, step: int) -> dict[str, torch.Tensor]:
         """The batch of ``step``: a seeded permutation per epoch, flips seeded per step, so a
@@ -305,7 +303,7 @@ class BCTrainer:
                 self.frames.features.get(True, self.frames.features[False])[idx],
                 self.frames.features[False][idx],
             )
-            batch[self.features_key] = feats
+            batch[FEATURES_KEY] = feats
         return batch
 
     def train_steps(self, until: int, progress: Any, task: Any, writer: Any) -> None:

@@ -116,9 +116,3 @@ class RlnavBCConfig(PreTrainedConfig):
         action = (self.output_features or {}).get("action")
         if action is None or action.type is not FeatureType.ACTION or tuple(action.shape) != (1,):
             raise ValueError(f"rlnav_bc needs an 'action' feature of shape (1,), got {action}")
-
-    @property
-    def image_features(self) -> dict:
-        return {
-            k: v for k, v in (self.input_features or {}).items() if v.type is FeatureType.VISUAL
-        }
