@@ -8,10 +8,12 @@ any obstacle is a collision and stops the flight.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk import lib as chipmunk  # the C functions pymunk's properties wrap
 
 from rlnav.primitives import PrimitiveSet
 from rlnav.world.world import ROBOT_RADIUS_M, World
@@ -23,6 +25,18 @@ TRACKER_GAIN = 8.0  # 1/s, proportional position feedback
 ROBOT, OBSTACLE = 1, 2  # collision types
 OBSTACLE_CATEGORY = 0b10
 OBSTACLE_FILTER = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
+
+
+@functools.lru_cache(maxsize=64)
+def _tick_references(
+    primitives: PrimitiveSet, action: int, distance: float
+) -> tuple[int, np.ndarray]:
+    """Ticks to fly ``distance`` m and the primitive's pose (robot frame) at the end of each,
+    (n_ticks, 3); the same for every flight of that primitive, so computed once."""
+    n_ticks = max(1, round(distance / (SPEED_M_S / PHYSICS_HZ)))
+    refs = primitives.pose_at(action, np.arange(1, n_ticks + 1) * (distance / n_ticks))
+    refs.flags.writeable = False
+    return n_ticks, refs
 
 
 @dataclass
@@ -50,12 +64,12 @@ class Simulator:
         self.space = pymunk.Space()
         static = self.space.static_body
         for poly in world.obstacles:
-            self._add_obstacle(pymunk.Poly(static, [tuple(v) for v in poly]))
+            self._add_obstacle(pymunk.Poly(static, poly.tolist()))
         self.movers: list[pymunk.Body] = []
         for m in world.moving:
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             body.position = tuple(m.position(0.0))
-            self._add_obstacle(pymunk.Poly(body, [tuple(v) for v in m.shape]))
+            self._add_obstacle(pymunk.Poly(body, m.shape.tolist()))
             self.movers.append(body)
         self.robot = pymunk.Body(1.0, float("inf"))
         self.robot_shape = pymunk.Circle(self.robot, radius)
@@ -63,6 +77,7 @@ class Simulator:
         self.robot_shape.filter = pymunk.ShapeFilter(categories=0b1)
         self.space.add(self.robot, self.robot_shape)
         self.space.on_collision(ROBOT, OBSTACLE, begin=self._on_contact)
+        self.space.step(0.0)  # pymunk's checks of the added bodies (Chipmunk ignores dt = 0)
 
     def _add_obstacle(self, shape: pymunk.Shape) -> None:
         shape.collision_type = OBSTACLE
@@ -102,8 +117,7 @@ class Simulator:
         x0, y0, h0 = self.pose
         c, s = np.cos(h0), np.sin(h0)
         dt = 1.0 / PHYSICS_HZ
-        n_ticks = max(1, round(distance / (SPEED_M_S * dt)))
-        refs = primitives.pose_at(action, np.arange(1, n_ticks + 1) * (distance / n_ticks))
+        n_ticks, refs = _tick_references(primitives, action, distance)
         world_refs = np.stack(
             [
                 x0 + c * refs[:, 0] - s * refs[:, 1],
@@ -117,30 +131,40 @@ class Simulator:
         feed = distance / n_ticks / dt
         ff = feed * np.stack([np.cos(world_refs[:, 2]), np.sin(world_refs[:, 2])], axis=1)
         aim = world_refs[:, :2] - ff * dt  # reference position at the start of each tick
-        trajectory = np.empty((n_ticks, 2))
-        start = np.array([x0, y0])
-        ticks = 0
         sub_dt = dt / SUBSTEPS
+        # The tick loop calls Chipmunk directly: pymunk's property and Space.step wrappers cost
+        # four times the physics here (40 steps per metre); the calls and their order are
+        # pymunk's own. Space.step's bookkeeping (adds/removes deferred by callbacks,
+        # post-step callbacks) has nothing to do: the contact callback only sets a flag.
+        body, space = self.robot._body, self.space._space
+        ffx, ffy = ff[:, 0].tolist(), ff[:, 1].tolist()
+        aimx, aimy = aim[:, 0].tolist(), aim[:, 1].tolist()
+        angles = world_refs[:, 2].tolist()
+        movers = bool(self.movers)
+        get_position, step = chipmunk.cpBodyGetPosition, chipmunk.cpSpaceStep
+        t = self.time
+        path = [(x0, y0)]
         for k in range(n_ticks):
-            p = self.robot.position
-            self.robot.velocity = (
-                float(ff[k, 0] + TRACKER_GAIN * (aim[k, 0] - p.x)),
-                float(ff[k, 1] + TRACKER_GAIN * (aim[k, 1] - p.y)),
+            p = get_position(body)
+            chipmunk.cpBodySetVelocity(
+                body,
+                (ffx[k] + TRACKER_GAIN * (aimx[k] - p.x), ffy[k] + TRACKER_GAIN * (aimy[k] - p.y)),
             )
-            self.robot.angle = float(world_refs[k, 2])
+            chipmunk.cpBodySetAngle(body, angles[k])
             for _ in range(SUBSTEPS):
-                self.space.step(sub_dt)
-                self.time += sub_dt
-                if self.movers:
+                step(space, sub_dt)
+                t += sub_dt
+                if movers:
+                    self.time = t
                     self._move_obstacles()
-            p = self.robot.position
-            trajectory[k] = (p.x, p.y)
-            ticks = k + 1
+            p = get_position(body)
+            path.append((p.x, p.y))
             if self.collided:
                 break
-        path = trajectory[:ticks]
-        flown = float(np.linalg.norm(np.diff(np.vstack([start, path]), axis=0), axis=1).sum())
-        return Flight(collided=self.collided, distance=flown, trajectory=path)
+        self.time = t
+        points = np.array(path)
+        flown = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+        return Flight(collided=self.collided, distance=flown, trajectory=points[1:])
 
     def clearance(self, max_distance: float = 5.0) -> float:
         """Distance from the robot's edge to the nearest obstacle, metres (capped)."""

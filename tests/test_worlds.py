@@ -160,7 +160,7 @@ def test_impossible_parameters_end_in_a_named_error(tmp_path) -> None:
 
 
 def test_fast_obstacle_route_distance_equals_the_numpy_one() -> None:
-    """World generation uses the plain-float distance and its bounds; they must decide exactly
+    """World generation uses the compiled distance and its bounds; they must decide exactly
     as the vectorised definition does, or the same seed would give another world."""
     from rlnav.world.geometry import (
         polygon_clear_of_route,
@@ -176,6 +176,6 @@ def test_fast_obstacle_route_distance_equals_the_numpy_one() -> None:
         )
         route = np.cumsum(rng.uniform(-1.5, 1.5, (rng.integers(2, 12), 2)), axis=0)
         exact = polygon_route_distance(poly, route)
-        assert polygon_route_distance_small(poly.tolist(), route.tolist()) == exact
+        assert polygon_route_distance_small(poly, route) == exact
         clearance = float(rng.uniform(0.0, 1.5))
         assert polygon_clear_of_route(poly, route, clearance) == (exact >= clearance)

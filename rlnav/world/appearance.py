@@ -6,6 +6,7 @@ Every randomised quantity is declared once in :data:`RANGES` as (default, low, h
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -69,13 +70,22 @@ class Appearance:
         )
 
 
+@functools.lru_cache(maxsize=4)
+def _texel_grids(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row and column indices (size, size) and the noise textures' Gaussian low-pass filter."""
+    i, j = np.mgrid[0:size, 0:size]
+    f = np.fft.fftfreq(size)
+    lowpass = np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / (2 * 0.08**2))
+    for a in (i, j, lowpass):
+        a.flags.writeable = False
+    return i, j, lowpass
+
+
 def make_texture(kind: str, rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
     """A tiling (size, size) float32 texture in [0, 1] of the given kind."""
-    i, j = np.mgrid[0:size, 0:size]
+    i, j, lowpass = _texel_grids(size)
     if kind == "noise":
         white = rng.standard_normal((size, size))
-        f = np.fft.fftfreq(size)
-        lowpass = np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / (2 * 0.08**2))
         tex = np.real(np.fft.ifft2(np.fft.fft2(white) * lowpass))  # periodic, so it tiles
     elif kind == "stripes":
         period = int(rng.choice([4, 8, 16]))

@@ -26,6 +26,7 @@ from rlnav.world.geometry import (
     offset_polyline,
     point_segment_distance,
     polygon_clear_of_route,
+    polygon_inside_rect,
     polygon_route_distance_small,
     polyline_edges,
     segment_set_distance,
@@ -126,7 +127,7 @@ def corridor_layout(p: CorridorParams, rng: np.random.Generator) -> Layout:
                 wall(q1 - t * d, q2 + t * d, t, wall_side),
             ]
             for poly in alcove:
-                if polygon_route_distance_small(poly.tolist(), centre.tolist()) < width / 2 - 0.05:
+                if polygon_route_distance_small(poly, centre) < width / 2 - 0.05:
                     raise _Retry("an alcove reaches into another part of the corridor")
                 layout.add(poly)
     layout.add(wall(right[0], left[0], t, 1.0))
@@ -183,13 +184,10 @@ def office_layout(p: OfficeParams, rng: np.random.Generator) -> Layout:
             for _try in range(MAX_PLACEMENT_TRIES):
                 half = (_draw(rng, p.furniture_size_m) / 2, _draw(rng, p.furniture_size_m) / 2)
                 centre = (rng.uniform(x0, x1), rng.uniform(y0, y1))
-                poly = box(centre, half, float(rng.choice([0.0, rng.uniform(0, np.pi)])))
-                inside = (
-                    (poly[:, 0] > x0 + t / 2).all()
-                    and (poly[:, 0] < x1 - t / 2).all()
-                    and (poly[:, 1] > y0 + t / 2).all()
-                    and (poly[:, 1] < y1 - t / 2).all()
-                )
+                turned = float(rng.uniform(0, np.pi))
+                # = rng.choice([0.0, turned]) (the same draw), without choice's overhead
+                poly = box(centre, half, (0.0, turned)[int(rng.integers(2))])
+                inside = polygon_inside_rect(poly, x0 + t / 2, x1 - t / 2, y0 + t / 2, y1 - t / 2)
                 if inside and polygon_clear_of_route(poly, layout.route, clearance):
                     layout.add(poly, FURNITURE_MATERIAL)
                     break
@@ -229,12 +227,7 @@ def clutter_layout(p: ClutterParams, rng: np.random.Generator) -> Layout:
             else:
                 half = (_draw(rng, p.box_size_m) / 2, _draw(rng, p.box_size_m) / 2)
                 poly = box(centre, half, float(rng.uniform(0, np.pi)))
-            inside = (
-                (poly[:, 0] > x0).all()
-                and (poly[:, 0] < x1).all()
-                and (poly[:, 1] > y0).all()
-                and (poly[:, 1] < y1).all()
-            )
+            inside = polygon_inside_rect(poly, x0, x1, y0, y1)
             if inside and polygon_clear_of_route(poly, layout.route, clearance):
                 layout.add(poly, FURNITURE_MATERIAL)
                 break
@@ -335,6 +328,8 @@ def generate_world(
         )
         verdict = check_passable(world)
         if verdict.passable:
+            if moving_obstacles <= 0:
+                return world
             moving = place_moving_obstacles(
                 world, moving_obstacles, np.random.default_rng([seed, key, 2])
             )

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 
+import numba
 import numpy as np
 
 
@@ -74,31 +74,36 @@ def polygon_clear_of_route(poly: np.ndarray, route_points: np.ndarray, clearance
     the centroid lies inside it (convex), so the centroid's distance to the route bounds the
     polygon's from above, and that distance minus the circumradius bounds it from below.
 
-    The bounds run as plain Python on floats: for the few vertices of one obstacle that is
-    about ten times quicker than numpy's per-call overhead (rejection sampling calls this
-    thousands of times per world).
+    Compiled with numba: rejection sampling calls this thousands of times per world, on a few
+    vertices each, where numpy's per-call overhead would be most of the cost.
     """
-    pts = poly.tolist()
-    cx = sum(p[0] for p in pts) / len(pts)
-    cy = sum(p[1] for p in pts) / len(pts)
-    reach = max(math.hypot(p[0] - cx, p[1] - cy) for p in pts)
-    route = route_points.tolist()
-    d_centre = math.inf
-    for (ax, ay), (bx, by) in itertools.pairwise(route):
-        ex, ey = bx - ax, by - ay
-        lam = ((cx - ax) * ex + (cy - ay) * ey) / max(ex * ex + ey * ey, 1e-18)
-        lam = min(1.0, max(0.0, lam))
-        d_centre = min(d_centre, math.hypot(ax + lam * ex - cx, ay + lam * ey - cy))
-    slack = 1e-9  # leave the borderline to the exact test
-    if d_centre < clearance - slack:
-        return False
-    if d_centre - reach > clearance + slack:
-        return True
-    return polygon_route_distance_small(pts, route) >= clearance
+    return bool(_clear_of_route(poly, route_points, float(clearance)))
 
 
+def polygon_route_distance_small(poly: np.ndarray, route: np.ndarray) -> float:
+    """:func:`polygon_route_distance` for one small polygon (k, 2) and polyline (m, 2), compiled:
+    the same float operations in the same order, so the same result, without numpy's per-call
+    overhead."""
+    return float(_polygon_route_distance(poly, route))
+
+
+def polygon_inside_rect(poly: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> bool:
+    """Whether every vertex of ``poly`` (k, 2) lies strictly inside x0 < x < x1, y0 < y < y1."""
+    return bool(_inside_rect(poly, float(x0), float(x1), float(y0), float(y1)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _inside_rect(poly: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> bool:
+    for i in range(poly.shape[0]):
+        x, y = poly[i, 0], poly[i, 1]
+        if not (x > x0 and x < x1 and y > y0 and y < y1):
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
-    """:func:`point_segment_distance` for one point and segment, the same float operations."""
+    # point_segment_distance for one point and segment: the same float operations
     ex, ey = bx - ax, by - ay
     lam = ((px - ax) * ex + (py - ay) * ey) / max(ex * ex + ey * ey, 1e-18)
     lam = min(1.0, max(0.0, lam))
@@ -106,34 +111,37 @@ def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: fl
     return math.sqrt(dx * dx + dy * dy)
 
 
+@numba.njit(cache=True, nogil=True)
 def _cross(ox: float, oy: float, px: float, py: float, qx: float, qy: float) -> float:
     return (px - ox) * (qy - oy) - (py - oy) * (qx - ox)
 
 
-def polygon_route_distance_small(pts: list[list[float]], route: list[list[float]]) -> float:
-    """:func:`polygon_route_distance` on plain lists (a few vertices and route points), with the
-    same float operations in the same order, so the same result; no numpy per-call overhead."""
-    k = len(pts)
-    rx, ry = route[0]
+@numba.njit(cache=True, nogil=True)
+def _polygon_route_distance(pts: np.ndarray, route: np.ndarray) -> float:
+    k, m = pts.shape[0], route.shape[0]
+    rx, ry = route[0, 0], route[0, 1]
     inside = True
     for i in range(k):
-        (ax, ay), (bx, by) = pts[i], pts[(i + 1) % k]
+        j = (i + 1) % k
+        ax, ay, bx, by = pts[i, 0], pts[i, 1], pts[j, 0], pts[j, 1]
         if (bx - ax) * (ry - ay) - (by - ay) * (rx - ax) < 0:
             inside = False
             break
     if inside:
         return 0.0
-    edges = [(*pts[i], *pts[(i + 1) % k]) for i in range(k)]
-    segs = [(*route[j], *route[j + 1]) for j in range(len(route) - 1)]
-    for ax, ay, bx, by in edges:
-        for cx, cy, dx, dy in segs:
+    for i in range(k):
+        ax, ay, bx, by = pts[i, 0], pts[i, 1], pts[(i + 1) % k, 0], pts[(i + 1) % k, 1]
+        for j in range(m - 1):
+            cx, cy, dx, dy = route[j, 0], route[j, 1], route[j + 1, 0], route[j + 1, 1]
             d1, d2 = _cross(cx, cy, dx, dy, ax, ay), _cross(cx, cy, dx, dy, bx, by)
             d3, d4 = _cross(ax, ay, bx, by, cx, cy), _cross(ax, ay, bx, by, dx, dy)
             if d1 * d2 < 0 and d3 * d4 < 0:
                 return 0.0
     best = math.inf
-    for ax, ay, bx, by in edges:
-        for cx, cy, dx, dy in segs:
+    for i in range(k):
+        ax, ay, bx, by = pts[i, 0], pts[i, 1], pts[(i + 1) % k, 0], pts[(i + 1) % k, 1]
+        for j in range(m - 1):
+            cx, cy, dx, dy = route[j, 0], route[j, 1], route[j + 1, 0], route[j + 1, 1]
             best = min(
                 best,
                 _point_segment(ax, ay, cx, cy, dx, dy),
@@ -142,6 +150,34 @@ def polygon_route_distance_small(pts: list[list[float]], route: list[list[float]
                 _point_segment(dx, dy, ax, ay, bx, by),
             )
     return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _clear_of_route(pts: np.ndarray, route: np.ndarray, clearance: float) -> bool:
+    k = pts.shape[0]
+    cx = 0.0
+    cy = 0.0
+    for i in range(k):
+        cx += pts[i, 0]
+        cy += pts[i, 1]
+    cx /= k
+    cy /= k
+    reach = 0.0
+    for i in range(k):
+        reach = max(reach, math.hypot(pts[i, 0] - cx, pts[i, 1] - cy))
+    d_centre = math.inf
+    for j in range(route.shape[0] - 1):
+        ax, ay = route[j, 0], route[j, 1]
+        ex, ey = route[j + 1, 0] - ax, route[j + 1, 1] - ay
+        lam = ((cx - ax) * ex + (cy - ay) * ey) / max(ex * ex + ey * ey, 1e-18)
+        lam = min(1.0, max(0.0, lam))
+        d_centre = min(d_centre, math.hypot(ax + lam * ex - cx, ay + lam * ey - cy))
+    slack = 1e-9  # leave the borderline to the exact test
+    if d_centre < clearance - slack:
+        return False
+    if d_centre - reach > clearance + slack:
+        return True
+    return _polygon_route_distance(pts, route) >= clearance
 
 
 def offset_polyline(points: np.ndarray, offset: float) -> np.ndarray:

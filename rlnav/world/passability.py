@@ -51,10 +51,10 @@ def clearance_grid(
     occupied = np.zeros((rows, cols), dtype=np.uint8)
     # Fixed-point polygon fill (4 fractional bits) so thin walls are not lost.
     shift = 4
-    polys = [
-        np.round((p - origin) / resolution * (1 << shift) - 0.5 * (1 << shift)).astype(np.int32)
-        for p in world.obstacles
-    ]
+    # All vertices at once (the same element-wise operations), then one array per polygon.
+    vertices = np.concatenate(world.obstacles)
+    fixed = np.round((vertices - origin) / resolution * (1 << shift) - 0.5 * (1 << shift))
+    polys = np.split(fixed.astype(np.int32), np.cumsum([len(p) for p in world.obstacles])[:-1])
     # One convex fill per polygon: a single fillPoly call would leave overlaps empty (even-odd).
     for poly in polys:
         cv2.fillConvexPoly(occupied, poly, 1, lineType=cv2.LINE_8, shift=shift)

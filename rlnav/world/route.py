@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,18 +56,46 @@ class Route:
         With ``s_hint`` only segments overlapping ``[s_hint + window[0], s_hint + window[1]]``
         are searched, so the projection cannot jump to a part of the route behind a wall.
         """
-        a, b = self.points[:-1], self.points[1:]
-        ab = b - a
-        seg_len2 = np.maximum((ab**2).sum(1), 1e-12)
-        lam = np.clip(((p - a) * ab).sum(1) / seg_len2, 0.0, 1.0)
-        dist = np.linalg.norm(a + lam[:, None] * ab - p, axis=1)
+        # Plain floats: a route has a few segments, and numpy's per-call overhead was most of a
+        # step's projection. The operations are the vectorised formula's, in the same order.
+        px, py = float(p[0]), float(p[1])
+        segments = self._segments
+        candidates = range(len(segments))
         if s_hint is not None:
             lo, hi = s_hint + window[0], s_hint + window[1]
-            outside = (self.cumulative[1:] < lo) | (self.cumulative[:-1] > hi)
-            if not outside.all():
-                dist = np.where(outside, np.inf, dist)
-        i = int(np.argmin(dist))
-        return float(self.cumulative[i] + lam[i] * np.sqrt(seg_len2[i])), float(dist[i])
+            inside = [j for j, seg in enumerate(segments) if not (seg[5] < lo or seg[4] > hi)]
+            if inside:
+                candidates = inside  # type: ignore[assignment]
+        best, best_j, best_lam = math.inf, -1, 0.0
+        for j in candidates:
+            ax, ay, abx, aby, _, _, len2 = segments[j]
+            lam = min(1.0, max(0.0, ((px - ax) * abx + (py - ay) * aby) / len2))
+            dx, dy = ax + lam * abx - px, ay + lam * aby - py
+            d = math.sqrt(dx * dx + dy * dy)
+            if d < best or best_j < 0:
+                best, best_j, best_lam = d, j, lam
+        seg = segments[best_j]
+        return float(seg[4] + best_lam * math.sqrt(seg[6])), best
+
+    @functools.cached_property
+    def _segments(self) -> list[tuple[float, float, float, float, float, float, float]]:
+        """Per segment: start x, y; direction x, y; arc length at start and end; squared
+        length (at least 1e-12)."""
+        a, b = self.points[:-1], self.points[1:]
+        ab = b - a
+        len2 = np.maximum((ab**2).sum(1), 1e-12)
+        return list(
+            zip(
+                a[:, 0].tolist(),
+                a[:, 1].tolist(),
+                ab[:, 0].tolist(),
+                ab[:, 1].tolist(),
+                self.cumulative[:-1].tolist(),
+                self.cumulative[1:].tolist(),
+                len2.tolist(),
+                strict=True,
+            )
+        )
 
     def project_many(
         self, p: np.ndarray, s_hint: float, window: tuple[float, float] = (-2.0, 3.0)

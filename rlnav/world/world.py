@@ -6,6 +6,7 @@ the floor to the ceiling. Metres throughout.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -40,22 +41,42 @@ def wall(a: ArrayLike, b: ArrayLike, thickness: float, side: float = 0.0) -> np.
     (so the line is its right face), -1 to the right.
     """
     a_, b_ = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    d = (b_ - a_) / max(float(np.linalg.norm(b_ - a_)), 1e-12)
-    n = np.array([-d[1], d[0]])  # left normal
+    length = max(float(np.linalg.norm(b_ - a_)), 1e-12)
+    ax, ay, bx, by = float(a_[0]), float(a_[1]), float(b_[0]), float(b_[1])
+    nx, ny = -((by - ay) / length), (bx - ax) / length  # left normal
     lo, hi = (
         (-0.5 * thickness, 0.5 * thickness)
         if side == 0
         else ((0.0, thickness) if side > 0 else (-thickness, 0.0))
     )
-    return np.array([a_ + lo * n, b_ + lo * n, b_ + hi * n, a_ + hi * n])
+    return np.array(
+        [
+            [ax + lo * nx, ay + lo * ny],
+            [bx + lo * nx, by + lo * ny],
+            [bx + hi * nx, by + hi * ny],
+            [ax + hi * nx, ay + hi * ny],
+        ]
+    )
 
 
 def regular_polygon(
     center: np.ndarray | tuple[float, float], radius: float, sides: int = 8, angle: float = 0.0
 ) -> np.ndarray:
     """A regular polygon (a pillar) as a (sides, 2) counter-clockwise polygon."""
-    t = angle + np.arange(sides) * 2 * np.pi / sides
-    return np.asarray(center) + radius * np.stack([np.cos(t), np.sin(t)], axis=1)
+    t = angle + _unit_angles(sides)
+    out = np.empty((sides, 2))
+    np.cos(t, out=out[:, 0])
+    np.sin(t, out=out[:, 1])
+    out *= radius
+    out += center
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _unit_angles(sides: int) -> np.ndarray:
+    angles = np.arange(sides) * 2 * np.pi / sides
+    angles.flags.writeable = False
+    return angles
 
 
 def _ccw(poly: np.ndarray) -> np.ndarray:
@@ -202,5 +223,7 @@ class World:
         )
 
     def with_moving(self, moving: tuple[MovingObstacle, ...]) -> World:
-        """A copy with the given moving obstacles."""
+        """A copy with the given moving obstacles (``self`` when both have none)."""
+        if not moving and not self.moving:
+            return self  # keeps the cached edges and bounds the passability check computed
         return replace(self, moving=moving)
