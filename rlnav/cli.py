@@ -544,16 +544,30 @@ def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
 
 def _cmd_eval(args: argparse.Namespace, console: Console) -> int:
     from rlnav.eval.closed_loop import EvalSpec
-    from rlnav.eval.run import evaluate_targets, print_summary, record_video, resolve, write_results
+    from rlnav.eval.run import (
+        evaluate_in_workers,
+        evaluate_targets,
+        print_summary,
+        record_video,
+        resolve,
+        write_results,
+    )
 
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     families = args.family or ["corridor", "office", "clutter", "mixed"]
     for family in families:
         load_family(family)  # a bad name fails before anything runs
-    policies = [resolve(t) for t in args.targets]
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    policies = [resolve(t) for t in args.targets]  # every target checked before work starts
     specs = [EvalSpec(f, args.task, args.split, args.episodes, args.seed) for f in families]
-    episodes = evaluate_targets(policies, specs, console, reproducible=not args.fast)
+    if args.workers > 1:
+        episodes = evaluate_in_workers(
+            args.targets, specs, console, args.workers, reproducible=not args.fast
+        )
+    else:
+        episodes = evaluate_targets(policies, specs, console, reproducible=not args.fast)
     command = "rlnav eval " + " ".join(args.targets) + "".join(
         f" --family {f}" for f in families
     ) + (
@@ -668,6 +682,11 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("--seed", type=int, default=0, help="start seed of episode 0")
     cl.add_argument("--out", default="runs/eval", help="output folder")
     cl.add_argument("--video", default=None, help="also write an MP4 of the first episode here")
+    cl.add_argument(
+        "--workers", type=int, default=1,
+        help="processes flying episodes side by side (one torch thread each; the numbers do "
+        "not depend on it); at most the number of cores",
+    )
     cl.add_argument("--fast", action="store_true", help=FAST_HELP)
     cl.set_defaults(func=_cmd_eval)
 

@@ -193,6 +193,25 @@ def test_cli_eval_writes_results_and_a_playable_video(tmp_path) -> None:
     assert sum(1 for _ in reader) >= 2
 
 
+def test_eval_in_worker_processes_gives_the_single_process_numbers(
+    tiny_supervised_run, tmp_path
+) -> None:
+    """Episodes spread over 2 spawned workers (chunks of 4, out of order) come back in order
+    with the numbers one process gives, for a learned and two reference policies."""
+    targets = [str(tiny_supervised_run), "random", "expert"]
+    args = ["--family", "office", "--episodes", "6", "--fast"]
+    assert main(["eval", *targets, *args, "--out", str(tmp_path / "one")]) == 0
+    assert main(["eval", *targets, *args, "--workers", "2", "--out", str(tmp_path / "two")]) == 0
+
+    def records(folder: str) -> list[dict]:
+        lines = (tmp_path / folder / "episodes.jsonl").read_text().splitlines()
+        return [{k: v for k, v in json.loads(x).items() if k not in TIMING} for x in lines]
+
+    one, two = records("one"), records("two")
+    assert len(one) == 18 and one == two
+    assert main(["eval", "straight", "--episodes", "1", "--workers", "0"]) == 2
+
+
 def test_cli_eval_rejects_a_corrupt_checkpoint_in_one_line(tiny_supervised_run, tmp_path,
                                                           capsys) -> None:
     import shutil

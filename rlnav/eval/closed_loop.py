@@ -142,10 +142,24 @@ def evaluate_policy(
     progress: Callable[[], None] | None = None,
 ) -> list[EpisodeRecord]:
     """Every episode of ``spec`` with ``policy``; the same episodes for every policy."""
+    return evaluate_episodes(policy, key, spec, range(spec.episodes), env, progress)
+
+
+def evaluate_episodes(
+    policy: Policy,
+    key: PolicyKey,
+    spec: EvalSpec,
+    episodes: Sequence[int],
+    env: NavEnv | None = None,
+    progress: Callable[[], None] | None = None,
+) -> list[EpisodeRecord]:
+    """Episodes ``episodes`` (indices into ``spec``'s) with ``policy``. An episode's numbers
+    depend only on its index (world and start seed) and the policy, not on which other episodes
+    the env flew before, so episodes may be split between processes."""
     env = env or env_for(policy, spec)
     first, n_worlds = env.seeds.start, len(env.seeds)
     out = []
-    for i in range(spec.episodes):
+    for i in episodes:
         world_seed, start_seed = first + i % n_worlds, spec.seed + i
         info, clear, lat, traj = run_episode(env, policy, world_seed, start_seed)
         route_len = float(info["route_length"])

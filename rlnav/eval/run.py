@@ -19,6 +19,7 @@ from rlnav.eval.closed_loop import (
     EvalSpec,
     PolicyKey,
     env_for,
+    evaluate_episodes,
     evaluate_policy,
     run_episode,
 )
@@ -85,6 +86,67 @@ def evaluate_targets(
             for key, policy in policies:
                 out += evaluate_policy(policy, key, spec, progress=tick)
     return out
+
+
+CHUNK_EPISODES = 4  # episodes per task handed to a worker (one env per policy and family)
+_WORKER: dict[str, Any] = {}  # a worker process's policies and envs
+
+
+def _init_worker(targets: Sequence[str], reproducible: bool) -> None:
+    settings = torch_settings(1, deterministic=True, reproducible=reproducible)
+    settings.__enter__()  # for the worker's whole life
+    _WORKER["policies"] = [resolve(t) for t in targets]
+    _WORKER["envs"] = {}
+
+
+def _run_chunk(index: int, spec: EvalSpec, episodes: list[int]) -> list[EpisodeRecord]:
+    key, policy = _WORKER["policies"][index]
+    env = _WORKER["envs"].get((index, spec))
+    if env is None:
+        env = _WORKER["envs"][(index, spec)] = env_for(policy, spec)
+    return evaluate_episodes(policy, key, spec, episodes, env)
+
+
+def evaluate_in_workers(
+    targets: Sequence[str],
+    specs: Sequence[EvalSpec],
+    console: Console,
+    workers: int,
+    reproducible: bool = True,
+) -> list[EpisodeRecord]:
+    """:func:`evaluate_targets` for ``targets`` (run folders or reference names) spread over
+    ``workers`` processes, each with its own envs, its copy of every policy and one torch
+    thread. Episodes are handed out a few at a time; the records come back in the order one
+    process gives, with the same numbers (only the measured latencies differ)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    jobs = [
+        (si, pi, list(range(start, min(start + CHUNK_EPISODES, spec.episodes))))
+        for si, spec in enumerate(specs)
+        for pi in range(len(targets))
+        for start in range(0, spec.episodes, CHUNK_EPISODES)
+    ]
+    done: dict[tuple[int, int, int], list[EpisodeRecord]] = {}
+    total = sum(s.episodes for s in specs) * len(targets)
+    # spawn, not fork: a forked child of a process that has started torch's threads can hang
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(
+        workers, context, initializer=_init_worker, initargs=(list(targets), reproducible)
+    )
+    with pool, progress_bar(console) as bar:
+        task = bar.add_task(f"closed loop ({workers} workers)", total=total, rate="")
+        futures = {
+            pool.submit(_run_chunk, pi, specs[si], episodes): (si, pi, episodes[0])
+            for si, pi, episodes in jobs
+        }
+        for future in as_completed(futures):
+            records = future.result()
+            done[futures[future]] = records
+            bar.advance(task, len(records))
+            speed = bar.tasks[0].speed
+            bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+    return [r for key in sorted(done) for r in done[key]]
 
 
 def record_video(policy: Policy, spec: EvalSpec, path: Path) -> Path:
