@@ -8,6 +8,9 @@ lr: 0.001
 weight_decay: 0.0001
 flip: true            # horizontal flips: image mirrored, normal x negated, label k -> 4-k
 features_dim: 256
+goal: false           # the route task: the classifier reads the goal observation (needs
+                      # datasets with `goal`, which `rlnav data collect` records)
+goal_weight: 0.0      # the label's goal term (CostParams.goal_weight); 0 is the paper's label
 threads: 2            # torch threads
 # Datasets: collected on first use with `rlnav data collect` settings below if missing.
 train_data: data/mixed-train

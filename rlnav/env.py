@@ -19,14 +19,14 @@ from rlnav.sim import Simulator
 from rlnav.topdown import draw_topdown
 from rlnav.world.config import SPLITS, ConfigError, FamilyConfig, load_family
 from rlnav.world.families import generate_world
+from rlnav.world.route import GOAL_AHEAD_M as GOAL_AHEAD_M  # re-exported: the env's constant
+from rlnav.world.route import GOAL_MAX_M, goal_vector
 from rlnav.world.world import World
 
 OBS_KEYS = ("rgb", "depth", "normal")
 TEXTURES = ("random", "textureless")
 TASKS = ("route", "roam")
 RENDER_VIEWS = ("topdown", "camera", "both")
-GOAL_AHEAD_M = 2.0  # the goal observation points at the route 2 m ahead of the robot
-GOAL_MAX_M = 20.0  # upper bound of the goal distance in the observation space
 ROAM_STEPS = 60  # roam episodes fly this many steps unless max_steps says otherwise
 GOAL_TOLERANCE_M = 0.4  # success within this arc length of the route's end
 WORLD_CACHE_SIZE = 32  # generated worlds kept per env
@@ -437,12 +437,7 @@ class NavEnv(gym.Env):
     def goal_vector(self) -> np.ndarray:
         """(distance m, bearing rad left-positive) of the route point 2 m ahead, float32 (2,)."""
         assert self._sim is not None and self.world is not None
-        x, y, heading = self._sim.pose
-        target = self.world.route.point_at(self._s + GOAL_AHEAD_M)
-        dx, dy = float(target[0] - x), float(target[1] - y)
-        bearing = math.atan2(dy, dx) - heading
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
-        return np.array([min(math.hypot(dx, dy), GOAL_MAX_M), bearing], np.float32)
+        return goal_vector(self.world.route, self._s, self._sim.pose)
 
     def _info(self, terms: dict[str, float], success: bool) -> dict[str, Any]:
         assert self._sim is not None and self.world is not None

@@ -284,11 +284,7 @@ class Labeller:
     def goal_term(self, bearing: np.ndarray) -> np.ndarray:
         """(N, P) goal cost for goal bearings (N,) in radians, left positive (the env's ``goal``
         observation's second value): ``goal_weight * (angle to the primitive's end / pi)^2``."""
-        ends = self.primitives.sample(self.n_points)[:, -1]  # (P, 2) robot frame
-        heading = np.arctan2(ends[:, 1], ends[:, 0])
-        diff = np.asarray(bearing, np.float64)[:, None] - heading[None]
-        diff = (diff + np.pi) % (2 * np.pi) - np.pi
-        return self.params.goal_weight * (diff / np.pi) ** 2
+        return goal_term(bearing, self.params.goal_weight, self.primitives, self.n_points)
 
     def label_cloud(self, cloud: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(obstacle (P,), costs (P,), min distance (P,)) for one camera-frame point cloud."""
@@ -322,3 +318,28 @@ class Labeller:
             smooth=self.smooth.copy(),
             min_distance=min_d,
         )
+
+
+def goal_term(
+    bearing: np.ndarray,
+    weight: float,
+    primitives: PrimitiveSet = DEFAULT_PRIMITIVES,
+    n_points: int = 28,
+) -> np.ndarray:
+    """(N, P) goal cost of each primitive for goal bearings (N,) in radians (left positive):
+    ``weight * (angle between the primitive's end point and the bearing / pi)^2``. Mirror
+    symmetric: the bearing negated gives the mirrored primitives' costs."""
+    ends = primitives.sample(n_points)[:, -1]  # (P, 2) robot frame
+    heading = np.arctan2(ends[:, 1], ends[:, 0])
+    diff = np.asarray(bearing, np.float64)[:, None] - heading[None]
+    diff = (diff + np.pi) % (2 * np.pi) - np.pi
+    return weight * (diff / np.pi) ** 2
+
+
+def goal_labels(costs: np.ndarray, bearing: np.ndarray, weight: float) -> np.ndarray:
+    """Labels (N,) int64 of the route task: argmin of the stored costs (N, P) (the paper's
+    label) plus :func:`goal_term` of the goal bearings (N,); weight 0 gives the paper's label."""
+    costs = np.asarray(costs, np.float64)
+    if weight > 0:
+        costs = costs + goal_term(bearing, weight)
+    return costs.argmin(axis=1).astype(np.int64)

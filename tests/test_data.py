@@ -28,7 +28,7 @@ def test_collected_fields_shapes_and_types(dataset) -> None:
     ds = FrameDataset.open(dataset)
     assert len(ds) == 48 and complete_shards(dataset) == [0, 1, 2, 3]
     frame = ds[5]
-    assert set(frame) == set(FIELDS)
+    assert set(frame) == {*FIELDS, "goal"}
     assert frame["rgb"].shape == (64, 80, 3) and frame["rgb"].dtype == np.uint8
     assert frame["depth"].shape == (64, 80) and frame["depth"].dtype == np.float32
     assert frame["normal"].shape == (64, 80, 3)

@@ -25,7 +25,7 @@ class ClassifierPolicy:
         self.model = model.eval()
         self.record = record
         self.name = name
-        self.obs_keys: tuple[str, ...] = tuple(model.backbone.obs_keys)
+        self.obs_keys: tuple[str, ...] = tuple(model.obs_keys)
         self.image_size = tuple(record.get("image_size") or record["env"]["size"])
 
     def reset(self, seed: int | None = None) -> None:

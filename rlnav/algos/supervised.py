@@ -37,6 +37,7 @@ from torch import Tensor, nn
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import BATCH_FIELDS, to_batch
 from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.labels import goal_labels
 from rlnav.perception.registry import (
     MODES,
     PrimitiveClassifier,
@@ -47,6 +48,7 @@ from rlnav.runs.load import load_classifier
 from rlnav.runs.schema import base_record
 from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.viz import atomic_write
+from rlnav.world.config import ConfigError
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,10 @@ class SupervisedConfig:
     # the whole loaded chain end to end; "frozen" trains the linear head only (a probe).
     backbone_mode: str = setting("scratch", choices=MODES)
     init_from: str = ""
+    # The route task: the classifier reads the goal observation, and the label adds the cost
+    # label's goal term with this weight (0: the paper's label). Needs datasets with `goal`.
+    goal: bool = False
+    goal_weight: float = setting(0.0, 0.0, 100.0)
     # Weights that do not depend on the CPU (rlnav.torch_setup); about 2x slower to train.
     reproducible: bool = True
 
@@ -104,6 +110,22 @@ def ensure_dataset(
     return FrameDataset.open(root)
 
 
+def _fields(cfg: SupervisedConfig) -> tuple[str, ...]:
+    """The dataset fields a batch needs: images and label, the goal, the costs to relabel."""
+    return BATCH_FIELDS + (("goal",) if cfg.goal else ()) + (("costs",) if cfg.goal_weight else ())
+
+
+def _batch(
+    arrays: dict[str, np.ndarray], cfg: SupervisedConfig, flip: np.ndarray | None = None
+) -> tuple[dict[str, Tensor], Tensor]:
+    """Dataset arrays -> (observations, labels); with ``goal_weight`` the label is the route
+    task's (stored costs + goal term), before any flip mirrors it with the image and goal."""
+    if cfg.goal_weight > 0:
+        label = goal_labels(arrays["costs"], arrays["goal"][:, 1], cfg.goal_weight)
+        arrays = {**arrays, "label": label}
+    return to_batch(arrays, flip)
+
+
 @dataclass
 class _Phase:
     name: str
@@ -126,25 +148,31 @@ def _loss(model: PrimitiveClassifier, phase: str, obs: dict[str, Tensor], label:
     if phase == "stage1":
         return sum(model.backbone.aux_losses(obs, obs).values(), torch.zeros(()))
     stage2 = phase == "stage2"
-    logits = model.from_geometry(obs["depth"], obs["normal"]) if stage2 else model(obs)
+    logits = (
+        model.from_geometry(obs["depth"], obs["normal"], obs.get("goal")) if stage2 else model(obs)
+    )
     return nn.functional.cross_entropy(logits, label)
 
 
 @torch.inference_mode()
 def _validate(
-    model: PrimitiveClassifier, phase: str, ds: FrameDataset, batch: int
+    model: PrimitiveClassifier, phase: str, ds: FrameDataset, batch: int, cfg: SupervisedConfig
 ) -> tuple[float, float]:
     """(validation loss, validation score: higher is better)."""
     model.eval()
     losses, correct = [], 0
     for start in range(0, len(ds), batch):
         idx = np.arange(start, min(start + batch, len(ds)))
-        obs, label = to_batch(ds.take(idx, BATCH_FIELDS))
+        obs, label = _batch(ds.take(idx, _fields(cfg)), cfg)
         if phase == "stage1":
             losses.append(float(_loss(model, phase, obs, label)) * len(idx))
             continue
         chain = model(obs)  # the score is the whole chain's accuracy
-        logits = model.from_geometry(obs["depth"], obs["normal"]) if phase == "stage2" else chain
+        logits = (
+            model.from_geometry(obs["depth"], obs["normal"], obs.get("goal"))
+            if phase == "stage2"
+            else chain
+        )
         losses.append(float(nn.functional.cross_entropy(logits, label)) * len(idx))
         correct += int((chain.argmax(1) == label).sum())
     loss = sum(losses) / len(ds)
@@ -175,6 +203,14 @@ def train_supervised(
     )
     train.require_split("train", "train_data")
     val.require_split("val", "val_data")
+    if cfg.goal_weight > 0 and not cfg.goal:
+        raise ConfigError(
+            f"goal_weight={cfg.goal_weight} labels with the goal term, which a classifier "
+            "cannot follow without reading the goal: set goal=true as well"
+        )
+    if cfg.goal:
+        train.require_goal("goal=true (train_data)")
+        val.require_goal("goal=true (val_data)")
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
         if cfg.reproducible and not machine["reproducible_mode"]:
             wanted = " ".join(f"{k}={v}" for k, v in REPRODUCIBLE_ENV.items())
@@ -200,7 +236,7 @@ def _train(
 
     h, w = train.shards[0]["depth"].shape[1:]
     torch.manual_seed(seed)
-    model = build_classifier(backbone, cfg.features_dim, h, w)
+    model = build_classifier(backbone, cfg.features_dim, h, w, goal=cfg.goal)
     if cfg.backbone_mode != "scratch":
         _init_backbone(model, backbone, cfg)
     phases = _phases(model, cfg)
@@ -212,7 +248,11 @@ def _train(
         asdict(cfg),
         machine,
         f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}",
-        env={"size": [int(h), int(w)], "obs_keys": list(model.backbone.obs_keys)},
+        env={
+            "size": [int(h), int(w)],
+            "obs_keys": list(model.backbone.obs_keys),
+            "goal": cfg.goal,
+        },
         datasets={
             "train": {
                 "path": str(cfg.train_data),
@@ -338,7 +378,7 @@ def _epoch(
     t0 = time.perf_counter()
     wait, total_loss = 0.0, 0.0
     batches = [order[i : i + cfg.batch_size] for i in range(0, len(order), cfg.batch_size)]
-    for obs, label, waited in _prefetched(train, batches, flips):
+    for obs, label, waited in _prefetched(train, batches, flips, cfg):
         wait += waited
         loss = _loss(model, phase.name, obs, label)
         optim.zero_grad(set_to_none=True)
@@ -346,7 +386,7 @@ def _epoch(
         optim.step()
         total_loss += float(loss.detach()) * len(label)
     elapsed = time.perf_counter() - t0
-    val_loss, val_score = _validate(model, phase.name, val, 256)
+    val_loss, val_score = _validate(model, phase.name, val, 256, cfg)
     return {
         "phase": phase.name,
         "epoch": epoch,
@@ -359,7 +399,7 @@ def _epoch(
 
 
 def _prefetched(
-    ds: FrameDataset, batches: list[np.ndarray], flips: np.ndarray
+    ds: FrameDataset, batches: list[np.ndarray], flips: np.ndarray, cfg: SupervisedConfig
 ) -> Iterator[tuple[dict[str, Tensor], Tensor, float]]:
     """(observations, labels, seconds waited) per batch; the next batch is read and converted in
     a background thread while the model trains on this one (torch and numpy's copies release
@@ -367,7 +407,7 @@ def _prefetched(
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rlnav-data") as pool:
 
         def load(idx: np.ndarray) -> tuple[dict[str, Tensor], Tensor]:
-            return to_batch(ds.take(idx, BATCH_FIELDS), flips[idx])
+            return _batch(ds.take(idx, _fields(cfg)), cfg, flips[idx])
 
         pending = pool.submit(load, batches[0]) if batches else None
         for i in range(len(batches)):

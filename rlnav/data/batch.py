@@ -45,8 +45,9 @@ def to_batch(
 ) -> tuple[dict[str, Tensor], Tensor]:
     """Arrays from a dataset -> (float observation tensors, labels), flipping ``flip`` rows.
 
-    A flip mirrors rgb, depth and normals left-right, negates the normals' x and maps label k
-    to its mirror image, ``primitives.flip_index(k)`` (4 - k of the five).
+    A flip mirrors rgb, depth and normals left-right, negates the normals' x and the goal's
+    bearing (when the arrays hold ``goal``), and maps label k to its mirror image,
+    ``primitives.flip_index(k)`` (4 - k of the five).
     """
     rgb = arrays["rgb"].astype(np.float32) / 255.0
     depth = arrays["depth"].astype(np.float32)
@@ -64,4 +65,9 @@ def to_batch(
         "depth": torch.from_numpy(depth),
         "normal": torch.from_numpy(normal),
     }
+    if "goal" in arrays:
+        goal = np.array(arrays["goal"], dtype=np.float32)
+        if flip is not None:
+            goal[flip, 1] *= -1.0
+        obs["goal"] = torch.from_numpy(goal)
     return obs, torch.from_numpy(label)

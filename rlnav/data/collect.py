@@ -3,7 +3,8 @@
 Each sample is a window of K frames: a random valid pose, then K - 1 random primitives flown for
 the commit length in pymunk physics (K = 1: single frames, as the paper's dataset). Every frame
 gets RGB, depth, normals, the cost label (and its five costs), ``safe`` / ``safe@2m`` from the
-world's true geometry, the pose and the world seed. Shard ``i`` is drawn from its own random
+world's true geometry, the pose, the world seed and the env's ``goal`` observation there
+(distance and bearing of the route 2 m ahead). Shard ``i`` is drawn from its own random
 stream ``(seed, i)``, so a resumed collection writes exactly what an uninterrupted one would.
 """
 
@@ -42,6 +43,7 @@ from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.sim import Simulator
 from rlnav.world.config import SPLITS, ConfigError, load_family
 from rlnav.world.families import generate_world
+from rlnav.world.route import goal_vector
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
 WINDOWS_PER_WORLD = 8  # windows drawn from one world before the next is generated
@@ -83,8 +85,9 @@ class CollectConfig:
 
 def random_valid_pose(
     world: World, sim: Simulator, rng: np.random.Generator, lateral: float, heading_spread: float
-) -> np.ndarray:
-    """A pose near the route whose disc is clear of obstacles (bounded rejection sampling)."""
+) -> tuple[np.ndarray, float]:
+    """A pose near the route whose disc is clear of obstacles (bounded rejection sampling), and
+    the route's arc length (m) it was drawn beside."""
     route = world.route
     for _ in range(POSE_TRIES):
         s = float(rng.uniform(0.0, route.length))
@@ -94,7 +97,7 @@ def random_valid_pose(
         pose = np.array([p[0], p[1], h + rng.uniform(-heading_spread, heading_spread)])
         sim.reset(pose)
         if sim.clearance() > MIN_CLEARANCE_M:
-            return pose
+            return pose, s
     raise DatasetError(f"world {world.family}/{world.seed}: no valid pose in {POSE_TRIES} tries")
 
 
@@ -120,7 +123,7 @@ class Collector:
         seeds = self.family.splits[cfg.split]
         k = cfg.window
         n_windows = n_frames // k
-        out: dict[str, list] = {f: [] for f in FIELDS}
+        out: dict[str, list] = {f: [] for f in (*FIELDS, "goal")}
         world: World | None = None
         for w in range(n_windows):
             if w % WINDOWS_PER_WORLD == 0:
@@ -129,10 +132,11 @@ class Collector:
                 )
                 sim, scene = Simulator(world), Scene(world)
             assert world is not None
-            poses = self._window_poses(world, sim, rng)
+            poses, arcs = self._window_poses(world, sim, rng)
             # Ids count in full shards, so a smaller last shard cannot reuse an earlier one's.
             window_id = index * (cfg.frames_per_shard // k) + w
-            for step, pose in enumerate(poses):
+            for step, (pose, arc) in enumerate(zip(poses, arcs, strict=True)):
+                out["goal"].append(goal_vector(world.route, arc, pose))
                 frame = self.camera.render(scene, pose)
                 out["rgb"].append(frame.rgb.copy())
                 out["depth"].append(frame.depth.copy())
@@ -147,7 +151,7 @@ class Collector:
                 out["safe2m"].append(safe2)
         arrays = {
             f: np.stack(v)
-            if f in ("rgb", "depth", "normal", "pose", "safe", "safe2m")
+            if f in ("rgb", "depth", "normal", "pose", "safe", "safe2m", "goal")
             else np.asarray(v)
             for f, v in out.items()
             if f not in ("costs", "label")
@@ -162,13 +166,17 @@ class Collector:
 
     def _window_poses(
         self, world: World, sim: Simulator, rng: np.random.Generator
-    ) -> list[np.ndarray]:
+    ) -> tuple[list[np.ndarray], list[float]]:
+        """K poses of one collision-free random walk, and each one's arc length on the route
+        (projected as the env does, near the previous one)."""
         cfg = self.config
+        route = world.route
         for _ in range(WINDOW_TRIES):
-            pose = random_valid_pose(
+            pose, s_drawn = random_valid_pose(
                 world, sim, rng, cfg.lateral_m, math.radians(cfg.heading_spread_deg)
             )
             poses = [pose]
+            arcs = [route.project(pose[:2], s_hint=s_drawn)[0]]
             for _step in range(cfg.window - 1):
                 flight = sim.fly(
                     DEFAULT_PRIMITIVES,
@@ -178,8 +186,9 @@ class Collector:
                 if flight.collided or sim.clearance() <= MIN_CLEARANCE_M:
                     break
                 poses.append(sim.pose)
+                arcs.append(route.project(sim.pose[:2], s_hint=arcs[-1])[0])
             if len(poses) == cfg.window:
-                return poses
+                return poses, arcs
         raise DatasetError(
             f"world {world.family}/{world.seed}: no collision-free window of "
             f"{cfg.window} frames in {WINDOW_TRIES} tries"

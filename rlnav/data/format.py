@@ -16,6 +16,9 @@
         world_seed.npy   (n,) int64 (-1 for real frames)
         family.npy       (n,) int16, index into meta["families"]
         window.npy       (n,) int64 window id;  step.npy (n,) int64 position in the window
+        goal.npy         (n, 2) float32, optional: the env's ``goal`` observation at the frame
+                         (distance m, bearing rad of the route 2 m ahead); datasets made before
+                         it, and real frames, have none
       shard-00001/ ...
 
 A shard is written into a temporary folder and renamed into place, so an interrupted writer
@@ -54,6 +57,8 @@ FIELDS = (
     "window",
     "step",
 )
+
+OPTIONAL_FIELDS = ("goal",)  # written when given; read when every shard has them
 
 
 class DatasetError(ValueError):
@@ -102,7 +107,7 @@ def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> Path:
     final = root / shard_name(index)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{final.name}.", suffix=".tmp"))
     try:
-        for name in FIELDS:
+        for name in FIELDS + tuple(f for f in OPTIONAL_FIELDS if f in arrays):
             np.save(tmp / f"{name}.npy", np.ascontiguousarray(arrays[name]), allow_pickle=False)
         if final.exists():
             shutil.rmtree(final)
@@ -148,13 +153,19 @@ class FrameDataset:
         root = Path(root)
         meta = read_meta(root)
         shards = []
-        for index in complete_shards(root):
+        indices = complete_shards(root)
+        optional = tuple(
+            f
+            for f in OPTIONAL_FIELDS
+            if indices and all((root / shard_name(i) / f"{f}.npy").is_file() for i in indices)
+        )
+        for index in indices:
             folder = root / shard_name(index)
             try:
                 shards.append(
                     {
                         f: np.load(folder / f"{f}.npy", mmap_mode="r", allow_pickle=False)
-                        for f in FIELDS
+                        for f in FIELDS + optional
                     }
                 )
             except ValueError as exc:
@@ -180,8 +191,8 @@ class FrameDataset:
 
     def field(self, name: str) -> np.ndarray:
         """One field over all frames, (N, ...)."""
-        if name not in FIELDS:
-            raise KeyError(f"unknown field {name!r}; fields: {', '.join(FIELDS)}")
+        if name not in self.shards[0]:
+            raise KeyError(f"unknown field {name!r}; fields: {', '.join(self.shards[0])}")
         parts = [s[name] for s in self.shards]
         return np.asarray(parts[0]) if len(parts) == 1 else np.concatenate(parts)
 
@@ -213,6 +224,19 @@ class FrameDataset:
             raise DatasetError(
                 f"{self.root}/meta.json: key 'split' is {self.split!r}, but {role} needs "
                 f"{split!r} frames"
+            )
+
+    def has(self, name: str) -> bool:
+        """Whether the dataset holds field ``name`` (optional fields: :data:`OPTIONAL_FIELDS`)."""
+        return name in self.shards[0]
+
+    def require_goal(self, role: str) -> None:
+        """A DatasetError unless the frames carry the ``goal`` field (``role`` names the
+        setting that needs it)."""
+        if not self.has("goal"):
+            raise DatasetError(
+                f"{self.root}: no 'goal' field, but {role} needs it; collect the dataset again "
+                "with this version of `rlnav data collect` (real frames have no route)"
             )
 
     def families(self) -> list[str]:

@@ -41,7 +41,7 @@ def label_agreement(
         world = generate_world(config, config.splits["train"].start + seed * 1000 + w)
         scene, sim = Scene(world), Simulator(world)
         for _ in range(poses_per_world):
-            pose = random_valid_pose(world, sim, rng, 0.8, np.deg2rad(60.0))
+            pose, _ = random_valid_pose(world, sim, rng, 0.8, np.deg2rad(60.0))
             rendered = int(labeller(cam.render(scene, pose).depth).label[0])
             clouds = {
                 "view": visible_cloud(world, pose, spec, oversample=1),

@@ -19,16 +19,24 @@ import numpy as np
 import torch
 
 from rlnav.data.format import FrameDataset
+from rlnav.labels import goal_labels, goal_term
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.viz import atomic_write, depth_image, normal_image, save_figure, save_png
 
 EXAMPLES = 6  # frames in the examples figure
 
 
-def classification_metrics(pred: np.ndarray, ds: FrameDataset) -> dict[str, Any]:
-    """Accuracy, top-2, safe, safe@2m (fractions) and the confusion matrix."""
+def classification_metrics(
+    pred: np.ndarray, ds: FrameDataset, goal_weight: float = 0.0
+) -> dict[str, Any]:
+    """Accuracy, top-2, safe, safe@2m (fractions) and the confusion matrix; with
+    ``goal_weight`` > 0 against the route task's label (costs plus the goal term)."""
     label = ds.field("label").astype(np.int64)
     costs = ds.field("costs")
+    if goal_weight > 0:
+        ds.require_goal(f"a run trained with goal_weight={goal_weight}")
+        costs = costs + goal_term(ds.field("goal")[:, 1], goal_weight)
+        label = goal_labels(ds.field("costs"), ds.field("goal")[:, 1], goal_weight)
     top2 = np.argsort(costs, axis=1, kind="stable")[:, :2]
     rows = np.arange(len(pred))
     confusion = np.zeros((5, 5), dtype=np.int64)
@@ -149,20 +157,30 @@ def confusion_figure(confusion: np.ndarray, title: str, path: Path) -> Path:
     return path
 
 
+def _fields(model: Any, ds: FrameDataset) -> tuple[str, ...]:
+    from rlnav.data.batch import BATCH_FIELDS
+
+    if getattr(model, "goal", False):
+        ds.require_goal("a classifier that reads the goal")
+        return (*BATCH_FIELDS, "goal")
+    return BATCH_FIELDS
+
+
 @torch.inference_mode()
 def predict_logits(
     model: Any, ds: FrameDataset, batch_size: int = 256, geometry: str = "observed"
 ) -> np.ndarray:
     """Logits (N, P) for every frame; ``geometry="true"`` feeds stage 2 the true geometry."""
-    from rlnav.data.batch import BATCH_FIELDS, to_batch
+    from rlnav.data.batch import to_batch
 
     model.eval()
     out = []
+    fields = _fields(model, ds)
     for start in range(0, len(ds), batch_size):
         idx = np.arange(start, min(start + batch_size, len(ds)))
-        obs, _ = to_batch(ds.take(idx, BATCH_FIELDS))
+        obs, _ = to_batch(ds.take(idx, fields))
         if geometry == "true":
-            out.append(model.from_geometry(obs["depth"], obs["normal"]))
+            out.append(model.from_geometry(obs["depth"], obs["normal"], obs.get("goal")))
         else:
             out.append(model(obs))
     return torch.cat(out).numpy()
@@ -171,14 +189,16 @@ def predict_logits(
 @torch.inference_mode()
 def _predict_chain(model: Any, ds: FrameDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A two-stage run in one pass: (logits (N, P), depth (N, H, W) m, normals (N, H, W, 3))."""
-    from rlnav.data.batch import BATCH_FIELDS, to_batch
+    from rlnav.data.batch import to_batch
 
     model.eval()
     logits, depths, normals = [], [], []
+    fields = _fields(model, ds)
     for start in range(0, len(ds), 256):
-        obs, _ = to_batch(ds.take(np.arange(start, min(start + 256, len(ds))), BATCH_FIELDS))
+        obs, _ = to_batch(ds.take(np.arange(start, min(start + 256, len(ds))), fields))
         d, n = model.backbone.predict_geometry(obs["rgb"])
-        logits.append(model.from_geometry(d, n).numpy())  # = model(obs), stage 1 run once
+        # = model(obs), stage 1 run once
+        logits.append(model.from_geometry(d, n, obs.get("goal")).numpy())
         depths.append(d.numpy())
         normals.append(n.numpy())
     return np.concatenate(logits), np.concatenate(depths), np.concatenate(normals)
@@ -209,7 +229,13 @@ def evaluate_run(
         else:
             logits = predict_logits(model, ds)
         pred = logits.argmax(axis=1)
-    result = {**info, "data": str(data), "split": split, **classification_metrics(pred, ds)}
+    weight = 0.0 if run == "random" else float(config["recipe"].get("goal_weight", 0.0))
+    result = {
+        **info,
+        "data": str(data),
+        "split": split,
+        **classification_metrics(pred, ds, weight),
+    }
     if depth_pred is not None:
         result["geometry"] = geometry_metrics(depth_pred, normal_pred, ds)
     out.mkdir(parents=True, exist_ok=True)

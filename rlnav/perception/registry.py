@@ -19,6 +19,7 @@ import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, NatureCNN
 from torch import Tensor, nn
 
+from rlnav.data.batch import scaled_goal
 from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
 from rlnav.perception.nets import DepthNormalNet, PathNet
 
@@ -289,26 +290,55 @@ class NatureCNNBackbone(Backbone):
 
 
 class PrimitiveClassifier(nn.Module):
-    """A backbone and a linear five-way head: observations -> logits (B, n_primitives)."""
+    """A backbone and a linear five-way head: observations -> logits (B, n_primitives).
 
-    def __init__(self, backbone: Backbone, n_primitives: int = 5) -> None:
+    With ``goal`` the head also reads the ``goal`` observation (B, 2) (distance m, bearing rad,
+    scaled by :func:`rlnav.data.batch.scaled_goal`) beside the backbone's features, so that the
+    classifier can follow a route (the ``route`` task's cost label with a goal term).
+    """
+
+    def __init__(self, backbone: Backbone, n_primitives: int = 5, goal: bool = False) -> None:
         super().__init__()
         self.backbone = backbone
-        self.head = nn.Linear(backbone.features_dim, n_primitives)
+        self.goal = goal
+        self.head = nn.Linear(backbone.features_dim + (2 if goal else 0), n_primitives)
         # NHWC activations: measured 2-3x faster for these small convolutions on a CPU.
         self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
 
-    def forward(self, obs: dict[str, Tensor]) -> Tensor:
-        return self.head(self.backbone(obs))
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """The observation keys the classifier reads: the backbone's, then ``goal`` if used."""
+        return tuple(self.backbone.obs_keys) + (("goal",) if self.goal else ())
 
-    def from_geometry(self, depth: Tensor, normal: Tensor) -> Tensor:
-        """Logits from given depth and normals (stage 2 alone; two-stage backbones only)."""
-        return self.head(self.backbone.from_geometry(depth, normal))  # type: ignore[operator]
+    def _head(self, features: Tensor, obs: dict[str, Tensor] | None) -> Tensor:
+        if not self.goal:
+            return self.head(features)
+        if obs is None or "goal" not in obs:
+            raise KeyError("this classifier reads the 'goal' observation; none was given")
+        return self.head(torch.cat([features, scaled_goal(obs["goal"])], dim=1))
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        return self._head(self.backbone(obs), obs)
+
+    def from_geometry(
+        self, depth: Tensor, normal: Tensor, goal: Tensor | None = None
+    ) -> Tensor:
+        """Logits from given depth and normals (stage 2 alone; two-stage backbones only), and
+        the goal (B, 2) when the classifier reads it."""
+        features = self.backbone.from_geometry(depth, normal)  # type: ignore[operator]
+        return self._head(features, None if goal is None else {"goal": goal})
 
 
 def build_classifier(
-    backbone: str, features_dim: int = 256, height: int = 64, width: int = 80
+    backbone: str,
+    features_dim: int = 256,
+    height: int = 64,
+    width: int = 80,
+    goal: bool = False,
 ) -> PrimitiveClassifier:
-    """A five-way classifier on the named backbone for (height, width) images."""
+    """A five-way classifier on the named backbone for (height, width) images (reading the
+    ``goal`` observation beside the image when ``goal``)."""
     cls = get_backbone(backbone)
-    return PrimitiveClassifier(cls(features_dim=features_dim, height=height, width=width))
+    return PrimitiveClassifier(
+        cls(features_dim=features_dim, height=height, width=width), goal=goal
+    )

@@ -18,7 +18,10 @@ def load_classifier(run: Path) -> tuple[PrimitiveClassifier, dict]:
     if record["algo"] != "supervised":
         raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
     h, w = record["image_size"]
-    model = build_classifier(record["backbone"], record["recipe"]["features_dim"], h, w)
+    recipe = record["recipe"]
+    model = build_classifier(
+        record["backbone"], recipe["features_dim"], h, w, goal=bool(recipe.get("goal", False))
+    )
     try:
         model.load_state_dict(load_weights(run))
     except RuntimeError as exc:

@@ -8,6 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+GOAL_AHEAD_M = 2.0  # the goal points at the route this far ahead of the robot's projection
+GOAL_MAX_M = 20.0  # upper bound of the goal distance
+
 
 @dataclass(frozen=True)
 class Route:
@@ -120,3 +123,15 @@ class Route:
     def transformed(self, matrix: np.ndarray, offset: np.ndarray) -> Route:
         """The route under p -> matrix @ p + offset."""
         return Route(self.points @ matrix.T + offset)
+
+
+def goal_vector(route: Route, s: float, pose: np.ndarray) -> np.ndarray:
+    """The ``goal`` observation: (distance m, bearing rad, left positive) from ``pose`` = (x, y,
+    heading) to the route point ``GOAL_AHEAD_M`` beyond arc length ``s`` (the robot's projection
+    on the route), float32 (2,); the distance is capped at ``GOAL_MAX_M``."""
+    x, y, heading = (float(v) for v in pose[:3])
+    target = route.point_at(s + GOAL_AHEAD_M)
+    dx, dy = float(target[0] - x), float(target[1] - y)
+    bearing = math.atan2(dy, dx) - heading
+    bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+    return np.array([min(math.hypot(dx, dy), GOAL_MAX_M), bearing], np.float32)
