@@ -187,6 +187,7 @@ def test_cli_eval_writes_results_and_a_playable_video(tmp_path) -> None:
     summary = json.loads((out / "summary.json").read_text())["summary"]
     assert {r["policy"] for r in summary} == {"straight", "expert"}
     assert (out / "trajectories.png").stat().st_size > 0
+    assert (out / "success.png").stat().st_size > 0
     reader = imageio_ffmpeg.read_frames(str(tmp_path / "v.mp4"))
     meta = next(reader)
     assert meta["codec"].startswith("h264") and "yuv420p" in meta["pix_fmt"]

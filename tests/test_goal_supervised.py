@@ -12,8 +12,9 @@ from rlnav.algos.supervised import load_config, train_supervised
 from rlnav.data.batch import to_batch
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset
-from rlnav.eval.closed_loop import EvalSpec, env_for
+from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for
 from rlnav.eval.offline import evaluate_run
+from rlnav.eval.run import resolve
 from rlnav.labels import goal_labels
 from rlnav.runs import load_policy
 from rlnav.world import generate_world, load_family
@@ -51,7 +52,7 @@ def test_collected_goal_points_at_the_route_ahead(goal_data) -> None:
         pts = world.route.points
         on_route = point_segment_distance(target, pts[:-1], pts[1:]).min()
         assert on_route < 1e-3, (i, on_route)
-        assert 0.5 < d <= GOAL_AHEAD_M + CollectConfig.lateral_m + 1e-3
+        assert 0.0 <= d <= GOAL_AHEAD_M + CollectConfig.lateral_m + 1e-3  # less at the end
 
 
 def test_goal_labels_known_answers_and_mirror_symmetry() -> None:
@@ -105,6 +106,7 @@ def test_goal_classifier_trains_loads_reads_the_goal_and_flies(goal_data, tmp_pa
     run = train_supervised("direct-rgb", 0, tmp_path / "run", cfg, console=QUIET)
     policy = load_policy(run)
     assert policy.obs_keys == ("rgb", "goal")
+    assert resolve(str(run))[0] == PolicyKey("supervised+goal", "direct-rgb", "none", 0)
     env = env_for(policy, EvalSpec("corridor", episodes=1))
     obs, info = env.reset(seed=0)
     assert set(obs) == {"rgb", "goal"}

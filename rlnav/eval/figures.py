@@ -83,6 +83,43 @@ def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: int = 4) -> Path:
     return path
 
 
+def interval_plot(
+    rows: Sequence[dict], path: Path, metrics: Sequence[str] = ("success", "route_progress")
+) -> Path:
+    """One panel per (family, metric): every policy's estimate and 95% interval as a dot and a
+    line, policies sorted by their first metric, so that overlapping intervals are seen."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    families = sorted({r["family"] for r in rows})
+    n_pol = max(len([r for r in rows if r["family"] == f]) for f in families)
+    fig, axes = plt.subplots(
+        len(families), len(metrics), figsize=(4.2 * len(metrics), 0.28 * n_pol + 1.2),
+        dpi=120, squeeze=False,
+    )
+    for i, family in enumerate(families):
+        mine = sorted((r for r in rows if r["family"] == family), key=lambda r: r[metrics[0]][0])
+        y = np.arange(len(mine))
+        for j, metric in enumerate(metrics):
+            ax = axes[i][j]
+            vals = np.array([r[metric] for r in mine], dtype=float)
+            ax.errorbar(
+                vals[:, 0], y, xerr=np.abs(vals[:, 1:] - vals[:, :1]).T, fmt="o", ms=4,
+                capsize=2,
+            )
+            ax.set_yticks(y, [f"{r['policy']} (n={r['episodes']})" for r in mine], fontsize=7)
+            ax.set_xlim(-0.02, 1.02)
+            ax.grid(axis="x", alpha=0.3)
+            ax.set_title(f"{family}: {metric.replace('_', ' ')}", fontsize=9)
+    fig.suptitle("Closed loop on test worlds (95% intervals over worlds and training seeds)",
+                 fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path)
+    return path
+
+
 def metric_bars(rows: Sequence[dict], path: Path, metric: str, ylabel: str) -> Path:
     """Bar chart of one summary metric per family and policy, with its 95% interval."""
     import matplotlib

@@ -1,6 +1,7 @@
 """``rlnav eval``: fly runs and reference policies on the same held-out episodes and write
 ``episodes.jsonl`` (one line per episode), ``summary.json`` / ``summary.md`` (95% intervals),
-``trajectories.png`` and, with ``--video``, an MP4 of the first episode."""
+``trajectories.png``, ``success.png`` (every policy's success and route progress with its
+interval) and, with ``--video``, an MP4 of the first episode."""
 
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from rlnav.eval.closed_loop import (
     evaluate_policy,
     run_episode,
 )
-from rlnav.eval.figures import trajectories_figure, write_mp4
+from rlnav.eval.figures import interval_plot, trajectories_figure, write_mp4
 from rlnav.eval.summary import cell, markdown_table, summarise
 from rlnav.torch_setup import torch_settings
 from rlnav.viz import atomic_write
@@ -46,6 +47,8 @@ def resolve(target: str) -> tuple[PolicyKey, Policy]:
     mode = record["recipe"].get("backbone_mode", "scratch")
     backbone = record["backbone"] + (f"/{mode}" if mode != "scratch" else "")
     algo = record["algo"] + ("+dagger" if record["recipe"].get("dagger_rounds") else "")
+    if record["algo"] == "supervised" and record["recipe"].get("goal"):
+        algo += "+goal"  # reads the goal and learned the route task's label
     key = PolicyKey(algo, backbone, record.get("fusion", "none"), int(record["seed"]))
     return key, load_policy(target)
 
@@ -161,7 +164,8 @@ def record_video(policy: Policy, spec: EvalSpec, path: Path) -> Path:
 def write_results(
     episodes: Sequence[EpisodeRecord], out: Path, command: str
 ) -> list[dict[str, Any]]:
-    """``episodes.jsonl``, ``summary.json``, ``summary.md`` and ``trajectories.png`` in ``out``."""
+    """``episodes.jsonl``, ``summary.json``, ``summary.md``, ``trajectories.png`` and
+    ``success.png`` in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     rows = summarise(episodes)
     lines = "".join(json.dumps(e.to_json()) + "\n" for e in episodes)
@@ -171,6 +175,7 @@ def write_results(
     )
     atomic_write(out / "summary.md", markdown_table(rows, command).encode())
     trajectories_figure(episodes, out / "trajectories.png")
+    interval_plot(rows, out / "success.png")
     return rows
 
 
