@@ -578,7 +578,9 @@ def _cmd_eval(args: argparse.Namespace, console: Console) -> int:
     if args.video:
         path = record_video(policies[0][1], specs[0], Path(args.video))
         console.print(f"video -> {path}")
-    console.print(f"wrote {args.out}/episodes.jsonl, summary.json, summary.md, trajectories.png")
+    console.print(
+        f"wrote {args.out}/episodes.jsonl, summary.json, summary.md, trajectories.png, success.png"
+    )
     return 0
 
 
