@@ -29,6 +29,12 @@ for family in $FAMILIES; do
     rlnav train --algo ppo --backbone direct-rgb --seed $seed --resume \
       --out runs/ppo/$family/direct-rgb-scratch-seed$seed \
       --set family=$family --set total_timesteps=8192 --set eval_freq=2048
+    # added 2026-12-15 (results/route/ only): the frozen head on the supervised direct-RGB run
+    rlnav train --algo ppo --backbone direct-rgb --seed $seed --resume \
+      --out runs/ppo/$family/direct-rgb-frozen-seed$seed \
+      --set family=$family --set backbone_mode=frozen \
+      --set init_from=runs/quickstart/direct-rgb-seed$seed-1500x6 \
+      --set total_timesteps=30000 --set eval_freq=5000
   done
 done
 for family in $FAMILIES; do
