@@ -13,7 +13,7 @@ from rlnav.data.batch import to_batch
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for
-from rlnav.eval.offline import evaluate_run
+from rlnav.eval.offline import evaluate_run, predict_logits
 from rlnav.eval.run import resolve
 from rlnav.labels import goal_labels
 from rlnav.runs import load_policy
@@ -116,7 +116,10 @@ def test_goal_classifier_trains_loads_reads_the_goal_and_flies(goal_data, tmp_pa
     assert not torch.equal(policy.logits(left), policy.logits(right))  # it reads the goal
     assert 0 <= policy.act(obs, info) < 5
     result = evaluate_run(str(run), goal_data["val"], split="val")
-    assert 0.0 <= result["accuracy"] <= 1.0 and result["frames"] == 24
+    val = FrameDataset.open(goal_data["val"])
+    pred = predict_logits(policy.model, val).argmax(1)
+    expected = goal_labels(val.field("costs"), val.field("goal")[:, 1], 1.0)
+    assert result["frames"] == 24 and result["accuracy"] == float((pred == expected).mean())
 
 
 def _cfg(goal_data, **kw):

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from rlnav.data.format import FrameDataset
-from rlnav.labels import goal_labels, goal_term
+from rlnav.labels import goal_term
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.viz import atomic_write, depth_image, normal_image, save_figure, save_png
 
@@ -36,7 +36,7 @@ def classification_metrics(
     if goal_weight > 0:
         ds.require_goal(f"a run trained with goal_weight={goal_weight}")
         costs = costs + goal_term(ds.field("goal")[:, 1], goal_weight)
-        label = goal_labels(ds.field("costs"), ds.field("goal")[:, 1], goal_weight)
+        label = costs.argmin(axis=1)  # = labels.goal_labels
     top2 = np.argsort(costs, axis=1, kind="stable")[:, :2]
     rows = np.arange(len(pred))
     confusion = np.zeros((5, 5), dtype=np.int64)
