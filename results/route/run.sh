@@ -34,3 +34,17 @@ for family in corridor mixed; do
     --family $family --task route --split test --episodes 60 --seed 0 --workers 2 \
     --out results/route/$family
 done
+# A heavier goal term (goal_weight 10 changes 30% of the training labels; weight 1 changed 10%),
+# direct-RGB only, on the same episodes (results/route/goal10-*/).
+for seed in $SEEDS; do
+  rlnav train --algo supervised --backbone direct-rgb --seed $seed --resume \
+    --out runs/goal10/direct-rgb-seed$seed-1500x6 \
+    --set goal=true --set goal_weight=10.0 --set epochs=6 --set stage1_epochs=6 \
+    --set train_frames=1500 --set val_frames=300 \
+    --set train_data=data/goal-1500/train --set val_data=data/goal-1500/val
+done
+for family in corridor mixed; do
+  rlnav eval straight runs/goal10/direct-rgb-seed?-1500x6 \
+    --family $family --task route --split test --episodes 60 --seed 0 --workers 2 \
+    --out results/route/goal10-$family
+done
