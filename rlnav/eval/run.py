@@ -11,7 +11,14 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+)
 from rich.table import Table
 
 from rlnav.agents import REFERENCE_NAMES, Policy, reference_policy
@@ -65,6 +72,13 @@ def progress_bar(console: Console) -> Progress:
     )
 
 
+def _advance(bar: Progress, task: TaskID, episodes: int) -> None:
+    """Advance the closed-loop bar by ``episodes`` and show the rate."""
+    bar.advance(task, episodes)
+    speed = bar.tasks[0].speed
+    bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+
+
 def evaluate_targets(
     policies: Sequence[tuple[PolicyKey, Policy]],
     specs: Sequence[EvalSpec],
@@ -81,9 +95,7 @@ def evaluate_targets(
         task = bar.add_task("closed loop", total=total, rate="")
 
         def tick() -> None:
-            bar.advance(task)
-            speed = bar.tasks[0].speed
-            bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+            _advance(bar, task, 1)
 
         for spec in specs:
             for key, policy in policies:
@@ -146,9 +158,7 @@ def evaluate_in_workers(
         for future in as_completed(futures):
             records = future.result()
             done[futures[future]] = records
-            bar.advance(task, len(records))
-            speed = bar.tasks[0].speed
-            bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+            _advance(bar, task, len(records))
     return [r for key in sorted(done) for r in done[key]]
 
 

@@ -310,15 +310,15 @@ class PrimitiveClassifier(nn.Module):
         """The observation keys the classifier reads: the backbone's, then ``goal`` if used."""
         return tuple(self.backbone.obs_keys) + (("goal",) if self.goal else ())
 
-    def _head(self, features: Tensor, obs: dict[str, Tensor] | None) -> Tensor:
+    def _head(self, features: Tensor, goal: Tensor | None) -> Tensor:
         if not self.goal:
             return self.head(features)
-        if obs is None or "goal" not in obs:
+        if goal is None:
             raise KeyError("this classifier reads the 'goal' observation; none was given")
-        return self.head(torch.cat([features, scaled_goal(obs["goal"])], dim=1))
+        return self.head(torch.cat([features, scaled_goal(goal)], dim=1))
 
     def forward(self, obs: dict[str, Tensor]) -> Tensor:
-        return self._head(self.backbone(obs), obs)
+        return self._head(self.backbone(obs), obs.get("goal"))
 
     def from_geometry(
         self, depth: Tensor, normal: Tensor, goal: Tensor | None = None
@@ -326,7 +326,7 @@ class PrimitiveClassifier(nn.Module):
         """Logits from given depth and normals (stage 2 alone; two-stage backbones only), and
         the goal (B, 2) when the classifier reads it."""
         features = self.backbone.from_geometry(depth, normal)  # type: ignore[operator]
-        return self._head(features, None if goal is None else {"goal": goal})
+        return self._head(features, goal)
 
 
 def build_classifier(

@@ -6,9 +6,8 @@ the floor to the ceiling. Metres throughout.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -72,7 +71,7 @@ def regular_polygon(
     return out
 
 
-@functools.lru_cache(maxsize=8)
+@lru_cache(maxsize=8)
 def _unit_angles(sides: int) -> np.ndarray:
     angles = np.arange(sides) * 2 * np.pi / sides
     angles.flags.writeable = False
@@ -223,7 +222,5 @@ class World:
         )
 
     def with_moving(self, moving: tuple[MovingObstacle, ...]) -> World:
-        """A copy with the given moving obstacles (``self`` when both have none)."""
-        if not moving and not self.moving:
-            return self  # keeps the cached edges and bounds the passability check computed
+        """A copy with the given moving obstacles."""
         return replace(self, moving=moving)
