@@ -83,25 +83,48 @@ def _texel_grids(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def make_texture(kind: str, rng: np.random.Generator, size: int = TEXTURE_SIZE) -> np.ndarray:
     """A tiling (size, size) float32 texture in [0, 1] of the given kind."""
-    i, j, lowpass = _texel_grids(size)
     if kind == "noise":
+        lowpass = _texel_grids(size)[2]
         white = rng.standard_normal((size, size))
         tex = np.real(np.fft.ifft2(np.fft.fft2(white) * lowpass))  # periodic, so it tiles
-    elif kind == "stripes":
-        period = int(rng.choice([4, 8, 16]))
-        tex = (np.sin(2 * np.pi * j / period) > 0).astype(np.float64)
-    elif kind == "checker":
-        cell = int(rng.choice([4, 8, 16]))
-        tex = ((i // cell + j // cell) % 2).astype(np.float64)
+    elif kind in ("stripes", "checker"):
+        # = rng.choice([4, 8, 16]) (the same draw); the pattern is fixed by it
+        return _pattern(kind, (4, 8, 16)[int(rng.integers(3))], size).copy()
     elif kind == "bricks":
-        h = 8
-        offset = np.where((i // h) % 2 == 1, 8, 0)
-        mortar = (i % h == 0) | ((j + offset) % 16 == 0)
-        tex = np.where(mortar, 0.0, 0.8 + 0.2 * rng.random((size, size)))
+        tex = np.where(_mortar(size), 0.0, 0.8 + 0.2 * rng.random((size, size)))
     else:
         raise ValueError(f"unknown texture kind {kind!r}; known: {', '.join(TEXTURE_KINDS)}")
+    return _normalised(tex)
+
+
+def _normalised(tex: np.ndarray) -> np.ndarray:
     lo, hi = tex.min(), tex.max()
     return ((tex - lo) / max(hi - lo, 1e-9)).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=16)
+def _pattern(kind: str, period: int, size: int) -> np.ndarray:
+    """The stripes or checker texture of a period (texels); it draws nothing."""
+    i, j, _ = _texel_grids(size)
+    if kind == "stripes":
+        tex = (np.sin(2 * np.pi * j / period) > 0).astype(np.float64)
+    else:
+        tex = ((i // period + j // period) % 2).astype(np.float64)
+    out = _normalised(tex)
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _mortar(size: int) -> np.ndarray:
+    """Where the bricks texture has mortar: every 8th row, every 16th column offset by 8 on
+    alternate courses."""
+    i, j, _ = _texel_grids(size)
+    h = 8
+    offset = np.where((i // h) % 2 == 1, 8, 0)
+    mortar = (i % h == 0) | ((j + offset) % 16 == 0)
+    mortar.flags.writeable = False
+    return mortar
 
 
 def _uniform(rng: np.random.Generator, name: str, n: int | None = None) -> np.ndarray:

@@ -25,20 +25,18 @@ from rlnav.world.config import (
 from rlnav.world.geometry import (
     offset_polyline,
     point_segment_distance,
-    polygon_clear_of_route,
-    polygon_inside_rect,
     polygon_route_distance_small,
     polyline_edges,
     segment_set_distance,
 )
-from rlnav.world.passability import check_passable
+from rlnav.world.passability import check_passable, is_passable
+from rlnav.world.placement import clutter_obstacles, office_furniture
 from rlnav.world.route import Route
 from rlnav.world.world import (
     MovingObstacle,
     World,
     WorldGenerationError,
     box,
-    regular_polygon,
     wall,
 )
 
@@ -68,6 +66,12 @@ class Layout:
 
 def _draw(rng: np.random.Generator, spec: tuple[float, float]) -> float:
     return float(rng.uniform(spec[0], spec[1])) if spec[1] > spec[0] else float(spec[0])
+
+
+def _add_kept(layout: Layout, polys: np.ndarray, counts: np.ndarray) -> None:
+    # what the compiled samplers kept, as furniture, in the order they kept it
+    for poly, k in zip(polys, counts.tolist(), strict=True):
+        layout.add(poly[:k].copy(), FURNITURE_MATERIAL)
 
 
 def _draw_int(rng: np.random.Generator, spec: tuple[float, float]) -> int:
@@ -178,19 +182,17 @@ def office_layout(p: OfficeParams, rng: np.random.Generator) -> Layout:
         route += [(xd - 0.5, yd), (xd + 0.5, yd)]
     route.append((last[1] - 0.7, (last[2] + last[3]) / 2))
     layout.route = np.array(route)
-    clearance = _draw(rng, p.route_clearance_m)
-    for x0, x1, y0, y1 in rooms:
-        for _ in range(_draw_int(rng, p.furniture_per_room)):
-            for _try in range(MAX_PLACEMENT_TRIES):
-                half = (_draw(rng, p.furniture_size_m) / 2, _draw(rng, p.furniture_size_m) / 2)
-                centre = (rng.uniform(x0, x1), rng.uniform(y0, y1))
-                turned = float(rng.uniform(0, np.pi))
-                # = rng.choice([0.0, turned]) (the same draw), without choice's overhead
-                poly = box(centre, half, (0.0, turned)[int(rng.integers(2))])
-                inside = polygon_inside_rect(poly, x0 + t / 2, x1 - t / 2, y0 + t / 2, y1 - t / 2)
-                if inside and polygon_clear_of_route(poly, layout.route, clearance):
-                    layout.add(poly, FURNITURE_MATERIAL)
-                    break
+    polys, counts = office_furniture(
+        rng,
+        np.array(rooms),
+        t,
+        (int(p.furniture_per_room[0]), int(p.furniture_per_room[1])),
+        (float(p.furniture_size_m[0]), float(p.furniture_size_m[1])),
+        layout.route,
+        _draw(rng, p.route_clearance_m),
+        MAX_PLACEMENT_TRIES,
+    )
+    _add_kept(layout, polys, counts)
     return layout
 
 
@@ -216,21 +218,18 @@ def clutter_layout(p: ClutterParams, rng: np.random.Generator) -> Layout:
     ys = np.concatenate([[0.0], rng.uniform(-lateral, lateral, len(xs) - 1)])
     layout.route = np.stack([np.array(xs), ys], axis=1)
     n_obstacles = round(_draw(rng, p.density_per_m2) * length * width)
-    pillar_share = _draw(rng, p.pillar_fraction)
-    for _ in range(n_obstacles):
-        for _try in range(MAX_PLACEMENT_TRIES):
-            centre = (rng.uniform(x0, x1), rng.uniform(y0, y1))
-            if rng.random() < pillar_share:
-                poly = regular_polygon(
-                    centre, _draw(rng, p.pillar_radius_m), 8, float(rng.uniform(0, np.pi / 4))
-                )
-            else:
-                half = (_draw(rng, p.box_size_m) / 2, _draw(rng, p.box_size_m) / 2)
-                poly = box(centre, half, float(rng.uniform(0, np.pi)))
-            inside = polygon_inside_rect(poly, x0, x1, y0, y1)
-            if inside and polygon_clear_of_route(poly, layout.route, clearance):
-                layout.add(poly, FURNITURE_MATERIAL)
-                break
+    polys, counts = clutter_obstacles(
+        rng,
+        n_obstacles,
+        (x0, x1, y0, y1),
+        _draw(rng, p.pillar_fraction),
+        (float(p.pillar_radius_m[0]), float(p.pillar_radius_m[1])),
+        (float(p.box_size_m[0]), float(p.box_size_m[1])),
+        layout.route,
+        clearance,
+        MAX_PLACEMENT_TRIES,
+    )
+    _add_kept(layout, polys, counts)
     return layout
 
 
@@ -310,12 +309,14 @@ def generate_world(
             raise WorldGenerationError(f"{config.source}: every mixed weight is 0")
         family = names[int(rng.choice(3, p=weights / weights.sum()))]
         params = load_family(config.source.parent / f"{family}.yaml").params
-    reason = ""
+    # Its own stream, so the same in every attempt: drawn once.
+    appearance = random_appearance(np.random.default_rng([seed, key, 1]), textured)
+    reason, blocked = "", None
     for _attempt in range(MAX_ATTEMPTS):
         try:
             layout = LAYOUTS[family](params, rng)
         except _Retry as exc:
-            reason = str(exc)
+            reason, blocked = str(exc), None
             continue
         world = World(
             family=family,
@@ -324,16 +325,18 @@ def generate_world(
             materials=np.array(layout.materials),
             route=Route(layout.route),
             ceiling_height=layout.ceiling_height,
-            appearance=random_appearance(np.random.default_rng([seed, key, 1]), textured),
+            appearance=appearance,
         )
-        verdict = check_passable(world)
-        if verdict.passable:
+        if is_passable(world):
             if moving_obstacles <= 0:
                 return world
             moving = place_moving_obstacles(
                 world, moving_obstacles, np.random.default_rng([seed, key, 2])
             )
             return world.with_moving(moving)
+        blocked = world
+    if blocked is not None:  # the planner's numbers for the message, only now
+        verdict = check_passable(blocked)
         reason = (
             f"the grid planner found no passage (route clearance "
             f"{verdict.min_route_clearance_m:.2f} m, connected={verdict.connected})"

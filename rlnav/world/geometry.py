@@ -68,18 +68,6 @@ def polygon_route_distance(poly: np.ndarray, route_points: np.ndarray) -> float:
     return segment_set_distance(polygon_edges(poly), polyline_edges(route_points))
 
 
-def polygon_clear_of_route(poly: np.ndarray, route_points: np.ndarray, clearance: float) -> bool:
-    """``polygon_route_distance(poly, route_points) >= clearance``, decided by cheap bounds
-    where they suffice: the polygon lies within its circumradius of its vertex centroid, and
-    the centroid lies inside it (convex), so the centroid's distance to the route bounds the
-    polygon's from above, and that distance minus the circumradius bounds it from below.
-
-    Compiled with numba: rejection sampling calls this thousands of times per world, on a few
-    vertices each, where numpy's per-call overhead would be most of the cost.
-    """
-    return bool(_clear_of_route(poly, route_points, float(clearance)))
-
-
 def polygon_route_distance_small(poly: np.ndarray, route: np.ndarray) -> float:
     """:func:`polygon_route_distance` for one small polygon (k, 2) and polyline (m, 2), compiled:
     the same float operations in the same order, so the same result, without numpy's per-call
@@ -87,13 +75,10 @@ def polygon_route_distance_small(poly: np.ndarray, route: np.ndarray) -> float:
     return float(_polygon_route_distance(poly, route))
 
 
-def polygon_inside_rect(poly: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> bool:
-    """Whether every vertex of ``poly`` (k, 2) lies strictly inside x0 < x < x1, y0 < y < y1."""
-    return bool(_inside_rect(poly, float(x0), float(x1), float(y0), float(y1)))
-
-
 @numba.njit(cache=True, nogil=True)
-def _inside_rect(poly: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> bool:
+def polygon_inside_rect(poly: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> bool:
+    """Whether every vertex of ``poly`` (k, 2) lies strictly inside x0 < x < x1, y0 < y < y1
+    (compiled; callable from Python and from compiled code)."""
     for i in range(poly.shape[0]):
         x, y = poly[i, 0], poly[i, 1]
         if not (x > x0 and x < x1 and y > y0 and y < y1):
@@ -153,7 +138,13 @@ def _polygon_route_distance(pts: np.ndarray, route: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _clear_of_route(pts: np.ndarray, route: np.ndarray, clearance: float) -> bool:
+def polygon_clear_of_route(pts: np.ndarray, route: np.ndarray, clearance: float) -> bool:
+    """Whether the convex polygon ``pts`` (k, 2) lies at least ``clearance`` m from the polyline
+    ``route`` (m, 2), decided by cheap bounds where they suffice: the polygon lies within its
+    circumradius of its vertex centroid, and the centroid lies inside it, so the centroid's
+    distance to the route bounds the polygon's from above, and that distance minus the
+    circumradius bounds it from below; the exact distance settles the rest. Compiled:
+    rejection sampling asks it for every candidate, on a few vertices each."""
     k = pts.shape[0]
     cx = 0.0
     cy = 0.0

@@ -7,13 +7,13 @@ the floor to the ceiling. Metres throughout.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property, lru_cache
+from functools import cached_property
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from rlnav.world.appearance import Appearance
 from rlnav.world.route import Route
+from rlnav.world.shapes import box_into, is_counter_clockwise, regular_polygon_into, wall_into
 
 ROBOT_RADIUS_M = 0.26  # the paper's quadrotor is 0.52 m wide
 CAMERA_HEIGHT_M = 1.0  # camera above the floor
@@ -26,63 +26,41 @@ class WorldGenerationError(RuntimeError):
 def box(
     center: np.ndarray | tuple[float, float], half_extents: tuple[float, float], angle: float = 0.0
 ) -> np.ndarray:
-    """A rectangle as a (4, 2) counter-clockwise polygon."""
-    hx, hy = half_extents
-    local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-    c, s = np.cos(angle), np.sin(angle)
-    return local @ np.array([[c, s], [-s, c]]) + np.asarray(center, dtype=np.float64)
+    """A rectangle as a (4, 2) counter-clockwise polygon (the same floats on every CPU)."""
+    out, (hx, hy) = np.empty((4, 2)), half_extents
+    box_into(out, float(center[0]), float(center[1]), float(hx), float(hy), float(angle))
+    return out
 
 
-def wall(a: ArrayLike, b: ArrayLike, thickness: float, side: float = 0.0) -> np.ndarray:
+def wall(
+    a: np.ndarray | tuple[float, float],
+    b: np.ndarray | tuple[float, float],
+    thickness: float,
+    side: float = 0.0,
+) -> np.ndarray:
     """A wall between points ``a`` and ``b`` as a (4, 2) counter-clockwise polygon.
 
     ``side`` = 0 centres the wall on the line a-b; +1 puts all its thickness to the left of a->b
     (so the line is its right face), -1 to the right.
     """
-    a_, b_ = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    length = max(float(np.linalg.norm(b_ - a_)), 1e-12)
-    ax, ay, bx, by = float(a_[0]), float(a_[1]), float(b_[0]), float(b_[1])
-    nx, ny = -((by - ay) / length), (bx - ax) / length  # left normal
-    lo, hi = (
-        (-0.5 * thickness, 0.5 * thickness)
-        if side == 0
-        else ((0.0, thickness) if side > 0 else (-thickness, 0.0))
+    out = np.empty((4, 2))
+    wall_into(
+        out, float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(thickness), float(side)
     )
-    return np.array(
-        [
-            [ax + lo * nx, ay + lo * ny],
-            [bx + lo * nx, by + lo * ny],
-            [bx + hi * nx, by + hi * ny],
-            [ax + hi * nx, ay + hi * ny],
-        ]
-    )
+    return out
 
 
 def regular_polygon(
     center: np.ndarray | tuple[float, float], radius: float, sides: int = 8, angle: float = 0.0
 ) -> np.ndarray:
     """A regular polygon (a pillar) as a (sides, 2) counter-clockwise polygon."""
-    t = angle + _unit_angles(sides)
     out = np.empty((sides, 2))
-    np.cos(t, out=out[:, 0])
-    np.sin(t, out=out[:, 1])
-    out *= radius
-    out += center
+    regular_polygon_into(out, float(center[0]), float(center[1]), float(radius), float(angle))
     return out
 
 
-@lru_cache(maxsize=8)
-def _unit_angles(sides: int) -> np.ndarray:
-    angles = np.arange(sides) * 2 * np.pi / sides
-    angles.flags.writeable = False
-    return angles
-
-
 def _ccw(poly: np.ndarray) -> np.ndarray:
-    x, y = poly[:, 0], poly[:, 1]
-    xn, yn = np.concatenate([x[1:], x[:1]]), np.concatenate([y[1:], y[:1]])
-    area2 = float(np.dot(x, yn) - np.dot(xn, y))
-    return poly if area2 >= 0 else poly[::-1].copy()
+    return poly if is_counter_clockwise(poly) else poly[::-1].copy()
 
 
 @dataclass(frozen=True)
