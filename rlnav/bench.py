@@ -6,13 +6,16 @@ The README lists the targets; these functions only measure. Every figure is the 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import functools
+import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -181,10 +184,28 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
     if doom is not None:
         passes["vizdoom basic 160x120 (rgb+depth)"] = ("frames/s", doom)
     results = {name: Measurement(name, unit, []) for name, (unit, _) in passes.items()}
-    for _ in range(repeats):
-        for name, (_, fn) in passes.items():
-            results[name].values.append(fn())
+    with one_core():
+        for _ in range(repeats):
+            for name, (_, fn) in passes.items():
+                results[name].values.append(fn())
     return list(results.values())
+
+
+@contextlib.contextmanager
+def one_core() -> Iterator[None]:
+    """Run the block on one CPU core (Linux affinity, where the OS offers it) with OpenCV's
+    thread pool held to one thread: the env's figures are per core, as in a worker process."""
+    threads = cv2.getNumThreads()
+    affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    cv2.setNumThreads(1)
+    if affinity:
+        os.sched_setaffinity(0, {min(affinity)})
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(threads)
+        if affinity:
+            os.sched_setaffinity(0, affinity)
 
 
 def label_rate(seconds: float = 1.0, batch: int = 64) -> Callable[[], float]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -53,6 +53,14 @@ class PrivilegedView:
     primitives: PrimitiveSet
     commit_length: float
     time_s: float
+
+
+def in_one_thread(env_class: Callable[..., gym.Env], **kwargs: Any) -> gym.Env:
+    """``env_class(**kwargs)`` with OpenCV's thread pool held to one thread, for an env in a
+    worker process: several workers each with a pool of one thread per core oversubscribe the
+    cores, as torch's threads do (the passability planner and resizing run in OpenCV)."""
+    cv2.setNumThreads(1)
+    return env_class(**kwargs)
 
 
 def letterbox(img: np.ndarray, height: int, width: int) -> np.ndarray:

@@ -26,6 +26,7 @@ same code as ``rlnav eval``; the best by (success, route progress) is kept. A ru
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import time
 import warnings
@@ -48,7 +49,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from rlnav.agents.sb3 import NavExtractor, SB3Policy, image_keys, policy_kwargs, prefixed, sb3_space
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import obs_to_tensors
-from rlnav.env import NavEnv
+from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
@@ -288,7 +289,7 @@ class PPOTrainer:
         vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" and cfg.n_envs > 1 else DummyVecEnv
         self.train_env_kwargs = env_kwargs(cfg, self.backbone, "train")
         venv = make_vec_env(
-            env_class,
+            functools.partial(in_one_thread, env_class),
             n_envs=cfg.n_envs,
             seed=self.seed,
             env_kwargs=self.train_env_kwargs,

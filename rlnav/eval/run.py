@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import cv2
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -110,6 +111,7 @@ _WORKER: dict[str, Any] = {}  # a worker process's policies and envs
 def _init_worker(targets: Sequence[str], reproducible: bool) -> None:
     settings = torch_settings(1, deterministic=True, reproducible=reproducible)
     settings.__enter__()  # for the worker's whole life
+    cv2.setNumThreads(1)  # the envs' OpenCV too: one thread per worker
     _WORKER["policies"] = [resolve(t) for t in targets]
     _WORKER["envs"] = {}
 
