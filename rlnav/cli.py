@@ -106,9 +106,8 @@ def _print_measurements(title: str, results: dict, console: Console, fmt: str = 
     for col in ("benchmark", "median", "range", "unit"):
         table.add_column(col)
     for m in results.values():
-        table.add_row(
-            m.name, f"{m.median:{fmt}}", f"{min(m.values):{fmt}}-{max(m.values):{fmt}}", m.unit
-        )
+        f = ",.1f" if m.unit.startswith("ms") else fmt  # milliseconds need their decimal
+        table.add_row(m.name, f"{m.median:{f}}", f"{min(m.values):{f}}-{max(m.values):{f}}", m.unit)
     console.print(table)
 
 
@@ -116,7 +115,8 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
     from rlnav.bench import bench_env
 
     console.print(
-        f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, one process"
+        f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, one process "
+        "on one core"
     )
     results = {m.name: m for m in bench_env(args.repeats, args.seconds)}
     _print_measurements("rlnav bench env (median of passes)", results, console)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -14,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rlnav.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Frame, Scene
+from rlnav.prefetch import WorldPrefetcher
 from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
 from rlnav.sim import Simulator
 from rlnav.topdown import draw_topdown
@@ -30,6 +32,7 @@ RENDER_VIEWS = ("topdown", "camera", "both")
 ROAM_STEPS = 60  # roam episodes fly this many steps unless max_steps says otherwise
 GOAL_TOLERANCE_M = 0.4  # success within this arc length of the route's end
 WORLD_CACHE_SIZE = 32  # generated worlds kept per env
+MAX_PREFETCH = 64  # worlds generated ahead, at most
 START_JITTER = (0.1, 0.15)  # lateral metres, heading radians
 
 
@@ -167,6 +170,7 @@ class NavEnv(gym.Env):
         num_worlds: int | None = None,
         render_size: Sequence[int] = (240, 320),
         render_view: str = "topdown",
+        prefetch_worlds: int = 0,
     ) -> None:
         self.config: FamilyConfig = load_family(family)
         if split not in SPLITS:
@@ -266,6 +270,17 @@ class NavEnv(gym.Env):
             else boxes[self.obs_keys[0]]
         )
         self._worlds: OrderedDict[int, tuple[World, Scene]] = OrderedDict()
+        if (
+            isinstance(prefetch_worlds, bool)
+            or not isinstance(prefetch_worlds, int | np.integer)
+            or not 0 <= prefetch_worlds <= MAX_PREFETCH
+        ):
+            raise ConfigError(
+                f"NavEnv: prefetch_worlds must be a whole number in [0, {MAX_PREFETCH}], "
+                f"got {prefetch_worlds!r}"
+            )
+        self.prefetch_worlds = int(prefetch_worlds)
+        self._prefetcher: WorldPrefetcher[tuple[World, Scene]] | None = None
         self.world: World | None = None
         self._sim: Simulator | None = None
         self._frame: Frame | None = None
@@ -275,18 +290,64 @@ class NavEnv(gym.Env):
         if seed in self._worlds:
             self._worlds.move_to_end(seed)
             return self._worlds[seed]
-        world = generate_world(self.config, seed, self.textured, self.moving_obstacles)
-        entry = (world, Scene(world))
+        entry = self._prefetcher.take(seed) if self._prefetcher is not None else None
+        if entry is None:
+            entry = self._generate(seed)
         self._worlds[seed] = entry
         if len(self._worlds) > WORLD_CACHE_SIZE:
             self._worlds.popitem(last=False)
         return entry
+
+    def _generate(self, seed: int) -> tuple[World, Scene]:
+        world = generate_world(self.config, seed, self.textured, self.moving_obstacles)
+        return world, Scene(world)
+
+    def _prefetch(self) -> None:
+        # The world seeds the next resets will draw, read off a copy of the generator (a reset
+        # draws the seed and two jitters; steps draw nothing), to be made while the env idles.
+        peek = copy.deepcopy(self.np_random)
+        upcoming = []
+        for _ in range(self.prefetch_worlds):
+            upcoming.append(self.seeds.start + int(peek.integers(len(self.seeds))))
+            peek.uniform(-START_JITTER[0], START_JITTER[0])
+            peek.uniform(-START_JITTER[1], START_JITTER[1])
+        if self._prefetcher is None:
+            self._prefetcher = WorldPrefetcher(self._generate)
+        self._prefetcher.want([s for s in upcoming if s not in self._worlds])
+
+    def close(self) -> None:
+        """Stop generating worlds ahead (see ``prefetch_worlds``)."""
+        if self._prefetcher is not None:
+            self._prefetcher.close()
+            self._prefetcher = None
+        super().close()
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         """Start an episode in a world of the split (``options={"world_seed": N}`` picks one)."""
+        if self._prefetcher is not None:
+            self._prefetcher.enter()
+        try:
+            return self._reset(seed, options)
+        finally:
+            if self._prefetcher is not None:
+                self._prefetcher.leave()
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Fly the chosen primitive for ``commit_length`` metres and observe again."""
+        if self._prefetcher is None:
+            return self._step(action)
+        self._prefetcher.enter()
+        try:
+            return self._step(action)
+        finally:
+            self._prefetcher.leave()
+
+    def _reset(
+        self, seed: int | None, options: dict[str, Any] | None
+    ) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
         options = options or {}
         if "world_seed" in options:
@@ -319,11 +380,12 @@ class NavEnv(gym.Env):
             self._max_steps = ROAM_STEPS
         else:
             self._max_steps = math.ceil(3 * self.world.route.length / self.commit_length) + 10
+        if self.prefetch_worlds and "world_seed" not in options:
+            self._prefetch()
         obs = self._observe()
         return obs, self._info({"progress": 0.0, "collision": 0.0, "time": 0.0}, False)
 
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Fly the chosen primitive for ``commit_length`` metres and observe again."""
+    def _step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._sim is None or self.world is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         a = self._check_action(action)

@@ -183,6 +183,8 @@ def test_numpy_integer_actions_are_accepted() -> None:
         ({"obs_keys": ["rgb", "semantic"]}, "semantic"),
         ({"textures": "shiny"}, "random, textureless"),
         ({"commit_length": 5.0}, "commit_length"),
+        ({"prefetch_worlds": -1}, "prefetch_worlds must be a whole number in \\[0, 64\\]"),
+        ({"prefetch_worlds": 1.5}, "prefetch_worlds"),
     ],
 )
 def test_bad_env_kwargs(kwargs, pattern) -> None:
@@ -231,3 +233,40 @@ def test_gymnasium_record_video_works_across_worlds(tmp_path) -> None:
             done = term or trunc
     env.close()
     assert len(list(tmp_path.glob("*.mp4"))) == 2
+
+
+def test_worlds_made_ahead_are_the_same_worlds_in_the_same_order() -> None:
+    """With ``prefetch_worlds`` the env flies exactly the episodes it flies without (the seeds
+    are read off a copy of its generator), the worlds are made by the background thread while
+    the env idles, and a reset with a new seed or a chosen world still gets the right world."""
+    import threading
+    import time
+
+    def fly(prefetch: int) -> tuple[list, list[str]]:
+        env = NavEnv("corridor", prefetch_worlds=prefetch, **SMALL)
+        makers: list[str] = []
+        generate = env._generate
+
+        def counted(seed: int):
+            makers.append(threading.current_thread().name)
+            return generate(seed)
+
+        env._generate = counted  # type: ignore[method-assign]
+        rng, trace = np.random.default_rng(0), []
+        env.reset(seed=4)
+        for i in range(100):
+            obs, reward, term, trunc, info = env.step(int(rng.integers(5)))
+            trace.append((float(obs.sum()), reward, info["world_seed"], tuple(info["pose"])))
+            if term or trunc:
+                time.sleep(0.08 if prefetch else 0.0)  # idle: the learner's turn
+                seed = 9 if 40 <= i < 48 else None  # a new stream mid-way
+                options = {"world_seed": 7} if 70 <= i < 78 else None
+                env.reset(seed=seed, options=options)
+        env.close()
+        return trace, makers
+
+    plain, plain_makers = fly(0)
+    ahead, ahead_makers = fly(8)
+    assert ahead == plain
+    assert set(plain_makers) == {"MainThread"}
+    assert ahead_makers.count("rlnav-worlds") > len(ahead_makers) / 2

@@ -57,6 +57,8 @@ from rlnav.runs.schema import RunError, base_record, finished_before
 from rlnav.torch_setup import torch_settings
 from rlnav.viz import atomic_write
 
+PREFETCH_WORLDS = 32  # per training worker: about a rollout's resets with an untrained policy
+
 
 @dataclass(frozen=True)
 class PPOConfig:
@@ -288,11 +290,14 @@ class PPOTrainer:
             start = _start_backbone(self.backbone, cfg)
         vec_cls = SubprocVecEnv if cfg.vec_env == "subproc" and cfg.n_envs > 1 else DummyVecEnv
         self.train_env_kwargs = env_kwargs(cfg, self.backbone, "train")
+        # Worker processes make worlds ahead while the learner trains: the same worlds, sooner
+        # (not recorded: it changes no result). In-process envs would take the learner's GIL.
+        prefetch = PREFETCH_WORLDS if vec_cls is SubprocVecEnv else 0
         venv = make_vec_env(
             functools.partial(in_one_thread, env_class),
             n_envs=cfg.n_envs,
             seed=self.seed,
-            env_kwargs=self.train_env_kwargs,
+            env_kwargs={**self.train_env_kwargs, "prefetch_worlds": prefetch},
             vec_env_cls=vec_cls,
             monitor_kwargs={"info_keywords": ("is_success",)},
         )
