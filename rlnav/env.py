@@ -142,6 +142,12 @@ class NavEnv(gym.Env):
     | num_worlds | int or None | None | None: every world of the split; N: its first N worlds |
     | render_size | (int, int) | (240, 320) | ``render()`` height and width, pixels (fixed) |
     | render_view | str | "topdown" | "topdown", "camera" (the robot's RGB) or "both" |
+    | prefetch_worlds | int | 0 | worlds made ahead in a background thread while the env idles |
+
+    ``prefetch_worlds`` changes no episode: the seeds are those the next resets will draw. It
+    pays where the env idles between calls while other processes compute (a vector env's
+    worker while the learner trains); in the learner's own process its thread would compete
+    for the interpreter.
 
     ## Version History
     * v0: initial version.
