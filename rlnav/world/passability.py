@@ -5,6 +5,10 @@ The static obstacles are rasterised; an exact Euclidean distance transform (Open
 ``distance_transform_edt`` within float32 rounding, about 5x faster) gives every free cell's
 clearance; a route is passable when its start and end lie in one connected region of cells with
 clearance above the robot radius and every point of its centreline has that clearance too.
+
+World generation needs only the yes or no: :func:`is_passable` gets it without the transform, by
+eroding the free cells with the set of offsets the transform puts within the threshold, and
+answers exactly as :func:`check_passable` does.
 """
 
 from __future__ import annotations
