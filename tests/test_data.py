@@ -28,7 +28,7 @@ def test_collected_fields_shapes_and_types(dataset) -> None:
     ds = FrameDataset.open(dataset)
     assert len(ds) == 48 and complete_shards(dataset) == [0, 1, 2, 3]
     frame = ds[5]
-    assert set(frame) == {*FIELDS, "goal"}
+    assert set(frame) == {*FIELDS, "goal", "action"}
     assert frame["rgb"].shape == (64, 80, 3) and frame["rgb"].dtype == np.uint8
     assert frame["depth"].shape == (64, 80) and frame["depth"].dtype == np.float32
     assert frame["normal"].shape == (64, 80, 3)
@@ -59,6 +59,25 @@ def test_window_steps_follow_the_physics(dataset) -> None:
     step = ds.field("step")
     moved = np.linalg.norm(pose[1:, :2] - pose[:-1, :2], axis=1)[step[1:] > 0]
     np.testing.assert_allclose(moved, 0.5, atol=0.02)  # the commit length
+
+
+def test_stored_actions_fly_each_window_frame_to_the_next(dataset) -> None:
+    """A window is a real flight: from a frame's stored pose, its stored action, flown as the
+    collector flies it, lands on the next frame's pose; a window's last frame has none (-1)."""
+    from rlnav.sim import Simulator
+
+    ds = FrameDataset.open(dataset)
+    pose, step, action = ds.field("pose"), ds.field("step"), ds.field("action")
+    seeds = ds.field("world_seed")
+    assert action.dtype == np.int64
+    np.testing.assert_array_equal(action[step == 2], -1)
+    assert set(action[step < 2].tolist()) <= set(range(5)) and len(set(action.tolist())) > 2
+    for i in np.flatnonzero(step < 2)[:12]:
+        world = generate_world(load_family(SMALL.family), int(seeds[i]))
+        sim = Simulator(world)
+        sim.reset(pose[i].astype(np.float64))
+        sim.fly(DEFAULT_PRIMITIVES, int(action[i]), SMALL.commit_length)
+        np.testing.assert_allclose(sim.pose, pose[i + 1], atol=1e-3)
 
 
 def test_same_seed_same_dataset_and_resume(dataset, tmp_path) -> None:

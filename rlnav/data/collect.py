@@ -1,7 +1,8 @@
 """``rlnav data collect``: render labelled frames at random valid poses of a family's worlds.
 
 Each sample is a window of K frames: a random valid pose, then K - 1 random primitives flown for
-the commit length in pymunk physics (K = 1: single frames, as the paper's dataset). Every frame
+the commit length in pymunk physics (K = 1: single frames, as the paper's dataset); each frame's
+``action`` is the primitive flown from it to the next (-1 at the window's last frame). Every frame
 gets RGB, depth, normals, the cost label (and its five costs), ``safe`` / ``safe@2m`` from the
 world's true geometry, the pose, the world seed and the env's ``goal`` observation there
 (distance and bearing of the route 2 m ahead). Shard ``i`` is drawn from its own random
@@ -50,6 +51,7 @@ WINDOWS_PER_WORLD = 8  # windows drawn from one world before the next is generat
 POSE_TRIES = 200  # rejection-sampling tries for one valid pose
 WINDOW_TRIES = 20  # tries for a window whose random walk does not collide
 MIN_CLEARANCE_M = 0.05  # a valid pose keeps the disc this far from obstacles
+NO_ACTION = -1  # the ``action`` of a window's last frame: nothing was flown from it
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,7 @@ class Collector:
         seeds = self.family.splits[cfg.split]
         k = cfg.window
         n_windows = n_frames // k
-        out: dict[str, list] = {f: [] for f in (*FIELDS, "goal")}
+        out: dict[str, list] = {f: [] for f in (*FIELDS, "goal", "action")}
         world: World | None = None
         for w in range(n_windows):
             if w % WINDOWS_PER_WORLD == 0:
@@ -132,11 +134,12 @@ class Collector:
                 )
                 sim, scene = Simulator(world), Scene(world)
             assert world is not None
-            poses, arcs = self._window_poses(world, sim, rng)
+            poses, arcs, actions = self._window_poses(world, sim, rng)
             # Ids count in full shards, so a smaller last shard cannot reuse an earlier one's.
             window_id = index * (cfg.frames_per_shard // k) + w
             for step, (pose, arc) in enumerate(zip(poses, arcs, strict=True)):
                 out["goal"].append(goal_vector(world.route, arc, pose))
+                out["action"].append(actions[step] if step < len(actions) else NO_ACTION)
                 frame = self.camera.render(scene, pose)
                 out["rgb"].append(frame.rgb.copy())
                 out["depth"].append(frame.depth.copy())
@@ -160,15 +163,16 @@ class Collector:
         arrays["costs"] = labels.costs.astype(np.float32)
         arrays["label"] = labels.label.astype(np.int64)
         arrays["family"] = arrays["family"].astype(np.int16)
-        for f in ("world_seed", "window", "step"):
+        for f in ("world_seed", "window", "step", "action"):
             arrays[f] = arrays[f].astype(np.int64)
         return arrays
 
     def _window_poses(
         self, world: World, sim: Simulator, rng: np.random.Generator
-    ) -> tuple[list[np.ndarray], list[float]]:
-        """K poses of one collision-free random walk, and each one's arc length on the route
-        (projected as the env does, near the previous one)."""
+    ) -> tuple[list[np.ndarray], list[float], list[int]]:
+        """K poses of one collision-free random walk, each one's arc length on the route
+        (projected as the env does, near the previous one), and the K - 1 primitives flown
+        between them."""
         cfg = self.config
         route = world.route
         for _ in range(WINDOW_TRIES):
@@ -177,18 +181,16 @@ class Collector:
             )
             poses = [pose]
             arcs = [route.project(pose[:2], s_hint=s_drawn)[0]]
+            actions: list[int] = []
             for _step in range(cfg.window - 1):
-                flight = sim.fly(
-                    DEFAULT_PRIMITIVES,
-                    int(rng.integers(len(DEFAULT_PRIMITIVES))),
-                    cfg.commit_length,
-                )
+                actions.append(int(rng.integers(len(DEFAULT_PRIMITIVES))))
+                flight = sim.fly(DEFAULT_PRIMITIVES, actions[-1], cfg.commit_length)
                 if flight.collided or sim.clearance() <= MIN_CLEARANCE_M:
                     break
                 poses.append(sim.pose)
                 arcs.append(route.project(sim.pose[:2], s_hint=arcs[-1])[0])
             if len(poses) == cfg.window:
-                return poses, arcs
+                return poses, arcs, actions
         raise DatasetError(
             f"world {world.family}/{world.seed}: no collision-free window of "
             f"{cfg.window} frames in {WINDOW_TRIES} tries"

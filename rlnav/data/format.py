@@ -19,6 +19,8 @@
         goal.npy         (n, 2) float32, optional: the env's ``goal`` observation at the frame
                          (distance m, bearing rad of the route 2 m ahead); datasets made before
                          it, and real frames, have none
+        action.npy       (n,) int64, optional: the primitive flown from this frame to the next
+                         of its window (-1 at a window's last frame): windows are real flights
       shard-00001/ ...
 
 A shard is written into a temporary folder and renamed into place, so an interrupted writer
@@ -58,7 +60,7 @@ FIELDS = (
     "step",
 )
 
-OPTIONAL_FIELDS = ("goal",)  # written when given; read when every shard has them
+OPTIONAL_FIELDS = ("goal", "action")  # written when given; read when every shard has them
 
 
 class DatasetError(ValueError):
