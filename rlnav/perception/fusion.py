@@ -1,0 +1,123 @@
+"""Multi-frame fusion over any backbone: a window of K frames -> five logits.
+
+The backbone turns each frame of a window (see ``rlnav.data.window``) into features; a fusion
+turns the K feature vectors (oldest first) into logits:
+
+- ``none``: the newest frame's features alone (K frames are read, one is used);
+- ``stack``: the K feature vectors concatenated, one linear head;
+- ``late``: the linear head on each frame's features, the K logits averaged (the paper's
+  suggestion of integrating several frames' predictions);
+- ``gru``: a GRU cell run over the K feature vectors, the head on its last state.
+
+The ``goal`` observation, when read, is the newest frame's and joins the head's input. In closed
+loop, :class:`FeatureWindow` keeps the features of the last K frames, so that the backbone runs
+once per new frame (the window is padded at an episode's start with the first frame's features,
+as the window itself is with the first frame).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import torch
+from torch import Tensor, nn
+
+from rlnav.data.batch import scaled_goal
+from rlnav.perception.registry import Backbone
+
+FUSIONS = ("none", "stack", "late", "gru")
+
+
+class FusedClassifier(nn.Module):
+    """A backbone, a fusion of ``frames`` frames and a linear head over the primitives.
+
+    ``forward`` takes a window: each image key (B, K, ...) (channels last or first per frame, as
+    the backbone takes single frames) and ``goal`` (B, 2) or (B, K, 2) (the newest is used);
+    it returns logits (B, n_primitives). ``fuse`` does the same from per-frame features
+    (B, K, features_dim), which is what closed loop calls with :class:`FeatureWindow`.
+    """
+
+    def __init__(
+        self,
+        backbone: Backbone,
+        fusion: str = "none",
+        frames: int = 1,
+        n_primitives: int = 5,
+        goal: bool = False,
+        hidden: int = 128,
+    ) -> None:
+        super().__init__()
+        if fusion not in FUSIONS:
+            raise ValueError(f"fusion {fusion!r} not known; choose from {', '.join(FUSIONS)}")
+        if frames < 1:
+            raise ValueError(f"frames must be >= 1, got {frames}")
+        self.backbone, self.fusion, self.frames, self.goal = backbone, fusion, frames, goal
+        extra = 2 if goal else 0
+        f = backbone.features_dim
+        if fusion == "stack":
+            self.head = nn.Linear(frames * f + extra, n_primitives)
+        elif fusion == "gru":
+            self.gru = nn.GRU(f, hidden, batch_first=True)
+            self.head = nn.Linear(hidden + extra, n_primitives)
+        else:
+            self.head = nn.Linear(f + extra, n_primitives)
+        # NHWC activations, as PrimitiveClassifier: faster for these small convolutions.
+        self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """The observation keys read: the backbone's, then ``goal`` if used."""
+        return tuple(self.backbone.obs_keys) + (("goal",) if self.goal else ())
+
+    def features(self, window: dict[str, Tensor]) -> Tensor:
+        """Per-frame features (B, K, features_dim) of a window (the backbone on B x K frames)."""
+        keys = [k for k in self.backbone.obs_keys if k in window]
+        b, k = window[keys[0]].shape[:2]
+        flat = {key: window[key].reshape(b * k, *window[key].shape[2:]) for key in keys}
+        return self.backbone(flat).reshape(b, k, -1)
+
+    def fuse(self, features: Tensor, goal: Tensor | None = None) -> Tensor:
+        """Logits (B, P) from per-frame features (B, K, F), oldest first, and the newest goal."""
+        if features.shape[1] != self.frames:
+            raise ValueError(f"expected {self.frames} frames, got {features.shape[1]}")
+        extra: list[Tensor] = []
+        if self.goal:
+            if goal is None:
+                raise KeyError("this classifier reads the 'goal' observation; none was given")
+            extra = [scaled_goal(goal[:, -1] if goal.dim() == 3 else goal)]
+        if self.fusion == "none":
+            return self.head(torch.cat([features[:, -1], *extra], dim=1))
+        if self.fusion == "stack":
+            return self.head(torch.cat([features.flatten(1), *extra], dim=1))
+        if self.fusion == "gru":
+            _, last = self.gru(features)
+            return self.head(torch.cat([last[-1], *extra], dim=1))
+        per_frame = [
+            self.head(torch.cat([features[:, i], *extra], dim=1)) for i in range(self.frames)
+        ]
+        return torch.stack(per_frame, dim=1).mean(dim=1)  # late
+
+    def forward(self, window: dict[str, Tensor]) -> Tensor:
+        return self.fuse(self.features(window), window.get("goal"))
+
+
+class FeatureWindow:
+    """The features of an episode's last K frames, for closed loop: :meth:`push` the newest
+    frame's features (1, F) and get the window (1, K, F), padded at the episode's start with
+    the first frame's features; :meth:`reset` at every episode start."""
+
+    def __init__(self, frames: int) -> None:
+        self.frames = frames
+        self._features: deque[Tensor] = deque(maxlen=frames)
+
+    def reset(self) -> None:
+        """Forget the last episode's frames."""
+        self._features.clear()
+
+    def push(self, features: Tensor) -> Tensor:
+        """Add the newest frame's features (1, F); the window (1, K, F), oldest first."""
+        if not self._features:
+            self._features.extend([features] * self.frames)
+        else:
+            self._features.append(features)
+        return torch.stack(list(self._features), dim=1)

@@ -1,0 +1,84 @@
+"""Multi-frame fusion: what each fusion reads, and closed loop equal to the window offline."""
+
+import numpy as np
+import pytest
+import torch
+
+from rlnav.data.batch import scaled_goal
+from rlnav.data.window import window_rows
+from rlnav.perception.fusion import FUSIONS, FeatureWindow, FusedClassifier
+from rlnav.perception.registry import get_backbone
+
+K, H, W = 3, 32, 40
+
+
+def _model(fusion: str, goal: bool = False) -> FusedClassifier:
+    torch.manual_seed(0)
+    backbone = get_backbone("direct-rgb")(None, 16, H, W)
+    return FusedClassifier(backbone, fusion, K, goal=goal).eval()
+
+
+def _frames(n: int) -> torch.Tensor:
+    return torch.from_numpy(np.random.default_rng(1).random((n, H, W, 3), np.float32))
+
+
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_each_fusion_reads_what_it_says(fusion: str) -> None:
+    model = _model(fusion, goal=True)
+    x = _frames(2 * K).reshape(2, K, H, W, 3)
+    goal = torch.tensor([[1.5, 0.3], [0.7, -1.0]])
+    with torch.no_grad():
+        logits = model({"rgb": x, "goal": goal})
+        older = x.clone()
+        older[:, 0] = 1.0 - older[:, 0]
+        moved = model({"rgb": older, "goal": goal})
+        turned = model({"rgb": x, "goal": goal.flip(1)})
+    assert logits.shape == (2, 5)
+    assert not torch.allclose(logits, turned)  # the goal is read
+    if fusion == "none":
+        torch.testing.assert_close(moved, logits)  # only the newest frame counts
+    else:
+        assert not torch.allclose(moved, logits)  # history counts
+    if fusion == "late":  # the head on each frame, logits averaged
+        with torch.no_grad():
+            f = model.features({"rgb": x})
+            each = [model.head(torch.cat([f[:, i], scaled_goal(goal)], 1)) for i in range(K)]
+        torch.testing.assert_close(logits, torch.stack(each, 1).mean(1))
+
+
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_closed_loop_runs_the_backbone_once_a_frame_and_equals_the_window(fusion: str) -> None:
+    """Two episodes flown frame by frame with the feature cache give the logits of the
+    padded windows computed offline, and the backbone sees each frame once."""
+    model = _model(fusion)
+    frames, starts = _frames(7), [0, 4]  # episodes: frames 0-3, then 4-6
+    calls = []
+    model.backbone.register_forward_hook(lambda m, i, o: calls.append(len(o)))
+    cache, online = FeatureWindow(K), []
+    with torch.no_grad():
+        for t in range(len(frames)):
+            if t in starts:
+                cache.reset()
+            window = cache.push(model.backbone({"rgb": frames[t : t + 1]}))
+            online.append(model.fuse(window))
+        assert calls == [1] * len(frames)
+        start_of = np.array([max(s for s in starts if s <= t) for t in range(len(frames))])
+        rows, pad = window_rows(np.arange(len(frames)), start_of, K)
+        offline = model({"rgb": frames[torch.from_numpy(rows)]})
+    assert pad[0].tolist() == [True, True, False] and pad[4].tolist() == [True, True, False]
+    torch.testing.assert_close(torch.cat(online), offline, rtol=1e-5, atol=1e-6)
+
+
+def test_gru_depends_on_the_order_of_frames() -> None:
+    model = _model("gru")
+    x = _frames(K)[None]
+    with torch.no_grad():
+        assert not torch.allclose(model({"rgb": x}), model({"rgb": x.flip(1)}))
+
+
+def test_unknown_fusion_and_wrong_window_length_are_clear_errors() -> None:
+    backbone = get_backbone("direct-rgb")(None, 16, H, W)
+    with pytest.raises(ValueError, match="fusion 'mean' not known; choose from none, stack"):
+        FusedClassifier(backbone, "mean", K)
+    with pytest.raises(ValueError, match="expected 3 frames, got 2"):
+        _model("stack").fuse(torch.zeros(1, 2, 16))
