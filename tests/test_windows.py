@@ -102,3 +102,34 @@ def test_one_recorded_episode_gives_the_same_windows_in_all_three_paths(tmp_path
     rows, pad = dataset_windows(ds, np.arange(len(ds)), K)
     np.testing.assert_array_equal(pad, bc_pad)
     np.testing.assert_array_equal(ds.field("rgb")[rows], np.stack(ppo))
+
+
+def test_a_flip_mirrors_every_frame_of_a_window_and_the_label_once() -> None:
+    from rlnav.data.batch import to_batch
+
+    rng = np.random.default_rng(0)
+    n, h, w = 4, 6, 8
+    arrays = {
+        "rgb": rng.integers(0, 255, (n, K, h, w, 3)).astype(np.uint8),
+        "depth": rng.random((n, K, h, w), np.float32),
+        "normal": rng.random((n, K, h, w, 3), np.float32),
+        "goal": rng.random((n, K, 2), np.float32),
+        "label": np.array([0, 1, 3, 2]),
+    }
+    flip = np.array([True, False, True, False])
+    obs, label = to_batch(arrays, flip)
+    plain, _ = to_batch(arrays)
+    assert label.tolist() == [4, 1, 1, 2]  # once: 0 -> 4, 3 -> 1
+    for i in range(n):
+        for k in range(K):  # every frame of a flipped window, none of the others
+            rgb, ref = obs["rgb"][i, k].numpy(), plain["rgb"][i, k].numpy()
+            np.testing.assert_array_equal(rgb, ref[:, ::-1] if flip[i] else ref)
+            depth, ref_d = obs["depth"][i, k].numpy(), plain["depth"][i, k].numpy()
+            np.testing.assert_array_equal(depth, ref_d[:, ::-1] if flip[i] else ref_d)
+            normal, ref_n = obs["normal"][i, k].numpy(), plain["normal"][i, k].numpy()
+            want = ref_n[:, ::-1] * np.array([-1.0, 1.0, 1.0], np.float32) if flip[i] else ref_n
+            np.testing.assert_array_equal(normal, want)
+            sign = -1.0 if flip[i] else 1.0
+            np.testing.assert_array_equal(
+                obs["goal"][i, k].numpy(), plain["goal"][i, k].numpy() * [1.0, sign]
+            )

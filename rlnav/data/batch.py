@@ -45,8 +45,11 @@ def to_batch(
 ) -> tuple[dict[str, Tensor], Tensor]:
     """Arrays from a dataset -> (float observation tensors, labels), flipping ``flip`` rows.
 
-    A flip mirrors rgb, depth and normals left-right, negates the normals' x and the goal's
-    bearing (when the arrays hold ``goal``), and maps label k to its mirror image,
+    Rows are single frames (rgb (n, H, W, 3), depth (n, H, W), normal (n, H, W, 3), goal
+    (n, 2)) or windows of K frames (one more axis after the first: (n, K, H, W, 3), ...; see
+    ``rlnav.data.window``), with one label per row. A flip mirrors rgb, depth and normals
+    left-right, in every frame of a window, negates the normals' x and the goal's bearing (when
+    the arrays hold ``goal``), and maps the row's label k once to its mirror image,
     ``primitives.flip_index(k)`` (4 - k of the five).
     """
     rgb = arrays["rgb"].astype(np.float32) / 255.0
@@ -54,9 +57,10 @@ def to_batch(
     normal = arrays["normal"].astype(np.float32)
     label = arrays["label"].astype(np.int64)
     if flip is not None and flip.any():
-        rgb[flip] = rgb[flip][:, :, ::-1]
-        depth[flip] = depth[flip][:, :, ::-1]
-        mirrored = normal[flip][:, :, ::-1].copy()
+        # the width axis: rgb and normals (..., H, W, 3), depth (..., H, W)
+        rgb[flip] = np.flip(rgb[flip], axis=-2)
+        depth[flip] = np.flip(depth[flip], axis=-1)
+        mirrored = np.flip(normal[flip], axis=-2).copy()
         mirrored[..., 0] *= -1.0
         normal[flip] = mirrored
         label[flip] = primitives.flip_index(label[flip])
@@ -68,6 +72,6 @@ def to_batch(
     if "goal" in arrays:
         goal = np.array(arrays["goal"], dtype=np.float32)
         if flip is not None:
-            goal[flip, 1] *= -1.0
+            goal[flip, ..., 1] *= -1.0
         obs["goal"] = torch.from_numpy(goal)
     return obs, torch.from_numpy(label)
