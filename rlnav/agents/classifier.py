@@ -8,35 +8,52 @@ import numpy as np
 import torch
 
 from rlnav.data.batch import obs_to_tensors
+from rlnav.perception.fusion import FeatureWindow, FusedClassifier
 from rlnav.perception.registry import PrimitiveClassifier
 
 
 class ClassifierPolicy:
-    """argmax of the classifier's logits on the newest observation.
+    """argmax of the classifier's logits on the newest observation (a window of them for a
+    multi-frame :class:`FusedClassifier`).
 
     The env's observation (a dict of arrays, or one image array) goes through
-    :func:`rlnav.data.batch.obs_to_tensors`, the conversion the training batches use.
+    :func:`rlnav.data.batch.obs_to_tensors`, the conversion the training batches use. A fused
+    classifier's backbone runs once per observation: the features of the episode's last frames
+    are kept (:class:`FeatureWindow`, padded at the start as the training windows are) and
+    :meth:`reset` forgets them.
     """
 
-    n_obs_steps = 1
     privileged = False
 
-    def __init__(self, model: PrimitiveClassifier, record: dict[str, Any], name: str) -> None:
+    def __init__(
+        self, model: PrimitiveClassifier | FusedClassifier, record: dict[str, Any], name: str
+    ) -> None:
         self.model = model.eval()
         self.record = record
         self.name = name
         self.obs_keys: tuple[str, ...] = tuple(model.obs_keys)
         self.image_size = tuple(record.get("image_size") or record["env"]["size"])
+        self.n_obs_steps = 1
+        self._window: FeatureWindow | None = None
+        if isinstance(model, FusedClassifier):
+            self.n_obs_steps = model.frames
+            self._window = FeatureWindow(model.frames)
 
     def reset(self, seed: int | None = None) -> None:
-        pass
+        if self._window is not None:
+            self._window.reset()
 
     def logits(self, obs: Any) -> torch.Tensor:
-        """Logits (1, P) for one observation."""
+        """Logits (1, P) for one observation (the newest of the window, for a fused model)."""
         arrays = obs if isinstance(obs, dict) else {self.obs_keys[0]: obs}
-        batch = {k: np.asarray(arrays[k])[None] for k in self.obs_keys}
+        batch = obs_to_tensors({k: np.asarray(arrays[k])[None] for k in self.obs_keys})
         with torch.inference_mode():
-            return self.model(obs_to_tensors(batch))
+            if self._window is None:
+                return self.model(batch)
+            model = self.model
+            assert isinstance(model, FusedClassifier)
+            window = self._window.push(model.backbone(batch))
+            return model.fuse(window, batch.get("goal"))
 
     def act(self, obs: Any, info: dict[str, Any]) -> int:
         return int(self.logits(obs).argmax(1)[0])

@@ -35,16 +35,16 @@ from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from rlnav.config import load_recipe, recipes_dir, setting
-from rlnav.data.batch import BATCH_FIELDS, to_batch
+from rlnav.data.batch import BATCH_FIELDS, IMAGE_FIELDS, to_batch
 from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.data.window import MAX_FRAMES, dataset_windows
 from rlnav.labels import goal_labels
+from rlnav.perception.fusion import FUSIONS, FusedClassifier
 from rlnav.perception.registry import (
     MODES,
-    PrimitiveClassifier,
     TwoStageBackbone,
-    build_classifier,
 )
-from rlnav.runs.load import load_classifier
+from rlnav.runs.load import Classifier, build_model, load_classifier
 from rlnav.runs.schema import base_record
 from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.viz import atomic_write
@@ -77,6 +77,10 @@ class SupervisedConfig:
     # label's goal term with this weight (0: the paper's label). Needs datasets with `goal`.
     goal: bool = False
     goal_weight: float = setting(0.0, 0.0, 100.0)
+    # Multi-frame fusion: windows of `frames` frames (rlnav.data.window; the datasets must be
+    # collected with windows at least that long) fused by `fusion` (rlnav.perception.fusion).
+    frames: int = setting(1, 1, MAX_FRAMES)
+    fusion: str = setting("none", choices=FUSIONS)
     # Weights that do not depend on the CPU (rlnav.torch_setup); about 2x slower to train.
     reproducible: bool = True
 
@@ -98,21 +102,52 @@ def dataset_hash(ds: FrameDataset) -> str:
 
 
 def ensure_dataset(
-    path: str, family: str, split: str, frames: int, seed: int, console: Console
+    path: str,
+    family: str,
+    split: str,
+    frames: int,
+    seed: int,
+    console: Console,
+    window: int = 1,
 ) -> FrameDataset:
-    """Open a dataset, collecting it first (``rlnav data collect``) if the folder is absent."""
+    """Open a dataset, collecting it first (``rlnav data collect``, windows of ``window``
+    frames) if the folder is absent."""
     root = Path(path)
     if not root.exists():
         from rlnav.data.collect import CollectConfig, collect
 
         console.print(f"{root}: not there yet; collecting {frames} {family} {split} frames")
-        collect(CollectConfig(family, split, frames, seed), root, console=console)
+        collect(CollectConfig(family, split, frames, seed, window=window), root, console=console)
     return FrameDataset.open(root)
+
+
+def _require_windows(ds: FrameDataset, frames: int, role: str) -> None:
+    # windows of `frames` frames need the collector's windows to be at least that long
+    have = int(ds.meta.get("collect", {}).get("window", 1))
+    if frames > 1 and have < frames:
+        raise DatasetError(
+            f"{ds.root}/meta.json: key 'collect.window' = {have}, but frames={frames} needs "
+            f"windows of at least {frames} frames ({role}); collect with --window {frames}"
+        )
 
 
 def _fields(cfg: SupervisedConfig) -> tuple[str, ...]:
     """The dataset fields a batch needs: images and label, the goal, the costs to relabel."""
     return BATCH_FIELDS + (("goal",) if cfg.goal else ()) + (("costs",) if cfg.goal_weight else ())
+
+
+def _take(ds: FrameDataset, idx: np.ndarray, cfg: SupervisedConfig) -> dict[str, np.ndarray]:
+    """The batch's fields for frames ``idx``: with ``frames`` > 1 each image a window ending at
+    the frame (n, K, ...); label, costs and goal the newest frame's."""
+    fields = _fields(cfg)
+    if cfg.frames == 1:
+        return ds.take(idx, fields)
+    images = tuple(f for f in fields if f in IMAGE_FIELDS)
+    rows, _ = dataset_windows(ds, idx, cfg.frames)
+    out = ds.take(idx, tuple(f for f in fields if f not in IMAGE_FIELDS))
+    for f, a in ds.take(rows.ravel(), images).items():
+        out[f] = a.reshape(len(idx), cfg.frames, *a.shape[1:])
+    return out
 
 
 def _batch(
@@ -133,10 +168,15 @@ class _Phase:
     params: list[nn.Parameter]
 
 
-def _phases(model: PrimitiveClassifier, cfg: SupervisedConfig) -> list[_Phase]:
+def _phases(model: Classifier, cfg: SupervisedConfig) -> list[_Phase]:
     b = model.backbone
     if isinstance(b, TwoStageBackbone) and cfg.backbone_mode == "scratch":
-        stage2 = list(b.stage2.parameters()) + list(model.head.parameters())
+        after = (
+            model.fusion_parameters()
+            if isinstance(model, FusedClassifier)
+            else list(model.head.parameters())
+        )
+        stage2 = list(b.stage2.parameters()) + after
         phases = [_Phase("stage2", cfg.epochs, stage2)]
         if cfg.stage1_epochs > 0:
             phases.insert(0, _Phase("stage1", cfg.stage1_epochs, list(b.stage1.parameters())))
@@ -144,8 +184,10 @@ def _phases(model: PrimitiveClassifier, cfg: SupervisedConfig) -> list[_Phase]:
     return [_Phase("classifier", cfg.epochs, [p for p in model.parameters() if p.requires_grad])]
 
 
-def _loss(model: PrimitiveClassifier, phase: str, obs: dict[str, Tensor], label: Tensor) -> Tensor:
+def _loss(model: Classifier, phase: str, obs: dict[str, Tensor], label: Tensor) -> Tensor:
     if phase == "stage1":
+        if isinstance(model, FusedClassifier):  # stage 1 learns from every frame of a window
+            obs = {k: v.flatten(0, 1) if k in IMAGE_FIELDS else v for k, v in obs.items()}
         return sum(model.backbone.aux_losses(obs, obs).values(), torch.zeros(()))
     stage2 = phase == "stage2"
     logits = (
@@ -156,14 +198,14 @@ def _loss(model: PrimitiveClassifier, phase: str, obs: dict[str, Tensor], label:
 
 @torch.inference_mode()
 def _validate(
-    model: PrimitiveClassifier, phase: str, ds: FrameDataset, batch: int, cfg: SupervisedConfig
+    model: Classifier, phase: str, ds: FrameDataset, batch: int, cfg: SupervisedConfig
 ) -> tuple[float, float]:
     """(validation loss, validation score: higher is better)."""
     model.eval()
     losses, correct = [], 0
     for start in range(0, len(ds), batch):
         idx = np.arange(start, min(start + batch, len(ds)))
-        obs, label = _batch(ds.take(idx, _fields(cfg)), cfg)
+        obs, label = _batch(_take(ds, idx, cfg), cfg)
         if phase == "stage1":
             losses.append(float(_loss(model, phase, obs, label)) * len(idx))
             continue
@@ -196,13 +238,15 @@ def train_supervised(
     if (out / "config.json").exists() and not resume:
         raise DatasetError(f"{out}: a run is already there; use --resume or another --out")
     train = ensure_dataset(
-        cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console
+        cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console, cfg.frames
     )
     val = ensure_dataset(
-        cfg.val_data, cfg.family, "val", cfg.val_frames, cfg.data_seed + 1, console
+        cfg.val_data, cfg.family, "val", cfg.val_frames, cfg.data_seed + 1, console, cfg.frames
     )
     train.require_split("train", "train_data")
     val.require_split("val", "val_data")
+    _require_windows(train, cfg.frames, "train_data")
+    _require_windows(val, cfg.frames, "val_data")
     if cfg.goal_weight > 0 and not cfg.goal:
         raise ConfigError(
             f"goal_weight={cfg.goal_weight} labels with the goal term, which a classifier "
@@ -236,7 +280,7 @@ def _train(
 
     h, w = train.shards[0]["depth"].shape[1:]
     torch.manual_seed(seed)
-    model = build_classifier(backbone, cfg.features_dim, h, w, goal=cfg.goal)
+    model = build_model(backbone, cfg.features_dim, h, w, cfg.goal, cfg.fusion, cfg.frames)
     if cfg.backbone_mode != "scratch":
         _init_backbone(model, backbone, cfg)
     phases = _phases(model, cfg)
@@ -247,7 +291,8 @@ def _train(
         seed,
         asdict(cfg),
         machine,
-        f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}",
+        f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}"
+        + (f" --set frames={cfg.frames} --set fusion={cfg.fusion}" if cfg.frames > 1 else ""),
         env={
             "size": [int(h), int(w)],
             "obs_keys": list(model.backbone.obs_keys),
@@ -261,6 +306,8 @@ def _train(
             },
             "val": {"path": str(cfg.val_data), "hash": dataset_hash(val), "frames": len(val)},
         },
+        fusion=cfg.fusion,
+        frames=cfg.frames,
     )
     record["image_size"] = [int(h), int(w)]
     start_phase, start_epoch, history = 0, 0, []
@@ -328,7 +375,7 @@ def _train(
     return out
 
 
-def _init_backbone(model: PrimitiveClassifier, backbone: str, cfg: SupervisedConfig) -> None:
+def _init_backbone(model: Classifier, backbone: str, cfg: SupervisedConfig) -> None:
     """Load ``cfg.init_from``'s backbone weights in ``cfg.backbone_mode``."""
     if not cfg.init_from:
         raise DatasetError(
@@ -359,7 +406,7 @@ def _best_epochs(history: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def _epoch(
-    model: PrimitiveClassifier,
+    model: Classifier,
     phase: _Phase,
     optim: torch.optim.Optimizer,
     train: FrameDataset,
@@ -407,7 +454,7 @@ def _prefetched(
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rlnav-data") as pool:
 
         def load(idx: np.ndarray) -> tuple[dict[str, Tensor], Tensor]:
-            return _batch(ds.take(idx, _fields(cfg)), cfg, flips[idx])
+            return _batch(_take(ds, idx, cfg), cfg, flips[idx])
 
         pending = pool.submit(load, batches[0]) if batches else None
         for i in range(len(batches)):

@@ -18,6 +18,7 @@ from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
 GOAL_SCALE = (2.0, math.pi)  # goal distance (m) and bearing (rad) are divided by these
 
 BATCH_FIELDS = ("rgb", "depth", "normal", "label")
+IMAGE_FIELDS = ("rgb", "depth", "normal")  # per frame: a window stacks these
 
 
 def obs_to_tensors(obs: Mapping[str, np.ndarray]) -> dict[str, Tensor]:

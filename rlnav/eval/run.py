@@ -57,7 +57,9 @@ def resolve(target: str) -> tuple[PolicyKey, Policy]:
     algo = record["algo"] + ("+dagger" if record["recipe"].get("dagger_rounds") else "")
     if record["algo"] == "supervised" and record["recipe"].get("goal"):
         algo += "+goal"  # reads the goal and learned the route task's label
-    key = PolicyKey(algo, backbone, record.get("fusion", "none"), int(record["seed"]))
+    fusion, frames = str(record.get("fusion", "none")), int(record.get("frames", 1))
+    fusion += f"/{frames}" if frames > 1 else ""  # keyed by fusion and window length
+    key = PolicyKey(algo, backbone, fusion, int(record["seed"]))
     return key, load_policy(target)
 
 

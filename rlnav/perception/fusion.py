@@ -51,7 +51,8 @@ class FusedClassifier(nn.Module):
             raise ValueError(f"fusion {fusion!r} not known; choose from {', '.join(FUSIONS)}")
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
-        self.backbone, self.fusion, self.frames, self.goal = backbone, fusion, frames, goal
+        self.backbone, self.fusion, self.goal = backbone, fusion, goal
+        self.frames: int = frames
         extra = 2 if goal else 0
         f = backbone.features_dim
         if fusion == "stack":
@@ -99,6 +100,19 @@ class FusedClassifier(nn.Module):
 
     def forward(self, window: dict[str, Tensor]) -> Tensor:
         return self.fuse(self.features(window), window.get("goal"))
+
+    def from_geometry(self, depth: Tensor, normal: Tensor, goal: Tensor | None = None) -> Tensor:
+        """Logits from given windows of depth (B, K, H, W) and normals (B, K, H, W, 3)
+        (stage 2 alone; two-stage backbones only), and the goal when read."""
+        b, k = depth.shape[:2]
+        flat = self.backbone.from_geometry(  # type: ignore[operator]
+            depth.reshape(b * k, *depth.shape[2:]), normal.reshape(b * k, *normal.shape[2:])
+        )
+        return self.fuse(flat.reshape(b, k, -1), goal)
+
+    def fusion_parameters(self) -> list[nn.Parameter]:
+        """The parameters after the backbone: the fusion's and the head's."""
+        return [p for n, p in self.named_parameters() if not n.startswith("backbone.")]
 
 
 class FeatureWindow:

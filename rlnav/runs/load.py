@@ -8,19 +8,45 @@ from pathlib import Path
 import torch
 
 from rlnav.agents.base import Policy
-from rlnav.perception.registry import PrimitiveClassifier, build_classifier
+from rlnav.perception.fusion import FusedClassifier
+from rlnav.perception.registry import PrimitiveClassifier, build_classifier, get_backbone
 from rlnav.runs.schema import RunError, load_weights, read_record
 
+Classifier = PrimitiveClassifier | FusedClassifier
 
-def load_classifier(run: Path) -> tuple[PrimitiveClassifier, dict]:
+
+def build_model(
+    backbone: str,
+    features_dim: int,
+    height: int,
+    width: int,
+    goal: bool = False,
+    fusion: str = "none",
+    frames: int = 1,
+) -> Classifier:
+    """A supervised run's network: the single-frame classifier, or with ``frames`` > 1 (or a
+    fusion) a :class:`FusedClassifier` over the same backbone."""
+    if frames == 1 and fusion == "none":
+        return build_classifier(backbone, features_dim, height, width, goal=goal)
+    net = get_backbone(backbone)(features_dim=features_dim, height=height, width=width)
+    return FusedClassifier(net, fusion, frames, goal=goal)
+
+
+def load_classifier(run: Path) -> tuple[Classifier, dict]:
     """A finished supervised run's classifier (weights from safetensors) and its config."""
     record = read_record(run)
     if record["algo"] != "supervised":
         raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
     h, w = record["image_size"]
     recipe = record["recipe"]
-    model = build_classifier(
-        record["backbone"], recipe["features_dim"], h, w, goal=bool(recipe.get("goal", False))
+    model = build_model(
+        record["backbone"],
+        recipe["features_dim"],
+        h,
+        w,
+        goal=bool(recipe.get("goal", False)),
+        fusion=str(recipe.get("fusion", "none")),
+        frames=int(recipe.get("frames", 1)),
     )
     try:
         model.load_state_dict(load_weights(run))
