@@ -7,11 +7,12 @@ import torch
 from rich.console import Console
 
 from rlnav.algos.supervised import load_config, train_supervised
-from rlnav.data.batch import obs_to_tensors
+from rlnav.data.batch import obs_to_tensors, to_batch
 from rlnav.data.collect import CollectConfig, collect
-from rlnav.data.format import DatasetError
-from rlnav.data.window import frame_history
+from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.data.window import frame_history, take_windows
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for
+from rlnav.eval.offline import evaluate_run
 from rlnav.eval.run import resolve
 from rlnav.perception.fusion import FUSIONS
 
@@ -71,8 +72,22 @@ def test_fused_run_trains_loads_and_acts_as_its_windows(windows, tmp_path, backb
             obs, *_ = env.step(action)
             window, *_ = stacked.step(action)
     torch.testing.assert_close(torch.cat(online), torch.cat(offline), rtol=1e-4, atol=1e-5)
+    # eval-offline scores the run on windows of the val frames, label the newest frame's
+    result = evaluate_run(str(run), windows / "val", split="val")
+    val = FrameDataset.open(windows / "val")
+    arrays = take_windows(val, np.arange(len(val)), ("rgb", "depth", "normal", "label"), K)
+    obs, label = to_batch(arrays)
+    with torch.inference_mode():
+        pred = policy.model(obs).argmax(1)
+    assert result["variant"] == f"{backbone} {fusion}/{K}"
+    assert result["accuracy"] == float((pred == label).numpy().mean())
 
 
 def test_windows_longer_than_the_collected_ones_are_refused(windows, tmp_path):
     with pytest.raises(DatasetError, match=r"'collect.window' = 3, but frames=4 needs windows"):
         train_supervised("direct-rgb", 0, tmp_path / "run", _cfg(windows, frames=4), console=QUIET)
+    single = tmp_path / "single"
+    collect(CollectConfig("mixed", "val", 12, 2), single, console=QUIET)
+    run = train_supervised("direct-rgb", 0, tmp_path / "ok", _cfg(windows), console=QUIET)
+    with pytest.raises(DatasetError, match=r"single/meta.json: key 'collect.window' = 1"):
+        evaluate_run(str(run), single, split="val")

@@ -37,7 +37,7 @@ from torch import Tensor, nn
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import BATCH_FIELDS, IMAGE_FIELDS, to_batch
 from rlnav.data.format import DatasetError, FrameDataset
-from rlnav.data.window import MAX_FRAMES, dataset_windows
+from rlnav.data.window import MAX_FRAMES, require_windows, take_windows
 from rlnav.labels import goal_labels
 from rlnav.perception.fusion import FUSIONS, FusedClassifier
 from rlnav.perception.registry import (
@@ -121,33 +121,14 @@ def ensure_dataset(
     return FrameDataset.open(root)
 
 
-def _require_windows(ds: FrameDataset, frames: int, role: str) -> None:
-    # windows of `frames` frames need the collector's windows to be at least that long
-    have = int(ds.meta.get("collect", {}).get("window", 1))
-    if frames > 1 and have < frames:
-        raise DatasetError(
-            f"{ds.root}/meta.json: key 'collect.window' = {have}, but frames={frames} needs "
-            f"windows of at least {frames} frames ({role}); collect with --window {frames}"
-        )
-
-
 def _fields(cfg: SupervisedConfig) -> tuple[str, ...]:
     """The dataset fields a batch needs: images and label, the goal, the costs to relabel."""
     return BATCH_FIELDS + (("goal",) if cfg.goal else ()) + (("costs",) if cfg.goal_weight else ())
 
 
 def _take(ds: FrameDataset, idx: np.ndarray, cfg: SupervisedConfig) -> dict[str, np.ndarray]:
-    """The batch's fields for frames ``idx``: with ``frames`` > 1 each image a window ending at
-    the frame (n, K, ...); label, costs and goal the newest frame's."""
-    fields = _fields(cfg)
-    if cfg.frames == 1:
-        return ds.take(idx, fields)
-    images = tuple(f for f in fields if f in IMAGE_FIELDS)
-    rows, _ = dataset_windows(ds, idx, cfg.frames)
-    out = ds.take(idx, tuple(f for f in fields if f not in IMAGE_FIELDS))
-    for f, a in ds.take(rows.ravel(), images).items():
-        out[f] = a.reshape(len(idx), cfg.frames, *a.shape[1:])
-    return out
+    """The batch's fields for frames ``idx``, images as windows when ``frames`` > 1."""
+    return take_windows(ds, idx, _fields(cfg), cfg.frames)
 
 
 def _batch(
@@ -245,8 +226,8 @@ def train_supervised(
     )
     train.require_split("train", "train_data")
     val.require_split("val", "val_data")
-    _require_windows(train, cfg.frames, "train_data")
-    _require_windows(val, cfg.frames, "val_data")
+    require_windows(train, cfg.frames, "train_data")
+    require_windows(val, cfg.frames, "val_data")
     if cfg.goal_weight > 0 and not cfg.goal:
         raise ConfigError(
             f"goal_weight={cfg.goal_weight} labels with the goal term, which a classifier "

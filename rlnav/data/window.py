@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import FrameStackObservation
 
+from rlnav.data.batch import IMAGE_FIELDS
 from rlnav.data.format import DatasetError, FrameDataset
 
 MAX_FRAMES = 16  # frames in a window, at most
@@ -71,6 +72,32 @@ def dataset_windows(
     if (starts < 0).any() or (window[starts] != window[rows]).any():
         raise DatasetError(f"{ds.root}: 'step' does not count frames within each 'window'")
     return window_rows(rows, starts, frames)
+
+
+def take_windows(
+    ds: FrameDataset, idx: np.ndarray, fields: Sequence[str], frames: int
+) -> dict[str, np.ndarray]:
+    """``ds.take(idx, fields)`` with each image field a window ending at the frame
+    (n, K, ...); the other fields (label, costs, goal) are the newest frame's."""
+    if frames == 1:
+        return ds.take(idx, tuple(fields))
+    images = tuple(f for f in fields if f in IMAGE_FIELDS)
+    rows, _ = dataset_windows(ds, idx, frames)
+    out = ds.take(idx, tuple(f for f in fields if f not in IMAGE_FIELDS))
+    for f, a in ds.take(rows.ravel(), images).items():
+        out[f] = a.reshape(len(idx), frames, *a.shape[1:])
+    return out
+
+
+def require_windows(ds: FrameDataset, frames: int, role: str) -> None:
+    """A DatasetError unless the collector's windows hold at least ``frames`` frames (a shorter
+    window would be padded at every frame: history that is not there)."""
+    have = int(ds.meta.get("collect", {}).get("window", 1))
+    if frames > 1 and have < frames:
+        raise DatasetError(
+            f"{ds.root}/meta.json: key 'collect.window' = {have}, but frames={frames} needs "
+            f"windows of at least {frames} frames ({role}); collect with --window {frames}"
+        )
 
 
 def frame_history(env: gym.Env, frames: int) -> gym.Env:

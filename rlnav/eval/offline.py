@@ -172,13 +172,16 @@ def predict_logits(
 ) -> np.ndarray:
     """Logits (N, P) for every frame; ``geometry="true"`` feeds stage 2 the true geometry."""
     from rlnav.data.batch import to_batch
+    from rlnav.data.window import require_windows, take_windows
 
     model.eval()
     out = []
     fields = _fields(model, ds)
+    frames = int(getattr(model, "frames", 1))  # a fused classifier reads windows
+    require_windows(ds, frames, "the run's frames")
     for start in range(0, len(ds), batch_size):
         idx = np.arange(start, min(start + batch_size, len(ds)))
-        obs, _ = to_batch(ds.take(idx, fields))
+        obs, _ = to_batch(take_windows(ds, idx, fields, frames))
         if geometry == "true":
             out.append(model.from_geometry(obs["depth"], obs["normal"], obs.get("goal")))
         else:
@@ -208,6 +211,7 @@ def evaluate_run(
     run: str, data: Path, out: Path | None = None, seed: int = 0, split: str = "test"
 ) -> dict[str, Any]:
     """Evaluate a finished run (or ``"random"``, uniform predictions under ``seed``)."""
+    from rlnav.perception.fusion import FusedClassifier
     from rlnav.perception.registry import TwoStageBackbone
     from rlnav.runs.load import load_classifier
 
@@ -221,8 +225,10 @@ def evaluate_run(
     else:
         model, config = load_classifier(Path(run))
         out = Path(out or run)
-        info = {"variant": config["backbone"], "seed": config["seed"]}
-        if isinstance(model.backbone, TwoStageBackbone):
+        frames = int(config.get("frames", 1))
+        variant = config["backbone"] + (f" {config['fusion']}/{frames}" if frames > 1 else "")
+        info = {"variant": variant, "seed": config["seed"]}
+        if isinstance(model.backbone, TwoStageBackbone) and not isinstance(model, FusedClassifier):
             logits, depth_pred, normal_pred = _predict_chain(model, ds)
             if not model.backbone.uses_normals:  # depth-only: its normal head is never trained
                 normal_pred = None
