@@ -12,6 +12,9 @@ goal: false           # the route task: the classifier reads the goal observatio
                       # datasets with `goal`, which `rlnav data collect` records)
 goal_weight: 0.0      # the label's goal term (CostParams.goal_weight); 0 is the paper's label
 threads: 2            # torch threads
+frames: 1             # frames per decision: windows of the last `frames` frames (datasets
+                      # collected with --window >= frames)
+fusion: none          # none | stack | late | gru (rlnav/perception/fusion.py)
 # Datasets: collected on first use with `rlnav data collect` settings below if missing.
 train_data: data/mixed-train
 val_data: data/mixed-val
