@@ -273,7 +273,11 @@ def _train(
         asdict(cfg),
         machine,
         f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}"
-        + (f" --set frames={cfg.frames} --set fusion={cfg.fusion}" if cfg.frames > 1 else ""),
+        + (
+            f" --set frames={cfg.frames} --set fusion={cfg.fusion}"
+            if cfg.frames > 1 or cfg.fusion != "none"
+            else ""
+        ),
         env={
             "size": [int(h), int(w)],
             "obs_keys": list(model.backbone.obs_keys),
