@@ -450,3 +450,45 @@ def bench_perception(
                 / training[f"{phase} training samples/s (reproducible)"]
             )
     return list(results.values()), training
+
+
+FUSION_BACKBONES = ("direct-rgb", "two-stage")
+
+
+def bench_fusion(
+    repeats: int = 3, seconds: float = 1.0, threads: int = 1, frames: int = 4
+) -> list[Measurement]:
+    """Closed-loop decision latency (ms) of a supervised policy per backbone and fusion: the
+    single-frame classifier, and each fusion over windows of ``frames`` frames, as
+    :class:`~rlnav.agents.classifier.ClassifierPolicy` flies them (a new 64x80 observation per
+    decision, the backbone once per frame, the window of features kept)."""
+    from rlnav.agents.classifier import ClassifierPolicy
+    from rlnav.perception.fusion import FUSIONS
+    from rlnav.runs.load import build_model
+    from rlnav.torch_setup import configure_torch
+
+    configure_torch(threads)
+    rng = np.random.default_rng(0)
+    observations = [rng.integers(0, 256, (64, 80, 3), dtype=np.uint8) for _ in range(32)]
+    passes: dict[str, Callable[[], float]] = {}
+    for backbone in FUSION_BACKBONES:
+        variants = [("none", 1)] + [(f, frames) for f in FUSIONS]
+        for fusion, k in variants:
+            torch.manual_seed(0)
+            model = build_model(backbone, 256, 64, 80, fusion=fusion, frames=k)
+            policy = ClassifierPolicy(model, {"image_size": [64, 80]}, f"{backbone} {fusion}")
+            policy.reset(0)
+            state = {"i": 0}
+
+            def decide(p: ClassifierPolicy = policy, st: dict = state) -> object:
+                st["i"] = (st["i"] + 1) % len(observations)
+                return p.act({"rgb": observations[st["i"]]}, {})
+
+            passes[f"{backbone}, {fusion}, {k} frame{'s' if k > 1 else ''}"] = functools.partial(
+                latency_ms, decide, 1, seconds
+            )
+    results = {name: Measurement(name, "ms/decision", []) for name in passes}
+    for _ in range(repeats):
+        for name, fn in passes.items():
+            results[name].values.append(fn())
+    return list(results.values())

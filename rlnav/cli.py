@@ -281,6 +281,38 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.bench import FUSION_BACKBONES, bench_fusion
+
+    console.print(
+        f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, torch on "
+        f"{args.threads} thread(s), windows of {args.frames} frames"
+    )
+    measured = bench_fusion(args.repeats, args.seconds, args.threads, args.frames)
+    results = {m.name: m for m in measured}
+    _print_measurements("rlnav bench fusion (median of passes)", results, console, ".2f")
+    growth: dict[str, float] = {}
+    for backbone in FUSION_BACKBONES:
+        one = results[f"{backbone}, none, 1 frame"].median
+        for name, m in results.items():
+            if name.startswith(f"{backbone},") and not name.endswith(", 1 frame"):
+                growth[name] = m.median / one - 1.0
+                console.print(
+                    f"{name}: {growth[name]:+.0%} against the single frame "
+                    "(target: under +20%)"
+                )
+    if args.out:
+        _write_bench(
+            Path(args.out),
+            f"rlnav bench fusion --repeats {args.repeats} --seconds {args.seconds:g} "
+            f"--threads {args.threads} --frames {args.frames} --out {args.out}",
+            results,
+            {"growth_vs_one_frame": growth},
+        )
+        console.print(f"wrote {args.out}")
+    return 0
+
+
 def _write_bench(path: Path, command: str, results: dict, extra: dict) -> None:
     import json
     import platform
@@ -777,6 +809,13 @@ def build_parser() -> argparse.ArgumentParser:
     bper.add_argument("--threads", type=int, default=2, help="torch threads")
     bper.add_argument("--out", default=None, help="also write the results to this JSON file")
     bper.set_defaults(func=_cmd_bench_perception)
+    bfus = bench.add_parser("fusion", help="closed-loop decision latency per fusion, 1 vs K frames")
+    bfus.add_argument("--repeats", type=int, default=3)
+    bfus.add_argument("--seconds", type=float, default=1.0, help="length of each pass")
+    bfus.add_argument("--threads", type=int, default=1, help="torch threads (eval workers use 1)")
+    bfus.add_argument("--frames", type=int, default=4, help="window length of the fusions")
+    bfus.add_argument("--out", default=None, help="also write the results to this JSON file")
+    bfus.set_defaults(func=_cmd_bench_fusion)
 
     data = sub.add_parser("data", help="labelled datasets").add_subparsers(
         dest="data_command", required=True

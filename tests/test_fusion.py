@@ -82,3 +82,21 @@ def test_unknown_fusion_and_wrong_window_length_are_clear_errors() -> None:
         FusedClassifier(backbone, "mean", K)
     with pytest.raises(ValueError, match="expected 3 frames, got 2"):
         _model("stack").fuse(torch.zeros(1, 2, 16))
+
+
+def test_bench_fusion_times_every_fusion_against_the_single_frame() -> None:
+    from rlnav.bench import bench_fusion
+
+    threads = torch.get_num_threads()  # the bench sets the process's; give them back
+    try:
+        names = [m.name for m in bench_fusion(repeats=1, seconds=0.01, frames=2)]
+    finally:
+        torch.set_num_threads(threads)
+    assert names[:5] == [
+        "direct-rgb, none, 1 frame",
+        "direct-rgb, none, 2 frames",
+        "direct-rgb, stack, 2 frames",
+        "direct-rgb, late, 2 frames",
+        "direct-rgb, gru, 2 frames",
+    ]
+    assert len(names) == 10

@@ -93,10 +93,9 @@ class FusedClassifier(nn.Module):
         if self.fusion == "gru":
             _, last = self.gru(features)
             return self.head(torch.cat([last[-1], *extra], dim=1))
-        per_frame = [
-            self.head(torch.cat([features[:, i], *extra], dim=1)) for i in range(self.frames)
-        ]
-        return torch.stack(per_frame, dim=1).mean(dim=1)  # late
+        # late: the head on every frame at once (B, K, P), the logits averaged
+        each = [e[:, None].expand(-1, self.frames, -1) for e in extra]
+        return self.head(torch.cat([features, *each], dim=2)).mean(dim=1)
 
     def forward(self, window: dict[str, Tensor]) -> Tensor:
         return self.fuse(self.features(window), window.get("goal"))
