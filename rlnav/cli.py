@@ -917,18 +917,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run a subcommand; user errors exit 2 with one line, no traceback."""
+    from rlnav.process_env import apply_reproducible_env
+
+    args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)  # cleanup handlers run, as on Ctrl-C
+    if args.command not in ("bench",) and not getattr(args, "fast", False):
+        # Before anything imports torch: ATen's and MKL's kernels are fixed per process.
+        apply_reproducible_env()
     from rlnav.data.format import DatasetError
     from rlnav.env import InvalidActionError
     from rlnav.runs.schema import RunError
     from rlnav.world.world import WorldGenerationError
 
-    args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _terminate)  # cleanup handlers run, as on Ctrl-C
-    if args.command not in ("bench",) and not getattr(args, "fast", False):
-        # Before torch computes anything: ATen's and MKL's kernels are fixed per process.
-        from rlnav.torch_setup import apply_reproducible_env
-
-        apply_reproducible_env()
     console = Console(width=max(Console().width, 110))
     try:
         return int(args.func(args, console))

@@ -35,25 +35,9 @@ from typing import Any
 import numpy as np
 import torch
 
-# MKL's reproducibility conditions also ask that it never change its thread count at run time.
-REPRODUCIBLE_ENV = {
-    "ATEN_CPU_CAPABILITY": "avx2",
-    "MKL_CBWR": "COMPATIBLE",
-    "MKL_DYNAMIC": "FALSE",
-    "OMP_DYNAMIC": "FALSE",
-}
-SETTINGS_ENV = (*REPRODUCIBLE_ENV, "ONEDNN_MAX_CPU_ISA", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+from rlnav.process_env import REPRODUCIBLE_ENV, SETTINGS_ENV, apply_reproducible_env
 
-
-def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:
-    """Put ``REPRODUCIBLE_ENV`` into ``environ`` (default ``os.environ``), overriding.
-
-    Takes effect only if torch has not computed anything yet in this process: call it before
-    ``import torch`` (the ``rlnav`` command does), or in the environment of a child process.
-    """
-    target = os.environ if environ is None else environ
-    target.update(REPRODUCIBLE_ENV)
-
+__all__ = ["REPRODUCIBLE_ENV", "SETTINGS_ENV", "apply_reproducible_env"]
 
 def process_is_reproducible() -> bool:
     """Whether this process started with ``REPRODUCIBLE_ENV`` and runs ATen's AVX2 kernels."""

@@ -1,0 +1,29 @@
+"""The process settings of rlnav's reproducible mode, without importing torch.
+
+The libraries under torch read these environment variables once, when torch first uses them,
+so the ``rlnav`` command sets them before anything imports torch (``rlnav.torch_setup`` explains
+each setting and re-exports these names).
+"""
+
+from __future__ import annotations
+
+import os
+
+# MKL's reproducibility conditions also ask that it never change its thread count at run time.
+REPRODUCIBLE_ENV = {
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "MKL_CBWR": "COMPATIBLE",
+    "MKL_DYNAMIC": "FALSE",
+    "OMP_DYNAMIC": "FALSE",
+}
+SETTINGS_ENV = (*REPRODUCIBLE_ENV, "ONEDNN_MAX_CPU_ISA", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:
+    """Put ``REPRODUCIBLE_ENV`` into ``environ`` (default ``os.environ``), overriding.
+
+    Takes effect only if torch has not computed anything yet in this process: call it before
+    ``import torch`` (the ``rlnav`` command does), or in the environment of a child process.
+    """
+    target = os.environ if environ is None else environ
+    target.update(REPRODUCIBLE_ENV)
