@@ -66,10 +66,10 @@ def dataset_windows(
     a frame's episode starts ``step`` rows before it. A DatasetError if the stored steps do not
     count up from 0 within a window (a dataset whose windows are not contiguous)."""
     rows = np.asarray(rows, np.int64)
-    step = ds.field("step")
-    starts = rows - step[rows]
-    window = ds.field("window")
-    if (starts < 0).any() or (window[starts] != window[rows]).any():
+    # only the rows asked for (a training batch), not the whole fields
+    at = ds.take(rows, ("step", "window"))
+    starts = rows - at["step"]
+    if (starts < 0).any() or (ds.take(starts, ("window",))["window"] != at["window"]).any():
         raise DatasetError(f"{ds.root}: 'step' does not count frames within each 'window'")
     return window_rows(rows, starts, frames)
 
