@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, MlpExtractor
 from stable_baselines3.common.vec_env import VecTransposeImage
 from torch import Tensor, nn
 
@@ -26,6 +26,9 @@ from rlnav.data.batch import obs_to_tensors, scaled_goal
 from rlnav.perception.registry import Backbone, get_backbone
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+#: PPO fusions over a frame window; ``gru`` is recurrent instead (sb3-contrib's RecurrentPPO).
+PPO_WINDOW_FUSIONS = ("none", "stack", "late")
+LSTM_HIDDEN = 128  # the recurrent fusion's state size (FusedClassifier's GRU has 128 too)
 POLICY_KWARGS = ("net_arch", "activation_fn", "ortho_init", "share_features_extractor")
 
 
@@ -42,33 +45,155 @@ def image_keys(space: gym.spaces.Dict) -> list[str]:
     return [k for k in space.spaces if k not in ("goal", "features")]
 
 
+def frame_space(space: gym.spaces.Box) -> gym.spaces.Box:
+    """One frame's space of a window space (K, ...) (the first axis dropped)."""
+    return gym.spaces.Box(space.low[0], space.high[0], space.shape[1:], space.dtype)
+
+
 class NavExtractor(BaseFeaturesExtractor):
-    """Backbone features of the images (or given ``features``) + the scaled goal, (B, F + 2)."""
+    """Backbone features of the images (or given ``features``) + the scaled goal, (B, F + 2).
+
+    With ``frames`` K > 1 every observation key holds a window (B, K, ...) from
+    :func:`rlnav.data.window.frame_history` (images as floats 0..255, channels last: SB3 does
+    not treat a 4-axis Box as an image); the backbone runs on each frame and ``fusion`` joins
+    the K feature vectors (oldest first) with the newest goal:
+
+    - ``none``: the newest frame's features, (B, F + 2);
+    - ``stack``: the K feature vectors concatenated, (B, K * F + 2);
+    - ``late``: each frame's features with the goal, (B, K * (F + 2)), for
+      :class:`LateFusionPolicy`, which runs the policy and value heads on each frame and
+      averages their outputs.
+    """
 
     def __init__(
-        self, observation_space: gym.spaces.Dict, backbone: str = "", features_dim: int = 256
+        self,
+        observation_space: gym.spaces.Dict,
+        backbone: str = "",
+        features_dim: int = 256,
+        fusion: str = "none",
+        frames: int = 1,
     ) -> None:
+        if fusion not in PPO_WINDOW_FUSIONS:
+            raise ValueError(
+                f"fusion {fusion!r} over a window; choose from {', '.join(PPO_WINDOW_FUSIONS)}"
+            )
         self.has_goal = "goal" in observation_space.spaces
+        self.fusion, self.frames = fusion, frames
         precomputed = "features" in observation_space.spaces
         dim = features_dim
         if precomputed:
-            dim = int(gym.spaces.flatdim(observation_space.spaces["features"]))
-        super().__init__(observation_space, dim + (2 if self.has_goal else 0))
+            dim = int(observation_space.spaces["features"].shape[-1])  # type: ignore[index]
+        extra = 2 if self.has_goal else 0
+        out = {"none": dim + extra, "stack": frames * dim + extra, "late": frames * (dim + extra)}
+        super().__init__(observation_space, out[fusion] if frames > 1 else dim + extra)
+        self.frame_dim = dim + extra
         self.backbone: Backbone | None = None
         if not precomputed:
             keys = image_keys(observation_space)
-            images = gym.spaces.Dict({k: observation_space.spaces[k] for k in keys})
-            self.backbone = get_backbone(backbone)(images, features_dim)
+            one = {k: observation_space.spaces[k] for k in keys}
+            if frames > 1:
+                one = {k: frame_space(v) for k, v in one.items()}  # type: ignore[arg-type]
+            self.backbone = get_backbone(backbone)(gym.spaces.Dict(one), features_dim)
             no_dropout(self.backbone)
 
-    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+    def frame_features(self, obs: dict[str, Tensor]) -> Tensor:
+        """Backbone features (N, F) of single frames as SB3 hands them (or ``features``)."""
         if self.backbone is None:
-            feats = obs["features"]
-        else:
-            feats = self.backbone({k: obs[k] for k in self.backbone.obs_keys})
-        if self.has_goal:
-            feats = torch.cat([feats, scaled_goal(obs["goal"])], dim=1)
-        return feats
+            return obs["features"]
+        return self.backbone({k: obs[k] for k in self.backbone.obs_keys})
+
+    def fuse(self, features: Tensor, goal: Tensor | None) -> Tensor:
+        """Per-frame features (B, K, F), oldest first, and the newest goal (B, 2) -> the
+        extractor's output (see the class doc)."""
+        k = features.shape[1]
+        if k != self.frames:
+            raise ValueError(f"expected {self.frames} frames, got {k}")
+        g = [scaled_goal(goal)] if self.has_goal and goal is not None else []
+        if self.fusion == "none":
+            return torch.cat([features[:, -1], *g], dim=1)
+        if self.fusion == "stack":
+            return torch.cat([features.flatten(1), *g], dim=1)
+        each = [x[:, None].expand(-1, k, -1) for x in g]
+        return torch.cat([features, *each], dim=2).flatten(1)
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        if self.frames == 1:
+            feats = self.frame_features(obs)
+            if self.has_goal:
+                feats = torch.cat([feats, scaled_goal(obs["goal"])], dim=1)
+            return feats
+        keys = ["features"] if self.backbone is None else list(self.backbone.obs_keys)
+        b, k = obs[keys[0]].shape[:2]
+        flat = {key: obs[key].reshape(b * k, *obs[key].shape[2:]) for key in keys}
+        if "rgb" in flat:  # SB3 scales image spaces only, and a window is not one
+            flat["rgb"] = flat["rgb"] / 255.0
+        feats = self.frame_features(flat).reshape(b, k, -1)
+        goal = obs.get("goal") if self.has_goal else None
+        if goal is not None and goal.dim() == 3:  # a window of goals: the newest is read
+            goal = goal[:, -1]
+        return self.fuse(feats, goal)
+
+
+class _PerFrame(nn.Module):
+    """SB3's MlpExtractor applied to each frame of a late-fusion input (B, K * D)."""
+
+    def __init__(self, inner: nn.Module, frames: int) -> None:
+        super().__init__()
+        self.inner, self.frames = inner, frames
+        self.latent_dim_pi = inner.latent_dim_pi
+        self.latent_dim_vf = inner.latent_dim_vf
+
+    def _frames(self, x: Tensor) -> Tensor:
+        return x.reshape(x.shape[0] * self.frames, -1)
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        return self.inner(self._frames(x))
+
+    def forward_actor(self, x: Tensor) -> Tensor:
+        return self.inner.forward_actor(self._frames(x))  # type: ignore[operator]
+
+    def forward_critic(self, x: Tensor) -> Tensor:
+        return self.inner.forward_critic(self._frames(x))  # type: ignore[operator]
+
+
+class _FrameMean(nn.Module):
+    """A head on per-frame latents (B * K, d) -> its outputs averaged over the K frames."""
+
+    def __init__(self, inner: nn.Module, frames: int) -> None:
+        super().__init__()
+        self.inner, self.frames = inner, frames
+
+    def forward(self, x: Tensor) -> Tensor:
+        y = self.inner(x)
+        return y.reshape(-1, self.frames, y.shape[-1]).mean(dim=1)
+
+
+class LateFusionPolicy(ActorCriticPolicy):
+    """SB3's actor-critic whose policy and value networks run on each frame of a window
+    (:class:`NavExtractor` with ``fusion="late"``): the K action logits and values are
+    averaged (the paper's late fusion, per frame). Same parameters as one frame's network."""
+
+    def __init__(self, *args: Any, frames: int = 1, **kwargs: Any) -> None:
+        self.frames = frames
+        super().__init__(*args, **kwargs)
+
+    def _build_mlp_extractor(self) -> None:
+        one = MlpExtractor(
+            self.features_dim // self.frames,
+            net_arch=self.net_arch,
+            activation_fn=self.activation_fn,
+            device=self.device,
+        )
+        self.mlp_extractor = _PerFrame(one, self.frames)  # type: ignore[assignment]
+
+    def _build(self, lr_schedule: Any) -> None:
+        super()._build(lr_schedule)
+        # wrapping adds no parameters, so the optimiser built above holds them all
+        self.action_net = _FrameMean(self.action_net, self.frames)
+        self.value_net = _FrameMean(self.value_net, self.frames)  # type: ignore[assignment]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return super()._get_constructor_parameters() | {"frames": self.frames}
 
 
 def sb3_space(space: gym.spaces.Dict) -> gym.spaces.Dict:
@@ -87,8 +212,11 @@ def sb3_space(space: gym.spaces.Dict) -> gym.spaces.Dict:
     return gym.spaces.Dict(out)
 
 
-def policy_kwargs(raw: dict[str, Any], backbone: str, features_dim: int) -> dict[str, Any]:
-    """A recipe's ``policy_kwargs`` (names only, no classes) -> SB3's, with the extractor."""
+def policy_kwargs(
+    raw: dict[str, Any], backbone: str, features_dim: int, fusion: str = "none", frames: int = 1
+) -> dict[str, Any]:
+    """A recipe's ``policy_kwargs`` (names only, no classes) -> SB3's, with the extractor and
+    the fusion of ``frames`` frames (see :func:`policy_class`)."""
     unknown = sorted(set(raw) - set(POLICY_KWARGS))
     if unknown:
         raise ValueError(
@@ -102,15 +230,48 @@ def policy_kwargs(raw: dict[str, Any], backbone: str, features_dim: int) -> dict
                 f"policy_kwargs.activation_fn {name!r} not known; use {', '.join(ACTIVATIONS)}"
             )
         out["activation_fn"] = ACTIVATIONS[name]
+    window = frames if windowed(fusion, frames) else 1
     out["features_extractor_class"] = NavExtractor
-    out["features_extractor_kwargs"] = {"backbone": backbone, "features_dim": features_dim}
+    out["features_extractor_kwargs"] = {
+        "backbone": backbone,
+        "features_dim": features_dim,
+        "fusion": fusion if window > 1 else "none",
+        "frames": window,
+    }
+    if fusion == "late" and window > 1:
+        out["frames"] = window
+    if fusion == "gru":
+        out["lstm_hidden_size"] = LSTM_HIDDEN
     return out
 
 
-class SB3Policy:
-    """An SB3 actor-critic acting deterministically (argmax) on raw env observations."""
+def windowed(fusion: str, frames: int) -> bool:
+    """Whether a PPO run observes windows of ``frames`` frames (``gru`` observes one frame and
+    remembers the episode in its recurrent state instead)."""
+    return frames > 1 and fusion != "gru"
 
-    n_obs_steps = 1
+
+def policy_class(fusion: str, frames: int) -> type[ActorCriticPolicy]:
+    """The SB3 policy of a fusion: ``gru`` sb3-contrib's recurrent actor-critic (an LSTM over
+    the per-step features, its state carried across steps and reset at episode starts: sb3-
+    contrib has no GRU cell), ``late`` over a window :class:`LateFusionPolicy`, else SB3's."""
+    if fusion == "gru":
+        from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+        return RecurrentActorCriticPolicy
+    return LateFusionPolicy if fusion == "late" and frames > 1 else ActorCriticPolicy
+
+
+class SB3Policy:
+    """An SB3 actor-critic acting deterministically (argmax) on raw env observations.
+
+    A windowed run (``frames`` > 1) keeps the per-frame features of the episode's last frames
+    (:class:`rlnav.perception.fusion.FeatureWindow`, padded at the start as
+    ``frame_history`` pads observations), so the backbone runs once per observation; a
+    recurrent run (``recurrent``) carries its LSTM state from step to step. :meth:`reset`
+    forgets both at an episode start.
+    """
+
     privileged = False
 
     def __init__(
@@ -120,15 +281,26 @@ class SB3Policy:
         frozen: Backbone | None = None,
         image_size: tuple[int, int] | None = None,
         name: str = "ppo",
+        frames: int = 1,
+        recurrent: bool = False,
     ) -> None:
+        from rlnav.perception.fusion import FeatureWindow
+
         self.policy = policy
         self.frozen = frozen
         self.obs_keys = obs_keys
         self.image_size = image_size
         self.name = name
+        self.n_obs_steps = frames
+        self.recurrent = recurrent
+        self._window = FeatureWindow(frames) if frames > 1 else None
+        self._state: Any = None
+        self._start = True
 
     def reset(self, seed: int | None = None) -> None:
-        pass
+        if self._window is not None:
+            self._window.reset()
+        self._state, self._start = None, True
 
     def policy_obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """One env observation -> the batch of one the actor-critic reads."""
@@ -140,8 +312,38 @@ class SB3Policy:
             feats = self.frozen(obs_to_tensors(images)).numpy()
         return {"features": feats} | ({"goal": batch["goal"]} if "goal" in batch else {})
 
+    def _windowed_logits(self, obs: dict[str, np.ndarray]) -> Tensor:
+        """Action logits (1, 5) of the newest observation with the kept window's features."""
+        assert self._window is not None
+        policy = self.policy
+        extractor = policy.pi_features_extractor
+        assert isinstance(extractor, NavExtractor)
+        one = self.policy_obs(obs)
+        with torch.inference_mode():
+            if self.frozen is not None:
+                feats = torch.from_numpy(one["features"])
+            else:  # the scaling NavExtractor gives a window's frames
+                assert extractor.backbone is not None
+                images = {k: one[k] for k in extractor.backbone.obs_keys}
+                feats = extractor.frame_features(obs_to_tensors(images))
+            goal = torch.from_numpy(np.asarray(one["goal"], np.float32)) if "goal" in one else None
+            window = self._window.push(feats)
+            fused = extractor.fuse(window, goal)
+            return policy.action_net(policy.mlp_extractor.forward_actor(fused))
+
     def act(self, obs: Any, info: dict[str, Any]) -> int:
-        action, _ = self.policy.predict(self.policy_obs(obs), deterministic=True)
+        if self._window is not None:
+            return int(self._windowed_logits(obs).argmax(1)[0])
+        if self.recurrent:
+            action, self._state = self.policy.predict(
+                self.policy_obs(obs),
+                state=self._state,
+                episode_start=np.array([self._start]),
+                deterministic=True,
+            )
+            self._start = False
+        else:
+            action, _ = self.policy.predict(self.policy_obs(obs), deterministic=True)
         return int(np.asarray(action).reshape(-1)[0])
 
 
@@ -170,4 +372,13 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     policy.set_training_mode(False)
     size = tuple(record["env"]["size"])
     name = f"ppo {record['backbone']}"
-    return SB3Policy(policy, obs_keys, frozen, (int(size[0]), int(size[1])), name)
+    fusion, frames = str(record["recipe"].get("fusion", "none")), int(record.get("frames", 1))
+    return SB3Policy(
+        policy,
+        obs_keys,
+        frozen,
+        (int(size[0]), int(size[1])),
+        name,
+        frames=frames if windowed(fusion, frames) else 1,
+        recurrent=fusion == "gru",
+    )

@@ -46,11 +46,22 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
-from rlnav.agents.sb3 import NavExtractor, SB3Policy, image_keys, policy_kwargs, prefixed, sb3_space
+from rlnav.agents.sb3 import (
+    NavExtractor,
+    SB3Policy,
+    image_keys,
+    policy_class,
+    policy_kwargs,
+    prefixed,
+    sb3_space,
+    windowed,
+)
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import obs_to_tensors
+from rlnav.data.window import MAX_FRAMES, frame_history
 from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
+from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
 from rlnav.runs.schema import RunError, base_record, finished_before
@@ -91,6 +102,11 @@ class PPOConfig:
     init_from: str = ""
     eval_freq: int = setting(10_000, 0, 10**9)  # env steps between evaluations; 0: at the end
     eval_episodes: int = setting(10, 1, 100000)
+    # Multi-frame fusion (rlnav.agents.sb3.NavExtractor): windows of `frames` observations
+    # (rlnav.data.window.frame_history) fused by none|stack|late, or `gru`: sb3-contrib's
+    # RecurrentPPO, one observation a step and a recurrent state over the episode (frames 1).
+    frames: int = setting(1, 1, MAX_FRAMES)
+    fusion: str = setting("none", choices=FUSIONS)
     threads: int = setting(1, 1, 256)
     reproducible: bool = True
 
@@ -105,6 +121,11 @@ def load_config(path: Path | None = None, overrides: dict[str, Any] | None = Non
         policy_kwargs(cfg.policy_kwargs, "", cfg.features_dim)
     except ValueError as exc:
         raise RunError(f"{source}: {exc}") from None
+    if cfg.fusion == "gru" and cfg.frames != 1:
+        raise RunError(
+            f"{source}: key 'frames' = {cfg.frames} with fusion gru; PPO's gru is recurrent "
+            "(RecurrentPPO: one frame a step, the state spans the episode), so frames must be 1"
+        )
     return cfg
 
 
@@ -125,10 +146,12 @@ def env_kwargs(cfg: PPOConfig, backbone: str, split: str = "train") -> dict[str,
     return kwargs
 
 
-def features_space(space: gym.spaces.Dict, dim: int) -> gym.spaces.Dict:
-    """What a frozen-backbone actor-critic reads: ``features`` (dim,) and the env's ``goal``."""
+def features_space(space: gym.spaces.Dict, dim: int, frames: int = 1) -> gym.spaces.Dict:
+    """What a frozen-backbone actor-critic reads: ``features`` (dim,), or a window of them
+    (frames, dim), and the env's newest ``goal``."""
+    shape = (frames, dim) if frames > 1 else (dim,)
     members: dict[str, gym.spaces.Space] = {
-        "features": gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        "features": gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
     }
     if "goal" in space.spaces:
         members["goal"] = space.spaces["goal"]
@@ -137,14 +160,20 @@ def features_space(space: gym.spaces.Dict, dim: int) -> gym.spaces.Dict:
 
 class FrozenFeatures(VecEnvWrapper):
     """Replaces the images of every observation by a frozen backbone's features, computed once
-    per step for all envs: ``{"features": (F,), "goal": (2,)}``."""
+    per step for all envs: ``{"features": (F,), "goal": (2,)}``. With ``frames`` K > 1 it
+    keeps each env's last K features, ``features`` (K, F) oldest first, padded at an
+    episode's start with its first frame's (the rule of ``frame_history``, on features)."""
 
-    def __init__(self, venv: VecEnv, backbone: Backbone) -> None:
+    def __init__(self, venv: VecEnv, backbone: Backbone, frames: int = 1) -> None:
         self.backbone = backbone.eval()
+        self.frames = frames
         space = venv.observation_space
         assert isinstance(space, gym.spaces.Dict)
         self.keys = image_keys(space)
-        super().__init__(venv, observation_space=features_space(space, backbone.features_dim))
+        self.history = np.zeros((venv.num_envs, frames, backbone.features_dim), np.float32)
+        super().__init__(
+            venv, observation_space=features_space(space, backbone.features_dim, frames)
+        )
 
     def convert(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """A batch of env observations -> features (and goal)."""
@@ -156,17 +185,28 @@ class FrozenFeatures(VecEnvWrapper):
         return out
 
     def reset(self) -> Any:
-        return self.convert(self.venv.reset())  # type: ignore[arg-type]
+        out = self.convert(self.venv.reset())  # type: ignore[arg-type]
+        if self.frames > 1:
+            self.history[:] = out["features"][:, None]
+            out["features"] = self.history.copy()
+        return out
 
     def step_wait(self) -> Any:
         obs, rewards, dones, infos = self.venv.step_wait()
-        for info in infos:  # PPO bootstraps truncated episodes from their last observation
+        out = self.convert(obs)  # type: ignore[arg-type]
+        for i, info in enumerate(infos):  # PPO bootstraps truncated episodes from the last one
             if "terminal_observation" in info:
                 last = {k: v[None] for k, v in info["terminal_observation"].items()}
-                info["terminal_observation"] = {
-                    k: v[0] for k, v in self.convert(last).items()
-                }
-        return self.convert(obs), rewards, dones, infos  # type: ignore[arg-type]
+                term = {k: v[0] for k, v in self.convert(last).items()}
+                if self.frames > 1:
+                    term["features"] = np.concatenate([self.history[i, 1:], term["features"][None]])
+                info["terminal_observation"] = term
+        if self.frames > 1:
+            self.history[:, :-1] = self.history[:, 1:].copy()
+            self.history[:, -1] = out["features"]
+            self.history[dones] = out["features"][dones][:, None]  # a new episode starts full
+            out["features"] = self.history.copy()
+        return out, rewards, dones, infos
 
 
 def _start_backbone(backbone: str, cfg: PPOConfig) -> dict[str, torch.Tensor] | None:
@@ -211,19 +251,25 @@ def build_policy(
     """A PPO run's actor-critic (and frozen backbone) with fresh weights, from its config:
     (policy, frozen backbone or None, the env observation keys it reads)."""
     recipe, backbone = record["recipe"], record["backbone"]
-    space = NavEnv(**record["env"]).observation_space
+    fusion, frames = str(recipe.get("fusion", "none")), int(recipe.get("frames", 1))
+    window = frames if windowed(fusion, frames) else 1
+    env = NavEnv(**record["env"])
+    space = env.observation_space
     assert isinstance(space, gym.spaces.Dict)
     frozen = None
     if recipe["backbone_mode"] == "frozen":
         frozen = _frozen_backbone(backbone, space, recipe["features_dim"], None)
-        policy_space: gym.spaces.Space = features_space(space, frozen.features_dim)
+        policy_space: gym.spaces.Space = features_space(space, frozen.features_dim, window)
+    elif window > 1:
+        policy_space = frame_history(env, window).observation_space
     else:
         policy_space = sb3_space(space)
-    policy = ActorCriticPolicy(
-        policy_space,
-        gym.spaces.Discrete(5),
-        lambda _: 0.0,
-        **policy_kwargs(recipe["policy_kwargs"], backbone, recipe["features_dim"]),
+    env.close()
+    kwargs = policy_kwargs(
+        recipe["policy_kwargs"], backbone, recipe["features_dim"], fusion, frames
+    )
+    policy = policy_class(fusion, window)(
+        policy_space, gym.spaces.Discrete(5), lambda _: 0.0, **kwargs
     )
     return policy, frozen, tuple(space.spaces)
 
@@ -293,6 +339,10 @@ class PPOTrainer:
         # Worker processes make worlds ahead while the learner trains: the same worlds, sooner
         # (not recorded: it changes no result). In-process envs would take the learner's GIL.
         prefetch = PREFETCH_WORLDS if vec_cls is SubprocVecEnv else 0
+        frozen = cfg.backbone_mode == "frozen"
+        # A frozen backbone's features are windowed by FrozenFeatures, images by the env.
+        self.window = cfg.frames if windowed(cfg.fusion, cfg.frames) else 1
+        stack = self.window > 1 and not frozen
         venv = make_vec_env(
             functools.partial(in_one_thread, env_class),
             n_envs=cfg.n_envs,
@@ -300,16 +350,23 @@ class PPOTrainer:
             env_kwargs={**self.train_env_kwargs, "prefetch_worlds": prefetch},
             vec_env_cls=vec_cls,
             monitor_kwargs={"info_keywords": ("is_success",)},
+            wrapper_class=frame_history if stack else None,  # type: ignore[arg-type]
+            wrapper_kwargs={"frames": self.window} if stack else None,
         )
         self.frozen: Backbone | None = None
-        if cfg.backbone_mode == "frozen":
+        if frozen:
             self.frozen = _frozen_backbone(
                 self.backbone, venv.observation_space, cfg.features_dim, start  # type: ignore[arg-type]
             )
-            venv = FrozenFeatures(venv, self.frozen)
+            venv = FrozenFeatures(venv, self.frozen, self.window)
         self.venv = venv
-        self.model = PPO(
-            ActorCriticPolicy,
+        algo: type[PPO] = PPO
+        if cfg.fusion == "gru":
+            from sb3_contrib import RecurrentPPO
+
+            algo = RecurrentPPO  # type: ignore[assignment]
+        self.model = algo(
+            policy_class(cfg.fusion, self.window),
             venv,
             learning_rate=cfg.learning_rate,
             n_steps=cfg.n_steps,
@@ -321,7 +378,9 @@ class PPOTrainer:
             ent_coef=cfg.ent_coef,
             vf_coef=cfg.vf_coef,
             max_grad_norm=cfg.max_grad_norm,
-            policy_kwargs=policy_kwargs(cfg.policy_kwargs, self.backbone, cfg.features_dim),
+            policy_kwargs=policy_kwargs(
+                cfg.policy_kwargs, self.backbone, cfg.features_dim, cfg.fusion, cfg.frames
+            ),
             tensorboard_log=str(self.out / "tb"),
             seed=self.seed,
             device="cpu",
@@ -339,7 +398,15 @@ class PPOTrainer:
         assert isinstance(env_space, gym.spaces.Dict)
         keys = tuple(env_space.spaces)
         size = (int(self.cfg.image_size[0]), int(self.cfg.image_size[1]))
-        return SB3Policy(self.model.policy, keys, self.frozen, size, f"ppo {self.backbone}")
+        return SB3Policy(
+            self.model.policy,
+            keys,
+            self.frozen,
+            size,
+            f"ppo {self.backbone}",
+            frames=self.window,
+            recurrent=self.cfg.fusion == "gru",
+        )
 
     def evaluate(self, timesteps: int) -> dict[str, Any]:
         """Validation episodes now; appends the learning curve, keeps the best and ``last/``."""
@@ -446,6 +513,8 @@ def train_ppo(
             f"rlnav train --algo ppo --backbone {backbone} --seed {seed} --out {out}",
             env=trainer.train_env_kwargs,
             datasets={"init_from": cfg.init_from} if cfg.init_from else {},
+            fusion=cfg.fusion,
+            frames=cfg.frames,
         )
         atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
         if done:
