@@ -509,6 +509,9 @@ def _cmd_train(args: argparse.Namespace, console: Console) -> int:
     parsed = {k: _yaml_value(v) for k, v in overrides.items()}
     if args.fast:
         parsed["reproducible"] = False
+    for key in ("frames", "fusion"):  # shortcuts of --set
+        if getattr(args, key) is not None:
+            parsed[key] = getattr(args, key)
     recipe = Path(args.recipe) if args.recipe else None
     name = args.backbone.replace(":", ".")
     if args.algo == "ppo":
@@ -690,6 +693,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KEY=VALUE",
         help="override a recipe setting, e.g. --set epochs=3",
+    )
+    tr.add_argument(
+        "--frames", type=int, default=None, help="frames per decision K (--set frames=K)"
+    )
+    tr.add_argument(
+        "--fusion", default=None, help="none, stack, late or gru: how K frames are joined"
     )
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--fast", action="store_true", help=FAST_HELP)

@@ -33,3 +33,33 @@ def free_poses(world, n: int, rng: np.random.Generator, min_clearance: float = 0
 def env_ids() -> list[str]:
     assert set(ENV_IDS) == set(rlnav.ENV_IDS.values())
     return ENV_IDS
+
+
+@pytest.fixture(scope="session")
+def direct_rgb_run(tmp_path_factory):
+    """A tiny finished supervised direct-RGB run at 32x40 (features_dim 16), for PPO and BC
+    runs that start from or freeze its backbone."""
+    from rich.console import Console
+
+    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.data.collect import CollectConfig, collect
+
+    quiet = Console(quiet=True)
+    root = tmp_path_factory.mktemp("direct-rgb-run")
+    for split, n, seed in (("train", 32, 0), ("val", 16, 1)):
+        collect(
+            CollectConfig("corridor", split, n, seed, height=32, width=40),
+            root / split,
+            console=quiet,
+        )
+    cfg = load_config(
+        overrides={
+            "epochs": 1,
+            "batch_size": 16,
+            "features_dim": 16,
+            "train_data": str(root / "train"),
+            "val_data": str(root / "val"),
+            "reproducible": False,
+        }
+    )
+    return train_supervised("direct-rgb", 0, root / "run", cfg, console=quiet)

@@ -97,9 +97,17 @@ def test_gru_carries_its_state_across_steps_and_resets_it_at_episode_start(tmp_p
         assert [policy.act(o, {}) for o in singles] == expected
 
 
-def test_ppo_gru_with_a_window_is_refused_in_one_line() -> None:
+def test_ppo_gru_with_a_window_is_refused_in_one_line(tmp_path, capsys) -> None:
+    from rlnav.cli import main
+
     with pytest.raises(RunError, match=r"frames.*gru.*must be 1"):
         load_config(overrides={"fusion": "gru", "frames": 3})
+    # --frames and --fusion are --set's shortcuts
+    args = ["train", "--algo", "ppo", "--backbone", "direct-rgb", "--out", str(tmp_path / "r")]
+    assert main([*args, "--fusion", "gru", "--frames", "3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "must be 1" in err[0]
+    assert not (tmp_path / "r").exists()
 
 
 def test_frozen_feature_windows_equal_the_backbone_on_the_wrappers_windows() -> None:
@@ -156,36 +164,9 @@ def test_frozen_feature_windows_equal_the_backbone_on_the_wrappers_windows() -> 
     assert ends >= 2
 
 
-@pytest.fixture(scope="module")
-def direct_run(tmp_path_factory):
-    """A tiny supervised direct-RGB run to freeze PPO's backbone from."""
-    from rlnav.algos.supervised import load_config as sup_config
-    from rlnav.algos.supervised import train_supervised
-    from rlnav.data.collect import CollectConfig, collect
-
-    root = tmp_path_factory.mktemp("init")
-    for split, n, seed in (("train", 32, 0), ("val", 16, 1)):
-        collect(
-            CollectConfig("corridor", split, n, seed, height=SIZE[0], width=SIZE[1]),
-            root / split,
-            console=QUIET,
-        )
-    cfg = sup_config(
-        overrides={
-            "epochs": 1,
-            "batch_size": 16,
-            "features_dim": 16,
-            "train_data": str(root / "train"),
-            "val_data": str(root / "val"),
-            "reproducible": False,
-        }
-    )
-    return train_supervised("direct-rgb", 0, root / "run", cfg, console=QUIET)
-
-
 @pytest.mark.expensive
 @pytest.mark.parametrize("fusion", ["stack", "gru"])
-def test_frozen_fused_runs_load_and_act_on_their_features(fusion, direct_run, tmp_path) -> None:
+def test_frozen_fused_runs_load_and_act_on_their_features(fusion, direct_rgb_run, tmp_path) -> None:
     frames = 1 if fusion == "gru" else 3
     cfg = load_config(
         overrides={
@@ -193,7 +174,7 @@ def test_frozen_fused_runs_load_and_act_on_their_features(fusion, direct_run, tm
             "frames": frames,
             "fusion": fusion,
             "backbone_mode": "frozen",
-            "init_from": str(direct_run),
+            "init_from": str(direct_rgb_run),
         }
     )
     policy = load_policy(train_ppo("direct-rgb", 0, tmp_path / fusion, cfg, console=QUIET))

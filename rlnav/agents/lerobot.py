@@ -35,15 +35,16 @@ def lerobot_batch(obs: dict[str, np.ndarray], keys: tuple[str, ...]) -> dict[str
 
 
 class LeRobotPolicy:
-    """argmax of an ``rlnav_bc`` policy's logits on the newest observation."""
+    """argmax of an ``rlnav_bc`` policy's logits on the newest observation (and, for a
+    multi-frame policy, the kept features of the episode's earlier ones)."""
 
-    n_obs_steps = 1
     privileged = False
 
     def __init__(self, policy: Any, preprocessor: Any, name: str) -> None:
         self.policy = policy.eval()
         self.preprocessor = preprocessor
         self.name = name
+        self.n_obs_steps = int(policy.config.n_obs_steps)
         keys = tuple(policy.backbone.obs_keys) + (("goal",) if policy.use_goal else ())
         self.obs_keys: tuple[str, ...] = keys
         self.image_size = (policy.backbone.height, policy.backbone.width)
@@ -55,7 +56,7 @@ class LeRobotPolicy:
         """Logits (1, P) for one observation."""
         batch = lerobot_batch({k: np.asarray(obs[k])[None] for k in self.obs_keys}, self.obs_keys)
         with torch.inference_mode():
-            return self.policy.logits(self.preprocessor(batch))
+            return self.policy.step_logits(self.preprocessor(batch))
 
     def act(self, obs: Any, info: dict[str, Any]) -> int:
         return int(self.logits(obs).argmax(1)[0])

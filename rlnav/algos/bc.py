@@ -44,6 +44,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.format import DatasetError
+from rlnav.data.window import MAX_FRAMES, delta_indices, window_rows
 from rlnav.demos import (
     REPO_ID,
     DemoSpec,
@@ -55,6 +56,7 @@ from rlnav.demos import (
 )
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
+from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.runs.schema import RunError, base_record, finished_before
@@ -86,6 +88,10 @@ class BCConfig:
     dagger_rounds: int = setting(0, 0, 100)
     dagger_episodes: int = setting(50, 1, 100000)
     dagger_steps: int = setting(500, 1, 10**8)
+    # Multi-frame fusion: windows of `frames` demo frames (LeRobot's delta_timestamps; one
+    # decision apart) joined by `fusion` (rlnav.perception.fusion).
+    frames: int = setting(1, 1, MAX_FRAMES)
+    fusion: str = setting("none", choices=FUSIONS)
     threads: int = setting(2, 1, 256)
     reproducible: bool = True
 
@@ -97,7 +103,9 @@ def load_config(path: Path | None = None, overrides: dict[str, Any] | None = Non
 
 class FrameCache:
     """A demo dataset's frames read once through ``LeRobotDataset``: uint8 images, goals,
-    actions; ``batch(idx, flip)`` rebuilds LeRobot's float features exactly."""
+    actions; ``batch(idx, flip)`` rebuilds LeRobot's float features exactly, as windows of
+    the policy's ``n_obs_steps`` frames where it reads several (the frames LeRobot's
+    ``delta_timestamps`` give, clamped to the episode, with their ``*_is_pad`` masks)."""
 
     def __init__(
         self, root: Path, keys: tuple[str, ...], policy_cfg: Any = None, ds: Any = None
@@ -105,13 +113,15 @@ class FrameCache:
         # Opening a LeRobotDataset costs about 2 s (its metadata goes through the datasets
         # library), so an open one (``ds``, without frame windows) is reused.
         ds = ds if ds is not None else open_demos(root)
-        delta = None
+        self.window = 1
         if policy_cfg is not None:  # LeRobot's frame windows (none while n_obs_steps is 1)
             from lerobot.datasets.factory import resolve_delta_timestamps
 
-            delta = resolve_delta_timestamps(policy_cfg, ds.meta)
-        if delta:
-            raise NotImplementedError("frame windows (n_obs_steps > 1) come with fusion")
+            delta = resolve_delta_timestamps(policy_cfg, ds.meta) or {}
+            offsets = {tuple(round(t * ds.meta.fps) for t in v) for v in delta.values()}
+            if delta and offsets != {tuple(delta_indices(policy_cfg.n_obs_steps))}:
+                raise DatasetError(f"{root}: LeRobot windows {delta} are not one frame apart")
+            self.window = int(policy_cfg.n_obs_steps)
         meta = ds.meta
         self.keys, self.n = keys, len(ds)
         arrays: dict[str, list[Any]] = {
@@ -120,6 +130,7 @@ class FrameCache:
             "normal": [],
             "goal": [],
             "action": [],
+            "start": [],
         }
         t0 = time.perf_counter()
         for i in range(self.n):
@@ -130,6 +141,7 @@ class FrameCache:
                     arrays[k].append(item[f"observation.{k}"])
             arrays["goal"].append(item["observation.goal"])
             arrays["action"].append(item["action"].reshape(()))
+            arrays["start"].append(torch.tensor(i - int(item["frame_index"])))
         self.read_s = time.perf_counter() - t0
         self.episodes = int(meta.total_episodes)
         self.data = {k: torch.stack(v) for k, v in arrays.items() if v}
@@ -139,34 +151,57 @@ class FrameCache:
     def join(cls, parts: list[FrameCache]) -> FrameCache:
         """The frames of ``parts`` in order, as one cache (features too, when all have them)."""
         out = cls.__new__(cls)
-        out.keys, out.n = parts[0].keys, sum(p.n for p in parts)
+        out.keys, out.n, out.window = parts[0].keys, sum(p.n for p in parts), parts[0].window
         out.episodes = sum(p.episodes for p in parts)
         out.read_s = sum(p.read_s for p in parts)
         out.data = {k: torch.cat([p.data[k] for p in parts]) for k in parts[0].data}
+        offsets = np.cumsum([0] + [p.n for p in parts[:-1]])
+        out.data["start"] = torch.cat(
+            [p.data["start"] + int(o) for p, o in zip(parts, offsets, strict=True)]
+        )
         out.features = {}
         if all(p.features for p in parts):
             out.features = {f: torch.cat([p.features[f] for p in parts]) for f in parts[0].features}
         return out
 
-    def batch(self, idx: torch.Tensor, flip: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """LeRobot features for rows ``idx``, mirrored where ``flip`` is True."""
-        rgb = self.data["rgb"][idx].float() / 255.0
-        goal = self.data["goal"][idx].clone()
+    def window_rows(
+        self, idx: torch.Tensor, frames: int | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The rows (B, K) of the windows ending at rows ``idx`` (B,), oldest first, clamped
+        to each episode's first frame, and the pad mask (B, K) (K = ``frames``, default the
+        policy's window)."""
+        k = frames or self.window
+        rows, pad = window_rows(idx.numpy(), self.data["start"][idx].numpy(), k)
+        return torch.from_numpy(rows), torch.from_numpy(pad)
+
+    def batch(
+        self, idx: torch.Tensor, flip: torch.Tensor | None = None, frames: int | None = None
+    ) -> dict[str, torch.Tensor]:
+        """LeRobot features for rows ``idx``, mirrored where ``flip`` is True: windows of
+        ``frames`` frames (default the policy's; observation.* (B, K, ...) and their
+        ``*_is_pad``) when more than one, else single frames; ``action`` the newest frame's."""
+        k = frames or self.window
+        rows, pad = self.window_rows(idx, k) if k > 1 else (idx, None)
+        rgb = self.data["rgb"][rows].float() / 255.0
+        goal = self.data["goal"][rows].clone()
         action = self.data["action"][idx].clone()
         out: dict[str, torch.Tensor] = {}
-        extra = {k: self.data[k][idx].clone() for k in ("depth", "normal") if k in self.data}
+        extra = {k: self.data[k][rows].clone() for k in ("depth", "normal") if k in self.data}
         if flip is not None and bool(flip.any()):
-            rgb[flip] = rgb[flip].flip(-1)  # (B, 3, H, W): mirror the width
-            for k, v in extra.items():  # (B, H, W, C)
-                v[flip] = v[flip].flip(2)
-                if k == "normal":
+            rgb[flip] = rgb[flip].flip(-1)  # (B, [K,] 3, H, W): mirror the width
+            for key, v in extra.items():  # (B, [K,] H, W, C)
+                v[flip] = v[flip].flip(-2)
+                if key == "normal":
                     v[flip, ..., 0] *= -1.0
-            goal[flip, 1] *= -1.0
+            goal[flip, ..., 1] *= -1.0
             action[flip] = torch.as_tensor(DEFAULT_PRIMITIVES.flip_index(action[flip].numpy()))
         out["observation.images.rgb"] = rgb
-        for k, v in extra.items():
-            out[f"observation.{k}"] = v
+        for key, v in extra.items():
+            out[f"observation.{key}"] = v
         out["observation.goal"], out["action"] = goal, action
+        if pad is not None:
+            for name in [n for n in out if n.startswith("observation.")]:
+                out[f"{name}_is_pad"] = pad
         return out
 
 
@@ -229,6 +264,8 @@ class BCTrainer:
                 head_hidden=cfg.head_hidden,
                 use_goal=cfg.use_goal,
                 label_smoothing=cfg.label_smoothing,
+                n_obs_steps=cfg.frames,
+                fusion=cfg.fusion,
                 optimizer_lr=cfg.lr,
                 optimizer_weight_decay=cfg.weight_decay,
                 scheduler_warmup_steps=cfg.warmup_steps,
@@ -281,7 +318,8 @@ class BCTrainer:
                 for start in range(0, part.n, 256):
                     idx = torch.arange(start, min(start + 256, part.n))
                     flip = torch.full((len(idx),), flipped)
-                    feats.append(self.policy.features(self.pre(part.batch(idx, flip))))
+                    one = part.batch(idx, flip, frames=1)  # per frame; windows gather them
+                    feats.append(self.policy.features(self.pre(one)))
             part.features[flipped] = torch.cat(feats)
 
     def sample(self, step: int) -> dict[str, torch.Tensor]:
@@ -298,10 +336,12 @@ class BCTrainer:
         batch = self.frames.batch(idx, flip)
         if self.frames.features:
             f = flip if flip is not None else torch.zeros(len(idx), dtype=torch.bool)
+            rows = self.frames.window_rows(idx)[0] if self.frames.window > 1 else idx
+            mask = f.reshape(-1, *([1] * rows.dim()))  # (B, 1) or (B, 1, 1)
             feats = torch.where(
-                f[:, None],
-                self.frames.features.get(True, self.frames.features[False])[idx],
-                self.frames.features[False][idx],
+                mask,
+                self.frames.features.get(True, self.frames.features[False])[rows],
+                self.frames.features[False][rows],
             )
             batch[FEATURES_KEY] = feats
         return batch
@@ -539,6 +579,8 @@ def train_bc(
                 "obs_keys": list(trainer.keys),
                 "goal": cfg.use_goal,
             },
+            fusion=cfg.fusion,
+            frames=cfg.frames,
             datasets={
                 "demos": {
                     "path": str(trainer.demos),

@@ -9,6 +9,8 @@ from lerobot.configs.types import FeatureType, NormalizationMode
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
+from rlnav.data.window import MAX_FRAMES, delta_indices
+from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES
 
 IMAGE_KEY = "observation.images.rgb"
@@ -32,7 +34,11 @@ class RlnavBCConfig(PreTrainedConfig):
         backbone: an rlnav backbone name (``two-stage``, ``direct-rgb``, ...). features_dim: its
         feature size. backbone_mode: ``scratch``, ``finetune`` or ``frozen`` (the last two start
         from ``init_from``, a finished rlnav supervised run folder). head_hidden: hidden units of
-        the head (0: linear). n_primitives: number of actions. use_goal: read
+        the head (0: linear). n_obs_steps: frames per decision K (a window read through
+        LeRobot's ``observation_delta_indices``, one decision apart, oldest first; padded at
+        an episode's start with its first frame). fusion: how the K frames' backbone features
+        are joined (``none``, ``stack``, ``late``, ``gru``; rlnav.perception.fusion).
+        gru_hidden: the GRU's state size. n_primitives: number of actions. use_goal: read
         ``observation.goal`` when the dataset has it. label_smoothing: cross-entropy's.
         optimizer_*: the AdamW preset; scheduler_*: the cosine schedule (warm-up, decay steps and
         final rate).
@@ -49,6 +55,8 @@ class RlnavBCConfig(PreTrainedConfig):
             "ACTION": NormalizationMode.IDENTITY,
         }
     )
+    fusion: str = "none"
+    gru_hidden: int = 128
     backbone: str = "two-stage"
     features_dim: int = 256
     backbone_mode: str = "scratch"
@@ -72,12 +80,14 @@ class RlnavBCConfig(PreTrainedConfig):
             )
         if self.backbone_mode != "scratch" and not self.init_from:
             raise ValueError(f"backbone_mode={self.backbone_mode} needs init_from=RUN")
-        if self.n_obs_steps != 1:
-            raise ValueError("rlnav_bc reads one frame (n_obs_steps=1); fusion is not built yet")
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion={self.fusion!r}; expected one of {', '.join(FUSIONS)}")
+        if not 1 <= self.n_obs_steps <= MAX_FRAMES:
+            raise ValueError(f"n_obs_steps={self.n_obs_steps}; expected 1..{MAX_FRAMES}")
 
     @property
     def observation_delta_indices(self) -> list[int] | None:
-        return None
+        return delta_indices(self.n_obs_steps) if self.n_obs_steps > 1 else None
 
     @property
     def action_delta_indices(self) -> list[int] | None:

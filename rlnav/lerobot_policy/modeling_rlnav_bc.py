@@ -4,6 +4,13 @@ LeRobot has no discrete-action policy; this one reads LeRobot batches (``observa
 as (B, 3, H, W) floats in [0, 1], ``observation.goal`` (B, 2), ``action`` (B,) or (B, 1) int64
 primitive indices), runs a registered rlnav backbone, appends the scaled goal and classifies the
 primitives with cross-entropy. ``select_action`` returns the argmax as (B, 1) int64.
+
+With ``n_obs_steps`` K > 1 a training batch holds windows (``observation.*`` (B, K, ...), as
+LeRobot's ``delta_timestamps`` give them, oldest first); the backbone runs on each frame, the
+fusion (rlnav.perception.fusion) joins the K feature vectors with the newest goal and the head
+classifies the newest frame's action. ``select_action`` takes one new frame per call, as
+LeRobot's policies do, and keeps the features of the episode's last K frames (padded at the
+start with the first frame's, as the dataset windows are); ``reset`` forgets them.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from torch import Tensor, nn
 
 from rlnav.data.batch import scaled_goal
 from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF, GOAL_KEY, RlnavBCConfig
+from rlnav.perception.fusion import FeatureWindow, fuse, head_inputs
 from rlnav.perception.registry import Backbone, get_backbone
 
 FEATURES_KEY = "observation.features"  # a frozen backbone's features, when precomputed
@@ -50,7 +58,20 @@ class RlnavBCPolicy(PreTrainedPolicy):
             features_dim=config.features_dim, height=h, width=w
         )
         self.use_goal = bool(config.use_goal and GOAL_KEY in (config.input_features or {}))
-        dim = config.features_dim + (2 if self.use_goal else 0)
+        self.frames, self.fusion = config.n_obs_steps, config.fusion
+        self.gru = (
+            nn.GRU(config.features_dim, config.gru_hidden, batch_first=True)
+            if self.fusion == "gru"
+            else None
+        )
+        dim = head_inputs(
+            self.fusion,
+            self.frames,
+            config.features_dim,
+            2 if self.use_goal else 0,
+            config.gru_hidden,
+        )
+        self._window = FeatureWindow(self.frames)
         if config.head_hidden:
             self.head: nn.Module = nn.Sequential(
                 nn.Linear(dim, config.head_hidden),
@@ -70,7 +91,8 @@ class RlnavBCPolicy(PreTrainedPolicy):
         return [p for p in self.parameters() if p.requires_grad]
 
     def reset(self) -> None:
-        pass
+        """Forget the episode's frames (call at every episode start)."""
+        self._window.reset()
 
     def rlnav_obs(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         """The backbone's inputs from a LeRobot batch (rlnav key -> tensor)."""
@@ -85,17 +107,42 @@ class RlnavBCPolicy(PreTrainedPolicy):
         return out
 
     def features(self, batch: dict[str, Tensor]) -> Tensor:
-        """Backbone features (B, features_dim), or the batch's precomputed ones (frozen)."""
+        """Backbone features (B, features_dim) of single frames, or the batch's precomputed
+        ones (frozen)."""
         if FEATURES_KEY in batch and self.backbone.mode == "frozen":
             return batch[FEATURES_KEY]
         return self.backbone(self.rlnav_obs(batch))
 
-    def logits(self, batch: dict[str, Tensor]) -> Tensor:
-        """Logits (B, n_primitives)."""
-        feats = self.features(batch)
+    def window_features(self, batch: dict[str, Tensor]) -> Tensor:
+        """Per-frame features (B, K, features_dim) of a batch of windows (K = n_obs_steps;
+        single frames when K is 1)."""
+        if self.frames == 1:
+            return self.features(batch)[:, None]
+        if FEATURES_KEY in batch and self.backbone.mode == "frozen":
+            return batch[FEATURES_KEY]
+        keys = [FEATURE_OF[k] for k in self.backbone.obs_keys]
+        b, k = batch[keys[0]].shape[:2]
+        flat = {key: batch[key].reshape(b * k, *batch[key].shape[2:]) for key in keys}
+        return self.features(flat).reshape(b, k, -1)
+
+    def _fuse(self, features: Tensor, goal: Tensor | None) -> Tensor:
+        extra = []
         if self.use_goal:
-            feats = torch.cat([feats, scaled_goal(batch[GOAL_KEY].float())], dim=1)
-        return self.head(feats)
+            assert goal is not None
+            extra = [scaled_goal((goal[:, -1] if goal.dim() == 3 else goal).float())]
+        return fuse(self.fusion, self.head, self.gru, features, extra)
+
+    def logits(self, batch: dict[str, Tensor]) -> Tensor:
+        """Logits (B, n_primitives) of a training batch (windows when n_obs_steps > 1)."""
+        return self._fuse(self.window_features(batch), batch.get(GOAL_KEY))
+
+    def step_logits(self, batch: dict[str, Tensor]) -> Tensor:
+        """Logits (1, n_primitives) in closed loop: one new frame (1, ...), the kept
+        features of the episode's earlier frames (the backbone runs on the new frame only)."""
+        if self.frames == 1:
+            return self.logits(batch)
+        window = self._window.push(self.features(batch))
+        return self._fuse(window, batch.get(GOAL_KEY))
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Any]]:
         logits = self.logits(batch)
@@ -110,7 +157,7 @@ class RlnavBCPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
-        return self.logits(batch).argmax(1, keepdim=True)
+        return self.step_logits(batch).argmax(1, keepdim=True)
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs: Any) -> RlnavBCPolicy:

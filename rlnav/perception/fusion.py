@@ -28,6 +28,35 @@ from rlnav.perception.registry import Backbone
 FUSIONS = ("none", "stack", "late", "gru")
 
 
+def head_inputs(fusion: str, frames: int, features_dim: int, extra: int, gru_hidden: int) -> int:
+    """The input size of the head after ``fusion`` of ``frames`` feature vectors of
+    ``features_dim`` with ``extra`` more inputs (the scaled goal); per frame for ``late``."""
+    if fusion not in FUSIONS:
+        raise ValueError(f"fusion {fusion!r} not known; choose from {', '.join(FUSIONS)}")
+    if fusion == "stack":
+        return frames * features_dim + extra
+    return (gru_hidden if fusion == "gru" else features_dim) + extra
+
+
+def fuse(
+    fusion: str, head: nn.Module, gru: nn.GRU | None, features: Tensor, extra: list[Tensor]
+) -> Tensor:
+    """Logits (B, P) of ``head`` after ``fusion`` of per-frame features (B, K, F), oldest
+    first, with ``extra`` tensors (B, E) (the newest goal) joining the head's input."""
+    if fusion == "none":
+        return head(torch.cat([features[:, -1], *extra], dim=1))
+    if fusion == "stack":
+        return head(torch.cat([features.flatten(1), *extra], dim=1))
+    if fusion == "gru":
+        assert gru is not None
+        _, last = gru(features)
+        return head(torch.cat([last[-1], *extra], dim=1))
+    # late: the head on every frame at once (B, K, P), the logits averaged
+    k = features.shape[1]
+    each = [e[:, None].expand(-1, k, -1) for e in extra]
+    return head(torch.cat([features, *each], dim=2)).mean(dim=1)
+
+
 class FusedClassifier(nn.Module):
     """A backbone, a fusion of ``frames`` frames and a linear head over the primitives.
 
@@ -53,15 +82,11 @@ class FusedClassifier(nn.Module):
             raise ValueError(f"frames must be >= 1, got {frames}")
         self.backbone, self.fusion, self.goal = backbone, fusion, goal
         self.frames: int = frames
-        extra = 2 if goal else 0
         f = backbone.features_dim
-        if fusion == "stack":
-            self.head = nn.Linear(frames * f + extra, n_primitives)
-        elif fusion == "gru":
-            self.gru = nn.GRU(f, hidden, batch_first=True)
-            self.head = nn.Linear(hidden + extra, n_primitives)
-        else:
-            self.head = nn.Linear(f + extra, n_primitives)
+        self.gru = nn.GRU(f, hidden, batch_first=True) if fusion == "gru" else None
+        self.head = nn.Linear(
+            head_inputs(fusion, frames, f, 2 if goal else 0, hidden), n_primitives
+        )
         # NHWC activations, as PrimitiveClassifier: faster for these small convolutions.
         self.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
 
@@ -86,16 +111,7 @@ class FusedClassifier(nn.Module):
             if goal is None:
                 raise KeyError("this classifier reads the 'goal' observation; none was given")
             extra = [scaled_goal(goal[:, -1] if goal.dim() == 3 else goal)]
-        if self.fusion == "none":
-            return self.head(torch.cat([features[:, -1], *extra], dim=1))
-        if self.fusion == "stack":
-            return self.head(torch.cat([features.flatten(1), *extra], dim=1))
-        if self.fusion == "gru":
-            _, last = self.gru(features)
-            return self.head(torch.cat([last[-1], *extra], dim=1))
-        # late: the head on every frame at once (B, K, P), the logits averaged
-        each = [e[:, None].expand(-1, self.frames, -1) for e in extra]
-        return self.head(torch.cat([features, *each], dim=2)).mean(dim=1)
+        return fuse(self.fusion, self.head, self.gru, features, extra)
 
     def forward(self, window: dict[str, Tensor]) -> Tensor:
         return self.fuse(self.features(window), window.get("goal"))
