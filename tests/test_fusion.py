@@ -6,7 +6,7 @@ import torch
 
 from rlnav.data.batch import scaled_goal
 from rlnav.data.window import window_rows
-from rlnav.perception.fusion import FUSIONS, FeatureWindow, FusedClassifier
+from rlnav.perception.fusion import FUSIONS, FeatureWindow, FusedClassifier, GRUWindow
 from rlnav.perception.registry import get_backbone
 
 K, H, W = 3, 32, 40
@@ -66,6 +66,27 @@ def test_closed_loop_runs_the_backbone_once_a_frame_and_equals_the_window(fusion
         rows, pad = window_rows(np.arange(len(frames)), start_of, K)
         offline = model({"rgb": frames[torch.from_numpy(rows)]})
     assert pad[0].tolist() == [True, True, False] and pad[4].tolist() == [True, True, False]
+    torch.testing.assert_close(torch.cat(online), offline, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("frames", [1, K, 5])
+def test_gru_window_steps_one_cell_a_frame_and_equals_the_gru_over_the_window(frames) -> None:
+    """GRUWindow's running states give the state of the GRU over each padded window, over two
+    episodes (reset between), with one backbone call a frame."""
+    torch.manual_seed(0)
+    backbone = get_backbone("direct-rgb")(None, 16, H, W)
+    model = FusedClassifier(backbone, "gru", frames).eval()
+    frames_, starts = _frames(9), [0, 6]
+    recurrent, online = GRUWindow(model.gru, frames), []
+    with torch.no_grad():
+        for t in range(len(frames_)):
+            if t in starts:
+                recurrent.reset()
+            state = recurrent.push(model.backbone({"rgb": frames_[t : t + 1]}))
+            online.append(model.head_on_state(state))
+        start_of = np.array([max(s for s in starts if s <= t) for t in range(len(frames_))])
+        rows, _ = window_rows(np.arange(len(frames_)), start_of, frames)
+        offline = model({"rgb": frames_[torch.from_numpy(rows)]})
     torch.testing.assert_close(torch.cat(online), offline, rtol=1e-5, atol=1e-6)
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from rlnav.data.batch import obs_to_tensors
-from rlnav.perception.fusion import FeatureWindow, FusedClassifier
+from rlnav.perception.fusion import FeatureWindow, FusedClassifier, GRUWindow
 from rlnav.perception.registry import PrimitiveClassifier
 
 
@@ -19,8 +19,8 @@ class ClassifierPolicy:
     The env's observation (a dict of arrays, or one image array) goes through
     :func:`rlnav.data.batch.obs_to_tensors`, the conversion the training batches use. A fused
     classifier's backbone runs once per observation: the features of the episode's last frames
-    are kept (:class:`FeatureWindow`, padded at the start as the training windows are) and
-    :meth:`reset` forgets them.
+    are kept (:class:`FeatureWindow`, padded at the start as the training windows are; for
+    ``gru`` the running states of :class:`GRUWindow`) and :meth:`reset` forgets them.
     """
 
     privileged = False
@@ -34,10 +34,13 @@ class ClassifierPolicy:
         self.obs_keys: tuple[str, ...] = tuple(model.obs_keys)
         self.image_size = tuple(record.get("image_size") or record["env"]["size"])
         self.n_obs_steps = 1
-        self._window: FeatureWindow | None = None
+        self._window: FeatureWindow | GRUWindow | None = None
         if isinstance(model, FusedClassifier):
             self.n_obs_steps = model.frames
-            self._window = FeatureWindow(model.frames)
+            if model.gru is not None:
+                self._window = GRUWindow(model.gru, model.frames)
+            else:
+                self._window = FeatureWindow(model.frames)
 
     def reset(self, seed: int | None = None) -> None:
         if self._window is not None:
@@ -53,6 +56,8 @@ class ClassifierPolicy:
             model = self.model
             assert isinstance(model, FusedClassifier)
             window = self._window.push(model.backbone(batch))
+            if isinstance(self._window, GRUWindow):
+                return model.head_on_state(window, batch.get("goal"))
             return model.fuse(window, batch.get("goal"))
 
     def act(self, obs: Any, info: dict[str, Any]) -> int:

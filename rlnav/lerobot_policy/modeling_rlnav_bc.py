@@ -28,7 +28,7 @@ from torch import Tensor, nn
 
 from rlnav.data.batch import scaled_goal
 from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF, GOAL_KEY, RlnavBCConfig
-from rlnav.perception.fusion import FeatureWindow, fuse, head_inputs
+from rlnav.perception.fusion import FeatureWindow, GRUWindow, fuse, head_inputs
 from rlnav.perception.registry import Backbone, get_backbone
 
 FEATURES_KEY = "observation.features"  # a frozen backbone's features, when precomputed
@@ -71,7 +71,9 @@ class RlnavBCPolicy(PreTrainedPolicy):
             2 if self.use_goal else 0,
             config.gru_hidden,
         )
-        self._window = FeatureWindow(self.frames)
+        self._window = (
+            GRUWindow(self.gru, self.frames) if self.gru is not None else FeatureWindow(self.frames)
+        )
         if config.head_hidden:
             self.head: nn.Module = nn.Sequential(
                 nn.Linear(dim, config.head_hidden),
@@ -125,12 +127,14 @@ class RlnavBCPolicy(PreTrainedPolicy):
         flat = {key: batch[key].reshape(b * k, *batch[key].shape[2:]) for key in keys}
         return self.features(flat).reshape(b, k, -1)
 
+    def _extra(self, goal: Tensor | None) -> list[Tensor]:
+        if not self.use_goal:
+            return []
+        assert goal is not None
+        return [scaled_goal((goal[:, -1] if goal.dim() == 3 else goal).float())]
+
     def _fuse(self, features: Tensor, goal: Tensor | None) -> Tensor:
-        extra = []
-        if self.use_goal:
-            assert goal is not None
-            extra = [scaled_goal((goal[:, -1] if goal.dim() == 3 else goal).float())]
-        return fuse(self.fusion, self.head, self.gru, features, extra)
+        return fuse(self.fusion, self.head, self.gru, features, self._extra(goal))
 
     def logits(self, batch: dict[str, Tensor]) -> Tensor:
         """Logits (B, n_primitives) of a training batch (windows when n_obs_steps > 1)."""
@@ -142,6 +146,8 @@ class RlnavBCPolicy(PreTrainedPolicy):
         if self.frames == 1:
             return self.logits(batch)
         window = self._window.push(self.features(batch))
+        if isinstance(self._window, GRUWindow):  # the GRU's state over the window
+            return self.head(torch.cat([window, *self._extra(batch.get(GOAL_KEY))], dim=1))
         return self._fuse(window, batch.get(GOAL_KEY))
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Any]]:

@@ -12,7 +12,8 @@ turns the K feature vectors (oldest first) into logits:
 The ``goal`` observation, when read, is the newest frame's and joins the head's input. In closed
 loop, :class:`FeatureWindow` keeps the features of the last K frames, so that the backbone runs
 once per new frame (the window is padded at an episode's start with the first frame's features,
-as the window itself is with the first frame).
+as the window itself is with the first frame). :class:`GRUWindow` does the same for ``gru``
+with one GRU cell step per frame instead of a pass over the whole window.
 """
 
 from __future__ import annotations
@@ -116,6 +117,16 @@ class FusedClassifier(nn.Module):
     def forward(self, window: dict[str, Tensor]) -> Tensor:
         return self.fuse(self.features(window), window.get("goal"))
 
+    def head_on_state(self, state: Tensor, goal: Tensor | None = None) -> Tensor:
+        """Logits (B, P) from the GRU's last state (B, hidden) (``gru`` only; what closed
+        loop calls with :class:`GRUWindow`) and the newest goal."""
+        extra: list[Tensor] = []
+        if self.goal:
+            if goal is None:
+                raise KeyError("this classifier reads the 'goal' observation; none was given")
+            extra = [scaled_goal(goal[:, -1] if goal.dim() == 3 else goal)]
+        return self.head(torch.cat([state, *extra], dim=1))
+
     def from_geometry(self, depth: Tensor, normal: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits from given windows of depth (B, K, H, W) and normals (B, K, H, W, 3)
         (stage 2 alone; two-stage backbones only), and the goal when read."""
@@ -150,3 +161,44 @@ class FeatureWindow:
         else:
             self._features.append(features)
         return torch.stack(list(self._features), dim=1)
+
+
+class GRUWindow:
+    """Closed loop for ``gru``: the GRU's last state over the episode's last K frames, in one
+    cell step per new frame.
+
+    It keeps K-1 running states, those of the windows starting at each of the last K-1 frames;
+    a new frame steps them and a fresh zero state at once (a batch of K), the oldest is the
+    window's state and the other K-1 are kept. At an episode's start the first frame's K-1
+    copies (the padding) are stepped through first. The result equals the GRU over the padded
+    window up to float rounding. :meth:`push` takes the newest features (1, F) and returns the
+    state (1, hidden); :meth:`reset` at every episode start.
+    """
+
+    def __init__(self, gru: nn.GRU, frames: int) -> None:
+        if gru.num_layers != 1 or gru.bidirectional or not gru.batch_first:
+            raise ValueError("GRUWindow steps a one-layer, one-way, batch-first GRU")
+        self.gru, self.frames = gru, frames
+        self._states: Tensor | None = None  # (K-1, hidden)
+
+    def reset(self) -> None:
+        """Forget the last episode's frames."""
+        self._states = None
+
+    def _step(self, states: Tensor, features: Tensor) -> Tensor:
+        w: list[Tensor] = [
+            getattr(self.gru, f"{n}_l0") for n in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
+        ]
+        return torch.gru_cell(features.expand(states.shape[0], -1), states, *w)
+
+    def push(self, features: Tensor) -> Tensor:
+        """The newest frame's features (1, F) -> the GRU state over the window (1, hidden)."""
+        zero = features.new_zeros(1, self.gru.hidden_size)
+        if self._states is None:  # the padding: K-1 copies of the first frame
+            states = zero[:0]
+            for _ in range(self.frames - 1):
+                states = self._step(torch.cat([states, zero]), features)
+            self._states = states
+        out = self._step(torch.cat([self._states, zero]), features)
+        self._states = out[1:]
+        return out[:1]
