@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 import torch
 
+from rlnav.agents.base import Policy
 from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.env import NavEnv
 from rlnav.world.config import load_family
@@ -453,40 +454,93 @@ def bench_perception(
 
 
 FUSION_BACKBONES = ("direct-rgb", "two-stage")
+FUSION_ALGOS = ("supervised", "bc", "ppo")
+
+
+def _fusion_policy(algo: str, backbone: str, fusion: str, frames: int) -> Policy:
+    """A fresh closed-loop policy of ``algo`` at 64x80 reading rgb and goal (256 features),
+    with ``fusion`` over ``frames`` frames, as a trained run of it would fly."""
+    import gymnasium as gym
+
+    if algo == "supervised":
+        from rlnav.agents.classifier import ClassifierPolicy
+        from rlnav.runs.load import build_model
+
+        model = build_model(backbone, 256, 64, 80, goal=True, fusion=fusion, frames=frames)
+        return ClassifierPolicy(model, {"image_size": [64, 80]}, f"{backbone} {fusion}")
+    if algo == "bc":
+        from lerobot.configs.types import FeatureType, PolicyFeature
+
+        from rlnav.agents.lerobot import LeRobotPolicy
+        from rlnav.lerobot_policy import RlnavBCConfig
+        from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
+        from rlnav.lerobot_policy.processor_rlnav_bc import make_rlnav_bc_pre_post_processors
+
+        cfg = RlnavBCConfig(
+            backbone=backbone,
+            n_obs_steps=frames,
+            fusion=fusion,
+            device="cpu",
+            push_to_hub=False,
+            input_features={
+                "observation.images.rgb": PolicyFeature(FeatureType.VISUAL, (3, 64, 80)),
+                "observation.goal": PolicyFeature(FeatureType.STATE, (2,)),
+            },
+            output_features={"action": PolicyFeature(FeatureType.ACTION, (1,))},
+        )
+        pre, _ = make_rlnav_bc_pre_post_processors(cfg)
+        return LeRobotPolicy(RlnavBCPolicy(cfg), pre, f"bc {backbone}")
+    from rlnav.agents.sb3 import SB3Policy, policy_class, policy_kwargs, sb3_space, windowed
+    from rlnav.data.window import frame_history
+    env = NavEnv("corridor", obs_keys=["rgb"], goal=True, size=(64, 80))
+    window = frames if windowed(fusion, frames) else 1
+    space = frame_history(env, window).observation_space if window > 1 else None
+    space = space or sb3_space(env.observation_space)  # type: ignore[arg-type]
+    kwargs = policy_kwargs({"net_arch": {"pi": [64], "vf": [64]}}, backbone, 256, fusion, frames)
+    net = policy_class(fusion, window)(space, gym.spaces.Discrete(5), lambda _: 0.0, **kwargs)
+    net.set_training_mode(False)
+    return SB3Policy(net, ("rgb", "goal"), None, (64, 80), frames=window, recurrent=fusion == "gru")
 
 
 def bench_fusion(
-    repeats: int = 3, seconds: float = 1.0, threads: int = 1, frames: int = 4
+    repeats: int = 3,
+    seconds: float = 1.0,
+    threads: int = 1,
+    frames: int = 4,
+    algos: tuple[str, ...] = FUSION_ALGOS,
 ) -> list[Measurement]:
-    """Closed-loop decision latency (ms) of a supervised policy per backbone and fusion: the
-    single-frame classifier, and each fusion over windows of ``frames`` frames, as
-    :class:`~rlnav.agents.classifier.ClassifierPolicy` flies them (a new 64x80 observation per
-    decision, the backbone once per frame, the window of features kept)."""
-    from rlnav.agents.classifier import ClassifierPolicy
+    """Closed-loop decision latency (ms) per algo, backbone and fusion: the single-frame
+    policy, and each fusion over windows of ``frames`` frames, as the algo's policy class flies
+    a run (a new 64x80 observation and goal per decision, the backbone once per frame, the
+    window of features kept; PPO's gru is recurrent, one frame a step)."""
     from rlnav.perception.fusion import FUSIONS
-    from rlnav.runs.load import build_model
     from rlnav.torch_setup import configure_torch
 
     configure_torch(threads)
     rng = np.random.default_rng(0)
-    observations = [rng.integers(0, 256, (64, 80, 3), dtype=np.uint8) for _ in range(32)]
+    observations = [
+        {"rgb": rng.integers(0, 256, (64, 80, 3), np.uint8), "goal": rng.random(2, np.float32)}
+        for _ in range(32)
+    ]
     passes: dict[str, Callable[[], float]] = {}
-    for backbone in FUSION_BACKBONES:
-        variants = [("none", 1)] + [(f, frames) for f in FUSIONS]
-        for fusion, k in variants:
-            torch.manual_seed(0)
-            model = build_model(backbone, 256, 64, 80, fusion=fusion, frames=k)
-            policy = ClassifierPolicy(model, {"image_size": [64, 80]}, f"{backbone} {fusion}")
-            policy.reset(0)
-            state = {"i": 0}
+    for algo in algos:
+        for backbone in FUSION_BACKBONES:
+            variants = [("none", 1)] + [(f, frames) for f in FUSIONS]
+            for fusion, k in variants:
+                k = 1 if algo == "ppo" and fusion == "gru" else k
+                torch.manual_seed(0)
+                policy = _fusion_policy(algo, backbone, fusion, k)
+                policy.reset(0)
+                state = {"i": 0}
 
-            def decide(p: ClassifierPolicy = policy, st: dict = state) -> object:
-                st["i"] = (st["i"] + 1) % len(observations)
-                return p.act({"rgb": observations[st["i"]]}, {})
+                def decide(p: Policy = policy, st: dict = state) -> object:
+                    st["i"] = (st["i"] + 1) % len(observations)
+                    return p.act(observations[st["i"]], {})
 
-            passes[f"{backbone}, {fusion}, {k} frame{'s' if k > 1 else ''}"] = functools.partial(
-                latency_ms, decide, 1, seconds
-            )
+                name = f"{algo} {backbone}, {fusion}, {k} frame{'s' if k > 1 else ''}"
+                if algo == "ppo" and fusion == "gru":
+                    name = f"{algo} {backbone}, gru, recurrent"
+                passes[name] = functools.partial(latency_ms, decide, 1, seconds)
     results = {name: Measurement(name, "ms/decision", []) for name in passes}
     for _ in range(repeats):
         for name, fn in passes.items():

@@ -282,7 +282,7 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench import FUSION_BACKBONES, bench_fusion
+    from rlnav.bench import FUSION_ALGOS, FUSION_BACKBONES, bench_fusion
 
     console.print(
         f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, torch on "
@@ -292,10 +292,10 @@ def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
     results = {m.name: m for m in measured}
     _print_measurements("rlnav bench fusion (median of passes)", results, console, ".2f")
     growth: dict[str, float] = {}
-    for backbone in FUSION_BACKBONES:
-        one = results[f"{backbone}, none, 1 frame"].median
+    for group in [f"{a} {b}" for a in FUSION_ALGOS for b in FUSION_BACKBONES]:
+        one = results[f"{group}, none, 1 frame"].median
         for name, m in results.items():
-            if name.startswith(f"{backbone},") and not name.endswith(", 1 frame"):
+            if name.startswith(f"{group},") and not name.endswith(", 1 frame"):
                 growth[name] = m.median / one - 1.0
                 console.print(
                     f"{name}: {growth[name]:+.0%} against the single frame "

@@ -114,10 +114,11 @@ def test_bench_fusion_times_every_fusion_against_the_single_frame() -> None:
     finally:
         torch.set_num_threads(threads)
     assert names[:5] == [
-        "direct-rgb, none, 1 frame",
-        "direct-rgb, none, 2 frames",
-        "direct-rgb, stack, 2 frames",
-        "direct-rgb, late, 2 frames",
-        "direct-rgb, gru, 2 frames",
+        "supervised direct-rgb, none, 1 frame",
+        "supervised direct-rgb, none, 2 frames",
+        "supervised direct-rgb, stack, 2 frames",
+        "supervised direct-rgb, late, 2 frames",
+        "supervised direct-rgb, gru, 2 frames",
     ]
-    assert len(names) == 10
+    assert "bc two-stage, gru, 2 frames" in names and "ppo direct-rgb, gru, recurrent" in names
+    assert len(names) == 30
