@@ -4,13 +4,24 @@ Each backbone declares the observation keys it needs, its feature size and optio
 losses, and is a stable-baselines3 ``BaseFeaturesExtractor`` (so PPO can use it as its features
 extractor). Built-ins register themselves; a user's backbone registers through the Python entry
 point group ``rlnav.backbones`` or is named directly as ``package.module:Class``.
+
+A name read from a file (a run's ``config.json``, a LeRobot checkpoint's config) is resolved
+inside :func:`names_from_files`: registered names and installed entry points as always, but a
+``package.module:Class`` only when that module is already imported or the name is listed in
+the environment variable ``RLNAV_TRUSTED_BACKBONES`` (comma-separated). Loading a run never
+imports code that the run names.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.metadata
-from collections.abc import Callable
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextvars import ContextVar
+from pathlib import Path
 from typing import ClassVar
 
 import gymnasium as gym
@@ -27,6 +38,26 @@ ENTRY_POINT_GROUP = "rlnav.backbones"
 MODES = ("scratch", "finetune", "frozen")
 MAX_DEPTH_M = 10.0  # depth inputs are divided by this
 _REGISTRY: dict[str, type[Backbone]] = {}
+TRUSTED_ENV = "RLNAV_TRUSTED_BACKBONES"
+_NAMES_FROM: ContextVar[Path | None] = ContextVar("rlnav_backbone_names_from", default=None)
+
+
+class UntrustedBackboneError(KeyError):
+    """A file names a ``package.module:Class`` backbone that rlnav will not import."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+@contextlib.contextmanager
+def names_from_files(source: Path) -> Iterator[None]:
+    """Within it, backbone names come from ``source`` (a file): :func:`get_backbone` imports
+    no module a name points to (see the module doc)."""
+    token = _NAMES_FROM.set(Path(source))
+    try:
+        yield
+    finally:
+        _NAMES_FROM.reset(token)
 
 
 def register_backbone(name: str) -> Callable[[type[Backbone]], type[Backbone]]:
@@ -55,6 +86,14 @@ def get_backbone(name: str) -> type[Backbone]:
             return _checked(ep.load(), name)
     if ":" in name:
         module, _, attr = name.partition(":")
+        source = _NAMES_FROM.get()
+        trusted = {n.strip() for n in os.environ.get(TRUSTED_ENV, "").split(",")}
+        if source is not None and module not in sys.modules and name not in trusted:
+            raise UntrustedBackboneError(
+                f"{source}: key 'backbone' = {name!r} names a module to import, and rlnav "
+                f"imports no code a file names; import {module} first, register it as an "
+                f"entry point, or list {name} in {TRUSTED_ENV}"
+            )
         try:
             return _checked(getattr(importlib.import_module(module), attr), name)
         except (ImportError, AttributeError) as exc:

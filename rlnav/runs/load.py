@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import torch
 
 from rlnav.agents.base import Policy
 from rlnav.perception.fusion import FusedClassifier
-from rlnav.perception.registry import PrimitiveClassifier, build_classifier, get_backbone
+from rlnav.perception.registry import (
+    PrimitiveClassifier,
+    UntrustedBackboneError,
+    build_classifier,
+    get_backbone,
+    names_from_files,
+)
 from rlnav.runs.schema import RunError, load_weights, read_record
 
 Classifier = PrimitiveClassifier | FusedClassifier
@@ -32,8 +40,27 @@ def build_model(
     return FusedClassifier(net, fusion, frames, goal=goal)
 
 
+@contextlib.contextmanager
+def backbones_named_by(config: Path) -> Iterator[None]:
+    """Resolve backbone names read from ``config`` without importing code they name
+    (:func:`rlnav.perception.registry.names_from_files`); a name that cannot be resolved is
+    a RunError naming the file."""
+    try:
+        with names_from_files(config):
+            yield
+    except UntrustedBackboneError as exc:
+        raise RunError(str(exc)) from None
+    except KeyError as exc:
+        raise RunError(f"{config}: {exc.args[0] if exc.args else exc}") from None
+
+
 def load_classifier(run: Path) -> tuple[Classifier, dict]:
     """A finished supervised run's classifier (weights from safetensors) and its config."""
+    with backbones_named_by(Path(run) / "config.json"):
+        return _load_classifier(Path(run))
+
+
+def _load_classifier(run: Path) -> tuple[Classifier, dict]:
     record = read_record(run)
     if record["algo"] != "supervised":
         raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
@@ -72,10 +99,16 @@ def is_lerobot_checkpoint(path: Path) -> bool:
 
 def load_policy(run: Path | str) -> Policy:
     """The policy of a finished run folder, whatever its algo (``supervised``, ``ppo``, ``bc``),
-    or of a LeRobot ``rlnav_bc`` checkpoint folder (``.../pretrained_model``)."""
+    or of a LeRobot ``rlnav_bc`` checkpoint folder (``.../pretrained_model``). Backbone names
+    in its files are resolved without importing code they name (:func:`backbones_named_by`)."""
+    run = Path(run)
+    with backbones_named_by(run / "config.json"):
+        return _load_policy(run)
+
+
+def _load_policy(run: Path) -> Policy:
     from rlnav.agents.classifier import ClassifierPolicy
 
-    run = Path(run)
     if is_lerobot_checkpoint(run):
         from rlnav.agents.lerobot import load_lerobot_policy
 
