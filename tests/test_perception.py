@@ -238,6 +238,18 @@ def test_tiny_training_lowers_loss_is_deterministic_and_resumes(
         train_supervised("two-stage", 7, tmp_path / "c", cfg, console=QUIET)
     monkeypatch.setattr(supervised, "_epoch", real_epoch)
     assert (tmp_path / "c" / "checkpoint.pt").exists()
+    # --resume with another setting, seed or backbone is refused and leaves the run as it was
+    from rlnav.runs import RunError
+
+    before = (tmp_path / "c" / "checkpoint.pt").read_bytes()
+    with pytest.raises(RunError, match=r"--resume with other settings \(batch_size, lr\)"):
+        other = _cfg(tiny_data, lr=cfg.lr * 2, batch_size=cfg.batch_size + 1)
+        train_supervised("two-stage", 7, tmp_path / "c", other, resume=True, console=QUIET)
+    with pytest.raises(RunError, match="seed 7 run"):
+        train_supervised("two-stage", 8, tmp_path / "c", cfg, resume=True, console=QUIET)
+    with pytest.raises(RunError, match="supervised two-stage seed 7"):
+        train_supervised("direct-rgb", 7, tmp_path / "c", cfg, resume=True, console=QUIET)
+    assert (tmp_path / "c" / "checkpoint.pt").read_bytes() == before
     c = train_supervised("two-stage", 7, tmp_path / "c", cfg, resume=True, console=QUIET)
     assert (a / "model.safetensors").read_bytes() == (c / "model.safetensors").read_bytes()
 

@@ -40,12 +40,9 @@ from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.data.window import MAX_FRAMES, require_windows, take_windows
 from rlnav.labels import goal_labels
 from rlnav.perception.fusion import FUSIONS, FusedClassifier
-from rlnav.perception.registry import (
-    MODES,
-    TwoStageBackbone,
-)
+from rlnav.perception.registry import MODES, TwoStageBackbone, get_backbone
 from rlnav.runs.load import Classifier, build_model, load_classifier
-from rlnav.runs.schema import base_record
+from rlnav.runs.schema import base_record, finished_before
 from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.viz import atomic_write
 from rlnav.world.config import ConfigError
@@ -216,8 +213,12 @@ def train_supervised(
     """
     console = console or Console()
     out = Path(out)
-    if (out / "config.json").exists() and not resume:
-        raise DatasetError(f"{out}: a run is already there; use --resume or another --out")
+    get_backbone(backbone)  # an unknown name fails before anything starts
+    # --resume continues only the same algo, backbone, seed and settings (issue 11: another
+    # seed, rate or batch size was mixed in silently, another backbone was a traceback)
+    if finished_before(out, "supervised", backbone, seed, asdict(cfg), resume):
+        console.print(f"{out}: already finished")
+        return out
     train = ensure_dataset(
         cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console, cfg.frames
     )
