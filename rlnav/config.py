@@ -12,9 +12,7 @@ import importlib.resources
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
-import yaml
-
-from rlnav.world.config import ConfigError, unknown_key_error
+from rlnav.world.config import ConfigError, read_yaml, shown, unknown_key_error
 
 
 def recipes_dir(folder: str) -> Path:
@@ -26,26 +24,26 @@ def recipes_dir(folder: str) -> Path:
 
 
 def load_recipe[T](cls: type[T], path: Path, overrides: dict[str, Any] | None = None) -> T:
-    """Read ``path`` into the dataclass ``cls``; ``overrides`` (key: value) win over the file."""
+    """Read ``path`` into the dataclass ``cls``; ``overrides`` (key: value) win over the file.
+    An error names its source: the file and key, or ``--set`` and the key."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such recipe file")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    raw = read_yaml(path) or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of key: value")
-    raw.update(overrides or {})
+    overrides = overrides or {}
+    raw.update(overrides)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     hints = get_type_hints(cls)
     values = {}
     for key, value in raw.items():
+        src = Path("--set") if key in overrides else path  # where the value came from
         if key not in fields:
-            raise unknown_key_error(path, str(key), "a setting of " + cls.__name__, list(fields))
+            raise unknown_key_error(src, str(key), "a setting of " + cls.__name__, list(fields))
         want = hints[key]
         if get_origin(want) in (dict, list):  # nested settings (policy_kwargs, sizes)
-            values[key] = _nested(path, str(key), value, want)
+            values[key] = _nested(src, str(key), value, want)
             continue
         ok = (
             (isinstance(value, want) and not (want is int and isinstance(value, bool)))
@@ -54,19 +52,19 @@ def load_recipe[T](cls: type[T], path: Path, overrides: dict[str, Any] | None = 
         )
         if not ok:
             raise ConfigError(
-                f"{path}: key '{key}' = {value!r} is not valid; expected "
+                f"{src}: key '{key}' = {shown(value)} is not valid; expected "
                 f"{getattr(want, '__name__', want)}"
             )
         low, high = fields[key].metadata.get("low"), fields[key].metadata.get("high")
         if low is not None and not low <= value <= high:
             raise ConfigError(
-                f"{path}: key '{key}' = {value!r} is out of range; expected "
+                f"{src}: key '{key}' = {shown(value)} is out of range; expected "
                 f"{getattr(want, '__name__', want)} in [{low}, {high}]"
             )
         choices = fields[key].metadata.get("choices")
         if choices is not None and value not in choices:
             raise ConfigError(
-                f"{path}: key '{key}' = {value!r} is not valid; expected one of "
+                f"{src}: key '{key}' = {shown(value)} is not valid; expected one of "
                 + ", ".join(map(str, choices))
             )
         values[key] = float(value) if want is float else value
@@ -79,7 +77,7 @@ def _nested(path: Path, key: str, value: Any, want: Any) -> Any:
     origin = get_origin(want)
     if not isinstance(value, origin):
         kind = "a mapping" if origin is dict else "a list"
-        raise ConfigError(f"{path}: key '{key}' = {value!r} is not valid; expected {kind}")
+        raise ConfigError(f"{path}: key '{key}' = {shown(value)} is not valid; expected {kind}")
     args = get_args(want)
     if origin is list and args and args[0] in (int, float, str):
         elem = args[0]
@@ -89,7 +87,7 @@ def _nested(path: Path, key: str, value: Any, want: Any) -> Any:
         ]
         if bad:
             raise ConfigError(
-                f"{path}: key '{key}' holds {bad[0]!r}; expected a list of {elem.__name__}"
+                f"{path}: key '{key}' holds {shown(bad[0])}; expected a list of {elem.__name__}"
             )
     return value
 

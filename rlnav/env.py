@@ -33,6 +33,12 @@ ROAM_STEPS = 60  # roam episodes fly this many steps unless max_steps says other
 GOAL_TOLERANCE_M = 0.4  # success within this arc length of the route's end
 WORLD_CACHE_SIZE = 32  # generated worlds kept per env
 MAX_PREFETCH = 64  # worlds generated ahead, at most
+# What a 2-core, 24 GiB machine serves: more moving boxes make a step take seconds and memory
+# grow without end (pymunk crashed at 100,000), bigger images exceed the memory of a rollout.
+MAX_MOVING = 64
+MAX_IMAGE_PX = 1024
+MAX_EPISODE_STEPS = 100_000
+MAX_PRIMITIVES = 63
 START_JITTER = (0.1, 0.15)  # lateral metres, heading radians
 
 
@@ -56,6 +62,28 @@ class PrivilegedView:
     primitives: PrimitiveSet
     commit_length: float
     time_s: float
+
+
+def whole(name: str, value: Any, low: int, high: int) -> int:
+    """``value`` as an int in [low, high], or a ConfigError naming the NavEnv setting."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not (
+        low <= value <= high
+    ):
+        raise ConfigError(
+            f"NavEnv: {name} must be a whole number in [{low}, {high}], got {value!r}"
+        )
+    return int(value)
+
+
+def real(name: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
+    """``value`` as a finite float in [low, high] ((low, high] with ``low_open``), or a
+    ConfigError naming the NavEnv setting."""
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+    v = float(value) if ok else float("nan")
+    if not (math.isfinite(v) and (low < v if low_open else low <= v) and v <= high):
+        span = f"({low:g}, {high:g}]" if low_open else f"[{low:g}, {high:g}]"
+        raise ConfigError(f"NavEnv: {name} must be a number in {span}, got {value!r}")
+    return v
 
 
 def in_one_thread(env_class: Callable[..., gym.Env], **kwargs: Any) -> gym.Env:
@@ -230,33 +258,33 @@ class NavEnv(gym.Env):
         self.render_mode = render_mode
         if isinstance(primitives, PrimitiveSet):
             self.primitives = primitives
+        elif whole("primitives", primitives, 1, MAX_PRIMITIVES) % 2 == 0:
+            raise ConfigError(
+                f"NavEnv: primitives must be odd (straight and mirrored pairs), got {primitives}"
+            )
         elif primitives == 5:
             self.primitives = DEFAULT_PRIMITIVES
         else:
             self.primitives = max_dispersion_set(int(primitives))
         shortest = min(self.primitives.length(k) for k in range(len(self.primitives)))
+        real("commit_length", commit_length, 0.0, shortest, low_open=True)
         if not 0.0 < commit_length <= shortest:
             raise ConfigError(
                 f"NavEnv: commit_length {commit_length} m must lie in "
                 f"(0, {shortest:g}] (the primitives' length)"
             )
-        if moving_obstacles < 0:
-            raise ConfigError(f"NavEnv: moving_obstacles must be >= 0, got {moving_obstacles}")
-        h, w = (int(v) for v in size)
-        self.camera = Camera(CameraSpec(height=h, width=w, hfov_deg=float(fov)))
+        self.moving_obstacles = whole("moving_obstacles", moving_obstacles, 0, MAX_MOVING)
+        if not isinstance(size, Sequence | np.ndarray) or isinstance(size, str) or len(size) != 2:
+            raise ConfigError(f"NavEnv: size must be [height, width] in pixels, got {size!r}")
+        h, w = (whole("size", v, 8, MAX_IMAGE_PX) for v in size)
+        fov = real("fov", fov, 10.0, 170.0)
+        self.camera = Camera(CameraSpec(height=h, width=w, hfov_deg=fov))
         self.commit_length = float(commit_length)
-        self.moving_obstacles = int(moving_obstacles)
-        if max_steps is not None and not (
-            isinstance(max_steps, int | np.integer)
-            and not isinstance(max_steps, bool)
-            and max_steps >= 1
-        ):
-            raise ConfigError(
-                f"NavEnv: max_steps must be a whole number >= 1 or None, got {max_steps!r}"
-            )
-        self.max_steps_arg = None if max_steps is None else int(max_steps)
-        self.collision_penalty = float(collision_penalty)
-        self.time_cost = float(time_cost)
+        self.max_steps_arg = (
+            None if max_steps is None else whole("max_steps", max_steps, 1, MAX_EPISODE_STEPS)
+        )
+        self.collision_penalty = real("collision_penalty", collision_penalty, 0.0, 1e6)
+        self.time_cost = real("time_cost", time_cost, 0.0, 1e3)
         self.action_space: spaces.Discrete = spaces.Discrete(len(self.primitives))
         max_depth = self.camera.spec.max_depth_m
         boxes: dict[str, spaces.Box] = {

@@ -12,6 +12,7 @@ import dataclasses
 import difflib
 import importlib.resources
 import itertools
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -120,6 +121,63 @@ class FamilyConfig:
     source: Path
 
 
+MAX_YAML_BYTES = 1 << 20  # a family or recipe file is a few hundred bytes
+MAX_YAML_DEPTH = 32
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """PyYAML's safe loader refusing aliases (``*name``): a value built from nested aliases
+    is small on disk and huge once expanded (the "billion laughs")."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise yaml.composer.ComposerError(
+                None, None, "YAML aliases (*name) are not accepted in rlnav files", mark
+            )
+        return super().compose_node(parent, index)
+
+
+def read_yaml(path: Path) -> Any:
+    """The YAML document of ``path`` (safe types, no aliases, at most 1 MiB and 32 levels
+    deep), or a one-line ConfigError naming the file."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+        if len(data) > MAX_YAML_BYTES:
+            raise ConfigError(f"{path}: {len(data):,} bytes; a YAML file here is under 1 MiB")
+        text = data.decode("utf-8")
+        raw = yaml.load(text, Loader=_NoAliasLoader)  # a SafeLoader: plain types only
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text file (expected UTF-8 YAML)") from None
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise ConfigError(f"{path}: not valid YAML ({exc.__class__.__name__}: {first})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deeply") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
+    if _depth(raw) > MAX_YAML_DEPTH:
+        raise ConfigError(f"{path}: nested more than {MAX_YAML_DEPTH} levels deep")
+    return raw
+
+
+def _depth(value: Any, level: int = 0) -> int:
+    if level > MAX_YAML_DEPTH:
+        return level
+    if isinstance(value, dict):
+        return max([_depth(v, level + 1) for v in value.values()], default=level + 1)
+    if isinstance(value, list):
+        return max([_depth(v, level + 1) for v in value], default=level + 1)
+    return level
+
+
+def shown(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` for an error message, cut to ``limit`` characters."""
+    text = reprlib.Repr(maxstring=limit, maxother=limit, maxlist=6, maxdict=6).repr(value)
+    return text if len(text) <= limit + 10 else text[:limit] + "..."
+
+
 def envs_dir() -> Path:
     """The folder of family YAML files: the checkout's ``envs/`` or the installed copy."""
     root = Path(__file__).resolve().parents[2]
@@ -136,7 +194,7 @@ def known_families() -> list[str]:
 def _unknown(kind: str, value: str, known: list[str]) -> str:
     close = difflib.get_close_matches(value, known, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"unknown {kind} {value!r}{hint}; known: {', '.join(known)}"
+    return f"unknown {kind} {shown(value)}{hint}; known: {', '.join(known)}"
 
 
 def resolve_family_path(family: str | Path) -> Path:
@@ -155,7 +213,15 @@ def unknown_key_error(path: Path, key: str, what: str, allowed: list[str]) -> Co
     """The error for a key that is not ``what`` (e.g. "a parameter of X"): did-you-mean, allowed."""
     close = difflib.get_close_matches(key.rsplit(".", 1)[-1], allowed, n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else ""
-    return ConfigError(f"{path}: key '{key}' is not {what}{hint}; allowed: {', '.join(allowed)}")
+    return ConfigError(
+        f"{path}: key {key_text(key)} is not {what}{hint}; allowed: {', '.join(allowed)}"
+    )
+
+
+def key_text(key: Any) -> str:
+    """A key read from a file, quoted for a one-line message (odd ones as a cut repr)."""
+    text = str(key)
+    return f"'{text}'" if text.isprintable() and len(text) <= 60 else shown(text)
 
 
 def _check_value(path: Path, key: str, raw: Any, spec: dataclasses.Field) -> tuple[float, float]:
@@ -166,14 +232,14 @@ def _check_value(path: Path, key: str, raw: Any, spec: dataclasses.Field) -> tup
     if len(values) not in (1, 2) or not all(
         isinstance(v, int | float) and not isinstance(v, bool) for v in values
     ):
-        raise ConfigError(f"{path}: key '{key}' = {raw!r} is not valid; expected {allowed}")
+        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} is not valid; expected {allowed}")
     if integer and not all(float(v).is_integer() for v in values):
-        raise ConfigError(f"{path}: key '{key}' = {raw!r} is not valid; expected {allowed}")
+        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} is not valid; expected {allowed}")
     lo, hi = float(values[0]), float(values[-1])
     if not (low <= lo <= high and low <= hi <= high):
-        raise ConfigError(f"{path}: key '{key}' = {raw!r} is out of range; expected {allowed}")
+        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} is out of range; expected {allowed}")
     if lo > hi:
-        raise ConfigError(f"{path}: key '{key}' = {raw!r} has low > high; expected {allowed}")
+        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} has low > high; expected {allowed}")
     return lo, hi
 
 
@@ -199,7 +265,7 @@ def _parse_splits(raw: Any, path: Path) -> dict[str, range]:
         got = sorted(raw) if isinstance(raw, dict) else raw
         raise ConfigError(
             f"{path}: key 'splits' must map exactly {', '.join(SPLITS)} to "
-            f"[first, last) seed ranges; got {got!r}"
+            f"[first, last) seed ranges; got {shown(got)}"
         )
     splits = {}
     for name in SPLITS:
@@ -207,12 +273,12 @@ def _parse_splits(raw: Any, path: Path) -> dict[str, range]:
         if (
             not isinstance(v, list)
             or len(v) != 2
-            or not all(isinstance(x, int) for x in v)
-            or not 0 <= v[0] < v[1]
+            or not all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+            or not 0 <= v[0] < v[1] <= MAX_SEED
         ):
             raise ConfigError(
-                f"{path}: key 'splits.{name}' = {v!r} is not valid; expected "
-                "[first, last) with 0 <= first < last, whole numbers"
+                f"{path}: key 'splits.{name}' = {shown(v)} is not valid; expected "
+                f"[first, last) with 0 <= first < last <= {MAX_SEED}, whole numbers"
             )
         splits[name] = range(v[0], v[1])
     ordered = sorted(splits.items(), key=lambda kv: kv[1].start)
@@ -225,6 +291,7 @@ def _parse_splits(raw: Any, path: Path) -> dict[str, range]:
     return splits
 
 
+MAX_SEED = 2**31 - 1  # world seeds: a family's ranges stay within int32 (collect stores them so)
 _FAMILY_CACHE: dict[tuple[str, int, int], FamilyConfig] = {}
 
 
@@ -249,22 +316,18 @@ def load_family(family: str | Path) -> FamilyConfig:
 
 
 def _read_family(path: Path) -> FamilyConfig:
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(
-            f"{path}: not valid YAML ({exc.__class__.__name__}: {str(exc).splitlines()[0]})"
-        ) from None
+    raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping with keys family, splits, params")
     allowed = {"family", "splits", "params"}
     for key in raw:
         if key not in allowed:
             raise ConfigError(
-                f"{path}: key '{key}' is not allowed here; allowed: {', '.join(sorted(allowed))}"
+                f"{path}: key {key_text(key)} is not allowed here; allowed: "
+                + ", ".join(sorted(allowed))
             )
     name = raw.get("family")
-    if name not in PARAMS_CLASSES:
+    if not isinstance(name, str) or name not in PARAMS_CLASSES:
         raise ConfigError(
             f"{path}: key 'family': " + _unknown("world family", str(name), known_families())
         )

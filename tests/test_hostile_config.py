@@ -1,0 +1,214 @@
+"""Hostile recipe and family files: a correct config or a one-line ConfigError, never a
+traceback, a hang or an expanded alias (property-based, hypothesis)."""
+
+import dataclasses
+import math
+import resource
+import time
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from rlnav.algos.ppo import PPOConfig
+from rlnav.algos.ppo import load_config as ppo_config
+from rlnav.cli import main
+from rlnav.config import load_recipe
+from rlnav.runs import RunError
+from rlnav.world.config import ConfigError, read_yaml
+
+# JSON-like values with the hostile corners: NaN, infinities, huge ints, long text, nesting.
+leaves = (
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(10**30), max_value=10**30)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=200)
+)
+values = st.recursive(
+    leaves,
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+PPO_KEYS = [f.name for f in dataclasses.fields(PPOConfig)]
+SETTINGS = settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+
+
+def _dump(path, mapping) -> None:
+    path.write_text(yaml.safe_dump(mapping, allow_unicode=True))
+
+
+@SETTINGS
+@given(st.dictionaries(st.sampled_from(PPO_KEYS) | st.text(max_size=10), values, max_size=6))
+def test_a_recipe_of_random_values_loads_correctly_or_is_one_clear_error(tmp_path, mapping) -> None:
+    path = tmp_path / "recipe.yaml"
+    _dump(path, mapping)
+    try:
+        cfg = ppo_config(path)
+    except (ConfigError, RunError) as exc:
+        msg = str(exc)
+        assert "\n" not in msg and str(path) in msg and len(msg) < 2000
+        return
+    # accepted: every value given is the one in the config, of the declared type and range
+    for f in dataclasses.fields(PPOConfig):
+        got = getattr(cfg, f.name)
+        if f.name in mapping:
+            assert got == mapping[f.name] or (
+                isinstance(got, float) and got == float(mapping[f.name])
+            )
+        if isinstance(got, float):
+            assert math.isfinite(got)
+        low, high = f.metadata.get("low"), f.metadata.get("high")
+        if low is not None:
+            assert low <= got <= high
+
+
+@SETTINGS
+@given(st.binary(max_size=400))
+def test_random_bytes_as_a_recipe_are_one_clear_error(tmp_path, data) -> None:
+    path = tmp_path / "recipe.yaml"
+    path.write_bytes(data)
+    try:
+        load_recipe(PPOConfig, path)
+    except ConfigError as exc:
+        assert "\n" not in str(exc) and str(path) in str(exc)
+
+
+@pytest.mark.parametrize("where", ["recipe", "family"])
+def test_nested_aliases_are_refused_without_expanding_them(tmp_path, where) -> None:
+    """The outside probe's case: nine levels of nine aliases, 2.6 GB once expanded."""
+    lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 9)]
+    body = "\n".join("  " + line for line in lines)
+    path = tmp_path / f"{where}.yaml"
+    if where == "recipe":
+        path.write_text("policy_kwargs:\n" + body + "\n")
+    else:
+        path.write_text("family: corridor\nsplits: {train: [0, 9]}\nparams:\n" + body + "\n")
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match="aliases"):
+        read_yaml(path)
+    code = (
+        main(
+            [
+                "data",
+                "collect",
+                "--family",
+                str(path),
+                "--split",
+                "train",
+                "--frames",
+                "2",
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        if where == "family"
+        else main(
+            [
+                "train",
+                "--algo",
+                "ppo",
+                "--backbone",
+                "direct-rgb",
+                "--recipe",
+                str(path),
+                "--out",
+                str(tmp_path / "run"),
+            ]
+        )
+    )
+    assert code == 2 and time.perf_counter() - t0 < 10
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # KiB
+
+
+def test_deep_long_and_binary_files_are_one_line_errors(tmp_path) -> None:
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("a: " + "[" * 5000 + "]" * 5000)
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    big = tmp_path / "big.yaml"
+    big.write_text("a: " + "x" * (2 << 20))
+    for path, match in ((deep, "nested"), (binary, "not a text file"), (big, "under 1 MiB")):
+        with pytest.raises(ConfigError, match=match):
+            read_yaml(path)
+    long = tmp_path / "long.yaml"
+    long.write_text("n_envs: " + "y" * 100_000 + "\n")
+    with pytest.raises(ConfigError) as exc:
+        ppo_config(long)
+    assert len(str(exc.value)) < 300  # the value is cut, not echoed
+
+
+def test_set_errors_name_set_and_read_exponents_as_numbers(tmp_path, capsys) -> None:
+    args = ["train", "--algo", "ppo", "--backbone", "direct-rgb", "--out", str(tmp_path / "r")]
+    assert main([*args, "--set", "learning_rate=abc"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rlnav: error: --set: key 'learning_rate'") and "ppo.yaml" not in err
+    assert ppo_config(overrides={"learning_rate": 1e-3}).learning_rate == 1e-3
+    from rlnav.cli import _yaml_value
+
+    assert _yaml_value("1e-3") == 1e-3  # YAML 1.1 reads it as text
+
+
+FAMILY_KEYS = st.sampled_from(["family", "splits", "params"]) | st.text(max_size=6)
+_count = iter(range(10**9))
+
+
+@SETTINGS
+@given(st.dictionaries(FAMILY_KEYS, values, max_size=4), st.sampled_from(["corridor", "office"]))
+def test_a_family_file_of_random_values_loads_or_is_one_clear_error(
+    tmp_path, mapping, base
+) -> None:
+    from rlnav.world.config import load_family
+
+    mapping.setdefault("family", base)
+    path = tmp_path / f"family-{next(_count)}.yaml"
+    _dump(path, mapping)
+    try:
+        load_family(path)
+    except ConfigError as exc:
+        assert "\n" not in str(exc) and str(path) in str(exc) and len(str(exc)) < 2000
+
+
+numbers = st.integers(-(10**7), 10**7) | st.floats(allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    moving=st.integers(-3, 10**6) | st.just(True),
+    size=st.lists(st.integers(-4, 1100), min_size=1, max_size=3),
+    fov=numbers,
+    max_steps=st.none() | st.integers(-3, 10**7),
+    penalty=numbers,
+    primitives=st.integers(-2, 100),
+)
+def test_env_constructor_serves_every_setting_in_range_or_says_which_is_not(
+    moving, size, fov, max_steps, penalty, primitives
+) -> None:
+    from rlnav.env import NavEnv
+
+    kw = dict(
+        moving_obstacles=moving,
+        size=size,
+        fov=fov,
+        max_steps=max_steps,
+        collision_penalty=penalty,
+        primitives=primitives,
+    )
+    try:
+        env = NavEnv("corridor", **kw)
+    except ConfigError as exc:
+        assert str(exc).startswith("NavEnv: ") and "\n" not in str(exc)
+        return
+    obs, _ = env.reset(seed=0)  # a machine-sized world: it resets and steps at once
+    assert obs.shape == (size[0], size[1], 3)
+    t0 = time.perf_counter()
+    env.step(0)
+    assert time.perf_counter() - t0 < 5.0
+    env.close()
