@@ -108,13 +108,23 @@ def ensure_dataset(
     window: int = 1,
 ) -> FrameDataset:
     """Open a dataset, collecting it first (``rlnav data collect``, windows of ``window``
-    frames) if the folder is absent."""
-    root = Path(path)
-    if not root.exists():
-        from rlnav.data.collect import CollectConfig, collect
+    frames) if the folder is absent, or finishing that collection if it was interrupted (a
+    dataset the run collected itself, with these settings; any other incomplete dataset is a
+    DatasetError)."""
+    from rlnav.data.collect import CollectConfig, collect
+    from rlnav.data.format import complete_shards, read_meta
 
+    root = Path(path)
+    config = CollectConfig(family, split, frames, seed, window=window)
+    if not root.exists():
         console.print(f"{root}: not there yet; collecting {frames} {family} {split} frames")
-        collect(CollectConfig(family, split, frames, seed, window=window), root, console=console)
+        collect(config, root, console=console)
+    elif (root / "meta.json").is_file():
+        meta = read_meta(root)
+        own = meta.get("collect") == asdict(config)
+        if own and complete_shards(root) != list(range(int(meta.get("shards", 0)))):
+            console.print(f"{root}: an interrupted collection; finishing it")
+            collect(config, root, resume=True, console=console)
     return FrameDataset.open(root)
 
 

@@ -42,7 +42,7 @@ from rlnav.data.truth import primitive_safety
 from rlnav.labels import CostParams, Intrinsics, Labeller
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.sim import Simulator
-from rlnav.world.config import SPLITS, ConfigError, load_family
+from rlnav.world.config import MAX_SEED, SPLITS, ConfigError, load_family
 from rlnav.world.families import generate_world
 from rlnav.world.route import goal_vector
 from rlnav.world.world import ROBOT_RADIUS_M, World
@@ -52,6 +52,9 @@ POSE_TRIES = 200  # rejection-sampling tries for one valid pose
 WINDOW_TRIES = 20  # tries for a window whose random walk does not collide
 MIN_CLEARANCE_M = 0.05  # a valid pose keeps the disc this far from obstacles
 NO_ACTION = -1  # the ``action`` of a window's last frame: nothing was flown from it
+
+
+MAX_COLLECT_FRAMES = 10**8  # 10^8 frames at 64x80 are 2.5 TB: more is a mistake
 
 
 @dataclass(frozen=True)
@@ -77,11 +80,32 @@ class CollectConfig:
             raise ConfigError(
                 f"--split {self.split!r} not known; choose one of {', '.join(SPLITS)}"
             )
-        if self.frames < 1 or self.window < 1 or self.frames_per_shard < self.window:
+        for flag, value, low, high in (
+            ("--frames", self.frames, 1, MAX_COLLECT_FRAMES),
+            ("--seed", self.seed, 0, MAX_SEED),
+            ("--window", self.window, 1, 64),
+            ("--frames-per-shard", self.frames_per_shard, 1, 1 << 16),
+            ("--size height", self.height, 8, 1024),
+            ("--size width", self.width, 8, 1024),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ConfigError(
+                    f"{flag} must be a whole number in [{low}, {high}], got {value!r}"
+                )
+        if self.frames_per_shard < self.window:
             raise ConfigError(
-                f"--frames ({self.frames}) and --window ({self.window}) must be "
-                f">= 1 and a shard ({self.frames_per_shard}) must hold a window"
+                f"--frames-per-shard ({self.frames_per_shard}) must hold a --window "
+                f"({self.window})"
             )
+        # poses near the route: a camera 1e6 m away from it renders nothing of the world
+        for flag, value, low, high in (
+            ("--lateral", self.lateral_m, 0.0, 5.0),
+            ("--heading-spread", self.heading_spread_deg, 0.0, 180.0),
+            ("commit_length", self.commit_length, 0.05, 2.0),
+        ):
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and low <= value <= high):
+                raise ConfigError(f"{flag} must be a number in [{low:g}, {high:g}], got {value!r}")
         CostParams.named(self.cost)
 
 
@@ -114,8 +138,11 @@ class Collector:
         self.labeller = Labeller(
             Intrinsics.from_matrix(self.spec.intrinsics), CostParams.named(config.cost)
         )
+        # a mixed family (by name or by file) draws corridor, office and clutter worlds
         self.families = (
-            ["corridor", "office", "clutter"] if config.family == "mixed" else [self.family.name]
+            ["corridor", "office", "clutter"]
+            if self.family.name == "mixed"
+            else [self.family.name]
         )
 
     def shard(self, index: int, n_frames: int) -> dict[str, np.ndarray]:

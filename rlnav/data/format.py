@@ -136,6 +136,48 @@ def remove_partial(root: Path) -> None:
         shutil.rmtree(p, ignore_errors=True)
 
 
+FINITE_FIELDS = ("depth", "normal", "costs", "goal")  # NaN or inf here trains a NaN model
+
+
+def _check_complete(
+    root: Path, meta: dict[str, Any], indices: list[int], shards: list[dict[str, np.ndarray]]
+) -> None:
+    """A DatasetError unless the shards on disk are the ones ``meta.json`` promises (all of
+    them: an interrupted writer leaves fewer), every field of a shard has its length, values
+    that must be finite are, and labels name a primitive."""
+    want = meta.get("shards")
+    if isinstance(want, int) and indices != list(range(want)):
+        raise DatasetError(
+            f"{root}/meta.json: key 'shards' = {want}, but the complete shards on disk are "
+            f"{len(indices)} ({_span(indices)}): an interrupted writer? rerun it with --resume"
+        )
+    n_primitives = len(meta.get("primitives") or ()) or None
+    total = 0
+    for index, shard in zip(indices, shards, strict=True):
+        folder = root / shard_name(index)
+        n = len(shard["label"])
+        total += n
+        for name, a in shard.items():
+            if len(a) != n:
+                raise DatasetError(f"{folder}/{name}.npy: {len(a)} frames, label.npy has {n}")
+            if name in FINITE_FIELDS and a.dtype.kind == "f" and not np.isfinite(a).all():
+                bad = int(np.count_nonzero(~np.isfinite(a).reshape(n, -1).all(axis=1)))
+                raise DatasetError(f"{folder}/{name}.npy: NaN or inf in {bad} of {n} frames")
+        label = np.asarray(shard["label"])
+        if n and n_primitives and (label.min() < 0 or label.max() >= n_primitives):
+            raise DatasetError(
+                f"{folder}/label.npy: labels in [{label.min()}, {label.max()}]; expected "
+                f"[0, {n_primitives - 1}] (meta.json's primitives)"
+            )
+    frames = meta.get("frames")
+    if isinstance(frames, int) and total < frames:
+        raise DatasetError(f"{root}/meta.json: key 'frames' = {frames}, the shards hold {total}")
+
+
+def _span(indices: list[int]) -> str:
+    return "none" if not indices else f"shard-{indices[0]:05d} .. shard-{indices[-1]:05d}"
+
+
 @dataclass
 class FrameDataset:
     """A dataset opened for reading; arrays are memory-mapped, shard by shard.
@@ -174,6 +216,7 @@ class FrameDataset:
                 raise DatasetError(f"{folder}: unreadable array ({exc})") from None
         if not shards:
             raise DatasetError(f"{root}: no complete shards")
+        _check_complete(root, meta, indices, shards)
         sizes = [len(s["label"]) for s in shards]
         return FrameDataset(root, meta, shards, np.concatenate([[0], np.cumsum(sizes)]))
 
