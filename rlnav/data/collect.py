@@ -98,14 +98,15 @@ class CollectConfig:
                 f"({self.window})"
             )
         # poses near the route: a camera 1e6 m away from it renders nothing of the world
-        for flag, value, low, high in (
+        reals: tuple[tuple[str, float, float, float], ...] = (
             ("--lateral", self.lateral_m, 0.0, 5.0),
             ("--heading-spread", self.heading_spread_deg, 0.0, 180.0),
             ("commit_length", self.commit_length, 0.05, 2.0),
-        ):
-            number = isinstance(value, int | float) and not isinstance(value, bool)
-            if not (number and math.isfinite(value) and low <= value <= high):
-                raise ConfigError(f"{flag} must be a number in [{low:g}, {high:g}], got {value!r}")
+        )
+        for flag, real, lo, hi in reals:
+            number = isinstance(real, int | float) and not isinstance(real, bool)
+            if not (number and math.isfinite(real) and lo <= real <= hi):
+                raise ConfigError(f"{flag} must be a number in [{lo:g}, {hi:g}], got {real!r}")
         CostParams.named(self.cost)
 
 
