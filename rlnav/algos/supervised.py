@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from safetensors.torch import save_file
+from safetensors.torch import save as save_tensors
 from torch import Tensor, nn
 
 from rlnav.config import load_recipe, recipes_dir, setting
@@ -356,8 +356,10 @@ def _train(
             model.load_state_dict(best["state"])  # model selection on validation
     writer.close()
     record["best"] = _best_epochs(history)
-    save_file(
-        {k: v.contiguous() for k, v in model.state_dict().items()}, str(out / "model.safetensors")
+    # whole or not at all: a kill mid-write left a truncated file under its final name
+    atomic_write(
+        out / "model.safetensors",
+        save_tensors({k: v.contiguous() for k, v in model.state_dict().items()}),
     )
     record["finished"] = True
     record["data_wait_share"] = float(np.mean([r["data_wait_share"] for r in history]))
