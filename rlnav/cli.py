@@ -951,6 +951,12 @@ def main(argv: list[str] | None = None) -> int:
     ) as exc:
         print(f"rlnav: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except OSError as exc:  # an output path unwritable, under a file, a full disk, ...
+        if exc.filename is None and exc.errno is None:
+            raise
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(f"rlnav: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("rlnav: interrupted; finished parts are kept (see --resume)", file=sys.stderr)
         return EXIT_INTERRUPTED
