@@ -212,3 +212,19 @@ def test_env_constructor_serves_every_setting_in_range_or_says_which_is_not(
     env.step(0)
     assert time.perf_counter() - t0 < 5.0
     env.close()
+
+
+@settings(max_examples=100, deadline=None)
+@given(values)
+def test_results_are_strict_json_whatever_they_hold(value) -> None:
+    """eval_test.json held NaN and Infinity (not JSON); finite_json writes null for them."""
+    import json
+
+    from rlnav.viz import finite_json
+
+    def refuse(name):
+        raise AssertionError(f"{name} in the output")
+
+    back = json.loads(finite_json(value), parse_constant=refuse)
+    if isinstance(value, float) and math.isfinite(value):
+        assert back == value

@@ -10,7 +10,6 @@ delta < 1.25 for depth; mean and median angular error for normals). Written as
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ import torch
 from rlnav.data.format import FrameDataset
 from rlnav.labels import goal_term
 from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.viz import atomic_write, depth_image, normal_image, save_figure, save_png
+from rlnav.viz import atomic_write, depth_image, finite_json, normal_image, save_figure, save_png
 
 EXAMPLES = 6  # frames in the examples figure
 
@@ -245,7 +244,7 @@ def evaluate_run(
     if depth_pred is not None:
         result["geometry"] = geometry_metrics(depth_pred, normal_pred, ds)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / f"eval_{split}.json", json.dumps(result, indent=2).encode())
+    atomic_write(out / f"eval_{split}.json", finite_json(result, indent=2))
     confusion_figure(
         np.array(result["confusion"]),
         f"{result['variant']} seed {result['seed']}: accuracy {result['accuracy']:.1%}",

@@ -5,7 +5,6 @@ interval) and, with ``--video``, an MP4 of the first episode."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,7 +34,7 @@ from rlnav.eval.closed_loop import (
 from rlnav.eval.figures import interval_plot, trajectories_figure, write_mp4
 from rlnav.eval.summary import cell, markdown_table, summarise
 from rlnav.torch_setup import torch_settings
-from rlnav.viz import atomic_write
+from rlnav.viz import atomic_write, finite_json
 
 
 def resolve(target: str) -> tuple[PolicyKey, Policy]:
@@ -182,10 +181,10 @@ def write_results(
     ``success.png`` in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     rows = summarise(episodes)
-    lines = "".join(json.dumps(e.to_json()) + "\n" for e in episodes)
+    lines = "".join(finite_json(e.to_json()).decode() + "\n" for e in episodes)
     atomic_write(out / "episodes.jsonl", lines.encode())
     atomic_write(
-        out / "summary.json", json.dumps({"command": command, "summary": rows}, indent=2).encode()
+        out / "summary.json", finite_json({"command": command, "summary": rows}, indent=2)
     )
     atomic_write(out / "summary.md", markdown_table(rows, command).encode())
     trajectories_figure(episodes, out / "trajectories.png")
