@@ -131,3 +131,19 @@ def test_an_output_under_a_file_is_a_one_line_error(tmp_path, capsys) -> None:
     err = _one_line_error([*args, "--out", str(tmp_path / "a-file" / "sub")], capsys)
     assert "a-file/sub" in err and "Not a directory" in err
     assert (tmp_path / "a-file").read_text() == "x"  # nothing already there is lost
+
+
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_kill_during_the_first_meta_write_leaves_a_folder_collect_accepts(
+    tmp_path, resume
+) -> None:
+    out = tmp_path / "d"
+    out.mkdir()
+    (out / ".meta.x1y2.tmp").write_text('{"form')  # what the kill left: a temporary file only
+    cfg = CollectConfig("corridor", "train", 8, 0, **SMALL)
+    collect(cfg, out, resume=resume, console=QUIET)
+    assert len(FrameDataset.open(out)) == 8 and not list(out.glob(".*.tmp"))
+    (tmp_path / "e").mkdir()
+    (tmp_path / "e" / "notes.txt").write_text("mine")
+    with pytest.raises(DatasetError, match="not empty and holds no dataset"):
+        collect(cfg, tmp_path / "e", console=QUIET)

@@ -263,3 +263,18 @@ def test_resize_samples_the_centre_of_each_block() -> None:
     _, small, k = crop_resize(rgb, depth, K, (60, 80))  # 8x8 blocks, no crop
     assert small[0, :3].tolist() == [5.0, 13.0, 21.0]  # columns 4, 12, 20: block centres
     assert k.cx == pytest.approx(K.cx / 8)
+
+
+def test_a_kill_between_the_overwrite_renames_loses_no_dataset(frames, tmp_path) -> None:
+    """Issue 11: a kill after the old dataset was moved aside and before the new one was in
+    place left nothing at --out; the next import puts the old one back first."""
+    folder = _folder(tmp_path / "src", frames, ["a", "b"])
+    n, it = read_rgbd_folder(folder, 5000.0)
+    out = import_rgbd(n, it, K, tmp_path / "ds", source="tum", console=QUIET)
+    before = FrameDataset.open(out).field("depth").copy()
+    out.rename(tmp_path / ".ds.old")  # the state the kill left
+    n, it = read_rgbd_folder(folder, 5000.0)
+    with pytest.raises(RGBDImportError, match="already exists"):
+        import_rgbd(n, it, K, out, source="tum", console=QUIET)
+    assert np.array_equal(FrameDataset.open(out).field("depth"), before)
+    assert not (tmp_path / ".ds.old").exists()

@@ -12,6 +12,7 @@ stream ``(seed, i)``, so a resumed collection writes exactly what an uninterrupt
 from __future__ import annotations
 
 import math
+import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -274,8 +275,13 @@ def collect(
             )
         remove_partial(out)
         done = set(complete_shards(out))
-    elif any(out.iterdir() if out.is_dir() else []):
-        raise DatasetError(f"{out}: folder is not empty and holds no dataset")
+    elif out.is_dir():
+        # a kill during the first meta.json write leaves only a writer's temporary files
+        temporary = [p for p in out.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp")]
+        if len(temporary) != len(list(out.iterdir())):
+            raise DatasetError(f"{out}: folder is not empty and holds no dataset")
+        for p in temporary:
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
     write_meta(out, meta)
     columns = (
         TextColumn("[bold]collect"),

@@ -498,6 +498,9 @@ def import_rgbd(
     """
     console = console or Console()
     out = Path(out)
+    old = out.with_name(f".{out.name}.old")
+    if not out.exists() and (old / "meta.json").is_file():
+        old.rename(out)  # a kill between the two renames of an --overwrite: the old one is back
     if out.exists() and not overwrite:
         raise RGBDImportError(f"{out}: already exists; pass --overwrite to replace it")
     if out.exists():
@@ -595,8 +598,7 @@ def import_rgbd(
                 "camera": {"height": size[0], "width": size[1]},
             },
         )
-        if out.exists():  # swap in the new one, then drop the old: never neither
-            old = out.with_name(f".{out.name}.old")
+        if out.exists():  # swap in the new one, then drop the old (a kill between: see above)
             shutil.rmtree(old, ignore_errors=True)
             out.rename(old)
             tmp.rename(out)
