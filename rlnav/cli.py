@@ -281,6 +281,53 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_bench_soak(args: argparse.Namespace, console: Console) -> int:
+    import json
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from rlnav.bench_soak import plot_soak, soak
+    from rlnav.viz import atomic_write
+
+    columns = (
+        TextColumn("[bold]soak"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[mem]}"),
+    )
+    with Progress(*columns, console=console) as progress:
+        task = progress.add_task("soak", total=args.steps, mem="")
+
+        def show(done: int, mib: float) -> None:
+            progress.update(task, completed=done, mem=f"{mib:,.0f} MiB")
+
+        result = soak(args.envs, args.steps, args.every, args.family, args.seed, show)
+    console.print(
+        f"{args.envs} envs, {result.steps[-1]:,} steps at {result.steps_per_s:,.0f} steps/s: "
+        f"memory {result.rss_mib[0]:,.0f} -> {result.rss_mib[-1]:,.0f} MiB, "
+        f"{result.growth:+.1%} after the warm-up (target: at most +5%)"
+    )
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        command = (
+            f"rlnav bench soak --envs {args.envs} --steps {args.steps} --every {args.every} "
+            f"--family {args.family} --seed {args.seed} --out {args.out}"
+        )
+        record = {
+            "command": command,
+            "envs": result.envs,
+            "steps": result.steps,
+            "rss_mib": result.rss_mib,
+            "steps_per_s": result.steps_per_s,
+            "growth_after_warmup": result.growth,
+        }
+        atomic_write(out, json.dumps(record, indent=2).encode())
+        plot_soak(result, out.with_suffix(".png"))
+        console.print(f"wrote {out} and {out.with_suffix('.png')}")
+    return 0
+
+
 def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
     from rlnav.bench import FUSION_ALGOS, FUSION_BACKBONES, bench_fusion
 
@@ -825,6 +872,15 @@ def build_parser() -> argparse.ArgumentParser:
     bfus.add_argument("--frames", type=int, default=4, help="window length of the fusions")
     bfus.add_argument("--out", default=None, help="also write the results to this JSON file")
     bfus.set_defaults(func=_cmd_bench_fusion)
+
+    bsoak = bench.add_parser("soak", help="memory of vector envs stepped for a long time")
+    bsoak.add_argument("--envs", type=int, default=8, help="subprocess envs")
+    bsoak.add_argument("--steps", type=int, default=1_000_000, help="env steps, all envs")
+    bsoak.add_argument("--every", type=int, default=10_000, help="steps between memory samples")
+    bsoak.add_argument("--family", default="mixed")
+    bsoak.add_argument("--seed", type=int, default=0)
+    bsoak.add_argument("--out", default=None, help="JSON file (and a PNG plot beside it)")
+    bsoak.set_defaults(func=_cmd_bench_soak)
 
     data = sub.add_parser("data", help="labelled datasets").add_subparsers(
         dest="data_command", required=True

@@ -270,3 +270,18 @@ def test_worlds_made_ahead_are_the_same_worlds_in_the_same_order() -> None:
     assert ahead == plain
     assert set(plain_makers) == {"MainThread"}
     assert ahead_makers.count("rlnav-worlds") > len(ahead_makers) / 2
+
+
+def test_bench_soak_samples_memory_and_plots_it(tmp_path) -> None:
+    import json
+
+    from rlnav.cli import main
+
+    out = tmp_path / "soak.json"
+    args = ["bench", "soak", "--envs", "2", "--steps", "400", "--every", "100", "--family"]
+    assert main([*args, "corridor", "--out", str(out)]) == 0
+    record = json.loads(out.read_text())
+    assert record["steps"][0] == 2 and record["steps"][-1] >= 400 and len(record["steps"]) >= 5
+    assert all(m > 50 for m in record["rss_mib"])  # this process and its two workers
+    assert abs(record["growth_after_warmup"]) < 1.0
+    assert out.with_suffix(".png").stat().st_size > 0
