@@ -86,7 +86,6 @@ class NavExtractor(BaseFeaturesExtractor):
         extra = 2 if self.has_goal else 0
         out = {"none": dim + extra, "stack": frames * dim + extra, "late": frames * (dim + extra)}
         super().__init__(observation_space, out[fusion] if frames > 1 else dim + extra)
-        self.frame_dim = dim + extra
         self.backbone: Backbone | None = None
         if not precomputed:
             keys = image_keys(observation_space)
