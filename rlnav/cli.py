@@ -19,6 +19,7 @@ User errors (bad names, files, keys, values) print one line and exit with status
 from __future__ import annotations
 
 import argparse
+import functools
 import signal
 import sys
 from pathlib import Path
@@ -326,6 +327,49 @@ def _cmd_bench_soak(args: argparse.Namespace, console: Console) -> int:
         plot_soak(result, out.with_suffix(".png"))
         console.print(f"wrote {out} and {out.with_suffix('.png')}")
     return 0
+
+
+def _cmd_bench_worlds(args: argparse.Namespace, console: Console) -> int:
+    import json
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from rlnav.viz import atomic_write
+    from rlnav.world.fuzz import fuzz_worlds
+
+    families = args.families.split(",")
+    reports = []
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn())
+    with Progress(*columns, console=console) as progress:
+        for family in families:
+            task = progress.add_task(family, total=args.worlds)
+            advance = functools.partial(progress.advance, task)
+            reports.append(fuzz_worlds(family, args.worlds, args.seed, advance))
+    for r in reports:
+        console.print(
+            f"{r.family}: {r.worlds:,} worlds, {len(r.inside)} starts overlapping an obstacle, "
+            f"{len(r.impassable)} impassable routes; smallest start clearance "
+            f"{r.min_start_clearance_m:.3f} m"
+        )
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        record = {
+            "command": f"rlnav bench worlds --worlds {args.worlds} --families {args.families} "
+            f"--seed {args.seed} --out {args.out}",
+            "families": {
+                r.family: {
+                    "worlds": r.worlds,
+                    "start_inside_obstacle": r.inside,
+                    "impassable_route": r.impassable,
+                    "min_start_clearance_m": r.min_start_clearance_m,
+                }
+                for r in reports
+            },
+        }
+        atomic_write(out, json.dumps(record, indent=2).encode())
+        console.print(f"wrote {out}")
+    return 1 if any(r.failures for r in reports) else 0
 
 
 def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
@@ -873,6 +917,12 @@ def build_parser() -> argparse.ArgumentParser:
     bfus.add_argument("--out", default=None, help="also write the results to this JSON file")
     bfus.set_defaults(func=_cmd_bench_fusion)
 
+    bwor = bench.add_parser("worlds", help="fuzz world generation: start poses, passable routes")
+    bwor.add_argument("--worlds", type=int, default=10_000, help="resets per family")
+    bwor.add_argument("--families", default="corridor,office,clutter,mixed")
+    bwor.add_argument("--seed", type=int, default=0)
+    bwor.add_argument("--out", default=None, help="also write the results to this JSON file")
+    bwor.set_defaults(func=_cmd_bench_worlds)
     bsoak = bench.add_parser("soak", help="memory of vector envs stepped for a long time")
     bsoak.add_argument("--envs", type=int, default=8, help="subprocess envs")
     bsoak.add_argument("--steps", type=int, default=1_000_000, help="env steps, all envs")

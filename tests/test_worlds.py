@@ -179,3 +179,28 @@ def test_fast_obstacle_route_distance_equals_the_numpy_one() -> None:
         assert polygon_route_distance_small(poly, route) == exact
         clearance = float(rng.uniform(0.0, 1.5))
         assert polygon_clear_of_route(poly, route, clearance) == (exact >= clearance)
+
+
+def test_world_fuzz_finds_no_start_in_an_obstacle_nor_an_impassable_route(capsys) -> None:
+    """The CI share of `rlnav bench worlds` (10,000 resets per family, results/bench)."""
+    from rlnav.cli import main
+
+    assert main(["bench", "worlds", "--worlds", "60"]) == 0
+    out = capsys.readouterr().out
+    assert out.count(", 0 starts overlapping an obstacle, 0 impassable routes") == 4
+
+
+def test_the_start_check_sees_a_disc_overlapping_or_inside_an_obstacle() -> None:
+    import numpy as np
+
+    from rlnav.world.fuzz import start_clearance
+    from rlnav.world.world import ROBOT_RADIUS_M
+
+    world = generate_world(load_family("corridor"), 3)
+    start = world.start_pose()
+    assert start_clearance(world, start) > 0
+    edge = world.edges[0]
+    mid = (edge[:2] + edge[2:]) / 2
+    assert start_clearance(world, np.array([*mid, 0.0])) == pytest.approx(-ROBOT_RADIUS_M)
+    inside = world.obstacles[0].mean(axis=0)  # a wall box's centre
+    assert start_clearance(world, np.array([*inside, 0.0])) < -ROBOT_RADIUS_M
