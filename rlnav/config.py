@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import importlib.resources
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
@@ -34,16 +35,41 @@ def load_recipe[T](cls: type[T], path: Path, overrides: dict[str, Any] | None = 
         raise ConfigError(f"{path}: expected a mapping of key: value")
     overrides = overrides or {}
     raw.update(overrides)
+
+    def where(key: str) -> tuple[Path, str]:
+        return (Path("--set") if key in overrides else path), key
+
+    return settings_from(cls, raw, where)
+
+
+def recipe_of_record[T](cls: type[T], record: dict[str, Any], path: Path) -> T:
+    """A run's recorded ``recipe`` (from its ``config.json`` at ``path``) checked as a recipe
+    file is: types and ranges, an error naming ``recipe.KEY``. Keys this version does not
+    know (a run of another rlnav version) are left out, missing ones take their defaults."""
+    raw = record.get("recipe")
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: key 'recipe' = {shown(raw)}; expected a mapping")
+    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    return settings_from(
+        cls, {k: v for k, v in raw.items() if k in known}, lambda key: (path, f"recipe.{key}")
+    )
+
+
+def settings_from[T](
+    cls: type[T], raw: dict[Any, Any], where: Callable[[str], tuple[Path, str]]
+) -> T:
+    """The dataclass ``cls`` from the mapping ``raw``, every value checked against its type,
+    range and choices; ``where(key)`` names (file, key) in an error."""
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     hints = get_type_hints(cls)
     values = {}
     for key, value in raw.items():
-        src = Path("--set") if key in overrides else path  # where the value came from
+        src, name = where(str(key))
         if key not in fields:
             raise unknown_key_error(src, str(key), "a setting of " + cls.__name__, list(fields))
         want = hints[key]
         if get_origin(want) in (dict, list):  # nested settings (policy_kwargs, sizes)
-            values[key] = _nested(src, str(key), value, want)
+            values[key] = _nested(src, name, value, want)
             continue
         ok = (
             (isinstance(value, want) and not (want is int and isinstance(value, bool)))
@@ -52,19 +78,19 @@ def load_recipe[T](cls: type[T], path: Path, overrides: dict[str, Any] | None = 
         )
         if not ok:
             raise ConfigError(
-                f"{src}: key '{key}' = {shown(value)} is not valid; expected "
+                f"{src}: key '{name}' = {shown(value)} is not valid; expected "
                 f"{getattr(want, '__name__', want)}"
             )
         low, high = fields[key].metadata.get("low"), fields[key].metadata.get("high")
         if low is not None and not low <= value <= high:
             raise ConfigError(
-                f"{src}: key '{key}' = {shown(value)} is out of range; expected "
+                f"{src}: key '{name}' = {shown(value)} is out of range; expected "
                 f"{getattr(want, '__name__', want)} in [{low}, {high}]"
             )
         choices = fields[key].metadata.get("choices")
         if choices is not None and value not in choices:
             raise ConfigError(
-                f"{src}: key '{key}' = {shown(value)} is not valid; expected one of "
+                f"{src}: key '{name}' = {shown(value)} is not valid; expected one of "
                 + ", ".join(map(str, choices))
             )
         values[key] = float(value) if want is float else value

@@ -1,9 +1,11 @@
 """Files rlnav reads name no code it runs: a run's backbone is never imported from its files."""
 
 import json
+import shutil
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 from rich.console import Console
@@ -54,15 +56,17 @@ def test_a_name_from_a_file_imports_nothing_unless_trusted(user_module, monkeypa
     assert get_backbone(name).__name__ == "Mine" and (user_module / "imported.txt").exists()
 
 
-def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tmp_path) -> None:
-    """The outside probe's case: ``"backbone": "this:Zen"`` printed the Zen of Python."""
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A tiny finished supervised direct-RGB run at 32x40."""
     from rlnav.algos.supervised import load_config, train_supervised
     from rlnav.data.collect import CollectConfig, collect
 
+    root = tmp_path_factory.mktemp("tiny")
     for split, n, seed in (("train", 16, 0), ("val", 8, 1)):
         collect(
             CollectConfig("corridor", split, n, seed, height=32, width=40),
-            tmp_path / split,
+            root / split,
             console=QUIET,
         )
     cfg = load_config(
@@ -70,12 +74,21 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tmp_path) ->
             "epochs": 1,
             "batch_size": 8,
             "features_dim": 8,
-            "train_data": str(tmp_path / "train"),
-            "val_data": str(tmp_path / "val"),
+            "train_data": str(root / "train"),
+            "val_data": str(root / "val"),
             "reproducible": False,
         }
     )
-    run = train_supervised("direct-rgb", 0, tmp_path / "run", cfg, console=QUIET)
+    return train_supervised("direct-rgb", 0, root / "run", cfg, console=QUIET)
+
+
+def _copy(run, tmp_path):
+    return Path(shutil.copytree(run, tmp_path / "run", ignore=shutil.ignore_patterns("tb")))
+
+
+def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tiny_run, tmp_path) -> None:
+    """The outside probe's case: ``"backbone": "this:Zen"`` printed the Zen of Python."""
+    run = _copy(tiny_run, tmp_path)
     record = json.loads((run / "config.json").read_text())
     record["backbone"] = "this:Zen"
     (run / "config.json").write_text(json.dumps(record))
@@ -92,7 +105,7 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tmp_path) ->
             "eval-offline",
             str(run),
             "--data",
-            str(tmp_path / "val"),
+            str(tiny_run.parent / "val"),
             "--split",
             "val",
         ],
@@ -102,3 +115,30 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tmp_path) ->
     assert out.returncode != 0 and "Beautiful is better" not in out.stdout + out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "this:Zen" in lines[0], out.stderr
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("recipe.features_dim", "x", r"key 'recipe.features_dim' = 'x' is not valid; expected int"),
+        ("recipe.features_dim", -4, r"key 'recipe.features_dim' = -4 is out of range"),
+        ("recipe.fusion", "bogus", r"key 'recipe.fusion' = 'bogus' is not valid"),
+        ("recipe.goal", "yes", r"key 'recipe.goal' = 'yes' is not valid; expected bool"),
+        ("recipe", [1], r"key 'recipe' = \[1\]; expected a mapping"),
+        ("image_size", [0, 0], r"key 'image_size' = \[0, 0\]; expected \[H, W\]"),
+    ],
+)
+def test_a_runs_recorded_settings_are_checked_as_a_recipes_are(
+    tiny_run, tmp_path, key, value, match
+) -> None:
+    """Wrong types and ranges in a run's config.json were tracebacks (TypeError,
+    AssertionError, a convolution's RuntimeError)."""
+    from rlnav.world.config import ConfigError
+
+    run = _copy(tiny_run, tmp_path)
+    record = json.loads((run / "config.json").read_text())
+    head, _, tail = key.partition(".")
+    (record[head] if tail else record)[tail or head] = value
+    (run / "config.json").write_text(json.dumps(record))
+    with pytest.raises((ConfigError, RunError), match=r"config.json: " + match):
+        load_policy(run)

@@ -355,9 +355,11 @@ def prefixed(tensors: dict[str, Any], prefix: str) -> dict[str, Any]:
 def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     """A finished PPO run's policy from ``model.safetensors`` and ``config.json`` (no pickle:
     the SB3 zip beside it is for SB3 users and is never read here)."""
-    from rlnav.algos.ppo import build_policy
+    from rlnav.algos.ppo import PPOConfig, build_policy
+    from rlnav.config import recipe_of_record
     from rlnav.runs.schema import RunError, load_weights
 
+    recipe_of_record(PPOConfig, record, Path(run) / "config.json")  # types and ranges
     weights = load_weights(run)
     policy, frozen, obs_keys = build_policy(record)
     try:

@@ -61,19 +61,24 @@ def load_classifier(run: Path) -> tuple[Classifier, dict]:
 
 
 def _load_classifier(run: Path) -> tuple[Classifier, dict]:
+    from rlnav.algos.supervised import SupervisedConfig
+    from rlnav.config import recipe_of_record
+
     record = read_record(run)
     if record["algo"] != "supervised":
         raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
-    h, w = record["image_size"]
-    recipe = record["recipe"]
+    source = run / "config.json"
+    size = record.get("image_size")
+    if not (
+        isinstance(size, list)
+        and len(size) == 2
+        and all(isinstance(v, int) and 8 <= v <= 1024 for v in size)
+    ):
+        raise RunError(f"{source}: key 'image_size' = {size!r}; expected [H, W] in 8..1024")
+    h, w = size
+    cfg = recipe_of_record(SupervisedConfig, record, source)  # types and ranges, as a recipe
     model = build_model(
-        record["backbone"],
-        recipe["features_dim"],
-        h,
-        w,
-        goal=bool(recipe.get("goal", False)),
-        fusion=str(recipe.get("fusion", "none")),
-        frames=int(recipe.get("frames", 1)),
+        record["backbone"], cfg.features_dim, h, w, cfg.goal, cfg.fusion, cfg.frames
     )
     try:
         model.load_state_dict(load_weights(run))
