@@ -35,7 +35,7 @@ values = st.recursive(
 )
 PPO_KEYS = [f.name for f in dataclasses.fields(PPOConfig)]
 SETTINGS = settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 
 

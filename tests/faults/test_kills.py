@@ -88,7 +88,7 @@ def test_collect_killed_at_random_moments_resumes_to_the_same_frames(tmp_path) -
     )
     whole = _timed((*base, "--out", str(tmp_path / "whole")))
     out = tmp_path / "killed"
-    for after in sorted(RNG.uniform(1.0, whole, 2)):
+    for after in sorted(RNG.uniform(1.0, whole, 2)):  # two kills, then the resume
         _killed((*base, "--out", str(out), "--resume"), after)
         if out.exists():
             assert whole_files(out) == []
