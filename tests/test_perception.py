@@ -256,6 +256,8 @@ def test_tiny_training_lowers_loss_is_deterministic_and_resumes(
     result = evaluate_run(str(a), tiny_data["val"], split="val")
     for key in ("accuracy", "top2_accuracy", "safe", "safe2m"):
         assert 0.0 <= result[key] <= 1.0
+        low, high = result["intervals"][key]  # bootstrapped over the collector's windows
+        assert low <= result[key] <= high and high - low < 0.6
     assert result["top2_accuracy"] >= result["accuracy"]
     assert np.array(result["confusion"]).sum() == 32
     assert "geometry" in result and result["geometry"]["abs_rel"] > 0

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from rlnav.bootstrap import bootstrap_interval, ratio_of
 from rlnav.data.format import FrameDataset
 from rlnav.labels import goal_term
 from rlnav.primitives import DEFAULT_PRIMITIVES
@@ -40,15 +41,33 @@ def classification_metrics(
     rows = np.arange(len(pred))
     confusion = np.zeros((5, 5), dtype=np.int64)
     np.add.at(confusion, (label, pred), 1)
+    hits = {
+        "accuracy": pred == label,
+        "top2_accuracy": (top2 == pred[:, None]).any(axis=1),
+        "safe": ds.field("safe")[rows, pred],
+        "safe2m": ds.field("safe2m")[rows, pred],
+    }
     return {
         "frames": len(pred),
-        "accuracy": float((pred == label).mean()),
-        "top2_accuracy": float((top2 == pred[:, None]).any(axis=1).mean()),
-        "safe": float(ds.field("safe")[rows, pred].mean()),
-        "safe2m": float(ds.field("safe2m")[rows, pred].mean()),
+        **{k: float(v.mean()) for k, v in hits.items()},
+        "intervals": window_intervals(hits, ds.field("window")),
         "confusion": confusion.tolist(),
         "prediction_distribution": (np.bincount(pred, minlength=5) / len(pred)).tolist(),
     }
+
+
+def window_intervals(hits: dict[str, np.ndarray], window: np.ndarray) -> dict[str, list[float]]:
+    """95% bootstrap intervals [low, high] of each per-frame rate in ``hits``, resampling the
+    collector's windows (the frames of one window are one flight, not independent draws)."""
+    _, group = np.unique(window, return_inverse=True)
+    counts = np.bincount(group)[None].astype(np.float64)
+    out = {}
+    for name, hit in hits.items():
+        sums = np.bincount(group, weights=hit.astype(np.float64))[None]
+        cells = {"hits": sums, "frames": counts}
+        _, low, high = bootstrap_interval(cells, ratio_of("hits", "frames"))
+        out[name] = [low, high]
+    return out
 
 
 def geometry_metrics(
