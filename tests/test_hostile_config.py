@@ -6,10 +6,12 @@ import math
 import resource
 import time
 
+import numpy as np
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from rlnav.algos.ppo import PPOConfig
 from rlnav.algos.ppo import load_config as ppo_config
@@ -228,3 +230,31 @@ def test_results_are_strict_json_whatever_they_hold(value) -> None:
     back = json.loads(finite_json(value), parse_constant=refuse)
     if isinstance(value, float) and math.isfinite(value):
         assert back == value
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(1, 3)
+    .flatmap(lambda n: st.tuples(st.just(n), st.integers(1, 24), st.integers(1, 24)))
+    .flatmap(
+        lambda shape: hnp.arrays(
+            np.float32,
+            shape,
+            elements=st.floats(-1e6, 1e6, width=32)
+            | st.sampled_from([np.nan, np.inf, -np.inf, 0.0]),
+        )
+    )
+)
+def test_the_labeller_gives_finite_costs_and_a_valid_label_for_any_depth(depth) -> None:
+    """Unknown pixels (NaN, inf, <= 0, beyond range) give no point; any depth image, however
+    hostile, is labelled with finite costs and a label that names a primitive."""
+    from rlnav.camera import CameraSpec
+    from rlnav.labels import CostParams, Intrinsics, Labeller
+
+    h, w = depth.shape[1:]
+    spec = CameraSpec(height=max(h, 8), width=max(w, 8))
+    labeller = Labeller(Intrinsics.from_matrix(spec.intrinsics), CostParams.named("authors"))
+    out = labeller(depth)
+    assert np.isfinite(out.costs).all() and out.costs.shape == (len(depth), 5)
+    assert ((out.label >= 0) & (out.label < 5)).all()
+    assert np.array_equal(out.label, out.costs.argmin(axis=1))
