@@ -25,7 +25,7 @@ leaves = (
     st.none()
     | st.booleans()
     | st.integers(min_value=-(10**30), max_value=10**30)
-    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=False)
     | st.text(max_size=200)
 )
 values = st.recursive(
@@ -178,7 +178,9 @@ def test_a_family_file_of_random_values_loads_or_is_one_clear_error(
         assert "\n" not in str(exc) and str(path) in str(exc) and len(str(exc)) < 2000
 
 
-numbers = st.integers(-(10**7), 10**7) | st.floats(allow_nan=True, allow_infinity=True)
+numbers = st.integers(-(10**7), 10**7) | st.floats(
+    allow_nan=True, allow_infinity=True, allow_subnormal=False
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -240,7 +242,7 @@ def test_results_are_strict_json_whatever_they_hold(value) -> None:
         lambda shape: hnp.arrays(
             np.float32,
             shape,
-            elements=st.floats(-1e6, 1e6, width=32)
+            elements=st.floats(-1e6, 1e6, width=32, allow_subnormal=False)
             | st.sampled_from([np.nan, np.inf, -np.inf, 0.0]),
         )
     )

@@ -84,9 +84,21 @@ def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
         timeout=300,
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert (
-        "_data/policies/supervised.yaml" in proc.stderr and "did you mean 'epochs'" in proc.stderr
+    assert "--set: key 'epocs'" in proc.stderr and "did you mean 'epochs'" in proc.stderr
+    read = subprocess.run(  # the installed package reads its own packaged recipe
+        [
+            str(python),
+            "-c",
+            "from rlnav.algos.supervised import load_config; from rlnav.config import "
+            "recipes_dir; print(recipes_dir('policies')); print(load_config().epochs)",
+        ],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
+    folder, epochs = read.stdout.split()
+    assert str(venv) in folder and folder.endswith("_data/policies") and int(epochs) >= 1
     listing = subprocess.run(
         [str(python), "-m", "rlnav.cli", "env", "list"],
         cwd=work,

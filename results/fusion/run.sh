@@ -9,6 +9,8 @@
 # Budgets are the ones results/ppo and results/bc use for the same backbone and mode, so a
 # K=3 row is comparable with theirs. PPO's gru is RecurrentPPO (an LSTM state over the episode,
 # one frame a step: frames=1); every other fusion reads windows of 3. Every run resumes.
+# Time on 2 CPU cores: about 100 minutes per backbone and seed for direct-RGB (BC and PPO train
+# the backbone on 3 frames a sample), plus 10 minutes of evaluation.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 SEEDS="${SEEDS:-0 1 2}"
@@ -59,7 +61,7 @@ for seed in $SEEDS; do
   done
 done
 for task in route roam; do
-  rlnav eval $R/*/*-seed? --family $FAMILY --task $task --split test --episodes 20 --seed 0 --workers 2 \
-    --out results/fusion/$task
+  rlnav eval expert straight $R/*/*-seed? --family $FAMILY --task $task --split test \
+    --episodes 20 --seed 0 --workers 2 --out results/fusion/$task
 done
 rlnav bench fusion --out results/fusion/latency.json
