@@ -4,7 +4,6 @@ a recurrent state across steps (gru, sb3-contrib's RecurrentPPO)."""
 import numpy as np
 import pytest
 import torch
-from rich.console import Console
 
 from rlnav.agents.sb3 import SB3Policy
 from rlnav.algos.ppo import FrozenFeatures, load_config, train_ppo
@@ -12,23 +11,8 @@ from rlnav.data.batch import obs_to_tensors
 from rlnav.data.window import frame_history
 from rlnav.env import NavEnv
 from rlnav.runs import RunError, load_policy, read_record
+from tests.test_ppo import QUIET, SIZE, TINY  # the tiny PPO budget of the single-frame tests
 
-QUIET = Console(quiet=True)
-SIZE = [32, 40]
-TINY = {
-    "n_envs": 2,
-    "vec_env": "dummy",
-    "n_steps": 16,
-    "batch_size": 16,
-    "n_epochs": 2,
-    "total_timesteps": 32,
-    "eval_freq": 32,
-    "eval_episodes": 1,
-    "features_dim": 16,
-    "image_size": SIZE,
-    "max_steps": 8,
-    "reproducible": False,
-}
 ACTIONS = (2, 1, 3, 2, 0, 2, 4)
 
 

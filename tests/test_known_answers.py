@@ -85,6 +85,7 @@ def test_top2_accuracy_uses_the_two_cheapest_primitives() -> None:
         costs=costs,
         safe=np.ones((3, 5), bool),
         safe2m=np.ones((3, 5), bool),
+        window=np.arange(3),  # each frame its own flight
     )
     second = np.array([1, 2, 0])
     costliest = costs.argmax(1)

@@ -8,7 +8,6 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from rich.console import Console
 
 from rlnav.perception.registry import (
     TRUSTED_ENV,
@@ -18,7 +17,6 @@ from rlnav.perception.registry import (
 )
 from rlnav.runs import RunError, load_policy
 
-QUIET = Console(quiet=True)
 MODULE = textwrap.dedent("""
     import pathlib
     pathlib.Path(__file__).with_name("imported.txt").write_text("ran")
@@ -56,39 +54,15 @@ def test_a_name_from_a_file_imports_nothing_unless_trusted(user_module, monkeypa
     assert get_backbone(name).__name__ == "Mine" and (user_module / "imported.txt").exists()
 
 
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    """A tiny finished supervised direct-RGB run at 32x40."""
-    from rlnav.algos.supervised import load_config, train_supervised
-    from rlnav.data.collect import CollectConfig, collect
-
-    root = tmp_path_factory.mktemp("tiny")
-    for split, n, seed in (("train", 16, 0), ("val", 8, 1)):
-        collect(
-            CollectConfig("corridor", split, n, seed, height=32, width=40),
-            root / split,
-            console=QUIET,
-        )
-    cfg = load_config(
-        overrides={
-            "epochs": 1,
-            "batch_size": 8,
-            "features_dim": 8,
-            "train_data": str(root / "train"),
-            "val_data": str(root / "val"),
-            "reproducible": False,
-        }
-    )
-    return train_supervised("direct-rgb", 0, root / "run", cfg, console=QUIET)
-
-
 def _copy(run, tmp_path):
     return Path(shutil.copytree(run, tmp_path / "run", ignore=shutil.ignore_patterns("tb")))
 
 
-def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tiny_run, tmp_path) -> None:
+def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(
+    direct_rgb_run, tmp_path
+) -> None:
     """The outside probe's case: ``"backbone": "this:Zen"`` printed the Zen of Python."""
-    run = _copy(tiny_run, tmp_path)
+    run = _copy(direct_rgb_run, tmp_path)
     record = json.loads((run / "config.json").read_text())
     record["backbone"] = "this:Zen"
     (run / "config.json").write_text(json.dumps(record))
@@ -105,7 +79,7 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tiny_run, tm
             "eval-offline",
             str(run),
             "--data",
-            str(tiny_run.parent / "val"),
+            str(direct_rgb_run.parent / "val"),
             "--split",
             "val",
         ],
@@ -129,13 +103,13 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(tiny_run, tm
     ],
 )
 def test_a_runs_recorded_settings_are_checked_as_a_recipes_are(
-    tiny_run, tmp_path, key, value, match
+    direct_rgb_run, tmp_path, key, value, match
 ) -> None:
     """Wrong types and ranges in a run's config.json were tracebacks (TypeError,
     AssertionError, a convolution's RuntimeError)."""
     from rlnav.world.config import ConfigError
 
-    run = _copy(tiny_run, tmp_path)
+    run = _copy(direct_rgb_run, tmp_path)
     record = json.loads((run / "config.json").read_text())
     head, _, tail = key.partition(".")
     (record[head] if tail else record)[tail or head] = value

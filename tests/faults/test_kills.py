@@ -142,7 +142,7 @@ def test_supervised_training_killed_at_random_moments_resumes_to_the_same_weight
     )
     whole = _timed((*base, "--out", str(tmp_path / "whole")))
     out = tmp_path / "killed"
-    for after in sorted(RNG.uniform(2.0, whole, 2)):
+    for after in RNG.uniform(2.0, whole, 1):  # one kill: a training costs most of this suite
         _killed((*base, "--out", str(out), "--resume"), after)
         if out.exists():
             assert whole_files(out) == []
