@@ -283,12 +283,10 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_bench_soak(args: argparse.Namespace, console: Console) -> int:
-    import json
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from rlnav.bench_soak import plot_soak, soak
-    from rlnav.viz import atomic_write
 
     columns = (
         TextColumn("[bold]soak"),
@@ -310,7 +308,6 @@ def _cmd_bench_soak(args: argparse.Namespace, console: Console) -> int:
     )
     if args.out:
         out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
         command = (
             f"rlnav bench soak --envs {args.envs} --steps {args.steps} --every {args.every} "
             f"--family {args.family} --seed {args.seed} --out {args.out}"
@@ -323,18 +320,16 @@ def _cmd_bench_soak(args: argparse.Namespace, console: Console) -> int:
             "steps_per_s": result.steps_per_s,
             "growth_after_warmup": result.growth,
         }
-        atomic_write(out, json.dumps(record, indent=2).encode())
+        _write_json(out, record)
         plot_soak(result, out.with_suffix(".png"))
         console.print(f"wrote {out} and {out.with_suffix('.png')}")
     return 0
 
 
 def _cmd_bench_worlds(args: argparse.Namespace, console: Console) -> int:
-    import json
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from rlnav.viz import atomic_write
     from rlnav.world.fuzz import fuzz_worlds
 
     families = args.families.split(",")
@@ -353,7 +348,6 @@ def _cmd_bench_worlds(args: argparse.Namespace, console: Console) -> int:
         )
     if args.out:
         out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
         record = {
             "command": f"rlnav bench worlds --worlds {args.worlds} --families {args.families} "
             f"--seed {args.seed} --out {args.out}",
@@ -367,7 +361,7 @@ def _cmd_bench_worlds(args: argparse.Namespace, console: Console) -> int:
                 for r in reports
             },
         }
-        atomic_write(out, json.dumps(record, indent=2).encode())
+        _write_json(out, record)
         console.print(f"wrote {out}")
     return 1 if any(r.failures for r in reports) else 0
 
@@ -404,13 +398,19 @@ def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
-def _write_bench(path: Path, command: str, results: dict, extra: dict) -> None:
+def _write_json(path: Path, record: dict) -> None:
+    """A benchmark's JSON record at ``path`` (its folder made, written atomically)."""
     import json
-    import platform
 
     from rlnav.viz import atomic_write
 
     path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, json.dumps(record, indent=2).encode())
+
+
+def _write_bench(path: Path, command: str, results: dict, extra: dict) -> None:
+    import platform
+
     record = {
         "command": command,
         "machine": f"{platform.machine()}, {platform.python_version()}",
@@ -420,7 +420,7 @@ def _write_bench(path: Path, command: str, results: dict, extra: dict) -> None:
         },
         **extra,
     }
-    atomic_write(path, json.dumps(record, indent=2).encode())
+    _write_json(path, record)
 
 
 def _cmd_data_collect(args: argparse.Namespace, console: Console) -> int:

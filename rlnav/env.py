@@ -19,7 +19,14 @@ from rlnav.prefetch import WorldPrefetcher
 from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
 from rlnav.sim import Simulator
 from rlnav.topdown import draw_topdown
-from rlnav.world.config import SPLITS, ConfigError, FamilyConfig, load_family
+from rlnav.world.config import (
+    SPLITS,
+    ConfigError,
+    FamilyConfig,
+    checked_real,
+    checked_whole,
+    load_family,
+)
 from rlnav.world.families import generate_world
 from rlnav.world.route import GOAL_AHEAD_M as GOAL_AHEAD_M  # re-exported: the env's constant
 from rlnav.world.route import GOAL_MAX_M, goal_vector
@@ -62,28 +69,6 @@ class PrivilegedView:
     primitives: PrimitiveSet
     commit_length: float
     time_s: float
-
-
-def whole(name: str, value: Any, low: int, high: int) -> int:
-    """``value`` as an int in [low, high], or a ConfigError naming the NavEnv setting."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not (
-        low <= value <= high
-    ):
-        raise ConfigError(
-            f"NavEnv: {name} must be a whole number in [{low}, {high}], got {value!r}"
-        )
-    return int(value)
-
-
-def real(name: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
-    """``value`` as a finite float in [low, high] ((low, high] with ``low_open``), or a
-    ConfigError naming the NavEnv setting."""
-    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
-    v = float(value) if ok else float("nan")
-    if not (math.isfinite(v) and (low < v if low_open else low <= v) and v <= high):
-        span = f"({low:g}, {high:g}]" if low_open else f"[{low:g}, {high:g}]"
-        raise ConfigError(f"NavEnv: {name} must be a number in {span}, got {value!r}")
-    return v
 
 
 def in_one_thread(env_class: Callable[..., gym.Env], **kwargs: Any) -> gym.Env:
@@ -258,7 +243,7 @@ class NavEnv(gym.Env):
         self.render_mode = render_mode
         if isinstance(primitives, PrimitiveSet):
             self.primitives = primitives
-        elif whole("primitives", primitives, 1, MAX_PRIMITIVES) % 2 == 0:
+        elif checked_whole("NavEnv: primitives", primitives, 1, MAX_PRIMITIVES) % 2 == 0:
             raise ConfigError(
                 f"NavEnv: primitives must be odd (straight and mirrored pairs), got {primitives}"
             )
@@ -267,24 +252,30 @@ class NavEnv(gym.Env):
         else:
             self.primitives = max_dispersion_set(int(primitives))
         shortest = min(self.primitives.length(k) for k in range(len(self.primitives)))
-        real("commit_length", commit_length, 0.0, shortest, low_open=True)
+        checked_real("NavEnv: commit_length", commit_length, 0.0, shortest, low_open=True)
         if not 0.0 < commit_length <= shortest:
             raise ConfigError(
                 f"NavEnv: commit_length {commit_length} m must lie in "
                 f"(0, {shortest:g}] (the primitives' length)"
             )
-        self.moving_obstacles = whole("moving_obstacles", moving_obstacles, 0, MAX_MOVING)
+        self.moving_obstacles = checked_whole(
+            "NavEnv: moving_obstacles", moving_obstacles, 0, MAX_MOVING
+        )
         if not isinstance(size, Sequence | np.ndarray) or isinstance(size, str) or len(size) != 2:
             raise ConfigError(f"NavEnv: size must be [height, width] in pixels, got {size!r}")
-        h, w = (whole("size", v, 8, MAX_IMAGE_PX) for v in size)
-        fov = real("fov", fov, 10.0, 170.0)
+        h, w = (checked_whole("NavEnv: size", v, 8, MAX_IMAGE_PX) for v in size)
+        fov = checked_real("NavEnv: fov", fov, 10.0, 170.0)
         self.camera = Camera(CameraSpec(height=h, width=w, hfov_deg=fov))
         self.commit_length = float(commit_length)
         self.max_steps_arg = (
-            None if max_steps is None else whole("max_steps", max_steps, 1, MAX_EPISODE_STEPS)
+            None
+            if max_steps is None
+            else checked_whole("NavEnv: max_steps", max_steps, 1, MAX_EPISODE_STEPS)
         )
-        self.collision_penalty = real("collision_penalty", collision_penalty, 0.0, 1e6)
-        self.time_cost = real("time_cost", time_cost, 0.0, 1e3)
+        self.collision_penalty = checked_real(
+            "NavEnv: collision_penalty", collision_penalty, 0.0, 1e6
+        )
+        self.time_cost = checked_real("NavEnv: time_cost", time_cost, 0.0, 1e3)
         self.action_space: spaces.Discrete = spaces.Discrete(len(self.primitives))
         max_depth = self.camera.spec.max_depth_m
         boxes: dict[str, spaces.Box] = {

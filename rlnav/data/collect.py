@@ -43,7 +43,14 @@ from rlnav.data.truth import primitive_safety
 from rlnav.labels import CostParams, Intrinsics, Labeller
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.sim import Simulator
-from rlnav.world.config import MAX_SEED, SPLITS, ConfigError, load_family
+from rlnav.world.config import (
+    MAX_SEED,
+    SPLITS,
+    ConfigError,
+    checked_real,
+    checked_whole,
+    load_family,
+)
 from rlnav.world.families import generate_world
 from rlnav.world.route import goal_vector
 from rlnav.world.world import ROBOT_RADIUS_M, World
@@ -89,25 +96,16 @@ class CollectConfig:
             ("--size height", self.height, 8, 1024),
             ("--size width", self.width, 8, 1024),
         ):
-            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-                raise ConfigError(
-                    f"{flag} must be a whole number in [{low}, {high}], got {value!r}"
-                )
+            checked_whole(flag, value, low, high)
         if self.frames_per_shard < self.window:
             raise ConfigError(
                 f"--frames-per-shard ({self.frames_per_shard}) must hold a --window "
                 f"({self.window})"
             )
         # poses near the route: a camera 1e6 m away from it renders nothing of the world
-        reals: tuple[tuple[str, float, float, float], ...] = (
-            ("--lateral", self.lateral_m, 0.0, 5.0),
-            ("--heading-spread", self.heading_spread_deg, 0.0, 180.0),
-            ("commit_length", self.commit_length, 0.05, 2.0),
-        )
-        for flag, real, lo, hi in reals:
-            number = isinstance(real, int | float) and not isinstance(real, bool)
-            if not (number and math.isfinite(real) and lo <= real <= hi):
-                raise ConfigError(f"{flag} must be a number in [{lo:g}, {hi:g}], got {real!r}")
+        checked_real("--lateral", self.lateral_m, 0.0, 5.0)
+        checked_real("--heading-spread", self.heading_spread_deg, 0.0, 180.0)
+        checked_real("commit_length", self.commit_length, 0.05, 2.0)
         CostParams.named(self.cost)
 
 

@@ -107,12 +107,7 @@ class FusedClassifier(nn.Module):
         """Logits (B, P) from per-frame features (B, K, F), oldest first, and the newest goal."""
         if features.shape[1] != self.frames:
             raise ValueError(f"expected {self.frames} frames, got {features.shape[1]}")
-        extra: list[Tensor] = []
-        if self.goal:
-            if goal is None:
-                raise KeyError("this classifier reads the 'goal' observation; none was given")
-            extra = [scaled_goal(goal[:, -1] if goal.dim() == 3 else goal)]
-        return fuse(self.fusion, self.head, self.gru, features, extra)
+        return fuse(self.fusion, self.head, self.gru, features, self._extra(goal))
 
     def forward(self, window: dict[str, Tensor]) -> Tensor:
         return self.fuse(self.features(window), window.get("goal"))
@@ -120,12 +115,15 @@ class FusedClassifier(nn.Module):
     def head_on_state(self, state: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits (B, P) from the GRU's last state (B, hidden) (``gru`` only; what closed
         loop calls with :class:`GRUWindow`) and the newest goal."""
-        extra: list[Tensor] = []
-        if self.goal:
-            if goal is None:
-                raise KeyError("this classifier reads the 'goal' observation; none was given")
-            extra = [scaled_goal(goal[:, -1] if goal.dim() == 3 else goal)]
-        return self.head(torch.cat([state, *extra], dim=1))
+        return self.head(torch.cat([state, *self._extra(goal)], dim=1))
+
+    def _extra(self, goal: Tensor | None) -> list[Tensor]:
+        """The head's inputs beside the features: the newest goal, scaled, when read."""
+        if not self.goal:
+            return []
+        if goal is None:
+            raise KeyError("this classifier reads the 'goal' observation; none was given")
+        return [scaled_goal(goal[:, -1] if goal.dim() == 3 else goal)]
 
     def from_geometry(self, depth: Tensor, normal: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits from given windows of depth (B, K, H, W) and normals (B, K, H, W, 3)

@@ -12,11 +12,13 @@ import dataclasses
 import difflib
 import importlib.resources
 import itertools
+import math
 import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 SPLITS = ("train", "val", "test")
@@ -216,6 +218,26 @@ def unknown_key_error(path: Path, key: str, what: str, allowed: list[str]) -> Co
     return ConfigError(
         f"{path}: key {key_text(key)} is not {what}{hint}; allowed: {', '.join(allowed)}"
     )
+
+
+def checked_whole(name: str, value: Any, low: int, high: int) -> int:
+    """``value`` as an int in [low, high], or a ConfigError naming the setting ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not (
+        low <= value <= high
+    ):
+        raise ConfigError(f"{name} must be a whole number in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
+def checked_real(name: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
+    """``value`` as a finite float in [low, high] ((low, high] with ``low_open``), or a
+    ConfigError naming the setting ``name``."""
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+    v = float(value) if ok else float("nan")
+    if not (math.isfinite(v) and (low < v if low_open else low <= v) and v <= high):
+        span = f"({low:g}, {high:g}]" if low_open else f"[{low:g}, {high:g}]"
+        raise ConfigError(f"{name} must be a number in {span}, got {value!r}")
+    return v
 
 
 def key_text(key: Any) -> str:
