@@ -402,7 +402,7 @@ def _write_json(path: Path, record: dict) -> None:
     """A benchmark's JSON record at ``path`` (its folder made, written atomically)."""
     import json
 
-    from rlnav.viz import atomic_write
+    from rlnav.files import atomic_write
 
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, json.dumps(record, indent=2).encode())
@@ -466,7 +466,7 @@ def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
 
     from rlnav.data.format import FrameDataset
     from rlnav.data.stats import dataset_stats, plot_stats, print_stats
-    from rlnav.viz import atomic_write
+    from rlnav.files import atomic_write
 
     root = Path(args.dataset)
     stats = dataset_stats(FrameDataset.open(root))
@@ -482,8 +482,8 @@ def _cmd_data_label_check(args: argparse.Namespace, console: Console) -> int:
     import json
 
     from rlnav.data.label_check import COMPARISONS, label_agreement
+    from rlnav.files import atomic_write
     from rlnav.labels import CostParams
-    from rlnav.viz import atomic_write
 
     table = Table(title="cost-label agreement with the rendered frame's label")
     table.add_column("family")
@@ -1041,11 +1041,14 @@ def main(argv: list[str] | None = None) -> int:
         apply_reproducible_env()
     from rlnav.data.format import DatasetError
     from rlnav.env import InvalidActionError
+    from rlnav.files import sweep_temporaries
     from rlnav.runs.schema import RunError
     from rlnav.world.world import WorldGenerationError
 
     console = Console(width=max(Console().width, 110))
     try:
+        if getattr(args, "out", None):  # what an earlier, killed run of it left behind
+            sweep_temporaries(Path(args.out))
         return int(args.func(args, console))
     except (
         ConfigError,

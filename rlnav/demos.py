@@ -37,8 +37,8 @@ import rlnav.lerobot_policy  # noqa: F401  (offline, quiet LeRobot)
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
 from rlnav.data.format import DatasetError
 from rlnav.env import NavEnv
+from rlnav.files import atomic_write
 from rlnav.sim import SPEED_M_S
-from rlnav.viz import atomic_write
 
 REPO_ID = "rlnav/demos"
 SPEC_FILE = "rlnav_demos.json"  # in meta/: how the dataset was made

@@ -16,7 +16,8 @@ import yaml
 from scipy import stats
 
 from rlnav.config import recipes_dir
-from rlnav.viz import atomic_write, save_figure
+from rlnav.files import atomic_write
+from rlnav.viz import save_figure
 
 COLUMNS = ("accuracy", "top2_accuracy", "safe", "safe2m")
 ORDER = ("two-stage", "two-stage-depth", "direct-rgb", "random", "oracle")

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +11,7 @@ import cv2
 import numpy as np
 
 from rlnav.camera import Camera, CameraSpec, Frame, Scene
+from rlnav.files import atomic_write
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.topdown import draw_topdown
 from rlnav.world.world import World
@@ -87,18 +86,6 @@ def save_png(path: str | Path, rgb: np.ndarray) -> Path:
         raise OSError(f"{path}: could not encode the image as PNG")
     atomic_write(path, data.tobytes())
     return path
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a crash leaves either the old file or the new one."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def finite_json(value: Any, indent: int | None = None) -> bytes:

@@ -27,8 +27,13 @@ def test_each_fusion_reads_what_it_says(fusion: str) -> None:
     model = _model(fusion, goal=True)
     x = _frames(2 * K).reshape(2, K, H, W, 3)
     goal = torch.tensor([[1.5, 0.3], [0.7, -1.0]])
+    seen = []
+    hook = model.backbone.register_forward_hook(lambda m, i, o: seen.append(len(o)))
     with torch.no_grad():
         logits = model({"rgb": x, "goal": goal})
+    hook.remove()
+    assert seen == [2 if fusion == "none" else 2 * K]  # none: the backbone on the newest only
+    with torch.no_grad():
         older = x.clone()
         older[:, 0] = 1.0 - older[:, 0]
         moved = model({"rgb": older, "goal": goal})

@@ -122,6 +122,8 @@ class NavExtractor(BaseFeaturesExtractor):
                 feats = torch.cat([feats, scaled_goal(obs["goal"])], dim=1)
             return feats
         keys = ["features"] if self.backbone is None else list(self.backbone.obs_keys)
+        if self.fusion == "none":  # the newest frame only: the backbone sees it alone
+            obs = {**obs, **{key: obs[key][:, -1:] for key in keys}}
         b, k = obs[keys[0]].shape[:2]
         flat = {key: obs[key].reshape(b * k, *obs[key].shape[2:]) for key in keys}
         if "rgb" in flat:  # SB3 scales image spaces only, and a window is not one
@@ -130,6 +132,9 @@ class NavExtractor(BaseFeaturesExtractor):
         goal = obs.get("goal") if self.has_goal else None
         if goal is not None and goal.dim() == 3:  # a window of goals: the newest is read
             goal = goal[:, -1]
+        if self.fusion == "none":
+            g = [scaled_goal(goal)] if goal is not None else []
+            return torch.cat([feats[:, -1], *g], dim=1)
         return self.fuse(feats, goal)
 
 

@@ -55,13 +55,13 @@ from rlnav.demos import (
     write_episodes,
 )
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
+from rlnav.files import atomic_write, sweep_temporaries
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.runs.schema import RunError, base_record, finished_before
 from rlnav.torch_setup import torch_settings
-from rlnav.viz import atomic_write
 
 BEST = "pretrained_model"
 
@@ -558,6 +558,7 @@ def train_bc(
         console.print(f"{out}: already finished")
         return out
     out.mkdir(parents=True, exist_ok=True)
+    sweep_temporaries(out)  # what a killed earlier run left
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
         torch.manual_seed(seed)
         trainer = BCTrainer(backbone, seed, out, cfg, console)

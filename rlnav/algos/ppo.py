@@ -61,12 +61,12 @@ from rlnav.data.batch import obs_to_tensors
 from rlnav.data.window import MAX_FRAMES, frame_history
 from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
+from rlnav.files import atomic_write, sweep_temporaries
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
 from rlnav.runs.schema import RunError, base_record, finished_before
 from rlnav.torch_setup import torch_settings
-from rlnav.viz import atomic_write
 
 PREFETCH_WORLDS = 32  # per training worker: about a rollout's resets with an untrained policy
 
@@ -500,6 +500,7 @@ def train_ppo(
         console.print(f"{out}: already finished")
         return out
     out.mkdir(parents=True, exist_ok=True)
+    sweep_temporaries(out)  # what a killed earlier run left
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
         trainer = PPOTrainer(backbone, seed, out, cfg, console)
         trainer.build()

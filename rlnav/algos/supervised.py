@@ -38,13 +38,13 @@ from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import BATCH_FIELDS, IMAGE_FIELDS, to_batch
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.data.window import MAX_FRAMES, require_windows, take_windows
+from rlnav.files import atomic_write, sweep_temporaries
 from rlnav.labels import goal_labels
 from rlnav.perception.fusion import FUSIONS, FusedClassifier
 from rlnav.perception.registry import MODES, TwoStageBackbone, get_backbone
 from rlnav.runs.load import Classifier, build_model, load_classifier
 from rlnav.runs.schema import base_record, finished_before
 from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
-from rlnav.viz import atomic_write
 from rlnav.world.config import ConfigError
 
 
@@ -277,6 +277,7 @@ def _train(
         _init_backbone(model, backbone, cfg)
     phases = _phases(model, cfg)
     out.mkdir(parents=True, exist_ok=True)
+    sweep_temporaries(out)  # what a killed earlier run left
     record = base_record(
         "supervised",
         backbone,

@@ -19,9 +19,10 @@ import torch
 
 from rlnav.bootstrap import bootstrap_interval, ratio_of
 from rlnav.data.format import FrameDataset
+from rlnav.files import atomic_write
 from rlnav.labels import goal_term
 from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.viz import atomic_write, depth_image, finite_json, normal_image, save_figure, save_png
+from rlnav.viz import depth_image, finite_json, normal_image, save_figure, save_png
 
 EXAMPLES = 6  # frames in the examples figure
 

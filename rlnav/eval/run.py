@@ -33,8 +33,9 @@ from rlnav.eval.closed_loop import (
 )
 from rlnav.eval.figures import interval_plot, trajectories_figure, write_mp4
 from rlnav.eval.summary import cell, markdown_table, summarise
+from rlnav.files import atomic_write
 from rlnav.torch_setup import torch_settings
-from rlnav.viz import atomic_write, finite_json
+from rlnav.viz import finite_json
 
 
 def resolve(target: str) -> tuple[PolicyKey, Policy]:

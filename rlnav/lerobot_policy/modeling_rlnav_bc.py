@@ -117,14 +117,16 @@ class RlnavBCPolicy(PreTrainedPolicy):
 
     def window_features(self, batch: dict[str, Tensor]) -> Tensor:
         """Per-frame features (B, K, features_dim) of a batch of windows (K = n_obs_steps;
-        single frames when K is 1)."""
+        single frames when K is 1; the newest frame's (B, 1, F) for ``none``)."""
         if self.frames == 1:
             return self.features(batch)[:, None]
         if FEATURES_KEY in batch and self.backbone.mode == "frozen":
             return batch[FEATURES_KEY]
         keys = [FEATURE_OF[k] for k in self.backbone.obs_keys]
-        b, k = batch[keys[0]].shape[:2]
-        flat = {key: batch[key].reshape(b * k, *batch[key].shape[2:]) for key in keys}
+        # ``none`` reads the newest frame only (B, 1, F): the backbone sees it alone
+        window = {key: batch[key][:, -1:] if self.fusion == "none" else batch[key] for key in keys}
+        b, k = window[keys[0]].shape[:2]
+        flat = {key: window[key].reshape(b * k, *window[key].shape[2:]) for key in keys}
         return self.features(flat).reshape(b, k, -1)
 
     def _extra(self, goal: Tensor | None) -> list[Tensor]:

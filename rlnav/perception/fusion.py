@@ -3,7 +3,7 @@
 The backbone turns each frame of a window (see ``rlnav.data.window``) into features; a fusion
 turns the K feature vectors (oldest first) into logits:
 
-- ``none``: the newest frame's features alone (K frames are read, one is used);
+- ``none``: the newest frame's features alone (the backbone runs on the newest frame only);
 - ``stack``: the K feature vectors concatenated, one linear head;
 - ``late``: the linear head on each frame's features, the K logits averaged (the paper's
   suggestion of integrating several frames' predictions);
@@ -110,7 +110,14 @@ class FusedClassifier(nn.Module):
         return fuse(self.fusion, self.head, self.gru, features, self._extra(goal))
 
     def forward(self, window: dict[str, Tensor]) -> Tensor:
+        if self.fusion == "none":  # only the newest frame is read: the backbone sees it alone
+            newest = {k: v[:, -1:] if k in self.backbone.obs_keys else v for k, v in window.items()}
+            return self._newest(self.features(newest), window.get("goal"))
         return self.fuse(self.features(window), window.get("goal"))
+
+    def _newest(self, features: Tensor, goal: Tensor | None) -> Tensor:
+        """``none``'s logits from the newest frame's features (B, 1, F)."""
+        return fuse("none", self.head, None, features, self._extra(goal))
 
     def head_on_state(self, state: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits (B, P) from the GRU's last state (B, hidden) (``gru`` only; what closed
@@ -128,10 +135,14 @@ class FusedClassifier(nn.Module):
     def from_geometry(self, depth: Tensor, normal: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits from given windows of depth (B, K, H, W) and normals (B, K, H, W, 3)
         (stage 2 alone; two-stage backbones only), and the goal when read."""
+        if self.fusion == "none":
+            depth, normal = depth[:, -1:], normal[:, -1:]
         b, k = depth.shape[:2]
         flat = self.backbone.from_geometry(  # type: ignore[operator]
             depth.reshape(b * k, *depth.shape[2:]), normal.reshape(b * k, *normal.shape[2:])
         )
+        if self.fusion == "none":
+            return self._newest(flat.reshape(b, k, -1), goal)
         return self.fuse(flat.reshape(b, k, -1), goal)
 
     def fusion_parameters(self) -> list[nn.Parameter]:
