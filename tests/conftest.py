@@ -5,8 +5,13 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import rlnav
+
+# The property tests draw the same examples on every run (CI and the reliability table reproduce).
+settings.register_profile("rlnav", derandomize=True, database=None)
+settings.load_profile("rlnav")
 
 ENV_IDS = sorted(k for k in gym.registry if k.startswith("rlnav/"))
 
@@ -63,3 +68,15 @@ def direct_rgb_run(tmp_path_factory):
         }
     )
     return train_supervised("direct-rgb", 0, root / "run", cfg, console=quiet)
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    """With RLNAV_RELIABILITY_OUT=PATH: the reliability table's counts (tests/reliability.py)."""
+    import os
+    from pathlib import Path
+
+    from tests.reliability import COUNTS, write
+
+    path = os.environ.get("RLNAV_RELIABILITY_OUT")
+    if path and COUNTS:
+        write(Path(path))

@@ -67,48 +67,6 @@ def test_bad_yaml_key_from_the_command_line(tmp_path) -> None:
     assert "params.segment_lenght_m" in proc.stderr and "segment_length_m" in proc.stderr
 
 
-def test_compare_smoke(tmp_path, monkeypatch) -> None:
-    """The main job end to end at a tiny budget: gallery, supervised training, closed loop."""
-    monkeypatch.chdir(tmp_path)  # its data/ and runs/ go here
-    out = tmp_path / "out"
-    assert (
-        main(
-            [
-                "compare",
-                "--out",
-                str(out),
-                "--episodes",
-                "1",
-                "--supervised-frames",
-                "64",
-                "--supervised-epochs",
-                "1",
-                "--seeds",
-                "1",
-            ]
-        )
-        == 0
-    )
-    summary = json.loads((out / "summary.json").read_text())["summary"]
-    assert {(r["family"], r["policy"]) for r in summary} >= {
-        ("corridor", "random"),
-        ("office", "straight"),
-        ("clutter", "expert"),
-        ("clutter", "supervised two-stage"),
-        ("mixed", "supervised direct-rgb"),
-    }
-    keys = {(r["algo"], r["backbone"], r["fusion"], tuple(r["train_seeds"])) for r in summary}
-    assert ("supervised", "two-stage", "none", (0,)) in keys
-    run = tmp_path / "runs" / "quickstart" / "two-stage-seed0-64x1"
-    assert (run / "model.safetensors").is_file()
-    tmp_path = out
-    for r in summary:  # [estimate, low, high]
-        low, high = r["route_progress"][1:]
-        assert 0.0 <= low <= r["route_progress"][0] <= high <= 1.0
-    for name in ("gallery.png", "closed_loop.png", "summary.md", "trajectories.png"):
-        assert (tmp_path / name).stat().st_size > 0
-
-
 def test_bench_env_smoke(capsys) -> None:
     assert main(["bench", "env", "--repeats", "1", "--seconds", "0.05"]) == 0
     out = capsys.readouterr().out

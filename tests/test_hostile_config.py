@@ -19,6 +19,7 @@ from rlnav.cli import main
 from rlnav.config import load_recipe
 from rlnav.runs import RunError
 from rlnav.world.config import ConfigError, read_yaml
+from tests.reliability import tally
 
 # JSON-like values with the hostile corners: NaN, infinities, huge ints, long text, nesting.
 leaves = (
@@ -50,11 +51,14 @@ def _dump(path, mapping) -> None:
 def test_a_recipe_of_random_values_loads_correctly_or_is_one_clear_error(tmp_path, mapping) -> None:
     path = tmp_path / "recipe.yaml"
     _dump(path, mapping)
+    case = "recipe files (random keys and values)"
+    tally("inputs", case, "tried")
     try:
         cfg = ppo_config(path)
     except (ConfigError, RunError) as exc:
         msg = str(exc)
         assert "\n" not in msg and str(path) in msg and len(msg) < 2000
+        tally("inputs", case, "refused")
         return
     # accepted: every value given is the one in the config, of the declared type and range
     for f in dataclasses.fields(PPOConfig):
@@ -68,6 +72,7 @@ def test_a_recipe_of_random_values_loads_correctly_or_is_one_clear_error(tmp_pat
         low, high = f.metadata.get("low"), f.metadata.get("high")
         if low is not None:
             assert low <= got <= high
+    tally("inputs", case, "accepted")
 
 
 @SETTINGS
@@ -75,10 +80,14 @@ def test_a_recipe_of_random_values_loads_correctly_or_is_one_clear_error(tmp_pat
 def test_random_bytes_as_a_recipe_are_one_clear_error(tmp_path, data) -> None:
     path = tmp_path / "recipe.yaml"
     path.write_bytes(data)
+    tally("inputs", "recipe files (random bytes)", "tried")
     try:
         load_recipe(PPOConfig, path)
     except ConfigError as exc:
         assert "\n" not in str(exc) and str(path) in str(exc)
+        tally("inputs", "recipe files (random bytes)", "refused")
+        return
+    tally("inputs", "recipe files (random bytes)", "accepted")  # bytes that are a valid recipe
 
 
 @pytest.mark.parametrize("where", ["recipe", "family"])
@@ -128,6 +137,8 @@ def test_nested_aliases_are_refused_without_expanding_them(tmp_path, where) -> N
     )
     assert code == 2 and time.perf_counter() - t0 < 10
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # KiB
+    tally("inputs", "YAML alias bombs (recipe, family file)", "tried")
+    tally("inputs", "YAML alias bombs (recipe, family file)", "refused")
 
 
 def test_deep_long_and_binary_files_are_one_line_errors(tmp_path) -> None:
@@ -145,6 +156,8 @@ def test_deep_long_and_binary_files_are_one_line_errors(tmp_path) -> None:
     with pytest.raises(ConfigError) as exc:
         ppo_config(long)
     assert len(str(exc.value)) < 300  # the value is cut, not echoed
+    tally("inputs", "deep, huge, binary and long-valued YAML", "tried", 4)
+    tally("inputs", "deep, huge, binary and long-valued YAML", "refused", 4)
 
 
 def test_set_errors_name_set_and_read_exponents_as_numbers(tmp_path, capsys) -> None:
@@ -172,10 +185,14 @@ def test_a_family_file_of_random_values_loads_or_is_one_clear_error(
     mapping.setdefault("family", base)
     path = tmp_path / f"family-{next(_count)}.yaml"
     _dump(path, mapping)
+    tally("inputs", "world family files (random keys and values)", "tried")
     try:
         load_family(path)
     except ConfigError as exc:
         assert "\n" not in str(exc) and str(path) in str(exc) and len(str(exc)) < 2000
+        tally("inputs", "world family files (random keys and values)", "refused")
+        return
+    tally("inputs", "world family files (random keys and values)", "accepted")
 
 
 numbers = st.integers(-(10**7), 10**7) | st.floats(
@@ -205,10 +222,13 @@ def test_env_constructor_serves_every_setting_in_range_or_says_which_is_not(
         collision_penalty=penalty,
         primitives=primitives,
     )
+    case = "NavEnv settings (random, NaN, inf, huge)"
+    tally("inputs", case, "tried")
     try:
         env = NavEnv("corridor", **kw)
     except ConfigError as exc:
         assert str(exc).startswith("NavEnv: ") and "\n" not in str(exc)
+        tally("inputs", case, "refused")
         return
     obs, _ = env.reset(seed=0)  # a machine-sized world: it resets and steps at once
     assert obs.shape == (size[0], size[1], 3)
@@ -216,6 +236,7 @@ def test_env_constructor_serves_every_setting_in_range_or_says_which_is_not(
     env.step(0)
     assert time.perf_counter() - t0 < 5.0
     env.close()
+    tally("inputs", case, "accepted")
 
 
 @settings(max_examples=100, deadline=None)
@@ -229,9 +250,11 @@ def test_results_are_strict_json_whatever_they_hold(value) -> None:
     def refuse(name):
         raise AssertionError(f"{name} in the output")
 
+    tally("inputs", "values written as results JSON (NaN, inf, nesting)", "tried")
     back = json.loads(finite_json(value), parse_constant=refuse)
     if isinstance(value, float) and math.isfinite(value):
         assert back == value
+    tally("inputs", "values written as results JSON (NaN, inf, nesting)", "accepted")
 
 
 @settings(max_examples=25, deadline=None)
@@ -253,6 +276,7 @@ def test_the_labeller_gives_finite_costs_and_a_valid_label_for_any_depth(depth) 
     from rlnav.camera import CameraSpec
     from rlnav.labels import CostParams, Intrinsics, Labeller
 
+    tally("inputs", "depth images to the labeller (NaN, inf, negative)", "tried")
     h, w = depth.shape[1:]
     spec = CameraSpec(height=max(h, 8), width=max(w, 8))
     labeller = Labeller(Intrinsics.from_matrix(spec.intrinsics), CostParams.named("authors"))
@@ -260,3 +284,4 @@ def test_the_labeller_gives_finite_costs_and_a_valid_label_for_any_depth(depth) 
     assert np.isfinite(out.costs).all() and out.costs.shape == (len(depth), 5)
     assert ((out.label >= 0) & (out.label < 5)).all()
     assert np.array_equal(out.label, out.costs.argmin(axis=1))
+    tally("inputs", "depth images to the labeller (NaN, inf, negative)", "accepted")

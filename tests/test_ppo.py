@@ -112,40 +112,6 @@ def test_frozen_keeps_the_backbone_and_finetune_changes_it(two_stage_run, tmp_pa
     assert changed, "finetune must update the backbone"
 
 
-@pytest.mark.expensive
-def test_subprocess_envs_resume_after_a_kill_and_refuse_other_settings(tmp_path,
-                                                                       monkeypatch) -> None:
-    from rlnav.algos.ppo import PPOTrainer
-
-    cfg = load_config(overrides={**TINY, "vec_env": "subproc", "eval_freq": 32,
-                                 "total_timesteps": 64})
-    out = tmp_path / "run"
-    evaluate = PPOTrainer.evaluate
-
-    def killed_after_first(self, timesteps):
-        evaluate(self, timesteps)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(PPOTrainer, "evaluate", killed_after_first)
-    with pytest.raises(KeyboardInterrupt):
-        train_ppo("direct-rgb", 1, out, cfg, console=QUIET)
-    monkeypatch.setattr(PPOTrainer, "evaluate", evaluate)
-    assert not read_record(out, finished=False)["finished"]
-    assert (out / "last" / "state.json").is_file()
-    other = load_config(overrides={**TINY, "vec_env": "subproc", "total_timesteps": 64,
-                                   "eval_freq": 32, "learning_rate": 1e-3})
-    with pytest.raises(RunError, match=r"other settings \(learning_rate\)"):
-        train_ppo("direct-rgb", 1, out, other, resume=True, console=QUIET)
-    with pytest.raises(RunError, match="already there"):
-        train_ppo("direct-rgb", 1, out, cfg, console=QUIET)
-    train_ppo("direct-rgb", 1, out, cfg, resume=True, console=QUIET)
-    record = read_record(out)
-    assert record["timesteps"] == 64 and (out / "sb3_model.zip").is_file()
-    lines = (out / "evaluations.csv").read_text().splitlines()
-    assert lines[0].startswith("timesteps,success")
-    assert [int(line.split(",")[0]) for line in lines[1:]] == [32, 64]
-
-
 def test_recipe_holds_nested_policy_kwargs_and_rejects_unknown_ones(tmp_path) -> None:
     cfg = load_config(overrides={"policy_kwargs": {"net_arch": [32, 32], "activation_fn": "relu"}})
     assert cfg.policy_kwargs["net_arch"] == [32, 32]

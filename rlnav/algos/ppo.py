@@ -65,7 +65,7 @@ from rlnav.files import atomic_write, sweep_temporaries
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
-from rlnav.runs.schema import RunError, base_record, finished_before
+from rlnav.runs.schema import RunError, base_record, finished_before, load_checkpoint
 from rlnav.torch_setup import torch_settings
 
 PREFETCH_WORLDS = 32  # per training worker: about a rollout's resets with an untrained policy
@@ -471,7 +471,7 @@ class PPOTrainer:
         self.model.policy.load_state_dict(
             prefixed(tensors, "policy.")
         )
-        optim = torch.load(last / "optimizer.pt", weights_only=True)
+        optim = load_checkpoint(last / "optimizer.pt", ("state", "param_groups"))
         self.model.policy.optimizer.load_state_dict(optim)
         self.history = state["history"]
         self.best = (float(state["best"][0]), float(state["best"][1])) if state["best"] else None

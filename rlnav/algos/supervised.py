@@ -43,7 +43,7 @@ from rlnav.labels import goal_labels
 from rlnav.perception.fusion import FUSIONS, FusedClassifier
 from rlnav.perception.registry import MODES, TwoStageBackbone, get_backbone
 from rlnav.runs.load import Classifier, build_model, load_classifier
-from rlnav.runs.schema import base_record, finished_before
+from rlnav.runs.schema import base_record, finished_before, load_checkpoint
 from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.world.config import ConfigError
 
@@ -311,7 +311,8 @@ def _train(
     best: dict[str, Any] = {}
     ckpt_path = out / "checkpoint.pt"
     if resume and ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, weights_only=True)
+        keys = ("model", "optim", "phase", "epoch", "best_state", "best_score", "history")
+        ckpt = load_checkpoint(ckpt_path, keys)
         model.load_state_dict(ckpt["model"])
         start_phase, start_epoch = int(ckpt["phase"]), int(ckpt["epoch"]) + 1
         best = {"state": ckpt["best_state"], "score": float(ckpt["best_score"])}

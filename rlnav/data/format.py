@@ -205,15 +205,13 @@ class FrameDataset:
         )
         for index in indices:
             folder = root / shard_name(index)
-            try:
-                shards.append(
-                    {
-                        f: np.load(folder / f"{f}.npy", mmap_mode="r", allow_pickle=False)
-                        for f in FIELDS + optional
-                    }
-                )
-            except ValueError as exc:
-                raise DatasetError(f"{folder}: unreadable array ({exc})") from None
+            arrays = {}
+            for f in FIELDS + optional:
+                try:
+                    arrays[f] = np.load(folder / f"{f}.npy", mmap_mode="r", allow_pickle=False)
+                except ValueError as exc:  # a pickled object array among them, a torn header
+                    raise DatasetError(f"{folder}/{f}.npy: unreadable array ({exc})") from None
+            shards.append(arrays)
         if not shards:
             raise DatasetError(f"{root}: no complete shards")
         _check_complete(root, meta, indices, shards)

@@ -177,6 +177,18 @@ _plane_normals_serial = numba.njit(cache=True)(_plane_normals_py)
 PARALLEL_MIN_PIXELS = 100_000
 
 
+def crop_box(shape: tuple[int, ...], size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """(x0, y0, height, width) of the centred crop of an image of ``shape`` (H, W) to the
+    aspect of ``size`` (H, W)."""
+    h, w = shape[:2]
+    th, tw = size
+    if w * th > h * tw:  # too wide: crop columns
+        cw = round(h * tw / th)
+        return (w - cw) // 2, 0, h, cw
+    ch = round(w * th / tw)
+    return 0, (h - ch) // 2, ch, w
+
+
 def crop_resize(
     rgb: np.ndarray, depth: np.ndarray, k: Intrinsics, size: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray, Intrinsics]:
@@ -186,14 +198,10 @@ def crop_resize(
     centre (it never averages across edges or with unknown pixels). Both keep the pixel-centre
     convention of the intrinsics: output pixel ``i`` covers source ``[i s, (i + 1) s)``.
     """
-    h, w = depth.shape
     th, tw = size
-    if w * th > h * tw:  # too wide: crop columns
-        cw = round(h * tw / th)
-        x0, y0, ch = (w - cw) // 2, 0, h
-    else:
-        ch = round(w * th / tw)
-        x0, y0, cw = 0, (h - ch) // 2, w
+    x0, y0, ch, cw = crop_box(depth.shape, size)
+    if ch < th or cw < tw:
+        raise ValueError(f"crop {ch}x{cw} is smaller than the size {th}x{tw}")
     rgb = rgb[y0 : y0 + ch, x0 : x0 + cw]
     depth = depth[y0 : y0 + ch, x0 : x0 + cw]
     k = k.cropped(x0, y0).scaled(tw / cw, th / ch)
@@ -542,6 +550,13 @@ def import_rgbd(
                         f"{name}: colour {rgb.shape[:2]} and depth {depth.shape} sizes differ"
                     )
                 check_depth(depth, name, depth_scale)
+                _, _, ch, cw = crop_box(depth.shape, size)
+                if ch < size[0] or cw < size[1]:
+                    raise RGBDImportError(
+                        f"{name}: {depth.shape[0]}x{depth.shape[1]} frame, {ch}x{cw} after "
+                        f"cropping to the aspect of --size {size[0]}x{size[1]}; frames are "
+                        "never enlarged: choose a smaller --size"
+                    )
                 files.update(sources)
                 rgb_s, depth_s, k = crop_resize(rgb, depth, intrinsics, size)
                 depth_s = np.where(np.isfinite(depth_s) & (depth_s > 0), depth_s, 0.0)

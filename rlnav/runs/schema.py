@@ -111,6 +111,27 @@ def read_record(run: Path, finished: bool = True) -> dict[str, Any]:
     return record
 
 
+def load_checkpoint(path: Path, keys: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A resumable state rlnav wrote with ``torch.save`` (tensors, numbers, text), read with
+    ``weights_only=True`` so that no pickled code runs; anything else (a planted pickle, a
+    truncated file, a mapping without ``keys``) is a one-line :class:`RunError`."""
+    import pickle
+
+    import torch
+
+    try:
+        state = torch.load(path, weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunError(
+            f"{path}: not a checkpoint rlnav wrote ({first[:120]}); delete it to start over"
+        ) from None
+    missing = [k for k in keys if not isinstance(state, dict) or k not in state]
+    if missing:
+        raise RunError(f"{path}: key '{missing[0]}' missing; not a checkpoint rlnav wrote")
+    return state
+
+
 def load_weights(run: Path, name: str = "model.safetensors") -> dict[str, Any]:
     """A run's safetensors weights; a truncated or corrupt file is a :class:`RunError`."""
     from safetensors import SafetensorError
@@ -130,8 +151,9 @@ def finished_before(
 ) -> bool:
     """Whether a run folder ``out`` already holds this run, finished (True: nothing to do).
 
-    An existing run is continued only with ``resume`` and only as the same algo, backbone, seed
-    and settings; anything else is a :class:`RunError` naming what differs.
+    An existing run is continued (or, finished, left as it is) only with ``resume`` and only as
+    the same algo, backbone, seed and settings; anything else is a :class:`RunError` naming what
+    differs.
     """
     out = Path(out)
     if not (out / "config.json").exists():
@@ -139,8 +161,7 @@ def finished_before(
     if not resume:
         raise RunError(f"{out}: a run is already there; use --resume or another --out")
     old = read_record(out, finished=False)
-    if old.get("finished"):
-        return True
+    # checked for finished runs too: "already finished" must not stand for a run of other settings
     if old["algo"] != algo or old["backbone"] != backbone or old["seed"] != seed:
         raise RunError(
             f"{out}: holds a {old['algo']} {old['backbone']} seed {old['seed']} run; "
@@ -149,4 +170,4 @@ def finished_before(
     if old["recipe"] != recipe:
         changed = sorted(k for k, v in recipe.items() if old["recipe"].get(k) != v)
         raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
-    return False
+    return bool(old.get("finished"))

@@ -1,0 +1,64 @@
+"""The counts behind the README's reliability table: what the fault and hostile-input suites
+injected and how each case ended. Tests call :func:`tally`; with ``RLNAV_RELIABILITY_OUT=PATH``
+set, the session writes PATH (JSON) and PATH with ``.md`` (the table) at its end::
+
+    RLNAV_RELIABILITY_OUT=results/bench/reliability.json pytest tests/faults \\
+        tests/test_hostile_config.py tests/test_importer_properties.py \\
+        tests/test_dataset_checks.py tests/test_untrusted_files.py
+
+Outcomes: ``injected`` / ``survived`` (faults), ``tried`` / ``refused`` (a one-line error) /
+``accepted`` (a correct result; a wrong one fails its test, so the table's ``wrong`` column
+is what the suite found wrong and did not fail on: tried - refused - accepted).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter, defaultdict
+from pathlib import Path
+
+COUNTS: defaultdict[tuple[str, str], Counter[str]] = defaultdict(Counter)
+KINDS = {
+    "faults": ("injected", "survived"),
+    "inputs": ("tried", "refused", "accepted"),
+    "files": ("tried", "refused"),
+}
+
+
+def tally(kind: str, case: str, outcome: str, n: int = 1) -> None:
+    """Count ``n`` cases of ``case`` (a row of table ``kind``) ending in ``outcome``."""
+    if outcome not in KINDS[kind]:
+        raise ValueError(f"outcome {outcome!r} is not one of table {kind}'s {KINDS[kind]}")
+    COUNTS[(kind, case)][outcome] += n
+
+
+def table() -> str:
+    """The counts as the README's markdown tables, one per kind."""
+    lines = []
+    titles = {
+        "faults": "| Fault injected | Injected | Survived |",
+        "inputs": "| Hostile input | Tried | Refused in one line | Accepted, correct | Wrong |",
+        "files": "| File planted | Tried | Refused |",
+    }
+    for kind, outcomes in KINDS.items():
+        rows = sorted((case, c) for (k, case), c in COUNTS.items() if k == kind)
+        if not rows:
+            continue
+        lines += ["", titles[kind], "|" + "---|" * (titles[kind].count("|") - 1)]
+        for case, c in rows:
+            cells = [str(c[o]) for o in outcomes]
+            if kind == "inputs":
+                cells.append(str(c["tried"] - c["refused"] - c["accepted"]))
+            lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    return "\n".join(lines[1:]) + "\n"
+
+
+def write(path: Path) -> None:
+    """Write the counts as JSON at ``path`` and the tables beside it (``.md``)."""
+    rows = [
+        {"kind": k, "case": case, **{o: c[o] for o in KINDS[k]}}
+        for (k, case), c in sorted(COUNTS.items())
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(rows, indent=2) + "\n")
+    path.with_suffix(".md").write_text(table())
