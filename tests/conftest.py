@@ -71,12 +71,18 @@ def direct_rgb_run(tmp_path_factory):
 
 
 def pytest_sessionfinish(session, exitstatus) -> None:
-    """With RLNAV_RELIABILITY_OUT=PATH: the reliability table's counts (tests/reliability.py)."""
+    """With RLNAV_RELIABILITY_OUT=PATH: the reliability table's counts (tests/reliability.py).
+    Under pytest-xdist each worker leaves its counts beside PATH and the controller adds them."""
     import os
     from pathlib import Path
 
-    from tests.reliability import COUNTS, write
+    from tests.reliability import merge_parts, write_part
 
     path = os.environ.get("RLNAV_RELIABILITY_OUT")
-    if path and COUNTS:
-        write(Path(path))
+    if not path:
+        return
+    worker = getattr(session.config, "workerinput", {}).get("workerid")
+    if worker is not None:
+        write_part(Path(path), worker)
+    else:
+        merge_parts(Path(path))

@@ -53,12 +53,29 @@ def table() -> str:
     return "\n".join(lines[1:]) + "\n"
 
 
-def write(path: Path) -> None:
-    """Write the counts as JSON at ``path`` and the tables beside it (``.md``)."""
-    rows = [
+def _rows() -> list[dict]:
+    return [
         {"kind": k, "case": case, **{o: c[o] for o in KINDS[k]}}
         for (k, case), c in sorted(COUNTS.items())
     ]
+
+
+def write_part(path: Path, worker: str) -> None:
+    """A pytest-xdist worker's counts, beside ``path``, for :func:`merge_parts`."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(rows, indent=2) + "\n")
+    Path(f"{path}.{worker}.part").write_text(json.dumps(_rows()))
+
+
+def merge_parts(path: Path) -> None:
+    """Add the workers' counts to this process's, then write the counts as JSON at ``path``
+    and the tables beside it (``.md``)."""
+    for part in sorted(path.parent.glob(f"{path.name}.*.part")):
+        for row in json.loads(part.read_text()):
+            for outcome in KINDS[row["kind"]]:
+                COUNTS[(row["kind"], row["case"])][outcome] += row[outcome]
+        part.unlink()
+    if not COUNTS:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_rows(), indent=2) + "\n")
     path.with_suffix(".md").write_text(table())

@@ -11,6 +11,7 @@ from rlnav.algos.supervised import ensure_dataset
 from rlnav.cli import main
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset, shard_name
+from tests.reliability import tally
 
 QUIET = Console(quiet=True)
 SMALL = {"height": 16, "width": 20, "frames_per_shard": 8}
@@ -34,9 +35,11 @@ def _one_line_error(args, capsys) -> str:
 def test_a_dataset_missing_a_shard_is_refused_by_every_reader(dataset, capsys) -> None:
     """The outside probe's case: a killed collection trained on 256 of 600 frames, exit 0."""
     shutil.rmtree(dataset / shard_name(2))
+    tally("files", "a dataset missing a shard meta.json promises", "tried")
     with pytest.raises(DatasetError, match=r"meta.json: key 'shards' = 3, but the complete"):
         FrameDataset.open(dataset)
     assert "key 'shards' = 3" in _one_line_error(["data", "stats", str(dataset)], capsys)
+    tally("files", "a dataset missing a shard meta.json promises", "refused")
 
 
 def test_a_runs_own_interrupted_collection_is_finished_to_the_same_frames(tmp_path) -> None:
@@ -72,15 +75,19 @@ def test_non_finite_values_and_labels_out_of_range_are_refused(
     a = np.load(path)
     a[3] = value
     np.save(path, a)
+    tally("files", "a dataset with NaN, inf or a label out of range", "tried")
     with pytest.raises(DatasetError, match=match):
         FrameDataset.open(dataset)
+    tally("files", "a dataset with NaN, inf or a label out of range", "refused")
 
 
 def test_a_shard_whose_fields_disagree_in_length_is_refused(dataset) -> None:
     path = dataset / shard_name(0) / "depth.npy"
     np.save(path, np.load(path)[:5])
+    tally("files", "a dataset shard whose fields differ in length", "tried")
     with pytest.raises(DatasetError, match=r"depth.npy: 5 frames, label.npy has 8"):
         FrameDataset.open(dataset)
+    tally("files", "a dataset shard whose fields differ in length", "refused")
 
 
 @pytest.mark.parametrize(
@@ -106,8 +113,10 @@ def test_collect_settings_out_of_range_are_one_line_errors(tmp_path, capsys, fla
         str(tmp_path / "o"),
         *flag,
     ]
+    tally("inputs", "data collect flags out of range (seed, lateral, NaN)", "tried")
     assert match in _one_line_error(args, capsys)
     assert not (tmp_path / "o").exists()
+    tally("inputs", "data collect flags out of range (seed, lateral, NaN)", "refused")
 
 
 def test_a_mixed_family_file_collects_like_the_mixed_name(tmp_path) -> None:

@@ -24,7 +24,9 @@ SETTINGS = settings(
     max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 hostile_floats = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=False, width=32)
-metres = st.floats(0.75, 8.0, width=32)  # inside the importer's plausible medians
+metres = st.floats(
+    0.75, 8.0, width=32, allow_subnormal=False
+)  # inside the importer's plausible medians
 depth_values = st.one_of(metres, hostile_floats)  # the pixels drawn apart from the fill
 
 
@@ -49,10 +51,10 @@ def mostly(fine: st.SearchStrategy, hostile: st.SearchStrategy = hostile_floats)
 
 intrinsics = st.builds(
     Intrinsics,
-    mostly(st.floats(20, 600)),
-    mostly(st.floats(20, 600)),
-    mostly(st.floats(0, 64)),
-    mostly(st.floats(0, 48)),
+    mostly(st.floats(20, 600, allow_subnormal=False)),
+    mostly(st.floats(20, 600, allow_subnormal=False)),
+    mostly(st.floats(0, 64, allow_subnormal=False)),
+    mostly(st.floats(0, 48, allow_subnormal=False)),
 )
 
 

@@ -16,6 +16,7 @@ from rlnav.perception.registry import (
     names_from_files,
 )
 from rlnav.runs import RunError, load_policy
+from tests.reliability import tally
 
 MODULE = textwrap.dedent("""
     import pathlib
@@ -66,6 +67,7 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(
     record = json.loads((run / "config.json").read_text())
     record["backbone"] = "this:Zen"
     (run / "config.json").write_text(json.dumps(record))
+    tally("files", "a run whose config.json names a module to import", "tried")
     assert "this" not in sys.modules
     with pytest.raises(RunError, match=r"config.json: key 'backbone' = 'this:Zen'"):
         load_policy(run)
@@ -89,6 +91,7 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(
     assert out.returncode != 0 and "Beautiful is better" not in out.stdout + out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "this:Zen" in lines[0], out.stderr
+    tally("files", "a run whose config.json names a module to import", "refused")
 
 
 @pytest.mark.parametrize(
@@ -114,5 +117,7 @@ def test_a_runs_recorded_settings_are_checked_as_a_recipes_are(
     head, _, tail = key.partition(".")
     (record[head] if tail else record)[tail or head] = value
     (run / "config.json").write_text(json.dumps(record))
+    tally("files", "a run whose config.json holds wrong types or ranges", "tried")
     with pytest.raises((ConfigError, RunError), match=r"config.json: " + match):
         load_policy(run)
+    tally("files", "a run whose config.json holds wrong types or ranges", "refused")

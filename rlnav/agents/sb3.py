@@ -335,20 +335,37 @@ class SB3Policy:
             fused = extractor.fuse(window, goal)
             return policy.action_net(policy.mlp_extractor.forward_actor(fused))
 
+    def _logits(self, obs: dict[str, np.ndarray]) -> Tensor:
+        """Action logits (1, 5) of one observation: the networks SB3's ``predict`` runs, called
+        directly (no distribution object, no numpy round trips); a recurrent policy steps its
+        LSTM from the kept state (zero at an episode's start, as RecurrentPPO's ``predict``)."""
+        from stable_baselines3.common.policies import BaseModel
+
+        policy = self.policy
+        policy.set_training_mode(False)
+        with torch.inference_mode():
+            obs_t, _ = policy.obs_to_tensor(self.policy_obs(obs))
+            features = BaseModel.extract_features(policy, obs_t, policy.pi_features_extractor)
+            if self.recurrent:
+                from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+                assert isinstance(policy, RecurrentActorCriticPolicy)
+                if self._state is None:
+                    zero = torch.zeros(policy.lstm_hidden_state_shape)  # (layers, 1, hidden)
+                    self._state = (zero, zero)
+                starts = torch.tensor([float(self._start)])
+                latent, self._state = policy._process_sequence(
+                    features, self._state, starts, policy.lstm_actor
+                )
+                self._start = False
+            else:
+                latent = features
+            return policy.action_net(policy.mlp_extractor.forward_actor(latent))
+
     def act(self, obs: Any, info: dict[str, Any]) -> int:
         if self._window is not None:
             return int(self._windowed_logits(obs).argmax(1)[0])
-        if self.recurrent:
-            action, self._state = self.policy.predict(
-                self.policy_obs(obs),
-                state=self._state,
-                episode_start=np.array([self._start]),
-                deterministic=True,
-            )
-            self._start = False
-        else:
-            action, _ = self.policy.predict(self.policy_obs(obs), deterministic=True)
-        return int(np.asarray(action).reshape(-1)[0])
+        return int(self._logits(obs).argmax(1)[0])
 
 
 def prefixed(tensors: dict[str, Any], prefix: str) -> dict[str, Any]:
