@@ -297,6 +297,11 @@ class SB3Policy:
         self.name = name
         self.n_obs_steps = frames
         self.recurrent = recurrent
+        lstm = getattr(policy, "lstm_actor", None)
+        one_layer = isinstance(lstm, nn.LSTM) and lstm.num_layers == 1 and not lstm.bidirectional
+        if recurrent and not one_layer:
+            raise ValueError("SB3Policy steps a one-layer, one-way LSTM (RecurrentPPO's default)")
+        policy.set_training_mode(False)  # once: it walks every module
         self._window = FeatureWindow(frames) if frames > 1 else None
         self._state: Any = None
         self._start = True
@@ -338,11 +343,11 @@ class SB3Policy:
     def _logits(self, obs: dict[str, np.ndarray]) -> Tensor:
         """Action logits (1, 5) of one observation: the networks SB3's ``predict`` runs, called
         directly (no distribution object, no numpy round trips); a recurrent policy steps its
-        LSTM from the kept state (zero at an episode's start, as RecurrentPPO's ``predict``)."""
+        LSTM cell from the kept state (zero at an episode's start, as RecurrentPPO's
+        ``predict``)."""
         from stable_baselines3.common.policies import BaseModel
 
         policy = self.policy
-        policy.set_training_mode(False)
         with torch.inference_mode():
             obs_t, _ = policy.obs_to_tensor(self.policy_obs(obs))
             features = BaseModel.extract_features(policy, obs_t, policy.pi_features_extractor)
@@ -350,13 +355,15 @@ class SB3Policy:
                 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 
                 assert isinstance(policy, RecurrentActorCriticPolicy)
-                if self._state is None:
-                    zero = torch.zeros(policy.lstm_hidden_state_shape)  # (layers, 1, hidden)
+                lstm = policy.lstm_actor
+                if self._state is None or self._start:  # zero at an episode's start
+                    zero = torch.zeros(1, lstm.hidden_size)
                     self._state = (zero, zero)
-                starts = torch.tensor([float(self._start)])
-                latent, self._state = policy._process_sequence(
-                    features, self._state, starts, policy.lstm_actor
-                )
+                # one cell step: nn.LSTM's sequence call costs more than the step itself
+                names = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
+                w: list[Tensor] = [getattr(lstm, f"{n}_l0") for n in names]
+                self._state = torch.lstm_cell(features, self._state, *w)
+                latent = self._state[0]
                 self._start = False
             else:
                 latent = features
