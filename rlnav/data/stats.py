@@ -10,6 +10,7 @@ from rich.table import Table
 
 from rlnav.data.format import FrameDataset
 from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.viz import save_figure
 
 # The authors' NYUv2 labels (1,449 frames), the paper's table, in primitive order (%).
 NYU_DISTRIBUTION = {
@@ -131,8 +132,4 @@ def plot_stats(stats: dict, path: Path) -> Path:
     ax.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
