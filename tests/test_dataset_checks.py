@@ -137,9 +137,11 @@ def test_a_mixed_family_file_collects_like_the_mixed_name(tmp_path) -> None:
 def test_an_output_under_a_file_is_a_one_line_error(tmp_path, capsys) -> None:
     (tmp_path / "a-file").write_text("x")
     args = ["data", "collect", "--family", "corridor", "--split", "train", "--frames", "4"]
+    tally("faults", "an output folder under a file", "injected")
     err = _one_line_error([*args, "--out", str(tmp_path / "a-file" / "sub")], capsys)
     assert "a-file/sub" in err and "Not a directory" in err
     assert (tmp_path / "a-file").read_text() == "x"  # nothing already there is lost
+    tally("faults", "an output folder under a file", "survived")
 
 
 @pytest.mark.parametrize("resume", [False, True])

@@ -1,10 +1,13 @@
 """Atomic writes and the sweep of temporaries killed writers leave (rlnav.files)."""
 
+import os
+
 import numpy as np
 import pytest
 
 from rlnav.cli import main
 from rlnav.files import atomic_write, is_temporary, sweep_temporaries
+from tests.reliability import tally
 
 
 def test_a_failed_atomic_write_keeps_the_old_file_and_leaves_nothing(tmp_path) -> None:
@@ -68,3 +71,29 @@ def test_a_command_sweeps_what_a_killed_run_left_at_its_out(tmp_path) -> None:
     assert main([*args, "--size", "32x40", "--out", str(out)]) == 0
     assert not any(p.exists() for p in left)
     assert (out / "meta.json").is_file()
+
+
+def test_a_full_disk_is_one_line_and_keeps_the_old_result(tmp_path, capsys, monkeypatch) -> None:
+    """A full disk, as the writer meets it (ENOSPC from the write; a real full file system is
+    not at hand in a test): one line, exit 2, the previous result untouched, no temporary."""
+    import errno
+    import io
+
+    import rlnav.files
+
+    out = tmp_path / "worlds.json"
+    out.write_text('{"old": true}')
+
+    class Full(io.BytesIO):
+        def write(self, data) -> int:
+            raise OSError(errno.ENOSPC, "No space left on device", str(out))
+
+    monkeypatch.setattr(rlnav.files.os, "fdopen", lambda fd, mode: (os.close(fd), Full())[1])
+    args = ["bench", "worlds", "--worlds", "1", "--families", "corridor", "--out", str(out)]
+    tally("faults", "a full disk (ENOSPC) as a result is written", "injected")
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0] and "worlds.json" in err[0]
+    assert out.read_text() == '{"old": true}'
+    assert [p.name for p in tmp_path.iterdir()] == ["worlds.json"]
+    tally("faults", "a full disk (ENOSPC) as a result is written", "survived")
