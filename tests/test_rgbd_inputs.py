@@ -25,6 +25,7 @@ from rlnav.data.rgbd import (
 )
 from rlnav.labels import Intrinsics
 from rlnav.world import generate_world, load_family
+from tests.reliability import tally
 
 from .conftest import free_poses
 
@@ -252,9 +253,11 @@ def test_a_killed_import_leaves_no_temporary_and_no_traceback(frames, tmp_path, 
         time.sleep(0.05)
     time.sleep(0.5)
     os.kill(proc.pid, sig)
+    tally("faults", "SIGTERM or Ctrl-C of rlnav data import-rgbd", "injected")
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err and "interrupted" in err
     assert not list(tmp_path.glob(".ds*")) and not (tmp_path / "ds").exists()
+    tally("faults", "SIGTERM or Ctrl-C of rlnav data import-rgbd", "survived")
 
 
 def test_resize_samples_the_centre_of_each_block() -> None:
