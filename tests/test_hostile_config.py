@@ -37,6 +37,12 @@ values = st.recursive(
     max_leaves=12,
 )
 PPO_KEYS = [f.name for f in dataclasses.fields(PPOConfig)]
+
+
+def mostly(fine: st.SearchStrategy, hostile: st.SearchStrategy) -> st.SearchStrategy:
+    """``fine`` seven times in eight, else ``hostile`` (not at 0: hypothesis favours it), so
+    that the accepting path is exercised as well as the refusing one."""
+    return st.integers(0, 7).flatmap(lambda i: hostile if i == 5 else fine)
 SETTINGS = settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -46,12 +52,31 @@ def _dump(path, mapping) -> None:
     path.write_text(yaml.safe_dump(mapping, allow_unicode=True))
 
 
+# a recipe as a user writes one (a few settings in range) or random keys and values
+USER_RECIPES = st.fixed_dictionaries(
+    {},
+    optional={
+        "learning_rate": st.floats(1e-5, 1e-2, allow_subnormal=False),
+        "n_steps": st.integers(16, 512),
+        "gamma": st.floats(0.9, 0.999, allow_subnormal=False),
+        "ent_coef": st.floats(0.0, 0.1, allow_subnormal=False),
+        "n_envs": st.integers(1, 4),
+        "fusion": st.sampled_from(["none", "stack", "late"]),
+    },
+)
+
+
 @SETTINGS
-@given(st.dictionaries(st.sampled_from(PPO_KEYS) | st.text(max_size=10), values, max_size=6))
+@given(
+    st.one_of(
+        USER_RECIPES,
+        st.dictionaries(st.sampled_from(PPO_KEYS) | st.text(max_size=10), values, max_size=6),
+    )
+)
 def test_a_recipe_of_random_values_loads_correctly_or_is_one_clear_error(tmp_path, mapping) -> None:
     path = tmp_path / "recipe.yaml"
     _dump(path, mapping)
-    case = "recipe files (random keys and values)"
+    case = "recipe files (a user's settings, random keys and values)"
     tally("inputs", case, "tried")
     try:
         cfg = ppo_config(path)
@@ -175,8 +200,26 @@ FAMILY_KEYS = st.sampled_from(["family", "splits", "params"]) | st.text(max_size
 _count = iter(range(10**9))
 
 
+# a family file as a user writes one (its own splits, some parameters) or random keys and values
+SPLITS = st.integers(0, 10**6).map(
+    lambda a: {"train": [a, a + 50], "val": [a + 50, a + 60], "test": [a + 60, a + 70]}
+)
+PARAMS = st.fixed_dictionaries(
+    {},
+    optional={
+        "width_m": st.floats(1.2, 3.0, allow_subnormal=False),
+        "bends": st.integers(0, 3),
+        "ceiling_height_m": st.tuples(st.just(2.4), st.floats(2.5, 3.2)).map(list),
+    },
+)
+FAMILY_FILES = st.one_of(
+    st.fixed_dictionaries({}, optional={"splits": SPLITS, "params": PARAMS}),
+    st.dictionaries(FAMILY_KEYS, values, max_size=4),
+)
+
+
 @SETTINGS
-@given(st.dictionaries(FAMILY_KEYS, values, max_size=4), st.sampled_from(["corridor", "office"]))
+@given(FAMILY_FILES, st.sampled_from(["corridor", "office"]))
 def test_a_family_file_of_random_values_loads_or_is_one_clear_error(
     tmp_path, mapping, base
 ) -> None:
@@ -185,14 +228,22 @@ def test_a_family_file_of_random_values_loads_or_is_one_clear_error(
     mapping.setdefault("family", base)
     path = tmp_path / f"family-{next(_count)}.yaml"
     _dump(path, mapping)
-    tally("inputs", "world family files (random keys and values)", "tried")
+    case = "world family files (a user's, random keys and values)"
+    tally("inputs", case, "tried")
     try:
-        load_family(path)
+        config = load_family(path)
     except ConfigError as exc:
         assert "\n" not in str(exc) and str(path) in str(exc) and len(str(exc)) < 2000
-        tally("inputs", "world family files (random keys and values)", "refused")
+        tally("inputs", case, "refused")
         return
-    tally("inputs", "world family files (random keys and values)", "accepted")
+    # accepted: what the file says is what the config holds
+    for split, (first, last) in mapping.get("splits", {}).items():
+        assert (config.splits[split].start, config.splits[split].stop) == (first, last)
+    for key, value in mapping.get("params", {}).items():
+        got = getattr(config.params, key)
+        # a number is held as the range [v, v]
+        assert set(np.atleast_1d(got).tolist()) == set(np.atleast_1d(value).tolist()), key
+    tally("inputs", case, "accepted")
 
 
 numbers = st.integers(-(10**7), 10**7) | st.floats(
@@ -202,12 +253,15 @@ numbers = st.integers(-(10**7), 10**7) | st.floats(
 
 @settings(max_examples=60, deadline=None)
 @given(
-    moving=st.integers(-3, 10**6) | st.just(True),
-    size=st.lists(st.integers(-4, 1100), min_size=1, max_size=3),
-    fov=numbers,
-    max_steps=st.none() | st.integers(-3, 10**7),
-    penalty=numbers,
-    primitives=st.integers(-2, 100),
+    moving=mostly(st.integers(0, 8), st.integers(-3, 10**6) | st.just(True)),
+    size=mostly(
+        st.tuples(st.integers(8, 96), st.integers(8, 96)).map(list),
+        st.lists(st.integers(-4, 1100), min_size=1, max_size=3),
+    ),
+    fov=mostly(st.floats(30, 120, allow_subnormal=False), numbers),
+    max_steps=mostly(st.none() | st.integers(1, 200), st.integers(-3, 10**7)),
+    penalty=mostly(st.floats(-10, 0, allow_subnormal=False), numbers),
+    primitives=mostly(st.sampled_from([3, 5, 7]), st.integers(-2, 100)),
 )
 def test_env_constructor_serves_every_setting_in_range_or_says_which_is_not(
     moving, size, fov, max_steps, penalty, primitives

@@ -30,7 +30,7 @@ def test_bc_training_killed_at_random_moments_resumes_to_the_same_weights(tmp_pa
     base += _sets(features_dim=16, head_hidden=8)
     whole = timed((*base, "--out", str(tmp_path / "whole")))
     out = tmp_path / "killed"
-    for after in moments(3, 5.0, whole, 2):
+    for after in moments(3, 5.0, whole, 1):  # one kill: each training costs CI seconds
         kill_and_check(
             "SIGKILL of rlnav train --algo bc", (*base, "--out", str(out), "--resume"), out, after
         )
