@@ -1,21 +1,29 @@
 #!/usr/bin/env bash
-# Multi-frame fusion: for supervised, BC and PPO, each fusion (none, stack, late, gru) at K=3
+# Multi-frame fusion: for supervised, BC and PPO, `none` against stack, late and gru at K=3
 # frames, direct-RGB and two-stage backbones, on corridor worlds; offline (supervised) and
-# closed loop on the route and roam tasks, the same 20 test episodes as results/ppo, results/bc.
+# closed loop on the route and roam tasks, on the 20 test episodes of results/ppo, results/bc.
 #
-#   results/fusion/run.sh                                   # the whole study (3 seeds)
-#   SEEDS=0 BACKBONES=direct-rgb results/fusion/run.sh      # what is committed so far
+#   results/fusion/run.sh                            # the whole study
+#   SEEDS=0 BACKBONES=direct-rgb results/fusion/run.sh   # what is committed (2026-12-18)
 #
-# Budgets are the ones results/ppo and results/bc use for the same backbone and mode, so a
-# K=3 row is comparable with theirs. PPO's gru is RecurrentPPO (an LSTM state over the episode,
-# one frame a step: frames=1); every other fusion reads windows of 3. Every run resumes.
-# Time on 2 CPU cores: about 100 minutes per backbone and seed for direct-RGB (BC and PPO train
-# the backbone on 3 frames a sample), plus 10 minutes of evaluation.
+# Time on 2 CPU cores, measured for the committed slice with other work beside it: 48 min of
+# training (supervised 14, BC 11, PPO 23) and 11.5 min of closed loop (both tasks). The whole
+# study is estimated at 4-4.5 h: two-stage seed 0 (not run; its stage 1 is the slowest part),
+# seeds 1 and 2 (two fusions each instead of four) and their closed loop. It does not fit the
+# 3 hours the study was asked to fit in.
+#
+# Design. Per backbone and seed, the supervised `none` run (trained from scratch on windows of
+# K frames, of which it reads the newest) is the perception every other run of that backbone
+# and seed starts from, frozen: the fused supervised heads, and every BC and PPO run. So the
+# four fusions see the same per-frame features and differ in the history they are given alone.
+# Stage 1 (seed 0): all four fusions of every algo and backbone. Stage 2 (seeds 1 and 2): `none`
+# and the fusion that scored best on seed 0's *validation* (best_fusion.py; test episodes are
+# never used to choose). PPO's gru is RecurrentPPO (an LSTM state over the episode, one frame a
+# step); every other fusion reads windows of K. Every step is seeded; finished runs are skipped.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 SEEDS="${SEEDS:-0 1 2}"
 BACKBONES="${BACKBONES:-direct-rgb two-stage}"
-FUSIONS="${FUSIONS:-none stack late gru}"
 K=3
 FAMILY=corridor
 R=runs/fusion
@@ -27,41 +35,40 @@ done
 [ -f data/demos/$FAMILY/meta/info.json ] || rlnav data demos --expert privileged \
   --family $FAMILY --episodes 200 --seed 0 --out data/demos/$FAMILY
 for seed in $SEEDS; do
-  [ -f runs/quickstart/two-stage-seed$seed-1500x6/model.safetensors ] || \
-    [[ " $BACKBONES " != *" two-stage "* ]] || rlnav compare --out results/quickstart
   for b in $BACKBONES; do
-    for f in $FUSIONS; do
-      rlnav train --algo supervised --backbone $b --seed $seed --frames $K --fusion $f --resume \
-        --out $R/supervised/$b-$f-seed$seed --set train_data=data/fusion/train \
-        --set val_data=data/fusion/val --set epochs=6 --set stage1_epochs=6
-      rlnav eval-offline $R/supervised/$b-$f-seed$seed --data data/fusion/test \
-        --out results/fusion/offline/$b-$f-seed$seed
-      if [ $b = two-stage ]; then  # frozen from the quickstart run, as results/bc
-        rlnav train --algo bc --backbone $b --seed $seed --frames $K --fusion $f --resume \
-          --out $R/bc/$b-$f-seed$seed --set dataset=data/demos/$FAMILY \
-          --set backbone_mode=frozen --set init_from=runs/quickstart/$b-seed$seed-1500x6 \
-          --set steps=1500 --set eval_freq=500
-      else
-        rlnav train --algo bc --backbone $b --seed $seed --frames $K --fusion $f --resume \
-          --out $R/bc/$b-$f-seed$seed --set dataset=data/demos/$FAMILY \
-          --set steps=400 --set eval_freq=200 --set eval_episodes=5
-      fi
-      pk=$([ $f = gru ] && echo 1 || echo $K)
-      if [ $b = two-stage ]; then  # frozen from the quickstart run, as results/ppo
-        rlnav train --algo ppo --backbone $b --seed $seed --frames $pk --fusion $f --resume \
-          --out $R/ppo/$b-$f-seed$seed --set family=$FAMILY --set backbone_mode=frozen \
-          --set init_from=runs/quickstart/$b-seed$seed-1500x6 \
-          --set total_timesteps=30000 --set eval_freq=5000
-      else
-        rlnav train --algo ppo --backbone $b --seed $seed --frames $pk --fusion $f --resume \
-          --out $R/ppo/$b-$f-seed$seed --set family=$FAMILY \
-          --set total_timesteps=8192 --set eval_freq=2048
-      fi
+    src=$R/supervised/$b-none-seed$seed  # the perception of this backbone and seed
+    if [ $seed = 0 ]; then fusions="none stack late gru"; fi
+    for algo in supervised bc ppo; do
+      [ $seed = 0 ] || fusions="none $(python3 results/fusion/best_fusion.py $algo $b)"
+      for f in $fusions; do
+        out=$R/$algo/$b-$f-seed$seed
+        frozen=(--set backbone_mode=frozen --set init_from=$src)
+        case $algo in
+          supervised)
+            [ $f = none ] && frozen=()
+            rlnav train --algo supervised --backbone $b --seed $seed --frames $K --fusion $f \
+              --resume --out $out --set train_data=data/fusion/train \
+              --set val_data=data/fusion/val --set epochs=6 --set stage1_epochs=6 "${frozen[@]}"
+            off=results/fusion/offline/$b-$f-seed$seed
+            [ -f $off/eval_test.json ] || rlnav eval-offline $out --data data/fusion/test --out $off ;;
+          bc)
+            rlnav train --algo bc --backbone $b --seed $seed --frames $K --fusion $f --resume \
+              --out $out --set dataset=data/demos/$FAMILY --set steps=1500 --set eval_freq=500 \
+              "${frozen[@]}" ;;
+          ppo)
+            pk=$([ $f = gru ] && echo 1 || echo $K)
+            rlnav train --algo ppo --backbone $b --seed $seed --frames $pk --fusion $f --resume \
+              --out $out --set family=$FAMILY --set total_timesteps=15000 --set eval_freq=5000 \
+              "${frozen[@]}" ;;
+        esac
+      done
     done
   done
 done
-for task in route roam; do
-  rlnav eval expert straight $R/*/*-seed? --family $FAMILY --task $task --split test \
-    --episodes 20 --seed 0 --workers 2 --out results/fusion/$task
+for b in $BACKBONES; do  # one table per backbone and task, every algo, fusion and seed in it
+  for task in route roam; do
+    rlnav eval expert straight $R/*/$b-*-seed? --family $FAMILY --task $task --split test \
+      --episodes 20 --seed 0 --workers 2 --out results/fusion/$task/$b
+  done
 done
 rlnav bench fusion --out results/fusion/latency.json

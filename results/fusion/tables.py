@@ -1,0 +1,83 @@
+"""Print the README's fusion tables from the committed results (run from the repository root):
+
+    python results/fusion/tables.py
+
+Closed loop: success and route progress [95% interval] per algo and fusion, one table per
+backbone and task (``results/fusion/{route,roam}/BACKBONE/summary.json``). Offline: the
+supervised runs' accuracy, top-2, safe and safe@2m on the test windows
+(``results/fusion/offline/*/eval_test.json``).
+"""
+
+import json
+from pathlib import Path
+
+ROOT = Path("results/fusion")
+FUSIONS = ("none", "stack", "late", "gru")
+ALGOS = ("supervised", "bc", "ppo")
+
+
+def _cell(metric: list[float], interval: bool = True) -> str:
+    estimate, low, high = metric
+    return f"{estimate:.2f} [{low:.2f}, {high:.2f}]" if interval else f"{estimate:.2f}"
+
+
+def closed_loop(task: str, backbone: str) -> list[str]:
+    """The closed-loop table of one task and backbone, or nothing when it was not run."""
+    path = ROOT / task / backbone / "summary.json"
+    if not path.is_file():
+        return []
+    rows = json.loads(path.read_text())["summary"]
+    head = f"| {task}, {backbone} | " + " | ".join(FUSIONS) + " |"
+    lines = [head, "|---" * (len(FUSIONS) + 1) + "|"]
+    for algo in ALGOS:
+        cells = []
+        for fusion in FUSIONS:
+            found = [r for r in rows if r["algo"] == algo and r["fusion"].split("/")[0] == fusion]
+            cells.append(
+                " / ".join(
+                    f"{_cell(r['success'])}, {_cell(r['route_progress'], False)}"
+                    + (
+                        f" (seeds {','.join(map(str, r['train_seeds']))})"
+                        if r["train_seeds"] != [0]
+                        else ""
+                    )
+                    for r in found
+                )
+                or "-"
+            )
+        lines.append(f"| {algo} | " + " | ".join(cells) + " |")
+    refs = {r["policy"]: r for r in rows if r["algo"] in ("expert", "straight")}
+    lines.append("")
+    lines.append(
+        "References: "
+        + "; ".join(
+            f"{name} {_cell(r['success'])}, {_cell(r['route_progress'], False)}"
+            for name, r in sorted(refs.items())
+        )
+    )
+    return lines
+
+
+def offline() -> list[str]:
+    """The supervised runs' offline table, one row per backbone, fusion and seed."""
+    lines = [
+        "| run | accuracy | top-2 | safe | safe@2m |",
+        "|---|---|---|---|---|",
+    ]
+    for path in sorted((ROOT / "offline").glob("*/eval_test.json")):
+        d = json.loads(path.read_text())
+        cells = [
+            f"{d[k]:.3f} [{d['intervals'][k][0]:.3f}, {d['intervals'][k][1]:.3f}]"
+            for k in ("accuracy", "top2_accuracy", "safe", "safe2m")
+        ]
+        lines.append(f"| {path.parent.name} | " + " | ".join(cells) + " |")
+    return lines
+
+
+if __name__ == "__main__":
+    for backbone in ("direct-rgb", "two-stage"):
+        for task in ("route", "roam"):
+            table = closed_loop(task, backbone)
+            if table:
+                print("\n".join(table) + "\n")
+    print("\n".join(offline()))
