@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import gc
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -39,6 +40,11 @@ RENDER_VIEWS = ("topdown", "camera", "both")
 ROAM_STEPS = 60  # roam episodes fly this many steps unless max_steps says otherwise
 GOAL_TOLERANCE_M = 0.4  # success within this arc length of the route's end
 WORLD_CACHE_SIZE = 32  # generated worlds kept per env
+# Resets between full garbage collections. The worlds an env leaves behind hold reference
+# cycles that only a full collection frees, and Python runs one rarely: 8 subprocess envs grew
+# 10.5% in 1,000,000 steps (rlnav bench soak) until one ran; a gc.collect() every 256 resets
+# keeps an env flat (a few ms each).
+COLLECT_EVERY = 256
 MAX_PREFETCH = 64  # worlds generated ahead, at most
 # What a 2-core, 24 GiB machine serves: more moving boxes make a step take seconds and memory
 # grow without end (pymunk crashed at 100,000), bigger images exceed the memory of a rollout.
@@ -309,6 +315,7 @@ class NavEnv(gym.Env):
         self.world: World | None = None
         self._sim: Simulator | None = None
         self._frame: Frame | None = None
+        self._resets = 0
 
     # -- world management ------------------------------------------------------------------
     def _world(self, seed: int) -> tuple[World, Scene]:
@@ -374,6 +381,9 @@ class NavEnv(gym.Env):
         self, seed: int | None, options: dict[str, Any] | None
     ) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
+        self._resets += 1
+        if self._resets % COLLECT_EVERY == 0:  # the cycles of the worlds left behind
+            gc.collect()
         options = options or {}
         if "world_seed" in options:
             world_seed = int(options["world_seed"])
