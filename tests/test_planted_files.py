@@ -11,7 +11,6 @@ import pytest
 from rich.console import Console
 
 from rlnav.cli import main
-from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import shard_name
 from tests.reliability import tally
 
@@ -38,16 +37,10 @@ def _refused(case: str, args: list[str], capsys, marker: Path) -> str:
     return err[0]
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("planted")
-    for split, n, seed in (("train", 24, 0), ("val", 8, 1)):
-        collect(
-            CollectConfig("corridor", split, n, seed, height=32, width=40),
-            root / split,
-            console=QUIET,
-        )
-    return root
+@pytest.fixture
+def data(direct_rgb_run) -> Path:
+    """The shared tiny corridor datasets (train and val at 32x40; tests/conftest.py)."""
+    return direct_rgb_run.parent
 
 
 def _train_args(data, out) -> list[str]:
