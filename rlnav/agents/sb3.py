@@ -105,7 +105,7 @@ class NavExtractor(BaseFeaturesExtractor):
         """Per-frame features (B, K, F), oldest first, and the newest goal (B, 2) -> the
         extractor's output (see the class doc)."""
         k = features.shape[1]
-        if k != self.frames:
+        if k != self.frames and not (self.fusion == "none" and k == 1):  # none: newest alone
             raise ValueError(f"expected {self.frames} frames, got {k}")
         g = [scaled_goal(goal)] if self.has_goal and goal is not None else []
         if self.fusion == "none":
@@ -132,9 +132,6 @@ class NavExtractor(BaseFeaturesExtractor):
         goal = obs.get("goal") if self.has_goal else None
         if goal is not None and goal.dim() == 3:  # a window of goals: the newest is read
             goal = goal[:, -1]
-        if self.fusion == "none":
-            g = [scaled_goal(goal)] if goal is not None else []
-            return torch.cat([feats[:, -1], *g], dim=1)
         return self.fuse(feats, goal)
 
 

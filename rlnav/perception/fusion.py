@@ -104,20 +104,17 @@ class FusedClassifier(nn.Module):
         return self.backbone(flat).reshape(b, k, -1)
 
     def fuse(self, features: Tensor, goal: Tensor | None = None) -> Tensor:
-        """Logits (B, P) from per-frame features (B, K, F), oldest first, and the newest goal."""
-        if features.shape[1] != self.frames:
+        """Logits (B, P) from per-frame features (B, K, F), oldest first (``none``: or the
+        newest alone, (B, 1, F)), and the newest goal."""
+        newest_only = self.fusion == "none" and features.shape[1] == 1  # all ``none`` reads
+        if features.shape[1] != self.frames and not newest_only:
             raise ValueError(f"expected {self.frames} frames, got {features.shape[1]}")
         return fuse(self.fusion, self.head, self.gru, features, self._extra(goal))
 
     def forward(self, window: dict[str, Tensor]) -> Tensor:
         if self.fusion == "none":  # only the newest frame is read: the backbone sees it alone
-            newest = {k: v[:, -1:] if k in self.backbone.obs_keys else v for k, v in window.items()}
-            return self._newest(self.features(newest), window.get("goal"))
+            window = {k: v[:, -1:] if k in self.backbone.obs_keys else v for k, v in window.items()}
         return self.fuse(self.features(window), window.get("goal"))
-
-    def _newest(self, features: Tensor, goal: Tensor | None) -> Tensor:
-        """``none``'s logits from the newest frame's features (B, 1, F)."""
-        return fuse("none", self.head, None, features, self._extra(goal))
 
     def head_on_state(self, state: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits (B, P) from the GRU's last state (B, hidden) (``gru`` only; what closed
@@ -141,8 +138,6 @@ class FusedClassifier(nn.Module):
         flat = self.backbone.from_geometry(  # type: ignore[operator]
             depth.reshape(b * k, *depth.shape[2:]), normal.reshape(b * k, *normal.shape[2:])
         )
-        if self.fusion == "none":
-            return self._newest(flat.reshape(b, k, -1), goal)
         return self.fuse(flat.reshape(b, k, -1), goal)
 
     def fusion_parameters(self) -> list[nn.Parameter]:
