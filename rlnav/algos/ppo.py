@@ -18,7 +18,8 @@ same code as ``rlnav eval``; the best by (success, route progress) is kept. A ru
     config.json         the shared run schema (rlnav.runs.schema) + "best" and "timesteps"
     model.safetensors   the best weights: "policy.*" (actor-critic), "backbone.*" (if frozen)
     evaluations.csv     the learning curve: timesteps, validation success and progress, ...
-    last/               weights, optimiser state and counters of the last evaluation (--resume)
+    last/               the last evaluation's weights, optimiser, counters and rollout state
+                        (envs, observation, generators): --resume continues exactly from it
     sb3_model.zip       SB3's own save for SB3 users (pickled; rlnav never reads it)
     tb/                 TensorBoard logs (SB3's rollout/ and train/ scalars, eval/)
 """
@@ -56,6 +57,7 @@ from rlnav.agents.sb3 import (
     sb3_space,
     windowed,
 )
+from rlnav.algos.ppo_resume import EpisodeRecord, restore_rollout_state, save_rollout_state
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import obs_to_tensors
 from rlnav.data.window import MAX_FRAMES, frame_history
@@ -209,6 +211,14 @@ class FrozenFeatures(VecEnvWrapper):
         return out, rewards, dones, infos
 
 
+def training_wrappers(env: gym.Env, frames: int = 1) -> gym.Env:
+    """What a training env is wrapped in, above SB3's Monitor: the frame history (``frames`` >
+    1, images only) and, outermost, the episode record an exact ``--resume`` replays."""
+    if frames > 1:
+        env = frame_history(env, frames)
+    return EpisodeRecord(env)
+
+
 def _start_backbone(backbone: str, cfg: PPOConfig) -> dict[str, torch.Tensor] | None:
     """The weights ``init_from`` gives the backbone (None when training from scratch)."""
     if cfg.backbone_mode == "scratch":
@@ -350,8 +360,8 @@ class PPOTrainer:
             env_kwargs={**self.train_env_kwargs, "prefetch_worlds": prefetch},
             vec_env_cls=vec_cls,
             monitor_kwargs={"info_keywords": ("is_success",)},
-            wrapper_class=frame_history if stack else None,  # type: ignore[arg-type]
-            wrapper_kwargs={"frames": self.window} if stack else None,
+            wrapper_class=training_wrappers,
+            wrapper_kwargs={"frames": self.window if stack else 1},
         )
         self.frozen: Backbone | None = None
         if frozen:
@@ -442,19 +452,30 @@ class PPOTrainer:
         return row
 
     def _save_last(self, tensors: dict[str, torch.Tensor], timesteps: int) -> None:
+        # Every file of a checkpoint goes to its own folder last/<timesteps>, then state.json
+        # names it (atomically) and the older folders go: a kill anywhere leaves state.json
+        # naming a whole checkpoint, never the weights of one and the rollout state of another.
         last = self.out / "last"
-        last.mkdir(exist_ok=True)
-        _save_tensors(tensors, last / "weights.safetensors")
-        tmp = last / ".optimizer.pt.tmp"
+        folder = last / f"{timesteps:012d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        _save_tensors(tensors, folder / "weights.safetensors")
+        tmp = folder / ".optimizer.pt.tmp"
         torch.save(self.model.policy.optimizer.state_dict(), tmp)
-        tmp.replace(last / "optimizer.pt")
+        tmp.replace(folder / "optimizer.pt")
+        save_rollout_state(self.model, self.venv, folder)
         state = {
             "timesteps": timesteps,
+            "checkpoint": folder.name,
             "best": list(self.best) if self.best else None,
             "history": self.history,
             "wall_s": self.history[-1]["wall_s"],
         }
         atomic_write(last / "state.json", json.dumps(state).encode())
+        _drop_other_checkpoints(last, folder.name)
+        self.write_curve()
+
+    def write_curve(self) -> None:
+        """``evaluations.csv`` from the learning curve so far."""
         with (self.out / ".evaluations.csv.tmp").open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
             writer.writeheader()
@@ -462,17 +483,25 @@ class PPOTrainer:
         (self.out / ".evaluations.csv.tmp").replace(self.out / "evaluations.csv")
 
     def resume(self) -> int:
-        """Load ``last/``; returns the timesteps already trained."""
+        """Load ``last/``: weights, optimiser, curve and the rollout state (``ppo_resume``), so
+        the run continues as if never stopped. Returns the timesteps already trained."""
         from rlnav.runs.schema import load_weights
 
         last = self.out / "last"
         state = json.loads((last / "state.json").read_text())
-        tensors = load_weights(last, "weights.safetensors")
-        self.model.policy.load_state_dict(
-            prefixed(tensors, "policy.")
-        )
-        optim = load_checkpoint(last / "optimizer.pt", ("state", "param_groups"))
+        if "checkpoint" not in state:
+            raise RunError(
+                f"{last}/state.json: no key 'checkpoint' (written by an older rlnav, without "
+                "the rollout state an exact resume needs); start the run again without --resume"
+            )
+        folder = last / str(state["checkpoint"])
+        _drop_other_checkpoints(last, folder.name)
+        tensors = load_weights(folder, "weights.safetensors")
+        self.model.policy.load_state_dict(prefixed(tensors, "policy."))
+        optim = load_checkpoint(folder / "optimizer.pt", ("state", "param_groups"))
         self.model.policy.optimizer.load_state_dict(optim)
+        history = self.venv.history if isinstance(self.venv, FrozenFeatures) else None
+        restore_rollout_state(self.model, self.venv, folder, history)
         self.history = state["history"]
         self.best = (float(state["best"][0]), float(state["best"][1])) if state["best"] else None
         if self.best is not None:
@@ -482,6 +511,20 @@ class PPOTrainer:
         self.model.num_timesteps = done
         self.next_eval = done + (self.cfg.eval_freq or self.cfg.total_timesteps)
         return done
+
+
+def _drop_other_checkpoints(last: Path, keep: str) -> None:
+    """Remove ``last/``'s checkpoint folders and files other than ``keep`` (earlier ones, or a
+    later one a kill left before its state.json)."""
+    import shutil
+
+    for entry in last.iterdir():
+        if entry.name in (keep, "state.json"):
+            continue
+        if entry.is_dir():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
 
 
 def train_ppo(
@@ -534,6 +577,7 @@ def train_ppo(
             steps = trainer.model.num_timesteps
             if remaining > 0 or not trainer.history:  # the weights after the last update
                 trainer.evaluate(steps)
+            trainer.write_curve()  # also after a kill between state.json and the curve
         finally:
             trainer.venv.close()
         if trainer.frozen is None:

@@ -31,9 +31,11 @@ def rlnav(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=ENV, cwd=cwd)
 
 
-def killed(args: tuple[str, ...], after_s: float, cwd: Path | None = None) -> int:
-    """Run the command (in ``cwd``, made if missing) and SIGKILL it ``after_s`` seconds in (its
-    return code, -9 if killed)."""
+def killed(
+    args: tuple[str, ...], after_s: float, cwd: Path | None = None, since: Path | None = None
+) -> int:
+    """Run the command (in ``cwd``, made if missing) and SIGKILL it ``after_s`` seconds in, or
+    ``after_s`` seconds after the file ``since`` appears (its return code, -9 if killed)."""
     if cwd is not None:
         cwd.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen(
@@ -43,6 +45,8 @@ def killed(args: tuple[str, ...], after_s: float, cwd: Path | None = None) -> in
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+    while since is not None and not since.exists() and proc.poll() is None:
+        time.sleep(0.05)
     try:
         proc.wait(timeout=after_s)
     except subprocess.TimeoutExpired:
@@ -87,16 +91,19 @@ def kill_and_check(
     after_s: float,
     check: Callable[[Path], None] | None = None,
     cwd: Path | None = None,
-) -> None:
-    """Kill ``args`` at ``after_s`` and check what it left: every file under a final name
-    reads back (and ``check(out)`` holds); counted in the reliability table."""
-    killed(args, after_s, cwd)
+    since: Path | None = None,
+) -> int:
+    """Kill ``args`` at ``after_s`` (after ``since`` appears, if given; see :func:`killed`) and
+    check what it left: every file under a final name reads back (and ``check(out)`` holds);
+    counted in the reliability table. Returns the command's code (-9: killed)."""
+    code = killed(args, after_s, cwd, since)
     tally("faults", case, "injected")
     if out.exists():
         assert whole_files(out) == []
     if check is not None:
         check(out)
     tally("faults", case, "survived")
+    return code
 
 
 def timed(args: tuple[str, ...], cwd: Path | None = None) -> float:
@@ -104,4 +111,21 @@ def timed(args: tuple[str, ...], cwd: Path | None = None) -> float:
     t0 = time.perf_counter()
     done = rlnav(*args, cwd=cwd)
     assert done.returncode == 0, done.stderr
+    return time.perf_counter() - t0
+
+
+def timed_after(args: tuple[str, ...], since: Path) -> float:
+    """Seconds ``rlnav ARGS`` ran on after the file ``since`` appeared (it must succeed)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rlnav.cli", *args],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    while not since.exists() and proc.poll() is None:
+        time.sleep(0.05)
+    t0 = time.perf_counter()
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0 and since.exists(), err
     return time.perf_counter() - t0

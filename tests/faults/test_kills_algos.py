@@ -10,7 +10,7 @@ from safetensors.torch import load_file
 
 from rlnav.cli import main
 
-from .kill import kill_and_check, moments, rlnav, temporaries, timed
+from .kill import kill_and_check, moments, rlnav, temporaries, timed, timed_after
 
 pytestmark = pytest.mark.expensive
 QUIET = Console(quiet=True)
@@ -46,35 +46,47 @@ def test_bc_training_killed_at_random_moments_resumes_to_the_same_weights(tmp_pa
 
 def _curve(run) -> list[dict[str, str]]:
     with (run / "evaluations.csv").open() as f:
-        return list(csv.DictReader(f))
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
 
 
-def test_ppo_training_killed_at_random_moments_resumes_and_finishes(tmp_path, capsys) -> None:
-    """PPO resumes from its last evaluation's weights and optimiser with fresh episodes (SB3's
-    env and rollout state are not saved), so only the curve up to the first kill is the
-    uninterrupted run's; the run finishes with every evaluation, nothing half-written."""
+def _same_weights(a, b) -> bool:
+    a, b = load_file(str(a)), load_file(str(b))
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+FIRST = "whole/last/state.json"  # the first checkpoint of the uninterrupted run
+
+
+def test_ppo_training_killed_at_random_moments_resumes_to_the_same_weights(
+    tmp_path, capsys
+) -> None:
+    """PPO's resume continues from its last evaluation's weights, optimiser, envs' episodes,
+    observation and generators (rlnav.algos.ppo_resume), so it ends where the uninterrupted run
+    does: same weights, same learning curve; nothing half-written on the way."""
     base = ("train", "--algo", "ppo", "--backbone", "direct-rgb", "--seed", "1")
     base += _sets(n_envs=2, vec_env="subproc", n_steps=16, batch_size=16, n_epochs=2)
     base += _sets(total_timesteps=64, eval_freq=32, eval_episodes=1, features_dim=16)
-    base += _sets(image_size="[32,40]", max_steps=8)
-    whole = timed((*base, "--out", str(tmp_path / "whole")))
+    # one kill at a random moment after the first checkpoint, so the resume has one to use
+    tail = timed_after((*base, "--out", str(tmp_path / "whole")), tmp_path / FIRST)
     out = tmp_path / "killed"
-    kept: list[dict[str, str]] = []
-    for after in moments(5, 5.0, whole, 1):
-        kill_and_check(
-            "SIGKILL of rlnav train --algo ppo", (*base, "--out", str(out), "--resume"), out, after
+    for after in moments(5, 0.0, 0.8 * tail, 1):
+        args = (*base, "--out", str(out), "--resume")
+        code = kill_and_check(
+            "SIGKILL of rlnav train --algo ppo", args, out, after, since=out / "last" / "state.json"
         )
-        if (out / "evaluations.csv").is_file() and not kept:
-            kept = _curve(out)  # written before any resume
+        assert code == -9, "the run finished before the kill: a weak test"
     done = rlnav(*base, "--out", str(out), "--resume")
     assert done.returncode == 0, done.stderr
     record = json.loads((out / "config.json").read_text())
     assert record["finished"] and record["timesteps"] == 64
-    curve, reference = _curve(out), _curve(tmp_path / "whole")
-    assert [int(r["timesteps"]) for r in curve] == [32, 64]
-    same = ("timesteps", "success", "route_progress")
-    for got, want in zip(kept, reference, strict=False):
-        assert [got[k] for k in same] == [want[k] for k in same]
+    assert _curve(out) == _curve(tmp_path / "whole")
+    assert [int(r["timesteps"]) for r in _curve(out)] == [32, 64]
+    assert _same_weights(tmp_path / "whole" / "model.safetensors", out / "model.safetensors")
+    last = out / "last" / json.loads((out / "last" / "state.json").read_text())["checkpoint"]
+    assert _same_weights(
+        tmp_path / "whole" / "last" / last.name / "weights.safetensors",
+        last / "weights.safetensors",
+    )
     assert temporaries(out) == []
     # the finished run is left as it is only when asked for again with the same settings
     assert main([*base, "--out", str(out), "--resume"]) == 0

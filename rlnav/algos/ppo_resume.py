@@ -1,0 +1,171 @@
+"""Exact ``--resume`` of a PPO run: the state SB3 continues a rollout from, saved and restored.
+
+SB3 saves weights and optimiser, not what the next rollout starts from: where every training env
+is in its episode, the observation the next action is chosen on, the recurrent state and the
+random generators. At every evaluation a run saves all of it beside its weights, so a resumed
+run continues to the same weights and learning curve as one that was never stopped:
+
+- each training env's episode (:class:`EpisodeRecord`, the outermost wrapper of every env): the
+  generator state its reset started from (or the seed it was given) and the actions flown since.
+  A resume resets to the same world and start and flies the actions again through the whole
+  wrapper stack, so Monitor's episode sums and the frame history come back too (the physics is
+  deterministic: the replayed observation must equal the saved one, or the resume is refused);
+- SB3's ``_last_obs``, ``_last_episode_starts``, RecurrentPPO's ``_last_lstm_states``, the
+  episode-info buffers and the update count;
+- torch's, NumPy's and Python's global generators.
+
+Tensors go to ``rollout.safetensors`` and the rest to ``rollout.json``: nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
+
+from rlnav.files import atomic_write
+from rlnav.runs.schema import RunError
+
+TENSORS = "rollout.safetensors"
+RECORD = "rollout.json"
+
+
+class EpisodeRecord(gym.Wrapper):
+    """Records how the current episode began and the actions flown since, and replays them."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._start: dict[str, Any] = {}
+        self._actions: list[int] = []
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        start: dict[str, Any] = {"options": dict(options or {})}
+        if seed is not None:
+            start["seed"] = int(seed)
+        else:  # a reset without a seed draws from the env's generator where it stands
+            start["rng"] = self.env.unwrapped.np_random.bit_generator.state
+        out = self.env.reset(seed=seed, options=options)
+        self._start, self._actions = start, []
+        return out
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        out = self.env.step(action)
+        self._actions.append(int(action))
+        return out
+
+    def episode(self) -> dict[str, Any]:
+        """The current episode as JSON-able data: ``{"start": ..., "actions": [...]}``."""
+        return {"start": self._start, "actions": list(self._actions)}
+
+    def replay(self, episode: dict[str, Any]) -> Any:
+        """Reset as ``episode`` began and fly its actions; returns the last observation, or
+        None if the episode ended before its last action (then it is not the saved one)."""
+        start = episode["start"]
+        if "seed" in start:
+            obs, _ = self.reset(seed=int(start["seed"]), options=start["options"])
+        else:
+            self.env.unwrapped.np_random.bit_generator.state = start["rng"]
+            obs, _ = self.reset(options=start["options"])
+        for action in episode["actions"]:
+            obs, _, terminated, truncated, _ = self.step(action)
+            if terminated or truncated:
+                return None
+        return obs
+
+
+def save_rollout_state(model: BaseAlgorithm, venv: VecEnv, folder: Path) -> None:
+    """Write what ``model`` continues its next rollout from into ``folder`` (module doc)."""
+    obs = model._last_obs
+    assert isinstance(obs, dict), "rlnav's PPO observations are dicts"
+    tensors = {f"obs.{k}": torch.from_numpy(np.ascontiguousarray(v)) for k, v in obs.items()}
+    starts = np.asarray(model._last_episode_starts, bool)
+    tensors["episode_starts"] = torch.from_numpy(starts.astype(np.uint8))
+    tensors["torch_rng"] = torch.get_rng_state()
+    lstm = getattr(model, "_last_lstm_states", None)
+    if lstm is not None:
+        for part in ("pi", "vf"):
+            for name, t in zip(("h", "c"), getattr(lstm, part), strict=True):
+                tensors[f"lstm.{part}.{name}"] = t.detach().clone().contiguous()
+    # SB3's rollout buffers shuffle with NumPy's legacy global generator
+    kind, keys, pos, has_gauss, gauss = np.random.get_state()  # noqa: NPY002
+    version, mt, py_gauss = random.getstate()
+    record = {
+        "envs": venv.env_method("episode"),
+        "numpy_rng": [kind, np.asarray(keys).tolist(), int(pos), int(has_gauss), float(gauss)],
+        "python_rng": [version, list(mt), py_gauss],
+        "ep_info_buffer": [_plain(e) for e in model.ep_info_buffer or ()],
+        "ep_success_buffer": [bool(s) for s in model.ep_success_buffer or ()],
+        "n_updates": int(getattr(model, "_n_updates", 0)),
+    }
+    tmp = folder / f".{TENSORS}.tmp"
+    save_file(tensors, str(tmp))
+    tmp.replace(folder / TENSORS)
+    atomic_write(folder / RECORD, json.dumps(record).encode())
+
+
+def restore_rollout_state(
+    model: BaseAlgorithm, venv: VecEnv, folder: Path, frozen_history: np.ndarray | None = None
+) -> None:
+    """Put ``model`` and its envs where :func:`save_rollout_state` found them. ``frozen_history``
+    is a :class:`~rlnav.algos.ppo.FrozenFeatures` window buffer to refill from the saved
+    observation. A RunError naming the folder if the files are missing or do not fit."""
+    try:
+        tensors = load_file(str(folder / TENSORS))
+        record = json.loads((folder / RECORD).read_text())
+    except (OSError, ValueError) as exc:
+        raise RunError(f"{folder}: the saved rollout state does not read back ({exc})") from None
+    obs = {k[4:]: t.numpy() for k, t in tensors.items() if k.startswith("obs.")}
+    if len(record["envs"]) != venv.num_envs:
+        raise RunError(
+            f"{folder}/{RECORD}: {len(record['envs'])} envs saved, the run has {venv.num_envs}"
+        )
+    seen = model.get_env()  # SB3 may have wrapped the envs to give images channels first
+    for i, episode in enumerate(record["envs"]):
+        (got,) = venv.env_method("replay", episode, indices=[i])
+        if got is not None and isinstance(seen, VecTransposeImage):
+            batch = seen.transpose_observations({k: v[None] for k, v in got.items()})
+            assert isinstance(batch, dict)
+            got = {k: v[0] for k, v in batch.items()}
+        if got is None or (
+            frozen_history is None and not all(np.array_equal(got[k], obs[k][i]) for k in obs)
+        ):
+            raise RunError(
+                f"{folder}: env {i} did not come back to its saved observation, so this run "
+                "cannot continue exactly; start it again without --resume"
+            )
+    model._last_obs = obs
+    model._last_episode_starts = tensors["episode_starts"].numpy().astype(bool)
+    if frozen_history is not None and obs["features"].ndim == 3:
+        frozen_history[:] = obs["features"]
+    if "lstm.pi.h" in tensors:
+        from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+        model._last_lstm_states = RNNStates(  # type: ignore[attr-defined]
+            (tensors["lstm.pi.h"], tensors["lstm.pi.c"]),
+            (tensors["lstm.vf.h"], tensors["lstm.vf.c"]),
+        )
+    size = model._stats_window_size
+    model.ep_info_buffer = deque(record["ep_info_buffer"], maxlen=size)
+    model.ep_success_buffer = deque(record["ep_success_buffer"], maxlen=size)
+    model._n_updates = int(record["n_updates"])
+    kind, keys, pos, has_gauss, gauss = record["numpy_rng"]
+    np.random.set_state((kind, np.asarray(keys, np.uint32), pos, has_gauss, gauss))  # noqa: NPY002
+    version, mt, py_gauss = record["python_rng"]
+    random.setstate((version, tuple(mt), py_gauss))
+    torch.set_rng_state(tensors["torch_rng"])
+
+
+def _plain(info: dict[str, Any]) -> dict[str, Any]:
+    """Monitor's episode info with NumPy scalars as Python ones (JSON)."""
+    return {k: v.item() if isinstance(v, np.generic) else v for k, v in info.items()}

@@ -1,0 +1,100 @@
+"""PPO's ``--resume`` continues exactly: stopped after an evaluation, it ends with the
+uninterrupted run's weights and learning curve, for plain, windowed, recurrent and frozen runs."""
+
+import csv
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from rlnav.algos import ppo
+from rlnav.algos.ppo import load_config, train_ppo
+from rlnav.runs import RunError
+from tests.test_ppo import QUIET, TINY
+
+# two rollouts of 2 envs x 16 steps, an evaluation after each; episodes of up to 11 steps, so a
+# rollout ends inside an episode that the resume has to fly again
+BUDGET = {**TINY, "total_timesteps": 64, "max_steps": 11, "reproducible": True}
+
+
+class Stopped(Exception):
+    """Stands for the process dying right after the first evaluation's checkpoint."""
+
+
+def _stop_after_first_checkpoint(monkeypatch) -> None:
+    save = ppo.PPOTrainer._save_last
+
+    def save_then_stop(self, tensors, timesteps):
+        save(self, tensors, timesteps)
+        if timesteps == 32:
+            raise Stopped
+
+    monkeypatch.setattr(ppo.PPOTrainer, "_save_last", save_then_stop)
+
+
+def _curve(run) -> list[dict[str, str]]:
+    with (run / "evaluations.csv").open() as f:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
+
+
+def _same_tensors(a, b) -> bool:
+    a, b = load_file(str(a)), load_file(str(b))
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def _last(run):
+    state = json.loads((run / "last" / "state.json").read_text())
+    return run / "last" / state["checkpoint"]
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {},
+        {"frames": 3, "fusion": "stack"},
+        {"fusion": "gru"},
+        {"frames": 3, "fusion": "late", "backbone_mode": "frozen"},
+    ],
+    ids=["plain", "stack", "gru", "frozen-late"],
+)
+def test_resume_after_an_evaluation_ends_with_the_uninterrupted_weights(
+    settings, direct_rgb_run, tmp_path, monkeypatch
+) -> None:
+    if settings.get("backbone_mode") == "frozen":
+        settings = {**settings, "init_from": str(direct_rgb_run)}
+    cfg = load_config(overrides={**BUDGET, **settings})
+    whole = train_ppo("direct-rgb", 5, tmp_path / "whole", cfg, console=QUIET)
+    with monkeypatch.context() as m:
+        _stop_after_first_checkpoint(m)
+        with pytest.raises(Stopped):
+            train_ppo("direct-rgb", 5, tmp_path / "stopped", cfg, console=QUIET)
+    stopped = tmp_path / "stopped"
+    saved = json.loads((_last(stopped) / "rollout.json").read_text())
+    assert any(env["actions"] for env in saved["envs"]), "no episode to fly again: a weak test"
+    train_ppo("direct-rgb", 5, stopped, cfg, resume=True, console=QUIET)
+    assert _same_tensors(whole / "model.safetensors", stopped / "model.safetensors")
+    assert _same_tensors(
+        _last(whole) / "weights.safetensors", _last(stopped) / "weights.safetensors"
+    )
+    assert _curve(stopped) == _curve(whole) and len(_curve(whole)) == 2
+    assert [p.name for p in (stopped / "last").iterdir()] == [
+        p.name for p in (whole / "last").iterdir()
+    ]
+
+
+def test_a_replay_that_does_not_come_back_is_refused(tmp_path, monkeypatch) -> None:
+    """If the saved episode does not lead to the saved observation (another world code, a
+    nondeterministic env), the resume says so instead of continuing from somewhere else."""
+    cfg = load_config(overrides=BUDGET)
+    with monkeypatch.context() as m:
+        _stop_after_first_checkpoint(m)
+        with pytest.raises(Stopped):
+            train_ppo("direct-rgb", 5, tmp_path / "run", cfg, console=QUIET)
+    record = _last(tmp_path / "run") / "rollout.json"
+    saved = json.loads(record.read_text())
+    moved = next(env for env in saved["envs"] if env["actions"])
+    moved["actions"][0] = (moved["actions"][0] + 2) % 5
+    record.write_text(json.dumps(saved))
+    with pytest.raises(RunError, match="did not come back to its saved observation"):
+        train_ppo("direct-rgb", 5, tmp_path / "run", cfg, resume=True, console=QUIET)
