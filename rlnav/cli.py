@@ -1041,7 +1041,7 @@ def main(argv: list[str] | None = None) -> int:
         apply_reproducible_env()
     from rlnav.data.format import DatasetError
     from rlnav.env import InvalidActionError
-    from rlnav.files import sweep_temporaries
+    from rlnav.files import disk_full, sweep_temporaries
     from rlnav.runs.schema import RunError
     from rlnav.world.world import WorldGenerationError
 
@@ -1060,8 +1060,13 @@ def main(argv: list[str] | None = None) -> int:
     ) as exc:
         print(f"rlnav: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except OSError as exc:  # an output path unwritable, under a file, a full disk, ...
-        if exc.filename is None and exc.errno is None:
+    except Exception as exc:  # an output path unwritable, under a file, a full disk, ...
+        # A full disk reaches rlnav as an OSError(ENOSPC) from its own writers, or as whatever
+        # a library's writer raises (pyarrow, LeRobot); both are one line naming the place.
+        full = disk_full(Path(args.out), exc) if getattr(args, "out", None) else None
+        if full is not None:
+            exc = full
+        elif not isinstance(exc, OSError) or (exc.filename is None and exc.errno is None):
             raise
         where = f"{exc.filename}: " if exc.filename is not None else ""
         print(f"rlnav: error: {where}{exc.strerror or exc}", file=sys.stderr)

@@ -10,25 +10,74 @@ so that a rerun or a ``--resume`` ends with no leftovers.
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 TEMPORARY = re.compile(r"^\..+\.tmp(\.[A-Za-z0-9]+)?$")
+# Free bytes under which a failed write is taken for a full disk. A write that fails for want of
+# space has used up what was left, so what remains is less than a block or two.
+FULL_BELOW = 1 << 20
+
+
+@contextmanager
+def replacing(path: Path, suffix: str = "", folder: bool = False) -> Iterator[Path]:
+    """A temporary beside ``path`` to write (a file, or an empty folder if ``folder``), renamed
+    to ``path`` when the block ends and removed if it raises, so that ``path`` is the old file
+    or the new one, never half of one. ``suffix`` ends the temporary's name (``.png`` for
+    writers that pick a format by it). A write that failed on a full disk becomes an
+    ``OSError(ENOSPC)`` naming ``path``: NumPy, torch and safetensors report it otherwise."""
+    path = Path(path)
+    if folder:
+        tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    else:
+        fd, name = tempfile.mkstemp(
+            dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{suffix}"
+        )
+        os.close(fd)
+        tmp = Path(name)
+    try:
+        yield tmp
+        if folder and path.is_dir():
+            shutil.rmtree(path)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        full = disk_full(path, exc)  # before the temporary goes: it holds the space
+        if tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp.unlink(missing_ok=True)
+        if full is not None:
+            raise full from exc
+        raise
+
+
+def disk_full(path: Path, exc: BaseException) -> OSError | None:
+    """``OSError(ENOSPC)`` naming ``path`` if ``exc`` was a write failing on a full disk (the
+    file system of ``path`` has less than :data:`FULL_BELOW` bytes free), else None."""
+    if not isinstance(exc, Exception):  # a kill or Ctrl-C is not a full disk
+        return None
+    if not (isinstance(exc, OSError) and exc.errno == errno.ENOSPC):
+        where = Path(path)
+        while not where.exists() and where != where.parent:
+            where = where.parent
+        try:
+            if shutil.disk_usage(where).free >= FULL_BELOW:
+                return None
+        except OSError:
+            return None
+    return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
 
 def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that a crash leaves either the old file or the new one."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with replacing(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def is_temporary(path: Path) -> bool:

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from rlnav.camera import Camera, CameraSpec, Frame, Scene
-from rlnav.files import atomic_write
+from rlnav.files import atomic_write, replacing
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.topdown import draw_topdown
 from rlnav.world.world import World
@@ -107,11 +107,9 @@ def save_figure(fig: object, path: Path) -> Path:
     """Save a matplotlib figure as PNG at ``path`` through a temporary file, then close it."""
     import matplotlib.pyplot as plt
 
-    tmp = path.with_name(f".{path.name}.tmp.png")
     try:
-        fig.savefig(tmp)  # type: ignore[attr-defined]
-        tmp.replace(path)
+        with replacing(path, ".png") as tmp:
+            fig.savefig(tmp)  # type: ignore[attr-defined]
     finally:
         plt.close(fig)  # type: ignore[arg-type]
-        tmp.unlink(missing_ok=True)
     return path

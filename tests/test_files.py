@@ -1,6 +1,6 @@
 """Atomic writes and the sweep of temporaries killed writers leave (rlnav.files)."""
 
-import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,21 +74,22 @@ def test_a_command_sweeps_what_a_killed_run_left_at_its_out(tmp_path) -> None:
 
 
 def test_a_full_disk_is_one_line_and_keeps_the_old_result(tmp_path, capsys, monkeypatch) -> None:
-    """A full disk, as the writer meets it (ENOSPC from the write; a real full file system is
-    not at hand in a test): one line, exit 2, the previous result untouched, no temporary."""
+    """A full disk, as the writer meets it (ENOSPC from the write; tests/faults/test_full_disk.py
+    fills a real one where the machine lets it mount one): one line, exit 2, the previous
+    result untouched, no temporary."""
     import errno
-    import io
-
-    import rlnav.files
 
     out = tmp_path / "worlds.json"
     out.write_text('{"old": true}')
+    write_bytes = Path.write_bytes
 
-    class Full(io.BytesIO):
-        def write(self, data) -> int:
-            raise OSError(errno.ENOSPC, "No space left on device", str(out))
+    def full(self, data) -> int:
+        if self.name.startswith("."):  # a temporary: the disk fills as it is written
+            write_bytes(self, data[: len(data) // 2])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return write_bytes(self, data)
 
-    monkeypatch.setattr(rlnav.files.os, "fdopen", lambda fd, mode: (os.close(fd), Full())[1])
+    monkeypatch.setattr(Path, "write_bytes", full)
     args = ["bench", "worlds", "--worlds", "1", "--families", "corridor", "--out", str(out)]
     tally("faults", "a full disk (ENOSPC) as a result is written", "injected")
     assert main(args) == 2

@@ -55,7 +55,7 @@ from rlnav.demos import (
     write_episodes,
 )
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
-from rlnav.files import atomic_write, sweep_temporaries
+from rlnav.files import atomic_write, replacing, sweep_temporaries
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
@@ -465,12 +465,10 @@ class BCTrainer:
             "wall_s": self.history[-1]["wall_s"] if self.history else 0.0,
         }
         atomic_write(self.out / "state.json", json.dumps(state).encode())
-        tmp = self.out / ".evaluations.csv.tmp"
-        with tmp.open("w", newline="") as f:
+        with replacing(self.out / "evaluations.csv") as tmp, tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
             writer.writeheader()
             writer.writerows(self.history)
-        tmp.replace(self.out / "evaluations.csv")
 
     def resume(self) -> None:
         """Continue from ``state.json`` and the last LeRobot checkpoint."""

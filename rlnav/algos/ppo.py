@@ -57,13 +57,13 @@ from rlnav.agents.sb3 import (
     sb3_space,
     windowed,
 )
-from rlnav.algos.ppo_resume import EpisodeRecord, restore_rollout_state, save_rollout_state
+from rlnav.algos.ppo_resume import EpisodeReplay, restore_rollout_state, save_rollout_state
 from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import obs_to_tensors
 from rlnav.data.window import MAX_FRAMES, frame_history
 from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
-from rlnav.files import atomic_write, sweep_temporaries
+from rlnav.files import atomic_write, replacing, sweep_temporaries
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
@@ -216,7 +216,7 @@ def training_wrappers(env: gym.Env, frames: int = 1) -> gym.Env:
     1, images only) and, outermost, the episode record an exact ``--resume`` replays."""
     if frames > 1:
         env = frame_history(env, frames)
-    return EpisodeRecord(env)
+    return EpisodeReplay(env)
 
 
 def _start_backbone(backbone: str, cfg: PPOConfig) -> dict[str, torch.Tensor] | None:
@@ -295,9 +295,8 @@ def weights(model: PPO, frozen: Backbone | None) -> dict[str, torch.Tensor]:
 
 
 def _save_tensors(tensors: dict[str, torch.Tensor], path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file(tensors, str(tmp))
-    tmp.replace(path)
+    with replacing(path) as tmp:
+        save_file(tensors, str(tmp))
 
 
 class ClosedLoopEval(BaseCallback):
@@ -459,9 +458,8 @@ class PPOTrainer:
         folder = last / f"{timesteps:012d}"
         folder.mkdir(parents=True, exist_ok=True)
         _save_tensors(tensors, folder / "weights.safetensors")
-        tmp = folder / ".optimizer.pt.tmp"
-        torch.save(self.model.policy.optimizer.state_dict(), tmp)
-        tmp.replace(folder / "optimizer.pt")
+        with replacing(folder / "optimizer.pt") as tmp:
+            torch.save(self.model.policy.optimizer.state_dict(), tmp)
         save_rollout_state(self.model, self.venv, folder)
         state = {
             "timesteps": timesteps,
@@ -476,11 +474,10 @@ class PPOTrainer:
 
     def write_curve(self) -> None:
         """``evaluations.csv`` from the learning curve so far."""
-        with (self.out / ".evaluations.csv.tmp").open("w", newline="") as f:
+        with replacing(self.out / "evaluations.csv") as tmp, tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
             writer.writeheader()
             writer.writerows(self.history)
-        (self.out / ".evaluations.csv.tmp").replace(self.out / "evaluations.csv")
 
     def resume(self) -> int:
         """Load ``last/``: weights, optimiser, curve and the rollout state (``ppo_resume``), so

@@ -5,7 +5,7 @@ is in its episode, the observation the next action is chosen on, the recurrent s
 random generators. At every evaluation a run saves all of it beside its weights, so a resumed
 run continues to the same weights and learning curve as one that was never stopped:
 
-- each training env's episode (:class:`EpisodeRecord`, the outermost wrapper of every env): the
+- each training env's episode (:class:`EpisodeReplay`, the outermost wrapper of every env): the
   generator state its reset started from (or the seed it was given) and the actions flown since.
   A resume resets to the same world and start and flies the actions again through the whole
   wrapper stack, so Monitor's episode sums and the frame history come back too (the physics is
@@ -32,14 +32,14 @@ from safetensors.torch import load_file, save_file
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
 
-from rlnav.files import atomic_write
+from rlnav.files import atomic_write, replacing
 from rlnav.runs.schema import RunError
 
 TENSORS = "rollout.safetensors"
 RECORD = "rollout.json"
 
 
-class EpisodeRecord(gym.Wrapper):
+class EpisodeReplay(gym.Wrapper):
     """Records how the current episode began and the actions flown since, and replays them."""
 
     def __init__(self, env: gym.Env) -> None:
@@ -108,9 +108,8 @@ def save_rollout_state(model: BaseAlgorithm, venv: VecEnv, folder: Path) -> None
         "ep_success_buffer": [bool(s) for s in model.ep_success_buffer or ()],
         "n_updates": int(getattr(model, "_n_updates", 0)),
     }
-    tmp = folder / f".{TENSORS}.tmp"
-    save_file(tensors, str(tmp))
-    tmp.replace(folder / TENSORS)
+    with replacing(folder / TENSORS) as tmp:
+        save_file(tensors, str(tmp))
     atomic_write(folder / RECORD, json.dumps(record).encode())
 
 

@@ -38,7 +38,7 @@ from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.batch import BATCH_FIELDS, IMAGE_FIELDS, to_batch
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.data.window import MAX_FRAMES, require_windows, take_windows
-from rlnav.files import atomic_write, sweep_temporaries
+from rlnav.files import atomic_write, replacing, sweep_temporaries
 from rlnav.labels import goal_labels
 from rlnav.perception.fusion import FUSIONS, FusedClassifier
 from rlnav.perception.registry import MODES, TwoStageBackbone, get_backbone
@@ -467,12 +467,10 @@ def _prefetched(
 
 
 def _write_csv(path: Path, history: list[dict[str, Any]]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as f:
+    with replacing(path) as tmp, tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(history[0]))
         writer.writeheader()
         writer.writerows(history)
-    tmp.replace(path)
 
 
 def _checkpoint(
@@ -484,17 +482,14 @@ def _checkpoint(
     best: dict[str, Any],
     history: list[dict[str, Any]],
 ) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(
-        {
-            "model": model.state_dict(),
-            "optim": optim.state_dict(),
-            "phase": phase,
-            "epoch": epoch,
-            "best_state": best["state"],
-            "best_score": best["score"],
-            "history": json.dumps(history),
-        },
-        tmp,
-    )
-    tmp.replace(path)
+    state = {
+        "model": model.state_dict(),
+        "optim": optim.state_dict(),
+        "phase": phase,
+        "epoch": epoch,
+        "best_state": best["state"],
+        "best_score": best["score"],
+        "history": json.dumps(history),
+    }
+    with replacing(path) as tmp:
+        torch.save(state, tmp)

@@ -31,15 +31,15 @@ arrays (``np.load(mmap_mode="r")``): no pickles, nothing executed.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from rlnav.files import atomic_write, replacing
 
 FORMAT = "rlnav-frames"
 VERSION = 1
@@ -75,10 +75,7 @@ def shard_name(index: int) -> str:
 def write_meta(root: Path, meta: dict[str, Any]) -> None:
     """Write ``meta.json`` atomically."""
     root.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=root, prefix=".meta.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(meta, f, indent=2, sort_keys=True)
-    os.replace(tmp, root / META)
+    atomic_write(root / META, json.dumps(meta, indent=2, sort_keys=True).encode())
 
 
 def read_meta(root: Path) -> dict[str, Any]:
@@ -107,16 +104,9 @@ def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> Path:
     if len(n) != 1:
         raise ValueError(f"write_shard: fields have different lengths {sorted(n)}")
     final = root / shard_name(index)
-    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{final.name}.", suffix=".tmp"))
-    try:
+    with replacing(final, folder=True) as tmp:
         for name in FIELDS + tuple(f for f in OPTIONAL_FIELDS if f in arrays):
             np.save(tmp / f"{name}.npy", np.ascontiguousarray(arrays[name]), allow_pickle=False)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return final
 
 

@@ -37,6 +37,7 @@ from rlnav.data.format import (
     write_meta,
     write_shard,
 )
+from rlnav.files import disk_full
 from rlnav.labels import CostParams, Intrinsics, Labeller
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.world import ROBOT_RADIUS_M
@@ -620,8 +621,11 @@ def import_rgbd(
             shutil.rmtree(old, ignore_errors=True)
         else:
             tmp.rename(out)
-    except BaseException:
+    except BaseException as exc:
+        full = disk_full(out, exc)  # before the temporary goes: it holds the space
         shutil.rmtree(tmp, ignore_errors=True)
+        if full is not None:
+            raise full from exc
         raise
     console.print(f"imported {count} frames from {source} into {out}")
     return out

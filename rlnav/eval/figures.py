@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from rlnav.eval.closed_loop import EpisodeRecord
+from rlnav.files import replacing
 from rlnav.viz import save_figure
 from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
@@ -68,18 +69,17 @@ def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: int = 4) -> Path:
         raise ValueError("write_mp4: no frames")
     h, w = frames[0].shape[:2]
     eh, ew = h + h % 2, w + w % 2
-    tmp = path.with_name(f".{path.stem}.tmp.mp4")
-    writer = imageio_ffmpeg.write_frames(
-        str(tmp), (ew, eh), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=1,
-        ffmpeg_log_level="error",
-    )
-    writer.send(None)
-    for f in frames:
-        padded = np.zeros((eh, ew, 3), np.uint8)
-        padded[:h, :w] = f
-        writer.send(np.ascontiguousarray(padded))
-    writer.close()
-    tmp.replace(path)
+    with replacing(path, ".mp4") as tmp:
+        writer = imageio_ffmpeg.write_frames(
+            str(tmp), (ew, eh), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+            macro_block_size=1, ffmpeg_log_level="error",
+        )
+        writer.send(None)
+        for f in frames:
+            padded = np.zeros((eh, ew, 3), np.uint8)
+            padded[:h, :w] = f
+            writer.send(np.ascontiguousarray(padded))
+        writer.close()
     return path
 
 
