@@ -33,6 +33,8 @@ def replacing(path: Path, suffix: str = "", folder: bool = False) -> Iterator[Pa
     writers that pick a format by it). A write that failed on a full disk becomes an
     ``OSError(ENOSPC)`` naming ``path``: NumPy, torch and safetensors report it otherwise."""
     path = Path(path)
+    if not folder and path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "a folder is there; expected a file name", str(path))
     if folder:
         tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
     else:

@@ -98,3 +98,15 @@ def test_a_full_disk_is_one_line_and_keeps_the_old_result(tmp_path, capsys, monk
     assert out.read_text() == '{"old": true}'
     assert [p.name for p in tmp_path.iterdir()] == ["worlds.json"]
     tally("faults", "a full disk (ENOSPC) as a result is written", "survived")
+
+
+def test_a_folder_where_a_file_goes_is_one_line_naming_it(tmp_path, capsys) -> None:
+    out = tmp_path / "worlds.json"
+    (out / "kept").mkdir(parents=True)
+    args = ["bench", "worlds", "--worlds", "1", "--families", "corridor", "--out", str(out)]
+    tally("faults", "an existing folder where a result file goes", "injected")
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"rlnav: error: {out}: a folder is there; expected a file name"]
+    assert [p.name for p in tmp_path.rglob("*")] == ["worlds.json", "kept"]
+    tally("faults", "an existing folder where a result file goes", "survived")
