@@ -33,12 +33,12 @@ def _stop_after_first_checkpoint(monkeypatch) -> None:
     monkeypatch.setattr(ppo.PPOTrainer, "_save_last", save_then_stop)
 
 
-def _curve(run) -> list[dict[str, str]]:
+def learning_curve(run) -> list[dict[str, str]]:
     with (run / "evaluations.csv").open() as f:
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
 
 
-def _same_tensors(a, b) -> bool:
+def same_tensors(a, b) -> bool:
     a, b = load_file(str(a)), load_file(str(b))
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
@@ -73,11 +73,11 @@ def test_resume_after_an_evaluation_ends_with_the_uninterrupted_weights(
     saved = json.loads((_last(stopped) / "rollout.json").read_text())
     assert any(env["actions"] for env in saved["envs"]), "no episode to fly again: a weak test"
     train_ppo("direct-rgb", 5, stopped, cfg, resume=True, console=QUIET)
-    assert _same_tensors(whole / "model.safetensors", stopped / "model.safetensors")
-    assert _same_tensors(
+    assert same_tensors(whole / "model.safetensors", stopped / "model.safetensors")
+    assert same_tensors(
         _last(whole) / "weights.safetensors", _last(stopped) / "weights.safetensors"
     )
-    assert _curve(stopped) == _curve(whole) and len(_curve(whole)) == 2
+    assert learning_curve(stopped) == learning_curve(whole) and len(learning_curve(whole)) == 2
     assert [p.name for p in (stopped / "last").iterdir()] == [
         p.name for p in (whole / "last").iterdir()
     ]

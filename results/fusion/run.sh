@@ -4,7 +4,8 @@
 # closed loop on the route and roam tasks, on the 20 test episodes of results/ppo, results/bc.
 #
 #   results/fusion/run.sh                            # the whole study
-#   SEEDS=0 BACKBONES=direct-rgb results/fusion/run.sh   # what is committed (2026-12-18)
+#   SEEDS=0 BACKBONES=direct-rgb results/fusion/run.sh   # one slice of it
+#   EVAL=0 SEEDS="1 2" results/fusion/run.sh            # train only, no closed loop
 #
 # Time on 2 CPU cores, measured for the committed slice with other work beside it: 48 min of
 # training (supervised 14, BC 11, PPO 23) and 11.5 min of closed loop (both tasks). The whole
@@ -65,10 +66,11 @@ for seed in $SEEDS; do
     done
   done
 done
+[ "${EVAL:-1}" = 1 ] || exit 0  # EVAL=0: train only (the closed loop of all seeds comes later)
 for b in $BACKBONES; do  # one table per backbone and task, every algo, fusion and seed in it
   for task in route roam; do
     rlnav eval expert straight $R/*/$b-*-seed? --family $FAMILY --task $task --split test \
       --episodes 20 --seed 0 --workers 2 --out results/fusion/$task/$b
   done
 done
-rlnav bench fusion --out results/fusion/latency.json
+[ -f results/fusion/latency.json ] || rlnav bench fusion --out results/fusion/latency.json

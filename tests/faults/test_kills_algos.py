@@ -1,14 +1,12 @@
 """SIGKILL of behaviour cloning and PPO training at seeded random moments, then ``--resume``."""
 
-import csv
 import json
 
 import pytest
-import torch
 from rich.console import Console
-from safetensors.torch import load_file
 
 from rlnav.cli import main
+from tests.test_ppo_resume import learning_curve, same_tensors
 
 from .kill import kill_and_check, moments, rlnav, temporaries, timed, timed_after
 
@@ -37,21 +35,10 @@ def test_bc_training_killed_at_random_moments_resumes_to_the_same_weights(tmp_pa
     done = rlnav(*base, "--out", str(out), "--resume")
     assert done.returncode == 0, done.stderr
     for part in ("pretrained_model", "checkpoints/last/pretrained_model"):
-        a = load_file(str(tmp_path / "whole" / part / "model.safetensors"))
-        b = load_file(str(out / part / "model.safetensors"))
-        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), part
+        weights = f"{part}/model.safetensors"
+        assert same_tensors(tmp_path / "whole" / weights, out / weights), part
     assert json.loads((out / "config.json").read_text())["finished"]
     assert temporaries(out) == []
-
-
-def _curve(run) -> list[dict[str, str]]:
-    with (run / "evaluations.csv").open() as f:
-        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
-
-
-def _same_weights(a, b) -> bool:
-    a, b = load_file(str(a)), load_file(str(b))
-    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 FIRST = "whole/last/state.json"  # the first checkpoint of the uninterrupted run
@@ -79,11 +66,11 @@ def test_ppo_training_killed_at_random_moments_resumes_to_the_same_weights(
     assert done.returncode == 0, done.stderr
     record = json.loads((out / "config.json").read_text())
     assert record["finished"] and record["timesteps"] == 64
-    assert _curve(out) == _curve(tmp_path / "whole")
-    assert [int(r["timesteps"]) for r in _curve(out)] == [32, 64]
-    assert _same_weights(tmp_path / "whole" / "model.safetensors", out / "model.safetensors")
+    assert learning_curve(out) == learning_curve(tmp_path / "whole")
+    assert [int(r["timesteps"]) for r in learning_curve(out)] == [32, 64]
+    assert same_tensors(tmp_path / "whole" / "model.safetensors", out / "model.safetensors")
     last = out / "last" / json.loads((out / "last" / "state.json").read_text())["checkpoint"]
-    assert _same_weights(
+    assert same_tensors(
         tmp_path / "whole" / "last" / last.name / "weights.safetensors",
         last / "weights.safetensors",
     )
