@@ -23,6 +23,8 @@ TEMPORARY = re.compile(r"^\..+\.tmp(\.[A-Za-z0-9]+)?$")
 # Free bytes under which a failed write is taken for a full disk. A write that fails for want of
 # space has used up what was left, so what remains is less than a block or two.
 FULL_BELOW = 1 << 20
+_UMASK = os.umask(0)  # read once: the temporaries get the modes a plain open() would give
+os.umask(_UMASK)
 
 
 @contextmanager
@@ -37,12 +39,14 @@ def replacing(path: Path, suffix: str = "", folder: bool = False) -> Iterator[Pa
         raise IsADirectoryError(errno.EISDIR, "a folder is there; expected a file name", str(path))
     if folder:
         tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+        tmp.chmod(0o777 & ~_UMASK)
     else:
         fd, name = tempfile.mkstemp(
             dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{suffix}"
         )
         os.close(fd)
         tmp = Path(name)
+        tmp.chmod(0o666 & ~_UMASK)  # mkstemp's 0600 would make every result private
     try:
         yield tmp
         if folder and path.is_dir():

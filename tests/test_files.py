@@ -110,3 +110,9 @@ def test_a_folder_where_a_file_goes_is_one_line_naming_it(tmp_path, capsys) -> N
     assert err == [f"rlnav: error: {out}: a folder is there; expected a file name"]
     assert [p.name for p in tmp_path.rglob("*")] == ["worlds.json", "kept"]
     tally("faults", "an existing folder where a result file goes", "survived")
+
+
+def test_written_files_get_the_mode_a_plain_open_gives(tmp_path) -> None:
+    (tmp_path / "plain").write_bytes(b"1")
+    atomic_write(tmp_path / "atomic", b"1")
+    assert (tmp_path / "atomic").stat().st_mode == (tmp_path / "plain").stat().st_mode

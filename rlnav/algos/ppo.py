@@ -29,6 +29,7 @@ from __future__ import annotations
 import csv
 import functools
 import json
+import shutil
 import time
 import warnings
 from collections.abc import Callable
@@ -513,8 +514,6 @@ class PPOTrainer:
 def _drop_other_checkpoints(last: Path, keep: str) -> None:
     """Remove ``last/``'s checkpoint folders and files other than ``keep`` (earlier ones, or a
     later one a kill left before its state.json)."""
-    import shutil
-
     for entry in last.iterdir():
         if entry.name in (keep, "state.json"):
             continue
