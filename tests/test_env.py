@@ -242,6 +242,16 @@ def test_worlds_made_ahead_are_the_same_worlds_in_the_same_order() -> None:
     import threading
     import time
 
+    def idle(env: NavEnv, longest_s: float = 10.0) -> None:
+        # Idle until the thread has made the worlds it was asked for: it runs at nice 19, so
+        # on a busy machine a fixed pause (80 ms) left it too little time (8 of 19 worlds).
+        pre, end = env._prefetcher, time.perf_counter() + longest_s
+        while pre is not None and time.perf_counter() < end:
+            with pre._cv:
+                if pre._next() is None and pre._making is None:
+                    return
+            time.sleep(0.01)
+
     def fly(prefetch: int) -> tuple[list, list[str]]:
         env = NavEnv("corridor", prefetch_worlds=prefetch, **SMALL)
         makers: list[str] = []
@@ -258,7 +268,8 @@ def test_worlds_made_ahead_are_the_same_worlds_in_the_same_order() -> None:
             obs, reward, term, trunc, info = env.step(int(rng.integers(5)))
             trace.append((float(obs.sum()), reward, info["world_seed"], tuple(info["pose"])))
             if term or trunc:
-                time.sleep(0.08 if prefetch else 0.0)  # idle: the learner's turn
+                if prefetch:
+                    idle(env)  # the learner's turn
                 seed = 9 if 40 <= i < 48 else None  # a new stream mid-way
                 options = {"world_seed": 7} if 70 <= i < 78 else None
                 env.reset(seed=seed, options=options)
