@@ -15,7 +15,8 @@
 #
 # Design. Per backbone and seed, the supervised `none` run (trained from scratch on windows of
 # K frames, of which it reads the newest) is the perception every other run of that backbone
-# and seed starts from, frozen: the fused supervised heads, and every BC and PPO run. So the
+# and seed starts from, frozen: the supervised heads (`none` again, as the control, and the
+# fused ones), and every BC and PPO run. So the
 # four fusions see the same per-frame features and differ in the history they are given alone.
 # Stage 1 (seed 0): all four fusions of every algo and backbone. Stage 2 (seeds 1 and 2): `none`
 # and the fusion that scored best on seed 0's *validation* (best_fusion.py; test episodes are
@@ -46,12 +47,21 @@ for seed in $SEEDS; do
         frozen=(--set backbone_mode=frozen --set init_from=$src)
         case $algo in
           supervised)
-            [ $f = none ] && frozen=()
-            rlnav train --algo supervised --backbone $b --seed $seed --frames $K --fusion $f \
-              --resume --out $out --set train_data=data/fusion/train \
-              --set val_data=data/fusion/val --set epochs=6 --set stage1_epochs=6 "${frozen[@]}"
-            off=results/fusion/offline/$b-$f-seed$seed
-            [ -f $off/eval_test.json ] || rlnav eval-offline $out --data data/fusion/test --out $off ;;
+            # `none` twice: the perception itself (from scratch, $src) and, like every fused
+            # head, a fresh head trained on it frozen ($b-none-frozen-*), the like-for-like
+            # control: otherwise a fused head would differ from `none` in its training too.
+            names=$([ $f = none ] && echo "$b-none $b-none-frozen" || echo "$b-$f")
+            for name in $names; do
+              out=$R/$algo/$name-seed$seed
+              opts=("${frozen[@]}")
+              [ $name = $b-none ] && opts=()
+              rlnav train --algo supervised --backbone $b --seed $seed --frames $K --fusion $f \
+                --resume --out $out --set train_data=data/fusion/train \
+                --set val_data=data/fusion/val --set epochs=6 --set stage1_epochs=6 "${opts[@]}"
+              off=results/fusion/offline/$name-seed$seed
+              [ -f $off/eval_test.json ] || rlnav eval-offline $out --data data/fusion/test \
+                --out $off
+            done ;;
           bc)
             rlnav train --algo bc --backbone $b --seed $seed --frames $K --fusion $f --resume \
               --out $out --set dataset=data/demos/$FAMILY --set steps=1500 --set eval_freq=500 \

@@ -3,7 +3,9 @@
     python results/fusion/tables.py
 
 Closed loop: success and route progress [95% interval] per algo and fusion, one table per
-backbone and task (``results/fusion/{route,roam}/BACKBONE/summary.json``). Offline: the
+backbone and task (``results/fusion/{route,roam}/BACKBONE/summary.json``); every algo's row
+reads the frozen perception, whose own closed loop (the supervised run from scratch) is the
+row ``perception``. Offline: the
 supervised runs' accuracy, top-2, safe and safe@2m on the test windows
 (``results/fusion/offline/*/eval_test.json``).
 """
@@ -29,10 +31,19 @@ def closed_loop(task: str, backbone: str) -> list[str]:
     rows = json.loads(path.read_text())["summary"]
     head = f"| {task}, {backbone} | " + " | ".join(FUSIONS) + " |"
     lines = [head, "|---" * (len(FUSIONS) + 1) + "|"]
-    for algo in ALGOS:
+    # every row reads the frozen perception; the supervised perception itself (trained from
+    # scratch, `none`) is its own row
+    kinds = [(algo, algo, True) for algo in ALGOS] + [("supervised", "perception", False)]
+    for algo, label, frozen in kinds:
         cells = []
         for fusion in FUSIONS:
-            found = [r for r in rows if r["algo"] == algo and r["fusion"].split("/")[0] == fusion]
+            found = [
+                r
+                for r in rows
+                if r["algo"] == algo
+                and r["fusion"].split("/")[0] == fusion
+                and r["backbone"].endswith("/frozen") == frozen
+            ]
             cells.append(
                 " / ".join(
                     f"{_cell(r['success'])}, {_cell(r['route_progress'], False)}"
@@ -45,7 +56,7 @@ def closed_loop(task: str, backbone: str) -> list[str]:
                 )
                 or "-"
             )
-        lines.append(f"| {algo} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     refs = {r["policy"]: r for r in rows if r["algo"] in ("expert", "straight")}
     lines.append("")
     lines.append(
