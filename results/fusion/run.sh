@@ -7,11 +7,11 @@
 #   SEEDS=0 BACKBONES=direct-rgb results/fusion/run.sh   # one slice of it
 #   EVAL=0 SEEDS="1 2" results/fusion/run.sh            # train only, no closed loop
 #
-# Time on 2 CPU cores, measured for the committed slice with other work beside it: 48 min of
-# training (supervised 14, BC 11, PPO 23) and 11.5 min of closed loop (both tasks). The whole
-# study is estimated at 4-4.5 h: two-stage seed 0 (not run; its stage 1 is the slowest part),
-# seeds 1 and 2 (two fusions each instead of four) and their closed loop. It does not fit the
-# 3 hours the study was asked to fit in.
+# Time on 2 CPU cores, measured piece by piece (2026-12-18; README "Multi-frame fusion"):
+# direct-RGB seed 0 48 min of training with other work beside it, seeds 1 and 2 20 min, the
+# supervised none controls 7 min, its closed loop of all seeds 8 min; two-stage seed 0 74 min
+# beside the test suite, its control and closed loop 15 min. About 3 hours without two-stage
+# seeds 1 and 2: the whole study does not fit the 3 hours it was asked to fit in.
 #
 # Design. Per backbone and seed, the supervised `none` run (trained from scratch on windows of
 # K frames, of which it reads the newest) is the perception every other run of that backbone
