@@ -36,17 +36,9 @@ def killed(
 ) -> int:
     """Run the command (in ``cwd``, made if missing) and SIGKILL it ``after_s`` seconds in, or
     ``after_s`` seconds after the file ``since`` appears (its return code, -9 if killed)."""
-    if cwd is not None:
-        cwd.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rlnav.cli", *args],
-        env=ENV,
-        cwd=cwd,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    while since is not None and not since.exists() and proc.poll() is None:
-        time.sleep(0.05)
+    proc = _start(args, cwd, subprocess.DEVNULL)
+    if since is not None:
+        _wait_for(since, proc)
     try:
         proc.wait(timeout=after_s)
     except subprocess.TimeoutExpired:
@@ -116,16 +108,25 @@ def timed(args: tuple[str, ...], cwd: Path | None = None) -> float:
 
 def timed_after(args: tuple[str, ...], since: Path) -> float:
     """Seconds ``rlnav ARGS`` ran on after the file ``since`` appeared (it must succeed)."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rlnav.cli", *args],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    while not since.exists() and proc.poll() is None:
-        time.sleep(0.05)
+    proc = _start(args, None, subprocess.PIPE)
+    _wait_for(since, proc)
     t0 = time.perf_counter()
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0 and since.exists(), err
     return time.perf_counter() - t0
+
+
+def _start(args: tuple[str, ...], cwd: Path | None, stderr: int) -> subprocess.Popen:
+    """``rlnav ARGS`` started in a child process (in ``cwd``, made if missing)."""
+    if cwd is not None:
+        cwd.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "rlnav.cli", *args]
+    return subprocess.Popen(
+        cmd, env=ENV, cwd=cwd, stdout=subprocess.DEVNULL, stderr=stderr, text=True
+    )
+
+
+def _wait_for(path: Path, proc: subprocess.Popen) -> None:
+    """Until ``path`` exists or ``proc`` has ended."""
+    while not path.exists() and proc.poll() is None:
+        time.sleep(0.05)
