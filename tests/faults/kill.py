@@ -86,15 +86,19 @@ def kill_and_check(
     since: Path | None = None,
 ) -> int:
     """Kill ``args`` at ``after_s`` (after ``since`` appears, if given; see :func:`killed`) and
-    check what it left: every file under a final name reads back (and ``check(out)`` holds);
-    counted in the reliability table. Returns the command's code (-9: killed)."""
+    check what it left: every file under a final name reads back (and ``check(out)`` holds).
+    Counted in the reliability table when the kill landed, not when the command finished first.
+    Returns the command's code (-9: killed)."""
     code = killed(args, after_s, cwd, since)
-    tally("faults", case, "injected")
+    landed = code == -signal.SIGKILL
+    if landed:
+        tally("faults", case, "injected")
     if out.exists():
         assert whole_files(out) == []
     if check is not None:
         check(out)
-    tally("faults", case, "survived")
+    if landed:
+        tally("faults", case, "survived")
     return code
 
 

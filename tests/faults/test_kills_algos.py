@@ -55,13 +55,19 @@ def test_ppo_training_killed_at_random_moments_resumes_to_the_same_weights(
     base += _sets(total_timesteps=64, eval_freq=32, eval_episodes=1, features_dim=16)
     # one kill at a random moment after the first checkpoint, so the resume has one to use
     tail = timed_after((*base, "--out", str(tmp_path / "whole")), tmp_path / FIRST)
-    out = tmp_path / "killed"
-    for after in moments(5, 0.0, 0.8 * tail, 1):
+    # a seeded fraction of the reference run's tail; a killed run that still finished first (the
+    # load changed between the two runs) is tried again, in a fresh folder, at half the moment
+    after = 0.8 * tail * moments(5, 0.0, 1.0, 1)[0]
+    for attempt in range(3):
+        out = tmp_path / f"killed{attempt}"
         args = (*base, "--out", str(out), "--resume")
         code = kill_and_check(
             "SIGKILL of rlnav train --algo ppo", args, out, after, since=out / "last" / "state.json"
         )
-        assert code == -9, "the run finished before the kill: a weak test"
+        if code == -9:
+            break
+        after /= 2
+    assert code == -9, "every run finished before its kill: a weak test"
     done = rlnav(*base, "--out", str(out), "--resume")
     assert done.returncode == 0, done.stderr
     record = json.loads((out / "config.json").read_text())
