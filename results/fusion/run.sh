@@ -7,11 +7,11 @@
 #   SEEDS=0 BACKBONES=direct-rgb results/fusion/run.sh   # one slice of it
 #   EVAL=0 SEEDS="1 2" results/fusion/run.sh            # train only, no closed loop
 #
-# Time on 2 CPU cores, measured piece by piece (2026-12-18; README "Multi-frame fusion"):
-# direct-RGB seed 0 48 min of training with other work beside it, seeds 1 and 2 20 min, the
-# supervised none controls 7 min, its closed loop of all seeds 8 min; two-stage seed 0 74 min
-# beside the test suite, its control and closed loop 15 min. About 3 hours without two-stage
-# seeds 1 and 2: the whole study does not fit the 3 hours it was asked to fit in.
+# Time on 2 quiet CPU cores, measured piece by piece (2026-12-18; README "Multi-frame fusion"):
+# the data and seed 0 of both backbones 57.5 min in one go from a fresh clone, direct-RGB seeds
+# 1 and 2 27 min with their controls, two-stage seeds 1 and 2 about 48 min, the closed loops
+# 8 min (direct-RGB) and 17.5 min (two-stage), the latency bench 2 min: about 2 h 40 min.
+# Beside other work the same pieces take two to five times as long.
 #
 # Design. Per backbone and seed, the supervised `none` run (trained from scratch on windows of
 # K frames, of which it reads the newest) is the perception every other run of that backbone
