@@ -25,9 +25,7 @@ ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 
 def rlnav(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run ``rlnav ARGS`` in a child process (in ``cwd``, made if missing)."""
-    if cwd is not None:
-        cwd.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", "rlnav.cli", *args]
+    cmd = _command(args, cwd)
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=ENV, cwd=cwd)
 
 
@@ -122,9 +120,7 @@ def timed_after(args: tuple[str, ...], since: Path) -> float:
 
 def _start(args: tuple[str, ...], cwd: Path | None, stderr: int) -> subprocess.Popen:
     """``rlnav ARGS`` started in a child process (in ``cwd``, made if missing)."""
-    if cwd is not None:
-        cwd.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", "rlnav.cli", *args]
+    cmd = _command(args, cwd)
     return subprocess.Popen(
         cmd, env=ENV, cwd=cwd, stdout=subprocess.DEVNULL, stderr=stderr, text=True
     )
@@ -134,3 +130,10 @@ def _wait_for(path: Path, proc: subprocess.Popen) -> None:
     """Until ``path`` exists or ``proc`` has ended."""
     while not path.exists() and proc.poll() is None:
         time.sleep(0.05)
+
+
+def _command(args: tuple[str, ...], cwd: Path | None) -> list[str]:
+    """The command line of ``rlnav ARGS``, its ``cwd`` made if missing."""
+    if cwd is not None:
+        cwd.mkdir(parents=True, exist_ok=True)
+    return [sys.executable, "-m", "rlnav.cli", *args]

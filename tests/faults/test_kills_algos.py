@@ -1,6 +1,7 @@
 """SIGKILL of behaviour cloning and PPO training at seeded random moments, then ``--resume``."""
 
 import json
+import signal
 
 import pytest
 from rich.console import Console
@@ -64,10 +65,10 @@ def test_ppo_training_killed_at_random_moments_resumes_to_the_same_weights(
         code = kill_and_check(
             "SIGKILL of rlnav train --algo ppo", args, out, after, since=out / "last" / "state.json"
         )
-        if code == -9:
+        if code == -signal.SIGKILL:
             break
         after /= 2
-    assert code == -9, "every run finished before its kill: a weak test"
+    assert code == -signal.SIGKILL, "every run finished before its kill: a weak test"
     done = rlnav(*base, "--out", str(out), "--resume")
     assert done.returncode == 0, done.stderr
     record = json.loads((out / "config.json").read_text())
