@@ -4,7 +4,14 @@ Importing rlnav registers the Gymnasium envs ``rlnav/Corridor-v0``, ``rlnav/Offi
 ``rlnav/Clutter-v0`` and ``rlnav/Mixed-v0``. This package imports no torch.
 """
 
+import os
+
 from gymnasium.envs.registration import register, registry
+
+# numba would vectorise rlnav's compiled math with Intel's SVML where that library is installed,
+# whose loops are chosen per CPU; rlnav's worlds and frames must not depend on it
+# (docs/reproducibility.md). Too late where numba was imported first: `rlnav doctor` shows it.
+os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
 
 __version__ = "0.1.0"
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import functools
+import math
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -291,7 +292,7 @@ def _rgbd_folder(root: Path, n: int) -> Path:
     """A TUM-style folder of ``n`` rendered 640x480 colour / 16-bit depth PNG pairs."""
     import cv2
 
-    spec = CameraSpec(height=480, width=640, hfov_deg=2 * np.degrees(np.arctan(320 / 518.86)))
+    spec = CameraSpec(height=480, width=640, hfov_deg=2 * math.degrees(math.atan(320 / 518.86)))
     world = generate_world(load_family("office"), 0)
     cam, scene = Camera(spec), Scene(world)
     (root / "rgb").mkdir(parents=True)

@@ -37,6 +37,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rlnav import libm
 from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
 
 COLLISION_COST = 10.0  # authors: a normalised obstacle cost for a colliding primitive
@@ -330,7 +331,7 @@ def goal_term(
     ``weight * (angle between the primitive's end point and the bearing / pi)^2``. Mirror
     symmetric: the bearing negated gives the mirrored primitives' costs."""
     ends = primitives.sample(n_points)[:, -1]  # (P, 2) robot frame
-    heading = np.arctan2(ends[:, 1], ends[:, 0])
+    heading = libm.arctan2(ends[:, 1], ends[:, 0])
     diff = np.asarray(bearing, np.float64)[:, None] - heading[None]
     diff = (diff + np.pi) % (2 * np.pi) - np.pi
     return weight * (diff / np.pi) ** 2

@@ -14,6 +14,8 @@ from typing import TypeVar
 
 import numpy as np
 
+from rlnav import libm
+
 PATH_LENGTH_M = 2.44  # length of every default primitive
 POINTS_PER_PATH = 28  # samples a path, as in the authors' path_five.txt
 
@@ -177,10 +179,10 @@ def profile_pose(profile: Profile, s: float | np.ndarray) -> np.ndarray:
     for piece_len, kappa in profile:
         ds = np.clip(s_arr - start, 0.0, piece_len)  # distance flown inside this piece
         if abs(kappa) < 1e-12:
-            dx, dy = ds * np.cos(heading), ds * np.sin(heading)
+            dx, dy = ds * libm.cos(heading), ds * libm.sin(heading)
         else:
-            dx = (np.sin(heading + kappa * ds) - np.sin(heading)) / kappa
-            dy = (np.cos(heading) - np.cos(heading + kappa * ds)) / kappa
+            dx = (libm.sin(heading + kappa * ds) - libm.sin(heading)) / kappa
+            dy = (libm.cos(heading) - libm.cos(heading + kappa * ds)) / kappa
         x, y, heading = x + dx, y + dy, heading + kappa * ds
         start += piece_len
     return np.stack([x, y, heading], axis=-1)

@@ -9,12 +9,14 @@ any obstacle is a collision and stops the flight.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 from pymunk._chipmunk import lib as chipmunk  # the C functions pymunk's properties wrap
 
+from rlnav import libm
 from rlnav.primitives import PrimitiveSet
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
@@ -115,7 +117,7 @@ class Simulator:
     def fly(self, primitives: PrimitiveSet, action: int, distance: float) -> Flight:
         """Track the first ``distance`` metres of primitive ``action`` from the current pose."""
         x0, y0, h0 = self.pose
-        c, s = np.cos(h0), np.sin(h0)
+        c, s = math.cos(h0), math.sin(h0)
         dt = 1.0 / PHYSICS_HZ
         n_ticks, refs = _tick_references(primitives, action, distance)
         world_refs = np.stack(
@@ -129,7 +131,7 @@ class Simulator:
         # Feed-forward velocity along the path tangent, plus proportional feedback towards
         # where the reference was at the start of the tick.
         feed = distance / n_ticks / dt
-        ff = feed * np.stack([np.cos(world_refs[:, 2]), np.sin(world_refs[:, 2])], axis=1)
+        ff = feed * np.stack([libm.cos(world_refs[:, 2]), libm.sin(world_refs[:, 2])], axis=1)
         aim = world_refs[:, :2] - ff * dt  # reference position at the start of each tick
         sub_dt = dt / SUBSTEPS
         # The tick loop calls Chipmunk directly: pymunk's property and Space.step wrappers cost

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
+from rlnav.libm import apply_2x2
 from rlnav.primitives import PrimitiveSet
 from rlnav.world.world import World
 
@@ -50,14 +53,14 @@ def draw_topdown(
         cv2.fillConvexPoly(img, px(m.shape + m.position(time_s)), MOVING, cv2.LINE_AA, shift)
     if history is not None and len(history) > 1:
         cv2.polylines(img, [px(history)], False, HISTORY, 2, cv2.LINE_AA, shift)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
+    c, s = math.cos(pose[2]), math.sin(pose[2])
     rot = np.array([[c, -s], [s, c]])
     paths = primitives.sample()
     order = [k for k in range(len(primitives)) if k != chosen] + (
         [chosen] if chosen is not None else []
     )
     for k in order:
-        pts = paths[k] @ rot.T + pose[:2]
+        pts = apply_2x2(paths[k], rot.T) + pose[:2]
         colour, width = (CHOSEN, 3) if k == chosen else (PRIMITIVE, 1)
         cv2.polylines(img, [px(pts)], False, colour, width, cv2.LINE_AA, shift)
     centre = px(pose[:2])[0]

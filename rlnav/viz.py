@@ -19,7 +19,7 @@ from rlnav.world.world import World
 
 def depth_image(depth: np.ndarray, max_depth: float = 10.0) -> np.ndarray:
     """(H, W) metres -> (H, W, 3) uint8 RGB, near bright (magma colour map)."""
-    scaled = (255 * (1 - np.clip(depth / max_depth, 0, 1)) ** 1.0).astype(np.uint8)
+    scaled = (255 * (1 - np.clip(depth / max_depth, 0, 1))).astype(np.uint8)
     return cv2.applyColorMap(scaled, cv2.COLORMAP_MAGMA)[..., ::-1]
 
 

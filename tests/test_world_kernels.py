@@ -42,19 +42,23 @@ def test_box_is_the_fused_rotation_on_every_cpu() -> None:
     assert square.tolist() == [[0.5, 1.75], [1.5, 1.75], [1.5, 2.25], [0.5, 2.25]]
 
 
-def test_wall_and_pillar_equal_their_numpy_definitions() -> None:
+def test_wall_and_pillar_equal_their_plain_definitions() -> None:
+    """Walls and pillars equal their definitions in plain floats and libm (the numpy forms
+    they replaced, on the machines the results were made on: ``np.linalg.norm`` there is
+    ``sqrt(x*x + y*y)``; another BLAS kernel rounds it otherwise, so it is not the reference)."""
     rng = np.random.default_rng(1)
     for _ in range(300):
         a, b = rng.uniform(-9, 9, 2), rng.uniform(-9, 9, 2)
         t, side = float(rng.uniform(0.05, 0.3)), float(rng.choice([-1.0, 0.0, 1.0]))
-        length = max(float(np.linalg.norm(b - a)), 1e-12)
+        dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
+        length = max(math.sqrt(dx * dx + dy * dy), 1e-12)
         n = np.array([-(b[1] - a[1]) / length, (b[0] - a[0]) / length])
         lo, hi = {0.0: (-0.5 * t, 0.5 * t), 1.0: (0.0, t), -1.0: (-t, 0.0)}[side]
         want = np.array([a + lo * n, b + lo * n, b + hi * n, a + hi * n])
         assert wall(a, b, t, side).tolist() == want.tolist()
         centre, radius, turn = rng.uniform(-9, 9, 2), float(rng.uniform(0.1, 0.4)), rng.random()
         angles = turn + np.arange(8) * 2 * np.pi / 8
-        want = np.stack([np.cos(angles), np.sin(angles)], axis=1) * radius + centre
+        want = np.array([[math.cos(t), math.sin(t)] for t in angles]) * radius + centre
         assert regular_polygon(centre, radius, 8, turn).tolist() == want.tolist()
 
 

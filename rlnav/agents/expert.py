@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
+from rlnav import libm
 from rlnav.agents.base import PRIVILEGED_KEY
 from rlnav.env import PrivilegedView
 from rlnav.primitives import PrimitiveSet
@@ -74,7 +75,7 @@ class DistanceField:
 
 def _compose(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
     """World poses (..., 3) of local poses ``local`` (..., 3) taken from world ``pose`` (..., 3)."""
-    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    c, s = libm.cos(pose[..., 2]), libm.sin(pose[..., 2])
     x = pose[..., 0] + c * local[..., 0] - s * local[..., 1]
     y = pose[..., 1] + s * local[..., 0] + c * local[..., 1]
     return np.stack([x, y, pose[..., 2] + local[..., 2]], axis=-1)

@@ -6,6 +6,7 @@ shows what the primitives do when the way is known but nothing is avoided.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -56,7 +57,7 @@ class StraightPolicy:
 def primitive_end_points(view: PrivilegedView) -> np.ndarray:
     """World (x, y) where each primitive's first ``commit_length`` metres end, (P, 2)."""
     x, y, heading = view.pose
-    c, s = np.cos(heading), np.sin(heading)
+    c, s = math.cos(heading), math.sin(heading)
     ends = np.array(
         [view.primitives.pose_at(k, view.commit_length)[:2] for k in range(len(view.primitives))]
     )

@@ -14,6 +14,7 @@ an existing dataset untouched.
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 import shutil
 import tempfile
@@ -119,7 +120,7 @@ def _eig_min(
         + a02 * (a01 * a12 - b11 * a02)
     )
     r = min(max(det / (2.0 * p * p * p), -1.0), 1.0)
-    lam = q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0)
+    lam = q + 2.0 * p * math.cos(math.acos(r) / 3.0 + 2.0 * math.pi / 3.0)
     m00, m11, m22 = a00 - lam, a11 - lam, a22 - lam
     # each row of A - lam I is orthogonal to the eigenvector: take the largest cross product
     x0, y0, z0 = a01 * a12 - a02 * m11, a02 * a01 - m00 * a12, m00 * m11 - a01 * a01
@@ -136,7 +137,7 @@ def _eig_min(
         best, x, y, z = n1, x1, y1, z1
     else:
         best, x, y, z = n2, x2, y2, z2
-    if best <= 1e-24 * p**4:
+    if best <= 1e-24 * ((p * p) * (p * p)):  # = p**4 as numba computes it
         return 0.0, 0.0, 0.0
     length = np.sqrt(best)
     return x / length, y / length, z / length
@@ -236,7 +237,7 @@ def check_depth(depth: np.ndarray, name: str, scale: float | None = None) -> Non
     if scale is not None:
         raw = median * scale
         fits = [c for c in COMMON_DEPTH_SCALES if low <= raw / c <= high]
-        best = min(fits, key=lambda c: abs(np.log(raw / c / 2.0))) if fits else None
+        best = min(fits, key=lambda c: abs(math.log(raw / c / 2.0))) if fits else None
         hint = (
             f" with --depth-scale {scale:g}; --depth-scale {best:g} would give {raw / best:.2f} m"
             if best is not None

@@ -10,9 +10,12 @@ for measuring what the camera cannot see (the whole geometry).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from rlnav.camera import CameraSpec
+from rlnav.libm import apply_2x2, norm2
 from rlnav.primitives import PrimitiveSet
 from rlnav.sim import Simulator
 from rlnav.world.geometry import point_in_polygon, point_segment_distance
@@ -35,14 +38,14 @@ def primitive_safety(
     reach = max(primitives.length(k) for k in range(len(primitives))) + radius + 0.1
     near = point_segment_distance(pose[:2], edges[:, :2], edges[:, 2:]) < reach
     edges = edges[near] if near.any() else edges[:1]
-    c, s = np.cos(pose[2]), np.sin(pose[2])
+    c, s = math.cos(pose[2]), math.sin(pose[2])
     safe = np.zeros(len(primitives), dtype=bool)
     safe2 = np.zeros(len(primitives), dtype=bool)
     for k in range(len(primitives)):
         length = primitives.length(k)
         arc = np.arange(0.0, length + 1e-9, SWEEP_STEP_M)
         local = primitives.pose_at(k, arc)[:, :2]
-        pts = pose[:2] + local @ np.array([[c, s], [-s, c]])
+        pts = pose[:2] + apply_2x2(local, np.array([[c, s], [-s, c]]))
         d = point_segment_distance(pts[:, None], edges[None, :, :2], edges[None, :, 2:]).min(1)
         clear = d > radius
         if clear[0] and any(point_in_polygon(pts[0], poly) for poly in world.obstacles):
@@ -58,7 +61,7 @@ def _to_camera(
     points: np.ndarray, heights: np.ndarray, pose: np.ndarray, mount_height: float
 ) -> np.ndarray:
     """World (x, y) with heights above the floor -> camera frame (x right, y down, z fwd)."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
+    c, s = math.cos(pose[2]), math.sin(pose[2])
     rel = points - pose[:2]
     forward = rel[:, 0] * c + rel[:, 1] * s
     right = rel[:, 0] * s - rel[:, 1] * c
@@ -78,12 +81,12 @@ def visible_cloud(
     w, h = spec.width * oversample, spec.height * oversample
     xs = (np.arange(w) + 0.5 - w / 2) / fx
     ys = (np.arange(h) + 0.5 - h / 2) / fx
-    c, s = np.cos(pose[2]), np.sin(pose[2])
+    c, s = math.cos(pose[2]), math.sin(pose[2])
     points = []
     cam_h, ceil_h = spec.mount_height_m, world.ceiling_height
     for x in xs:
         d = np.array([c + x * s, s - x * c])
-        norm = float(np.linalg.norm(d))
+        norm = norm2(d)
         hit = sim.ray_distance(pose[:2], d / norm, max_distance=50.0)
         wall_z = np.inf if hit is None else hit / norm
         with np.errstate(divide="ignore"):

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from rlnav import libm
 from rlnav.bootstrap import bootstrap_interval, ratio_of
 from rlnav.data.format import FrameDataset
 from rlnav.files import atomic_write
@@ -90,7 +91,7 @@ def geometry_metrics(
     normal = ds.field("normal")
     nv = np.linalg.norm(normal, axis=-1) > 0.5
     cos = np.clip((normal_pred[nv] * normal[nv]).sum(-1), -1.0, 1.0)
-    angle = np.degrees(np.arccos(cos))
+    angle = np.degrees(libm.arccos(cos))
     return {
         **metrics,
         "normal_mean_deg": float(angle.mean()),

@@ -7,9 +7,12 @@ Every randomised quantity is declared once in :data:`RANGES` as (default, low, h
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+
+from rlnav import libm
 
 TEXTURE_SIZE = 32  # texels along each side of a square, tiling texture
 TEXTURE_KINDS = ("noise", "stripes", "checker", "bricks")
@@ -75,7 +78,7 @@ def _texel_grids(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Row and column indices (size, size) and the noise textures' Gaussian low-pass filter."""
     i, j = np.mgrid[0:size, 0:size]
     f = np.fft.fftfreq(size)
-    lowpass = np.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / (2 * 0.08**2))
+    lowpass = libm.exp(-(f[:, None] ** 2 + f[None, :] ** 2) / (2 * 0.08**2))
     for a in (i, j, lowpass):
         a.flags.writeable = False
     return i, j, lowpass
@@ -107,7 +110,7 @@ def _pattern(kind: str, period: int, size: int) -> np.ndarray:
     """The stripes or checker texture of a period (texels); it draws nothing."""
     i, j, _ = _texel_grids(size)
     if kind == "stripes":
-        tex = (np.sin(2 * np.pi * j / period) > 0).astype(np.float64)
+        tex = (libm.sin(2 * np.pi * j / period) > 0).astype(np.float64)
     else:
         tex = ((i // period + j // period) % 2).astype(np.float64)
     out = _normalised(tex)
@@ -147,13 +150,13 @@ def random_appearance(rng: np.random.Generator, textured: bool = True) -> Appear
     ).astype(np.float32)
     kinds = rng.choice(len(TEXTURE_KINDS), n_surfaces)
     textures = np.stack([make_texture(TEXTURE_KINDS[k], rng) for k in kinds])
-    elevation = np.deg2rad(_uniform(rng, "light_elevation_deg"))
+    elevation = math.radians(_uniform(rng, "light_elevation_deg"))
     azimuth = rng.uniform(0.0, 2 * np.pi)
     light = -np.array(
         [
-            np.cos(elevation) * np.cos(azimuth),
-            np.cos(elevation) * np.sin(azimuth),
-            np.sin(elevation),
+            math.cos(elevation) * math.cos(azimuth),
+            math.cos(elevation) * math.sin(azimuth),
+            math.sin(elevation),
         ]
     )
     contrast = _uniform(rng, "contrast", n_surfaces) if textured else np.zeros(n_surfaces)

@@ -7,12 +7,14 @@ attempts that ends in :class:`WorldGenerationError` rather than looping.
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from rlnav.libm import norm2
 from rlnav.world.appearance import FURNITURE_MATERIAL, WALL_MATERIAL, random_appearance
 from rlnav.world.config import (
     ClutterParams,
@@ -87,7 +89,7 @@ def corridor_layout(p: CorridorParams, rng: np.random.Generator) -> Layout:
         if i > 0:
             heading += float(rng.choice([-1.0, 1.0])) * np.deg2rad(_draw(rng, p.bend_angle_deg))
         length = _draw(rng, p.segment_length_m)
-        pts.append(pts[-1] + length * np.array([np.cos(heading), np.sin(heading)]))
+        pts.append(pts[-1] + length * np.array([math.cos(heading), math.sin(heading)]))
     centre = np.array(pts)
     edges = polyline_edges(centre)
     for i in range(len(edges)):
@@ -95,8 +97,8 @@ def corridor_layout(p: CorridorParams, rng: np.random.Generator) -> Layout:
             if segment_set_distance(edges[i : i + 1], edges[j : j + 1]) < width + 2 * t + 1.0:
                 raise _Retry("corridor folds back onto itself")
     ext = centre.copy()
-    d0 = (centre[1] - centre[0]) / np.linalg.norm(centre[1] - centre[0])
-    dn = (centre[-1] - centre[-2]) / np.linalg.norm(centre[-1] - centre[-2])
+    d0 = (centre[1] - centre[0]) / norm2(centre[1] - centre[0])
+    dn = (centre[-1] - centre[-2]) / norm2(centre[-1] - centre[-2])
     ext[0] -= END_MARGIN_M * d0
     ext[-1] += END_MARGIN_M * dn
     layout = Layout([], [], centre, _draw(rng, p.ceiling_height_m))
@@ -106,7 +108,7 @@ def corridor_layout(p: CorridorParams, rng: np.random.Generator) -> Layout:
     for _ in range(n_open):
         side, seg = int(rng.integers(2)), int(rng.integers(len(ext) - 1))
         boundary = left if side == 0 else right
-        seg_len = float(np.linalg.norm(boundary[seg + 1] - boundary[seg]))
+        seg_len = norm2(boundary[seg + 1] - boundary[seg])
         g = _draw(rng, p.opening_width_m)
         lo, hi = 1.0 + g / 2, seg_len - 1.0 - g / 2
         if hi > lo and (side, seg) not in openings:
@@ -118,7 +120,7 @@ def corridor_layout(p: CorridorParams, rng: np.random.Generator) -> Layout:
                 layout.add(wall(a, b, t, wall_side))
                 continue
             u, g = openings[(side, seg)]
-            d = (b - a) / np.linalg.norm(b - a)
+            d = (b - a) / norm2(b - a)
             p1, p2 = a + (u - g / 2) * d, a + (u + g / 2) * d
             layout.add(wall(a, p1, t, wall_side))
             layout.add(wall(p2, b, t, wall_side))
@@ -251,7 +253,7 @@ def place_moving_obstacles(
     out = []
     for s in np.sort(rng.uniform(3.0, route.length - 1.0, n)):
         centre, h = route.point_at(s), route.heading_at(float(s))
-        normal = np.array([-np.sin(h), np.cos(h)])
+        normal = np.array([-math.sin(h), math.cos(h)])
         reach = [_free_distance(centre, sign * normal, edges) for sign in (1.0, -1.0)]
         span = [max(0.0, min(r - MOVING_HALF_SIZE_M - 0.05, 2.5)) for r in reach]
         out.append(

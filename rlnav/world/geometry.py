@@ -7,6 +7,8 @@ import math
 import numba
 import numpy as np
 
+from rlnav.libm import dot2, norm2
+
 
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points ``p`` (..., 2) to segments ``a``-``b`` (..., 2), broadcast."""
@@ -181,6 +183,6 @@ def offset_polyline(points: np.ndarray, offset: float) -> np.ndarray:
     out[-1] = points[-1] + offset * n[-1]
     for i in range(1, len(points) - 1):
         m = n[i - 1] + n[i]
-        m /= np.linalg.norm(m)
-        out[i] = points[i] + offset * m / float(np.dot(m, n[i]))
+        m /= norm2(m)
+        out[i] = points[i] + offset * m / dot2(m, n[i])
     return out

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rlnav.libm import apply_2x2
+
 GOAL_AHEAD_M = 2.0  # the goal points at the route this far ahead of the robot's projection
 GOAL_MAX_M = 20.0  # upper bound of the goal distance
 
@@ -49,7 +51,7 @@ class Route:
             np.clip(np.searchsorted(self.cumulative, s, side="right") - 1, 0, len(self.points) - 2)
         )
         d = self.points[i + 1] - self.points[i]
-        return float(np.arctan2(d[1], d[0]))
+        return math.atan2(float(d[1]), float(d[0]))
 
     def project(
         self, p: np.ndarray, s_hint: float | None = None, window: tuple[float, float] = (-2.0, 3.0)
@@ -122,7 +124,7 @@ class Route:
 
     def transformed(self, matrix: np.ndarray, offset: np.ndarray) -> Route:
         """The route under p -> matrix @ p + offset."""
-        return Route(self.points @ matrix.T + offset)
+        return Route(apply_2x2(self.points, matrix.T) + offset)
 
 
 def goal_vector(route: Route, s: float, pose: np.ndarray) -> np.ndarray:

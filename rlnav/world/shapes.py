@@ -2,41 +2,22 @@
 
 A box used to be ``local @ rotation + centre`` in numpy. The matrix product goes to OpenBLAS,
 whose kernel is chosen per CPU at run time: on the Haswell kernel each vertex coordinate is
-``fma(y, r1, x * r0)`` (one fused multiply-add), a CPU without FMA rounds twice, so a world could
-move by the last bit from one machine to another. These kernels write that fused form out with
-LLVM's ``fma`` (exact on every CPU; in software where the CPU lacks it) and use libm's ``cos`` and
-``sin``, so every box is the one the numpy form gave on the machines the results were made on,
-and the same everywhere. ``tests/test_world_digest.py`` holds worlds to those floats.
+``fma(y, r1, x * r0)`` (one fused multiply-add), the SkylakeX kernel and a CPU without FMA round
+otherwise, so a world could move by the last bit from one machine to another. These kernels write
+that fused form out with LLVM's ``fma`` (``rlnav.libm.fma``: exact on every CPU; in software where
+the CPU lacks it) and use libm's ``cos`` and ``sin``, so every box is the one the numpy form gave
+on the machines the results were made on, and the same everywhere. ``tests/test_world_digest.py``
+holds worlds to those floats.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import cast
 
 import numba
 import numpy as np
-from llvmlite import ir
-from numba.core import types
-from numba.extending import intrinsic
 
-
-@intrinsic
-def _fma(typingctx: object, a: object, b: object, c: object) -> tuple[object, object]:
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context: object, builder: ir.IRBuilder, signature: object, args: list) -> object:
-        f64 = ir.DoubleType()
-        fnty = ir.FunctionType(f64, [f64, f64, f64])
-        fn = builder.module.declare_intrinsic("llvm.fma", [f64], fnty)
-        return builder.call(fn, args)
-
-    return sig, codegen
-
-
-fma = cast(Callable[[float, float, float], float], _fma)
-"""``a * b + c`` rounded once (float64), callable inside numba-compiled code."""
+from rlnav.libm import fma
 
 
 @numba.njit(cache=True, nogil=True)
@@ -68,7 +49,7 @@ def wall_into(
 ) -> None:
     """Write the wall from (ax, ay) to (bx, by) into ``out`` (4, 2) (see ``world.wall``)."""
     dx, dy = bx - ax, by - ay
-    length = max(math.sqrt(dx * dx + dy * dy), 1e-12)  # = np.linalg.norm, bit for bit
+    length = max(math.sqrt(dx * dx + dy * dy), 1e-12)  # = norm on the Haswell BLAS kernel
     nx, ny = -(dy / length), dx / length  # left normal
     if side == 0:
         lo, hi = -0.5 * thickness, 0.5 * thickness

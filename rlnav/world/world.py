@@ -11,6 +11,7 @@ from functools import cached_property
 
 import numpy as np
 
+from rlnav.libm import apply_2x2, norm2
 from rlnav.world.appearance import Appearance
 from rlnav.world.route import Route
 from rlnav.world.shapes import box_into, is_counter_clockwise, regular_polygon_into, wall_into
@@ -82,7 +83,7 @@ class MovingObstacle:
 
     def position(self, t: float) -> np.ndarray:
         """Centre (2,) at time ``t`` seconds after the episode starts."""
-        span = float(np.linalg.norm(self.end - self.start))
+        span = norm2(self.end - self.start)
         if span < 1e-9 or self.speed <= 0:
             return self.start.copy()
         u = (self.phase + t * self.speed / (2 * span)) % 1.0
@@ -91,7 +92,7 @@ class MovingObstacle:
 
     def velocity(self, t: float) -> np.ndarray:
         """Velocity (2,) in m/s at time ``t``."""
-        span = float(np.linalg.norm(self.end - self.start))
+        span = norm2(self.end - self.start)
         if span < 1e-9 or self.speed <= 0:
             return np.zeros(2)
         u = (self.phase + t * self.speed / (2 * span)) % 1.0
@@ -177,10 +178,10 @@ class World:
         """
 
         def tf(p: np.ndarray) -> np.ndarray:
-            return np.asarray(p) @ matrix.T + offset
+            return apply_2x2(p, matrix.T) + offset
 
         moving = tuple(
-            replace(m, shape=m.shape @ matrix.T, start=tf(m.start), end=tf(m.end))
+            replace(m, shape=apply_2x2(m.shape, matrix.T), start=tf(m.start), end=tf(m.end))
             for m in self.moving
         )
         return replace(
