@@ -23,6 +23,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from rlnav.perception.dropout import Dropout
+
 
 def _conv(c_in: int, c_out: int, k: int = 3, stride: int = 1) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(c_in, c_out, k, stride, k // 2), nn.ReLU(inplace=True))
@@ -47,7 +49,7 @@ class DepthNormalNet(nn.Module):
             nn.Flatten(),
             nn.Linear(n_flat, 256),
             nn.ReLU(True),
-            nn.Dropout(0.2),
+            Dropout(0.2),
             nn.Linear(256, n_out),
         )
         self.fine1 = _conv(3, fine, 5, 2)
@@ -96,7 +98,7 @@ class PathNet(nn.Module):
             n_flat = self.trunk(
                 torch.cat([b(x) for b, x in zip(self.branches, z, strict=True)], 1)
             ).shape[1]
-        self.fc = nn.Sequential(nn.Linear(n_flat, features_dim), nn.ReLU(True), nn.Dropout(0.3))
+        self.fc = nn.Sequential(nn.Linear(n_flat, features_dim), nn.ReLU(True), Dropout(0.3))
         self.features_dim = features_dim
 
     def forward(self, *inputs: Tensor) -> Tensor:
