@@ -92,7 +92,8 @@ def load_config(
 
 
 def dataset_hash(ds: FrameDataset) -> str:
-    """Short hash of a dataset's meta.json and shard sizes (its identity, cheaply)."""
+    """Short hash of a dataset's meta.json and shard sizes (its identity, cheaply; the same for
+    two datasets whose pixels differ: ``FrameDataset.content_hash`` covers the content)."""
     h = hashlib.sha256((ds.root / "meta.json").read_bytes())
     h.update(np.asarray(ds.offsets).tobytes())
     return h.hexdigest()[:16]
@@ -299,9 +300,15 @@ def _train(
             "train": {
                 "path": str(cfg.train_data),
                 "hash": dataset_hash(train),
+                "content_sha256": train.content_hash(),
                 "frames": len(train),
             },
-            "val": {"path": str(cfg.val_data), "hash": dataset_hash(val), "frames": len(val)},
+            "val": {
+                "path": str(cfg.val_data),
+                "hash": dataset_hash(val),
+                "content_sha256": val.content_hash(),
+                "frames": len(val),
+            },
         },
         fusion=cfg.fusion,
         frames=cfg.frames,

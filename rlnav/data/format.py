@@ -30,6 +30,7 @@ arrays (``np.load(mmap_mode="r")``): no pickles, nothing executed.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import shutil
@@ -275,3 +276,21 @@ class FrameDataset:
     def families(self) -> list[str]:
         """Family name per index of the ``family`` field."""
         return list(self.meta.get("families", []))
+
+    def content_hash(self) -> str:
+        """SHA-256 (hex) of what the dataset holds: ``meta.json`` as canonical JSON, then every
+        complete shard's every field in order (name, dtype, shape, bytes). Two datasets with the
+        same hash hold the same frames, labels and metadata, byte for byte; unlike the file
+        sizes, a single pixel changes it."""
+        return arrays_content_hash(self.meta, self.shards)
+
+
+def arrays_content_hash(meta: dict[str, Any], shards: list[dict[str, np.ndarray]]) -> str:
+    """The :meth:`FrameDataset.content_hash` of ``meta`` and shards (field name -> array)."""
+    h = hashlib.sha256(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
+    for arrays in shards:
+        for name in sorted(arrays):
+            a = np.ascontiguousarray(arrays[name])
+            h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+            h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
