@@ -12,6 +12,7 @@
     rlnav data demos --family F --episodes N --seed S --out DIR
     rlnav data stats DATASET
     rlnav data import-rgbd nyu FILE.mat --out DIR | folder DIR --fx .. --out DIR
+    rlnav doctor                           does this machine reproduce the committed numbers?
 
 User errors (bad names, files, keys, values) print one line and exit with status 2.
 """
@@ -54,6 +55,27 @@ def _size(text: str) -> tuple[int, int]:
     if h < 1 or w < 1:
         raise argparse.ArgumentTypeError(f"size {text!r} must be positive")
     return h, w
+
+
+def _cmd_doctor(args: argparse.Namespace, console: Console) -> int:
+    from rlnav import goldens
+    from rlnav.doctor import run_doctor
+
+    layers = goldens.LAYERS
+    if args.layers:
+        layers = tuple(x.strip() for x in args.layers.split(",") if x.strip())
+        unknown = sorted(set(layers) - set(goldens.LAYERS))
+        if unknown:
+            raise ConfigError(
+                f"--layers: unknown layer(s) {', '.join(unknown)}; known: "
+                + ", ".join(goldens.LAYERS)
+            )
+    against = Path(args.against) if args.against else goldens.GOLDENS_FILE
+    try:
+        goldens.read_goldens(against)
+    except ValueError as exc:
+        raise ConfigError(f"--against {exc}") from None
+    return run_doctor(console, layers, Path(args.json) if args.json else None, against)
 
 
 def _cmd_env_list(args: argparse.Namespace, console: Console) -> int:
@@ -469,8 +491,10 @@ def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
     from rlnav.files import atomic_write
 
     root = Path(args.dataset)
-    stats = dataset_stats(FrameDataset.open(root))
+    ds = FrameDataset.open(root)
+    stats = dataset_stats(ds)
     print_stats(stats, console)
+    console.print(f"content sha256 {ds.content_hash()} (meta.json and every array, byte for byte)")
     png = Path(args.out) if args.out else root / "label_distribution.png"
     plot_stats(stats, png)
     atomic_write(png.with_suffix(".json"), json.dumps(stats, indent=2).encode())
@@ -863,6 +887,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     compare.add_argument("--fast", action="store_true", help=FAST_HELP)
     compare.set_defaults(func=_cmd_compare)
+
+    doc = sub.add_parser(
+        "doctor",
+        help="does this machine reproduce the committed numbers? (machine record + goldens)",
+    )
+    doc.add_argument(
+        "--layers",
+        default=None,
+        help="comma-separated golden layers to check (default: all; see rlnav/goldens.py)",
+    )
+    doc.add_argument("--json", default=None, help="also write the record and digests here")
+    doc.add_argument(
+        "--against",
+        default=None,
+        help="compare with another machine's --json record instead of the committed goldens",
+    )
+    doc.set_defaults(func=_cmd_doctor)
 
     env = sub.add_parser("env", help="inspect the envs").add_subparsers(
         dest="env_command", required=True

@@ -28,6 +28,7 @@ def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
     names = zipfile.ZipFile(wheel).namelist()
     for folder in ("envs", "policies", "baselines"):
         assert any(n.startswith(f"rlnav/_data/{folder}/") for n in names), folder
+    assert "rlnav/goldens.json" in names  # what `rlnav doctor` compares with
 
     # A fresh venv with the wheel; its dependencies come from this environment's site-packages
     # through a .pth file (whose own .pth files, this checkout's editable rlnav among them, are
@@ -64,6 +65,14 @@ def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
         text=True,
     ).stdout
     assert str(venv) in where
+    golden = subprocess.run(
+        [str(python), "-m", "rlnav.goldens", "--layers", "worlds,labels"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert golden.returncode == 0 and golden.stdout.count(" ok") == 2, golden.stdout + golden.stderr
 
     proc = subprocess.run(
         [

@@ -1,0 +1,398 @@
+"""The same worlds, frames, labels, flights, datasets and weights on every x86-64 CPU.
+
+Another CPU can change rlnav's numbers in three places: numpy's SIMD loops of transcendental
+functions (chosen per CPU at import), OpenBLAS's kernels (``np.linalg.norm``, ``np.dot``, ``@``)
+and torch's vendor check in ``bernoulli_`` (dropout masks from MKL on Intel). These tests hold
+each shut: the replacements compute the committed floats exactly; no code that makes a world,
+frame, label or flight calls a dispatched numpy function or a BLAS routine; digests computed
+with numpy's dispatch restricted equal the native ones and the committed goldens.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rlnav import goldens, libm
+
+ROOT = Path(__file__).resolve().parents[1]
+NUMPY_LAYERS = (*goldens.WORLD_LAYERS, "flights", "agents", "dataset")
+
+
+def _exact_fma(a: float, b: float, c: float) -> float:
+    return float(Fraction(a) * Fraction(b) + Fraction(c))
+
+
+def test_libm_ufuncs_are_the_c_library_functions() -> None:
+    """Elementwise, the scalar C functions (``math`` calls the same ones), any shape."""
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-20, 20, (2, 3, 700))
+    pairs = {
+        libm.sin: (math.sin, (x,)),
+        libm.cos: (math.cos, (x,)),
+        libm.exp: (math.exp, (x,)),
+        libm.log: (math.log, (np.abs(x) + 1e-3,)),
+        libm.arccos: (math.acos, (np.clip(x / 20, -1, 1),)),
+        libm.arctan2: (math.atan2, (y, x)),
+    }
+    for fn, (ref, args) in pairs.items():
+        got = fn(*args)
+        assert got.shape == x.shape and got.dtype == np.float64
+        want = np.array([ref(*v) for v in zip(*(a.ravel() for a in args), strict=True)])
+        assert got.ravel().tobytes() == want.tobytes(), fn
+    assert libm.arccos(np.float32([0.5, -1.0])).dtype == np.float32
+    assert libm.arccos(np.float32([0.5]))[0] == np.float32(math.acos(0.5))
+
+
+def test_small_products_are_the_haswell_kernels_rounding_on_any_cpu() -> None:
+    """``apply_2x2`` is numpy's ``@`` with OpenBLAS's Haswell kernels, written out: fused for
+    two or more points (gemm), unfused for one (gemv "T"), fused the other way round for a
+    column-major matrix (gemv "N"); -0.0 comes out +0.0. ``norm2`` and ``dot2`` are unfused."""
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 7, 40):
+        for turn in (0.0, 0.3, 2.5):
+            m = np.array([[math.cos(turn), math.sin(turn)], [-math.sin(turn), math.cos(turn)]])
+            pts = rng.uniform(-9, 9, (n, 2))
+            pts[rng.random((n, 2)) < 0.1] = -0.0
+            for matrix in (m, m.T):
+                got = libm.apply_2x2(pts, matrix)
+                for i, (x, y) in enumerate(pts):
+                    for j in range(2):
+                        a, b = float(matrix[0, j]), float(matrix[1, j])
+                        if n >= 2:
+                            want = _exact_fma(y, b, x * a)
+                        elif matrix.flags.f_contiguous and not matrix.flags.c_contiguous:
+                            want = _exact_fma(x, a, y * b)
+                        else:
+                            want = x * a + y * b
+                        assert got[i, j] == want + 0.0 and math.copysign(1, got[i, j]) == (
+                            math.copysign(1, want + 0.0)
+                        )
+    assert libm.apply_2x2(np.array([1.0, 2.0]), np.eye(2)).shape == (2,)
+    with pytest.raises(ValueError, match="apply_2x2"):
+        libm.apply_2x2(np.zeros((2, 3)), np.eye(2))
+    v, w = rng.uniform(-9, 9, (2, 2))
+    assert libm.norm2(v) == math.sqrt(v[0] * v[0] + v[1] * v[1])
+    assert libm.dot2(v, w) == v[0] * w[0] + v[1] * w[1]
+
+
+def test_dropout_mask_depends_on_the_seed_alone() -> None:
+    """rlnav's dropout keeps an element when a float64 uniform from torch's generator is below
+    1 - p, in memory order (ATen's own bernoulli loop, not MKL's VSL path that some torch
+    versions take); where torch takes the loop it is ``nn.Dropout`` bit for bit, gradients and
+    generator state too."""
+    import torch
+    from torch import nn
+
+    from rlnav.perception.dropout import Dropout
+
+    for p, shape in ((0.2, (16, 256)), (0.3, (5, 7, 9)), (0.5, (1, 1))):
+        x = torch.randn(*shape, generator=torch.Generator().manual_seed(1))
+        torch.manual_seed(7)
+        want = x * ((torch.rand(shape, dtype=torch.float64) < 1 - p).to(x.dtype) / (1 - p))
+        after_want = torch.rand(3)
+        torch.manual_seed(7)
+        got = Dropout(p)(x)
+        assert torch.equal(got, want) and torch.equal(torch.rand(3), after_want)
+        torch.manual_seed(7)
+        loop = torch.empty(shape).bernoulli_(1 - p)
+        torch.manual_seed(7)
+        if torch.equal(loop, (torch.rand(shape, dtype=torch.float64) < 1 - p).float()):
+            xg = x.clone().requires_grad_()
+            torch.manual_seed(7)
+            ref = nn.Dropout(p)(xg)
+            ref.sum().backward()
+            g_ref = xg.grad.clone()
+            xg.grad = None
+            torch.manual_seed(7)
+            mine = Dropout(p)(xg)
+            mine.sum().backward()
+            assert torch.equal(ref, mine) and torch.equal(g_ref, xg.grad)
+    layer = Dropout(0.3).eval()
+    x = torch.ones(4, 4)
+    assert layer(x) is x and isinstance(layer, nn.Dropout)
+    assert torch.equal(Dropout(1.0)(x), torch.zeros(4, 4))
+
+
+# numpy functions with loops chosen per CPU (numpy's own AVX2 / AVX-512 code; found with `nm`
+# on _multiarray_umath: DOUBLE_exp_AVX512F, FLOAT_sin_AVX2, ...) that are not exact, and numpy
+# functions that call BLAS.
+DISPATCHED = {
+    "sin", "cos", "tan", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh",
+    "arcsinh", "arccosh", "arctanh", "exp", "exp2", "expm1", "log", "log2", "log10", "log1p",
+    "cbrt", "power", "float_power", "logaddexp", "logaddexp2", "sinc",
+}  # fmt: skip
+BLAS = {"dot", "vdot", "inner", "matmul", "tensordot", "einsum", "convolve", "correlate"}
+
+
+def _violations(path: Path) -> list[str]:
+    tree = ast.parse(path.read_text())
+    found = []
+
+    def where(node: ast.AST) -> str:
+        return f"{path.relative_to(ROOT)}:{getattr(node, 'lineno', '?')}"
+
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in ("np", "numpy")
+            and node.attr in DISPATCHED | BLAS
+        ):
+            found.append(f"{where(node)}: np.{node.attr} (use rlnav.libm or math)")
+        if isinstance(node, ast.Attribute) and node.attr == "dot":
+            found.append(f"{where(node)}: .dot (BLAS; use rlnav.libm.dot2)")
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult):
+            found.append(f"{where(node)}: @ (BLAS; use rlnav.libm.apply_2x2)")
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
+            literal = isinstance(node.left, ast.Constant) and isinstance(node.right, ast.Constant)
+            square = isinstance(node.right, ast.Constant) and node.right.value == 2
+            if not (literal or square):
+                found.append(f"{where(node)}: ** (np.power on arrays; square or use math.pow)")
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            f = node.func
+            is_linalg = isinstance(f.value, ast.Attribute) and f.value.attr == "linalg"
+            if is_linalg and f.attr == "norm" and not any(k.arg == "axis" for k in node.keywords):
+                found.append(f"{where(node)}: np.linalg.norm without axis (BLAS; libm.norm2)")
+            elif is_linalg and f.attr != "norm":
+                found.append(f"{where(node)}: np.linalg.{f.attr} (LAPACK/BLAS)")
+    return found
+
+
+def test_no_code_calls_a_cpu_dispatched_numpy_function_or_blas() -> None:
+    """rlnav's code (all of it but rlnav/libm.py, which wraps the C library) calls none of numpy's
+    CPU-dispatched transcendental functions, no BLAS and no ``**`` but squares: the AVX-512
+    loops that changed worlds on an Intel machine cannot run on an AVX2 one, so this is what
+    keeps them out where a test run here cannot see them. A square (``x ** 2``) is numpy's
+    exact ``square``; ``np.linalg.norm`` with ``axis`` sums squares without BLAS."""
+    found = []
+    for path in sorted((ROOT / "rlnav").rglob("*.py")):
+        if path.name != "libm.py":
+            found += _violations(path)
+    assert not found, "\n".join(found)
+    probe = ROOT / "tests" / "_probe_violations.py"
+    probe.write_text("np.exp(1.0)\na @ b\nx ** 3\nnp.linalg.norm(v)\nv.dot(w)\n")
+    try:
+        assert len(_violations(probe)) == 5  # the check itself can fail
+    finally:
+        probe.unlink()
+
+
+SHIM = r"""
+#include <stdint.h>
+#include <stdio.h>
+#include <unistd.h>
+static int armed = 0;
+void rlnav_arm_blas_guard(void) { armed = 1; }
+static void blas_called(const char *name) {
+    fprintf(stderr, "BLAS routine called: %s\n", name);
+    fflush(stderr);
+    _exit(97);
+}
+/* numpy's import checks its BLAS with a float32 dot of ones(2): answered here until armed */
+float scipy_cblas_sdot64_(int64_t n, const float *x, int64_t incx, const float *y, int64_t incy) {
+    if (armed) blas_called("scipy_cblas_sdot64_");
+    float s = 0.0f;
+    for (int64_t i = 0; i < n; i++) s += x[i * incx] * y[i * incy];
+    return s;
+}
+"""
+
+
+def _blas_symbols() -> list[str]:
+    site = Path(np.__file__).parent
+    libs = [*site.rglob("*.so"), *(site.parent / "scipy" / "linalg").glob("*.so")]
+    names: set[str] = set()
+    for lib in libs:
+        out = subprocess.run(
+            ["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True
+        ).stdout
+        names |= {
+            line.split()[-1]
+            for line in out.splitlines()
+            if line.split() and line.split()[-1].startswith("scipy_")
+        }
+    return sorted(n for n in names if "openblas" not in n and "@" not in n)
+
+
+GUARDED = """
+import ctypes
+import numpy as np
+ctypes.CDLL(None).rlnav_arm_blas_guard()
+from rlnav import goldens
+print(goldens.compute({layers!r}))
+print("products after:", {arm!r})
+if {arm!r}:
+    np.ones((3, 2)) @ np.ones((2, 4))  # must not get past here
+"""
+
+
+@pytest.mark.skipif(
+    shutil.which("cc") is None or shutil.which("nm") is None, reason="needs a C compiler and nm"
+)
+def test_worlds_frames_labels_and_flights_call_no_blas(tmp_path: Path) -> None:
+    """Every BLAS and LAPACK routine numpy (and scipy.linalg) can call is replaced, through
+    LD_PRELOAD, by one that exits once armed (after numpy's import, whose own check of its BLAS
+    is answered): generating worlds, rendering, labelling, flying, the expert and collecting a
+    dataset still finish; a matrix product after them is caught."""
+    symbols = _blas_symbols()
+    assert any("dgemm" in s for s in symbols) and any("ddot" in s for s in symbols)
+    src = tmp_path / "noblas.c"
+    src.write_text(
+        SHIM
+        + "".join(
+            f'void {s}(void) {{ blas_called("{s}"); }}\n'
+            for s in symbols
+            if s != "scipy_cblas_sdot64_"
+        )
+    )
+    lib = tmp_path / "libnoblas.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O0", "-o", str(lib), str(src)], check=True)
+    env = {**os.environ, "LD_PRELOAD": str(lib)}
+    layers = NUMPY_LAYERS
+    for arm in (False, True):
+        proc = subprocess.run(
+            [sys.executable, "-c", GUARDED.format(layers=layers, arm=arm)],
+            env=env,
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=600,
+        )
+        if not arm:
+            assert proc.returncode == 0, proc.stderr[-2000:]
+            assert "products after: False" in proc.stdout
+        else:
+            assert proc.returncode == 97 and "BLAS routine called: scipy_cblas_dgemm" in (
+                proc.stderr
+            ), proc.stderr[-2000:]
+
+
+# numpy's own names; features this CPU lacks are ignored by numpy, so each setting either
+# restricts this machine or stands for a machine without those extensions
+RESTRICTED = {
+    "no AVX-512": "AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR",
+    "no AVX2, no FMA3": "AVX2 FMA3 AVX512F AVX512CD AVX512_SKX AVX512_ICL AVX512_SPR",
+    "no AVX": "AVX F16C FMA3 AVX2 AVX512F AVX512CD AVX512_SKX AVX512_ICL AVX512_SPR",
+    "baseline only": "SSSE3 SSE41 POPCNT SSE42 AVX F16C FMA3 AVX2 AVX512F AVX512CD AVX512_SKX",
+}
+CANARY = (
+    "import hashlib, numpy as np; x = np.linspace(-9, 9, 4001, dtype=np.float32); "
+    "print(hashlib.sha256(np.sin(x).tobytes() + np.exp(x / 3).tobytes()).hexdigest())"
+)
+
+
+def _run(code_or_module: list[str], disabled: str | None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env.pop("NPY_DISABLE_CPU_FEATURES", None)
+    if disabled is not None:
+        env["NPY_DISABLE_CPU_FEATURES"] = disabled
+    return subprocess.run(
+        [sys.executable, *code_or_module],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
+        check=True,
+    )
+
+
+@pytest.mark.expensive
+def test_digests_equal_the_committed_ones_under_restricted_dispatch() -> None:
+    """Worlds, frames, labels, truth, flights, the agents and a dataset, computed in processes
+    whose numpy may use fewer SIMD extensions, equal the committed goldens; a float32 sine in the
+    same processes changes with the restriction (so the restriction took effect)."""
+    golden = goldens.committed()
+    native_canary = _run(["-c", CANARY], None).stdout
+    changed = 0
+    for name, disabled in RESTRICTED.items():
+        found = json.loads(
+            _run(["-m", "rlnav.goldens", "--layers", ",".join(NUMPY_LAYERS), "--json"], disabled)
+            .stdout
+        )
+        assert found == {k: golden[k] for k in NUMPY_LAYERS}, name
+        changed += _run(["-c", CANARY], disabled).stdout != native_canary
+    from numpy._core._multiarray_umath import __cpu_features__  # type: ignore[attr-defined]
+
+    if __cpu_features__.get("AVX2"):
+        assert changed >= 2  # "no AVX2" and below run other float32 sine loops here
+
+
+def test_goldens_reproduce_here_world_layers() -> None:
+    assert goldens.compute(NUMPY_LAYERS) == {k: goldens.committed()[k] for k in NUMPY_LAYERS}
+
+
+@pytest.mark.expensive
+def test_doctor_reproduces_and_names_a_differing_layer(tmp_path: Path) -> None:
+    """``rlnav doctor`` checks every layer (training in the reproducible mode it sets up) and
+    exits 0 here; against a record with one digest changed it exits 1 and names that layer."""
+    record = tmp_path / "here.json"
+    ok = subprocess.run(
+        [sys.executable, "-m", "rlnav.cli", "doctor", "--json", str(record)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert ok.returncode == 0, ok.stdout[-3000:] + ok.stderr[-3000:]
+    assert "all 11 layers reproduce" in ok.stdout and "OpenBLAS kernel" in ok.stdout
+    written = json.loads(record.read_text())
+    assert written["digests"] == goldens.committed() and written["differ"] == []
+    written["digests"]["labels"] = "0" * 64
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(written))
+    bad = subprocess.run(
+        [sys.executable, "-m", "rlnav.cli", "doctor", "--layers", "labels,flights", "--against",
+         str(other)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )  # fmt: skip
+    assert bad.returncode == 1 and "1 of 2 layers differ" in bad.stdout and "(labels;" in bad.stdout
+    garbage = tmp_path / "garbage.json"
+    garbage.write_text("[1, 2]")
+    user = subprocess.run(
+        [sys.executable, "-m", "rlnav.cli", "doctor", "--against", str(garbage)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert user.returncode == 2 and "garbage.json: key 'digests'" in user.stderr
+    assert "Traceback" not in user.stderr
+
+
+def test_content_hash_sees_one_pixel_the_file_sizes_do_not(tmp_path: Path) -> None:
+    from rich.console import Console
+
+    from rlnav.algos.supervised import dataset_hash
+    from rlnav.data.collect import CollectConfig, collect
+    from rlnav.data.format import FrameDataset
+
+    root = tmp_path / "ds"
+    collect(CollectConfig("corridor", "train", 8, 0, frames_per_shard=4), root,
+            console=Console(quiet=True))  # fmt: skip
+    before = FrameDataset.open(root)
+    content, cheap = before.content_hash(), dataset_hash(before)
+    rgb = root / "shard-00001" / "rgb.npy"
+    arr = np.load(rgb)
+    arr[0, 0, 0, 0] ^= 1
+    np.save(rgb, arr)
+    after = FrameDataset.open(root)
+    assert dataset_hash(after) == cheap  # the old identity cannot tell
+    assert after.content_hash() != content
+    arr[0, 0, 0, 0] ^= 1
+    np.save(rgb, arr)
+    assert FrameDataset.open(root).content_hash() == content
