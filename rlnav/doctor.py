@@ -21,23 +21,15 @@ from rich.console import Console
 from rich.table import Table
 
 from rlnav import goldens
+from rlnav.cpuinfo import cpu_info
 
 
 def _cpu_info() -> dict[str, Any]:
-    found: dict[str, str] = {}
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                found.setdefault(key.strip(), value.strip())
-                if "flags" in found:
-                    break
-    except OSError:
-        pass
-    flags = set(found.get("flags", "").split())
+    info = cpu_info()
+    flags = set(info["flags"].split())
     return {
-        "vendor": found.get("vendor_id", platform.processor()),
-        "model": found.get("model name", platform.machine()),
+        "vendor": info["vendor_id"],
+        "model": info["model name"] or platform.machine(),
         "extensions": [f for f in ("sse4_2", "avx", "fma", "avx2", "avx512f") if f in flags],
         "cores": os.cpu_count(),
     }

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from rlnav.cpuinfo import cpu_info
 from rlnav.process_env import REPRODUCIBLE_ENV, SETTINGS_ENV, apply_reproducible_env
 
 __all__ = ["REPRODUCIBLE_ENV", "SETTINGS_ENV", "apply_reproducible_env"]
@@ -97,17 +98,8 @@ def configure_torch(threads: int) -> None:
 
 def _cpu_model() -> tuple[str, str]:
     """(vendor id, model name) from /proc/cpuinfo; empty strings where it is absent."""
-    found: dict[str, str] = {}
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                found.setdefault(key.strip(), value.strip())
-                if "vendor_id" in found and "model name" in found:
-                    break
-    except OSError:
-        pass
-    return found.get("vendor_id", platform.processor()), found.get("model name", "")
+    info = cpu_info()
+    return info["vendor_id"], info["model name"]
 
 
 def machine_provenance(reproducible: bool | None = None) -> dict[str, Any]:

@@ -237,6 +237,7 @@ if {arm!r}:
 """
 
 
+@pytest.mark.expensive
 @pytest.mark.skipif(
     shutil.which("cc") is None or shutil.which("nm") is None, reason="needs a C compiler and nm"
 )
@@ -337,14 +338,18 @@ def test_goldens_reproduce_here_world_layers() -> None:
 def test_doctor_reproduces_and_names_a_differing_layer(tmp_path: Path) -> None:
     """``rlnav doctor`` checks every layer (training in the reproducible mode it sets up) and
     exits 0 here; against a record with one digest changed it exits 1 and names that layer."""
+
+    def doctor(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "rlnav.cli", "doctor", *args],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=600,
+        )
+
     record = tmp_path / "here.json"
-    ok = subprocess.run(
-        [sys.executable, "-m", "rlnav.cli", "doctor", "--json", str(record)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=600,
-    )
+    ok = doctor("--json", str(record))
     assert ok.returncode == 0, ok.stdout[-3000:] + ok.stderr[-3000:]
     assert "all 11 layers reproduce" in ok.stdout and "OpenBLAS kernel" in ok.stdout
     written = json.loads(record.read_text())
@@ -352,24 +357,11 @@ def test_doctor_reproduces_and_names_a_differing_layer(tmp_path: Path) -> None:
     written["digests"]["labels"] = "0" * 64
     other = tmp_path / "other.json"
     other.write_text(json.dumps(written))
-    bad = subprocess.run(
-        [sys.executable, "-m", "rlnav.cli", "doctor", "--layers", "labels,flights", "--against",
-         str(other)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=600,
-    )  # fmt: skip
+    bad = doctor("--layers", "labels,flights", "--against", str(other))
     assert bad.returncode == 1 and "1 of 2 layers differ" in bad.stdout and "(labels;" in bad.stdout
     garbage = tmp_path / "garbage.json"
     garbage.write_text("[1, 2]")
-    user = subprocess.run(
-        [sys.executable, "-m", "rlnav.cli", "doctor", "--against", str(garbage)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=600,
-    )
+    user = doctor("--against", str(garbage))
     assert user.returncode == 2 and "garbage.json: key 'digests'" in user.stderr
     assert "Traceback" not in user.stderr
 
