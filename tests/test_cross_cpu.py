@@ -139,8 +139,10 @@ def _violations(path: Path) -> list[str]:
     tree = ast.parse(path.read_text())
     found = []
 
+    name = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path.name
+
     def where(node: ast.AST) -> str:
-        return f"{path.relative_to(ROOT)}:{getattr(node, 'lineno', '?')}"
+        return f"{name}:{getattr(node, 'lineno', '?')}"
 
     for node in ast.walk(tree):
         if (
@@ -169,7 +171,7 @@ def _violations(path: Path) -> list[str]:
     return found
 
 
-def test_no_code_calls_a_cpu_dispatched_numpy_function_or_blas() -> None:
+def test_no_code_calls_a_cpu_dispatched_numpy_function_or_blas(tmp_path: Path) -> None:
     """rlnav's code (all of it but rlnav/libm.py, which wraps the C library) calls none of numpy's
     CPU-dispatched transcendental functions, no BLAS and no ``**`` but squares: the AVX-512
     loops that changed worlds on an Intel machine cannot run on an AVX2 one, so this is what
@@ -180,12 +182,9 @@ def test_no_code_calls_a_cpu_dispatched_numpy_function_or_blas() -> None:
         if path.name != "libm.py":
             found += _violations(path)
     assert not found, "\n".join(found)
-    probe = ROOT / "tests" / "_probe_violations.py"
-    probe.write_text("np.exp(1.0)\na @ b\nx ** 3\nnp.linalg.norm(v)\nv.dot(w)\n")
-    try:
-        assert len(_violations(probe)) == 5  # the check itself can fail
-    finally:
-        probe.unlink()
+    probe = tmp_path / "probe.py"
+    probe.write_text("np.exp(1.0)\na @ b\nx ** 3\nnp.linalg.norm(v)\nv.dot(w)\nx ** 2\n")
+    assert len(_violations(probe)) == 5  # the check itself can fail (and passes squares)
 
 
 SHIM = r"""
