@@ -8,11 +8,11 @@ bit. ``np.linalg.norm`` of a vector, ``np.dot`` and ``@`` go to OpenBLAS, whose 
 chosen by CPU. Worlds, frames, labels and flights must not depend on either, so the code that
 makes them calls these instead:
 
-- ``sin``, ``cos``, ``exp``, ``log``, ``arctan2``, ``arccos``: ufuncs (any shape, float64 out)
-  that call the C library's scalar function on every element from compiled code. On an AVX2
-  machine they equal numpy's float64 results bit for bit (numpy calls the same functions there),
-  so switching to them changed no committed number. Scalars can use ``math``, which calls the
-  same functions.
+- ``sin``, ``cos``, ``exp``, ``log``, ``arctan2``, ``arccos``: ufuncs (any shape; float64 out,
+  but ``arccos`` keeps float32 as ``acosf``) that call the C library's scalar function on
+  every element from compiled code. On an AVX2 machine they equal numpy's float64 results bit
+  for bit (numpy calls the same functions there), so switching to them changed no committed
+  number. Scalars can use ``math``, which calls the same functions.
 - ``norm2``, ``dot2``, ``apply_2x2``: 2-vector norm, dot product and ``points @ matrix`` for
   (N, 2) points, written out in the operation order OpenBLAS's Haswell kernels use (the kernels
   these machines ran when the committed results were made): ``sqrt(x*x + y*y)``,
@@ -34,7 +34,6 @@ import numba
 import numpy as np
 from llvmlite import ir
 from numba import types
-from numba.core import types as core_types
 from numba.extending import intrinsic
 
 __all__ = [
@@ -111,7 +110,7 @@ def arctan2(y: float, x: float) -> float:  # pragma: no cover - compiled
 
 @intrinsic
 def _fma(typingctx: object, a: object, b: object, c: object) -> tuple[object, object]:
-    sig = core_types.float64(core_types.float64, core_types.float64, core_types.float64)
+    sig = types.float64(types.float64, types.float64, types.float64)
 
     def codegen(context: object, builder: ir.IRBuilder, signature: object, args: list) -> object:
         f64 = ir.DoubleType()
