@@ -163,6 +163,13 @@ def run_doctor(
         record["digests"] = found
         record["differ"] = bad
         atomic_write(record_out, json.dumps(record, indent=1, default=str).encode())
+    if "training" in bad and "training.portable" in found and "training.portable" not in bad:
+        console.print(
+            "training differs but training.portable reproduces: MKL's vector math (torch's "
+            "sqrt, exp, log, tanh) runs another code path on this CPU; trainings made with "
+            "RLNAV_PORTABLE_MATH=1 compare bit for bit across machines, the default ones do not "
+            "(docs/reproducibility.md)."
+        )
     if bad:
         console.print(
             f"[red]{len(bad)} of {len(found)} layers differ[/red] ({', '.join(bad)}; the first "

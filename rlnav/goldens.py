@@ -13,8 +13,9 @@ Each layer is computed from seeds alone and hashed (SHA-256 over the arrays' byt
 | ``dataset`` | the content hash of a 48-frame dataset written by ``rlnav data collect`` |
 | ``training`` | the weights after 4 Adam steps of the direct-RGB and two-stage classifiers |
 | ``logits`` | the trained two-stage classifier's logits on fixed frames |
+| ``training.portable``, ``logits.portable`` | the same with ``rlnav.portable_math`` |
 
-``training`` and ``logits`` need torch in the reproducible mode (``rlnav.process_env``), set
+The torch layers need the reproducible mode (``rlnav.process_env``), set
 before torch is imported. The committed values are in ``goldens.json`` beside this module, with
 where they were made. ``rlnav doctor`` checks them; ``python -m rlnav.goldens --json`` prints
 this machine's. docs/reproducibility.md says what is promised.
@@ -35,8 +36,8 @@ import numpy as np
 GOLDENS_FILE = Path(__file__).with_name("goldens.json")
 FAMILIES = ("corridor", "office", "clutter", "mixed")
 WORLD_LAYERS = ("worlds", "frames.rgb", "frames.depth", "frames.normal", "labels", "truth")
-LAYERS = (*WORLD_LAYERS, "flights", "agents", "dataset", "training", "logits")
-TORCH_LAYERS = ("training", "logits")
+TORCH_LAYERS = ("training", "logits", "training.portable", "logits.portable")
+LAYERS = (*WORLD_LAYERS, "flights", "agents", "dataset", *TORCH_LAYERS)
 
 
 class _Hash:
@@ -155,10 +156,7 @@ def _dataset() -> str:
 
 
 def _torch_layers() -> dict[str, str]:
-    import torch
-
-    from rlnav.runs.load import build_model
-    from rlnav.torch_setup import process_is_reproducible, torch_settings
+    from rlnav.torch_setup import process_is_reproducible
 
     if not process_is_reproducible():
         raise RuntimeError(
@@ -166,8 +164,21 @@ def _torch_layers() -> dict[str, str]:
             "(rlnav.process_env.apply_reproducible_env; the rlnav command does it)"
         )
     out: dict[str, str] = {}
+    for portable, suffix in ((False, ""), (True, ".portable")):
+        out["training" + suffix], out["logits" + suffix] = _train_probe(portable)
+    return out
+
+
+def _train_probe(portable: bool) -> tuple[str, str]:
+    """(weights digest, logits digest) of 4 Adam steps of both classifiers, reproducible mode,
+    with or without ``rlnav.portable_math``."""
+    import torch
+
+    from rlnav.runs.load import build_model
+    from rlnav.torch_setup import torch_settings
+
     trained = {}
-    with torch_settings(2, reproducible=True):
+    with torch_settings(2, reproducible=True, portable_math=portable):
         h = _Hash()
         for backbone in ("direct-rgb", "two-stage"):
             torch.manual_seed(0)
@@ -186,13 +197,12 @@ def _torch_layers() -> dict[str, str]:
                 h._h.update(name.encode())
                 h.add(t.detach().numpy())
             trained[backbone] = (model, keys)
-        out["training"] = h.hexdigest()
         model, keys = trained["two-stage"]
         model.eval()
         batch = _synthetic_batch(np.random.default_rng(1), 4)
         with torch.no_grad():
-            out["logits"] = _digest_of([model({k: batch[k] for k in keys}).numpy()])
-    return out
+            logits = _digest_of([model({k: batch[k] for k in keys}).numpy()])
+    return h.hexdigest(), logits
 
 
 def _synthetic_batch(rng: np.random.Generator, n: int) -> dict[str, Any]:
@@ -297,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     bad = differing(found)
     for layer, digest in found.items():
-        print(f"{layer:14s} {digest}  {'DIFFERS' if layer in bad else 'ok'}")
+        print(f"{layer:17s} {digest}  {'DIFFERS' if layer in bad else 'ok'}")
     return 1 if bad else 0
 
 

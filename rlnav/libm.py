@@ -8,11 +8,12 @@ bit. ``np.linalg.norm`` of a vector, ``np.dot`` and ``@`` go to OpenBLAS, whose 
 chosen by CPU. Worlds, frames, labels and flights must not depend on either, so the code that
 makes them calls these instead:
 
-- ``sin``, ``cos``, ``exp``, ``log``, ``arctan2``, ``arccos``: ufuncs (any shape; float64 out,
-  but ``arccos`` keeps float32 as ``acosf``) that call the C library's scalar function on
-  every element from compiled code. On an AVX2 machine they equal numpy's float64 results bit
-  for bit (numpy calls the same functions there), so switching to them changed no committed
-  number. Scalars can use ``math``, which calls the same functions.
+- ``sin``, ``cos``, ``exp``, ``log``, ``tanh``, ``arctan2``, ``arccos``: ufuncs (any shape;
+  float64 out, but ``arccos`` keeps float32 as ``acosf``) that call the C library's scalar
+  function on every element from compiled code. On an AVX2 machine they equal numpy's float64
+  results bit for bit (numpy calls the same functions there; ``tanh`` aside, which numpy
+  computes with its own AVX2 code and rlnav's worlds never used), so switching to them changed
+  no committed number. Scalars can use ``math``, which calls the same functions.
 - ``norm2``, ``dot2``, ``apply_2x2``: 2-vector norm, dot product and ``points @ matrix`` for
   (N, 2) points, written out in the operation order OpenBLAS's Haswell kernels use (the kernels
   these machines ran when the committed results were made): ``sqrt(x*x + y*y)``,
@@ -47,6 +48,7 @@ __all__ = [
     "log",
     "norm2",
     "sin",
+    "tanh",
 ]
 
 _F1 = types.float64(types.float64)
@@ -56,6 +58,7 @@ _sin: Any = types.ExternalFunction("sin", _F1)
 _cos: Any = types.ExternalFunction("cos", _F1)
 _exp: Any = types.ExternalFunction("exp", _F1)
 _log: Any = types.ExternalFunction("log", _F1)
+_tanh: Any = types.ExternalFunction("tanh", _F1)
 _acos: Any = types.ExternalFunction("acos", _F1)
 _acosf: Any = types.ExternalFunction("acosf", types.float32(types.float32))
 _atan2: Any = types.ExternalFunction("atan2", _F2)
@@ -83,6 +86,12 @@ def exp(x: float) -> float:  # pragma: no cover - compiled
 def log(x: float) -> float:  # pragma: no cover - compiled
     """Natural logarithm, the C library's, elementwise."""
     return _log(x)
+
+
+@numba.vectorize(["float64(float64)"], cache=True)
+def tanh(x: float) -> float:  # pragma: no cover - compiled
+    """Hyperbolic tangent, the C library's, elementwise."""
+    return _tanh(x)
 
 
 @numba.vectorize(["float64(float64)"], cache=True)

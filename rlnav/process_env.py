@@ -16,7 +16,13 @@ REPRODUCIBLE_ENV = {
     "MKL_DYNAMIC": "FALSE",
     "OMP_DYNAMIC": "FALSE",
 }
-SETTINGS_ENV = (*REPRODUCIBLE_ENV, "ONEDNN_MAX_CPU_ISA", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+SETTINGS_ENV = (
+    *REPRODUCIBLE_ENV,
+    "ONEDNN_MAX_CPU_ISA",
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "RLNAV_PORTABLE_MATH",
+)
 
 
 def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:

@@ -26,6 +26,7 @@ not promised.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 from collections.abc import Iterator
@@ -48,6 +49,11 @@ def process_is_reproducible() -> bool:
     )
 
 
+def portable_math_requested() -> bool:
+    """Whether ``RLNAV_PORTABLE_MATH=1`` asks the reproducible mode for ``rlnav.portable_math``."""
+    return os.environ.get("RLNAV_PORTABLE_MATH", "") == "1"
+
+
 def _flush_denormal_on() -> None:
     # numpy computes (and caches) its float limits on first use; doing that with denormals
     # flushed makes it warn that the smallest subnormal is zero.
@@ -58,10 +64,18 @@ def _flush_denormal_on() -> None:
 
 @contextmanager
 def torch_settings(
-    threads: int, deterministic: bool = True, reproducible: bool = False
+    threads: int,
+    deterministic: bool = True,
+    reproducible: bool = False,
+    portable_math: bool | None = None,
 ) -> Iterator[dict[str, Any]]:
     """Run a block with ``threads`` intra-op threads, denormals flushed, deterministic algorithms
     (if asked) and, in ``reproducible`` mode, oneDNN and NNPACK off; restored on exit.
+
+    With ``portable_math`` (default: ``RLNAV_PORTABLE_MATH=1`` in the environment), reproducible
+    mode also computes the ops ATen sends to MKL's vector math by one code path on every CPU
+    (``rlnav.portable_math``, an experiment: it gives other weights than the committed results';
+    this thread only).
 
     Yields the provenance of the settings in force (``machine_provenance``). Without the flush,
     training slows 3-5x after a dozen epochs: Adam's moment estimates of units whose gradients
@@ -79,8 +93,18 @@ def torch_settings(
     torch.use_deterministic_algorithms(deterministic)
     torch.backends.mkldnn.enabled = bool(saved[2]) and not reproducible  # type: ignore[assignment]
     torch.backends.nnpack.set_flags(saved[3] and not reproducible)
+    if portable_math is None:
+        portable_math = portable_math_requested()
+    portable: contextlib.AbstractContextManager = contextlib.nullcontext()
+    if reproducible and portable_math:
+        from rlnav.portable_math import PortableMath
+
+        portable = PortableMath()
     try:
-        yield machine_provenance(reproducible)
+        with portable:
+            record = machine_provenance(reproducible)
+            record["portable_math"] = bool(reproducible and portable_math)
+            yield record
     finally:
         torch.set_num_threads(saved[0])
         torch.use_deterministic_algorithms(saved[1])

@@ -350,7 +350,7 @@ def test_doctor_reproduces_and_names_a_differing_layer(tmp_path: Path) -> None:
     record = tmp_path / "here.json"
     ok = doctor("--json", str(record))
     assert ok.returncode == 0, ok.stdout[-3000:] + ok.stderr[-3000:]
-    assert "all 11 layers reproduce" in ok.stdout and "OpenBLAS kernel" in ok.stdout
+    assert "all 13 layers reproduce" in ok.stdout and "OpenBLAS kernel" in ok.stdout
     written = json.loads(record.read_text())
     assert written["digests"] == goldens.committed() and written["differ"] == []
     written["digests"]["labels"] = "0" * 64
@@ -387,3 +387,38 @@ def test_content_hash_sees_one_pixel_the_file_sizes_do_not(tmp_path: Path) -> No
     arr[0, 0, 0, 0] ^= 1
     np.save(rgb, arr)
     assert FrameDataset.open(root).content_hash() == content
+
+
+def test_portable_math_computes_mkl_vector_math_ops_by_one_path() -> None:
+    """Inside PortableMath, torch's sqrt is IEEE's (MKL's is not: some differ in the last bit),
+    exp, log, tanh, sin and cos are the C library's in float64 rounded, in place too, and
+    gradients flow; an MKL vector-math op it has no form of raises instead of running."""
+    import torch
+
+    from rlnav.portable_math import PortableMath
+
+    x = torch.rand(100_000, generator=torch.Generator().manual_seed(0)) * 1e-3 + 1e-6
+    exact = torch.from_numpy(np.sqrt(x.numpy()))
+    with PortableMath():
+        got = x.sqrt()
+        y = x.clone()
+        y.sqrt_()
+        funcs = {name: getattr(x, name)() for name in ("exp", "log", "tanh", "sin", "cos")}
+        w = x[:10].clone().requires_grad_()
+        w.sqrt().sum().backward()
+        with pytest.raises(NotImplementedError, match="vector math"):
+            x.erf()
+    assert torch.equal(got, exact) and torch.equal(y, exact)
+    assert torch.equal(w.grad, 0.5 / exact[:10])
+    for name, value in funcs.items():
+        ref = getattr(libm, name)(x.numpy().astype(np.float64)).astype(np.float32)
+        assert np.array_equal(value.numpy(), ref), name
+    outside = x.sqrt()
+    if not torch.equal(outside, exact):  # MKL's roots, where the CPU makes them inexact
+        assert (outside != exact).float().mean() > 0.01
+    from rlnav.torch_setup import torch_settings
+
+    with torch_settings(1, reproducible=True, portable_math=True) as prov:
+        assert prov["portable_math"] and torch.equal(x.sqrt(), exact)
+    with torch_settings(1, reproducible=True, portable_math=False) as prov:
+        assert not prov["portable_math"] and torch.equal(x.sqrt(), outside)
