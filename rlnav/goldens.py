@@ -49,6 +49,9 @@ class _Hash:
         self._h.update(f"{arr.dtype.str}{arr.shape}".encode())
         self._h.update(memoryview(arr).cast("B"))
 
+    def text(self, s: str) -> None:
+        self._h.update(s.encode())
+
     def hexdigest(self) -> str:
         return self._h.hexdigest()
 
@@ -194,7 +197,7 @@ def _train_probe(portable: bool) -> tuple[str, str]:
                 loss.backward()
                 opt.step()
             for name, t in sorted(model.state_dict().items()):
-                h._h.update(name.encode())
+                h.text(name)
                 h.add(t.detach().numpy())
             trained[backbone] = (model, keys)
         model, keys = trained["two-stage"]
