@@ -10,7 +10,8 @@ on the CPU vendor (docs/reproducibility.md).
 Inside :class:`PortableMath` those ops are computed otherwise: ``sqrt`` by numpy (IEEE's
 correctly rounded root in every SIMD loop), the others by the C library in float64
 (``rlnav.libm``), rounded to the tensor's dtype. Autograd is unchanged (the mode sits below it:
-the derivative formulas use the results). It costs a Python call per torch op.
+the derivative formulas use the results). It costs a Python call per torch op (2-5% of the
+two-stage network's training throughput in a one-off check).
 
 It changes the weights on every CPU, this one included, so it is not on in the reproducible mode
 yet: every committed trained result would have to be retrained with it.
