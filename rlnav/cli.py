@@ -72,10 +72,10 @@ def _cmd_doctor(args: argparse.Namespace, console: Console) -> int:
             )
     against = Path(args.against) if args.against else goldens.GOLDENS_FILE
     try:
-        goldens.read_goldens(against)
+        reference = goldens.read_goldens(against)
     except ValueError as exc:
         raise ConfigError(f"--against {exc}") from None
-    return run_doctor(console, layers, Path(args.json) if args.json else None, against)
+    return run_doctor(console, layers, Path(args.json) if args.json else None, reference)
 
 
 def _cmd_env_list(args: argparse.Namespace, console: Console) -> int:

@@ -116,16 +116,17 @@ def run_doctor(
     console: Console,
     layers: tuple[str, ...] = goldens.LAYERS,
     record_out: Path | None = None,
-    against: Path = goldens.GOLDENS_FILE,
+    reference: tuple[dict[str, str], str] | None = None,
 ) -> int:
-    """Print the machine record and check ``layers`` against the committed goldens (or the
-    digests of another machine's ``--json`` record, ``against``).
+    """Print the machine record and check ``layers`` against the committed goldens (or
+    ``reference``: the digests and origin another machine's ``--json`` record gives,
+    ``goldens.read_goldens(path)``).
 
     Returns 0 when every layer reproduces, 1 when one differs.
     """
     import json
 
-    golden, made = goldens.read_goldens(against)
+    golden, made = reference if reference is not None else goldens.read_goldens()
     record = machine_record()
     if any(layer in goldens.TORCH_LAYERS for layer in layers):
         import torch

@@ -275,11 +275,6 @@ def committed() -> dict[str, str]:
     return read_goldens()[0]
 
 
-def provenance() -> str:
-    """Where and how the committed digests were made."""
-    return read_goldens()[1]
-
-
 def differing(found: dict[str, str], golden: dict[str, str] | None = None) -> list[str]:
     """The layers of ``found`` whose digest is not the committed one (or ``golden``'s)."""
     golden = committed() if golden is None else golden

@@ -282,15 +282,10 @@ class FrameDataset:
         complete shard's every field in order (name, dtype, shape, bytes). Two datasets with the
         same hash hold the same frames, labels and metadata, byte for byte; unlike the file
         sizes, a single pixel changes it."""
-        return arrays_content_hash(self.meta, self.shards)
-
-
-def arrays_content_hash(meta: dict[str, Any], shards: list[dict[str, np.ndarray]]) -> str:
-    """The :meth:`FrameDataset.content_hash` of ``meta`` and shards (field name -> array)."""
-    h = hashlib.sha256(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
-    for arrays in shards:
-        for name in sorted(arrays):
-            a = np.ascontiguousarray(arrays[name])
-            h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
-            h.update(memoryview(a).cast("B"))
-    return h.hexdigest()
+        h = hashlib.sha256(json.dumps(self.meta, sort_keys=True, separators=(",", ":")).encode())
+        for arrays in self.shards:
+            for name in sorted(arrays):
+                a = np.ascontiguousarray(arrays[name])
+                h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+                h.update(memoryview(a).cast("B"))
+        return h.hexdigest()
