@@ -382,7 +382,8 @@ def bench_perception(
     """Latency of the two-stage chain and the AlexNet reference at batch 1 and 64, and
     training throughput with the share of time spent waiting for data, with and without the
     reproducible mode's oneDNN and NNPACK switch (the same process: its MKL branch and ATen
-    capability are the ones it started with)."""
+    capability are the ones it started with), and in reproducible mode with MKL's own vector math
+    (``RLNAV_PORTABLE_MATH=0``) to price ``rlnav.portable_math``."""
     import tempfile
 
     from rich.console import Console
@@ -421,7 +422,9 @@ def bench_perception(
             results[name].values.append(fn())
     training: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="rlnav-bench-") as tmp:
-        for mode in ("fast", "reproducible"):
+        for mode in ("fast", "reproducible", "reproducible, MKL vector math"):
+            saved = os.environ.get("RLNAV_PORTABLE_MATH")
+            os.environ["RLNAV_PORTABLE_MATH"] = "0" if mode.endswith("math") else "1"
             cfg = load_config(
                 overrides={
                     "epochs": 2,
@@ -431,12 +434,19 @@ def bench_perception(
                     "train_data": f"{tmp}/train",
                     "val_data": f"{tmp}/val",
                     "threads": threads,
-                    "reproducible": mode == "reproducible",
+                    "reproducible": mode != "fast",
                 }
             )
-            run = train_supervised(
-                "two-stage", 0, Path(tmp) / mode, cfg, console=Console(quiet=True)
-            )
+            try:
+                run = train_supervised(
+                    "two-stage", 0, Path(tmp) / mode.replace(", ", "-"), cfg,
+                    console=Console(quiet=True),
+                )
+            finally:
+                if saved is None:
+                    del os.environ["RLNAV_PORTABLE_MATH"]
+                else:
+                    os.environ["RLNAV_PORTABLE_MATH"] = saved
             rows = list(csv.DictReader((run / "metrics.csv").open()))
             for phase in ("stage1", "stage2"):
                 sel = [r for r in rows if r["phase"] == phase]
@@ -449,6 +459,10 @@ def bench_perception(
         for phase in ("stage1", "stage2"):
             training[f"{phase} reproducible-mode cost (fast / reproducible)"] = (
                 training[f"{phase} training samples/s (fast)"]
+                / training[f"{phase} training samples/s (reproducible)"]
+            )
+            training[f"{phase} portable-math cost (MKL's math / rlnav.portable_math)"] = (
+                training[f"{phase} training samples/s (reproducible, MKL vector math)"]
                 / training[f"{phase} training samples/s (reproducible)"]
             )
     return list(results.values()), training

@@ -109,6 +109,12 @@ def _print_record(record: dict[str, Any], console: Console) -> None:
         env = " ".join(f"{k}={v}" for k, v in torch["env"].items()) or "none"
         table.add_row("reproducible settings", env)
         table.add_row("reproducible mode", "yes" if torch["reproducible_mode"] else "NO")
+        kept = torch["mkl_vector_math_kept"]
+        table.add_row(
+            "MKL vector math (rlnav.portable_math)",
+            f"{len(torch['mkl_vector_math_replaced'])} functions replaced"
+            + (f"; kept: {' '.join(kept)}" if kept else ""),
+        )
     console.print(table)
 
 
@@ -131,10 +137,17 @@ def run_doctor(
     if any(layer in goldens.TORCH_LAYERS for layer in layers):
         import torch
 
+        from rlnav.portable_math import replaced_slots
         from rlnav.torch_setup import torch_settings
 
         with torch_settings(2, reproducible=True) as prov:
-            record["torch"] = {"version": torch.__version__, **prov}
+            slots = replaced_slots()
+            record["torch"] = {
+                "version": torch.__version__,
+                **prov,
+                "mkl_vector_math_replaced": sorted(k for k, v in slots.items() if v),
+                "mkl_vector_math_kept": sorted(k for k, v in slots.items() if not v),
+            }
     _print_record(record, console)
     started = time.perf_counter()
     timings: dict[str, float] = {}
@@ -164,13 +177,6 @@ def run_doctor(
         record["digests"] = found
         record["differ"] = bad
         atomic_write(record_out, json.dumps(record, indent=1, default=str).encode())
-    if "training" in bad and "training.portable" in found and "training.portable" not in bad:
-        console.print(
-            "training differs but training.portable reproduces: MKL's vector math (torch's "
-            "sqrt, exp, log, tanh) runs another code path on this CPU; trainings made with "
-            "RLNAV_PORTABLE_MATH=1 compare bit for bit across machines, the default ones do not "
-            "(docs/reproducibility.md)."
-        )
     if bad:
         console.print(
             f"[red]{len(bad)} of {len(found)} layers differ[/red] ({', '.join(bad)}; the first "

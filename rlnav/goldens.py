@@ -13,7 +13,7 @@ Each layer is computed from seeds alone and hashed (SHA-256 over the arrays' byt
 | ``dataset`` | the content hash of a 48-frame dataset written by ``rlnav data collect`` |
 | ``training`` | the weights after 4 Adam steps of the direct-RGB and two-stage classifiers |
 | ``logits`` | the trained two-stage classifier's logits on fixed frames |
-| ``training.portable``, ``logits.portable`` | the same with ``rlnav.portable_math`` |
+| ``policy-gradient`` | the two-stage net after 4 steps of PPO's clipped loss with entropy |
 
 The torch layers need the reproducible mode (``rlnav.process_env``), set
 before torch is imported. The committed values are in ``goldens.json`` beside this module, with
@@ -36,7 +36,7 @@ import numpy as np
 GOLDENS_FILE = Path(__file__).with_name("goldens.json")
 FAMILIES = ("corridor", "office", "clutter", "mixed")
 WORLD_LAYERS = ("worlds", "frames.rgb", "frames.depth", "frames.normal", "labels", "truth")
-TORCH_LAYERS = ("training", "logits", "training.portable", "logits.portable")
+TORCH_LAYERS = ("training", "logits", "policy-gradient")
 LAYERS = (*WORLD_LAYERS, "flights", "agents", "dataset", *TORCH_LAYERS)
 
 
@@ -167,21 +167,20 @@ def _torch_layers() -> dict[str, str]:
             "(rlnav.process_env.apply_reproducible_env; the rlnav command does it)"
         )
     out: dict[str, str] = {}
-    for portable, suffix in ((False, ""), (True, ".portable")):
-        out["training" + suffix], out["logits" + suffix] = _train_probe(portable)
+    out["training"], out["logits"] = _train_probe()
+    out["policy-gradient"] = _policy_gradient_probe()
     return out
 
 
-def _train_probe(portable: bool) -> tuple[str, str]:
-    """(weights digest, logits digest) of 4 Adam steps of both classifiers, reproducible mode,
-    with or without ``rlnav.portable_math``."""
+def _train_probe() -> tuple[str, str]:
+    """(weights digest, logits digest) of 4 Adam steps of both classifiers, reproducible mode."""
     import torch
 
     from rlnav.runs.load import build_model
     from rlnav.torch_setup import torch_settings
 
     trained = {}
-    with torch_settings(2, reproducible=True, portable_math=portable):
+    with torch_settings(2, reproducible=True):
         h = _Hash()
         for backbone in ("direct-rgb", "two-stage"):
             torch.manual_seed(0)
@@ -206,6 +205,41 @@ def _train_probe(portable: bool) -> tuple[str, str]:
         with torch.no_grad():
             logits = _digest_of([model({k: batch[k] for k in keys}).numpy()])
     return h.hexdigest(), logits
+
+
+def _policy_gradient_probe() -> str:
+    """Weights digest of the two-stage net after 4 Adam steps of PPO's clipped surrogate with an
+    entropy bonus, through ``torch.distributions.Categorical`` as stable-baselines3 computes it
+    (its ``logsumexp`` runs MKL's vector math from inside ATen)."""
+    import torch
+
+    from rlnav.runs.load import build_model
+    from rlnav.torch_setup import torch_settings
+
+    with torch_settings(2, reproducible=True):
+        torch.manual_seed(0)
+        rng = np.random.default_rng(2)
+        model = build_model("two-stage", 64, 64, 80)
+        keys = list(getattr(getattr(model, "backbone", model), "obs_keys", ["rgb"]))
+        opt = torch.optim.Adam(model.parameters(), lr=3e-4)
+        for _ in range(4):
+            batch = _synthetic_batch(rng, 8)
+            actions = torch.from_numpy(rng.integers(0, 5, 8))
+            advantages = torch.from_numpy(rng.normal(size=8).astype(np.float32))
+            old_log_prob = torch.from_numpy(rng.uniform(-2.5, -0.5, 8).astype(np.float32))
+            dist = torch.distributions.Categorical(logits=model({k: batch[k] for k in keys}))
+            ratio = torch.exp(dist.log_prob(actions) - old_log_prob)
+            surrogate = torch.min(advantages * ratio, advantages * ratio.clamp(0.8, 1.2))
+            loss = -surrogate.mean() - 0.01 * dist.entropy().mean()
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 0.5)
+            opt.step()
+        h = _Hash()
+        for name, t in sorted(model.state_dict().items()):
+            h.text(name)
+            h.add(t.detach().numpy())
+    return h.hexdigest()
 
 
 def _synthetic_batch(rng: np.random.Generator, n: int) -> dict[str, Any]:

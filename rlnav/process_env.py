@@ -25,6 +25,12 @@ SETTINGS_ENV = (
 )
 
 
+def portable_math_requested() -> bool:
+    """Whether the reproducible mode replaces MKL's vector math (``rlnav.portable_math``): yes,
+    unless ``RLNAV_PORTABLE_MATH=0`` (the math of results trained before it was the default)."""
+    return os.environ.get("RLNAV_PORTABLE_MATH", "1") != "0"
+
+
 def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:
     """Put ``REPRODUCIBLE_ENV`` into ``environ`` (default ``os.environ``), overriding.
 

@@ -13,15 +13,16 @@ Two layers, because torch reads some settings once per process and others at any
 - **Scoped settings** (``torch_settings``): intra-op threads, deterministic algorithms, denormals
   flushed to zero, and in reproducible mode oneDNN and NNPACK off (both pick kernels and
   blocking from the CPU they run on; oneDNN promises bit-identical results only on one
-  platform), so convolutions run as im2col + MKL GEMM; restored on exit so that a caller's
-  process is unchanged.
+  platform), so convolutions run as im2col + MKL GEMM, and MKL's vector math (``sqrt``,
+  ``exp``, ``log``, ``tanh`` ..., which ``MKL_CBWR`` does not pin) replaced by
+  ``rlnav.portable_math``; restored on exit so that a caller's process is unchanged.
 
 Measured on this project's machine (AMD EPYC, AVX2), with 15 Adam steps of the two-stage and
 direct-RGB classifiers: each of the ATen capability, MKL's branch, oneDNN's ISA and the thread
 count changes the weights when varied alone; in reproducible mode no outside setting that can be
-varied here does (``tests/test_reproducible.py``). It costs 1.7-2.3x in training speed. Bit-identity
-on a second machine kind could not be tried here; ``docs/reproducibility.md`` says what is and is
-not promised.
+varied here does (``tests/test_reproducible.py``). It costs 1.7-2.3x in training speed. Under an
+emulated Intel CPU the same training gives the same weights only with the vector math replaced;
+``docs/reproducibility.md`` says what is and is not promised.
 """
 
 from __future__ import annotations
@@ -37,9 +38,19 @@ import numpy as np
 import torch
 
 from rlnav.cpuinfo import cpu_info
-from rlnav.process_env import REPRODUCIBLE_ENV, SETTINGS_ENV, apply_reproducible_env
+from rlnav.process_env import (
+    REPRODUCIBLE_ENV,
+    SETTINGS_ENV,
+    apply_reproducible_env,
+    portable_math_requested,
+)
 
-__all__ = ["REPRODUCIBLE_ENV", "SETTINGS_ENV", "apply_reproducible_env"]
+__all__ = [
+    "REPRODUCIBLE_ENV",
+    "SETTINGS_ENV",
+    "apply_reproducible_env",
+    "portable_math_requested",
+]
 
 def process_is_reproducible() -> bool:
     """Whether this process started with ``REPRODUCIBLE_ENV`` and runs ATen's AVX2 kernels."""
@@ -47,11 +58,6 @@ def process_is_reproducible() -> bool:
         os.environ.get(k, "").split(",")[0].upper() == v.upper()
         for k, v in REPRODUCIBLE_ENV.items()
     )
-
-
-def portable_math_requested() -> bool:
-    """Whether ``RLNAV_PORTABLE_MATH=1`` asks the reproducible mode for ``rlnav.portable_math``."""
-    return os.environ.get("RLNAV_PORTABLE_MATH", "") == "1"
 
 
 def _flush_denormal_on() -> None:
@@ -72,10 +78,10 @@ def torch_settings(
     """Run a block with ``threads`` intra-op threads, denormals flushed, deterministic algorithms
     (if asked) and, in ``reproducible`` mode, oneDNN and NNPACK off; restored on exit.
 
-    With ``portable_math`` (default: ``RLNAV_PORTABLE_MATH=1`` in the environment), reproducible
-    mode also computes the ops ATen sends to MKL's vector math by one code path on every CPU
-    (``rlnav.portable_math``, an experiment: it gives other weights than the committed results';
-    this thread only).
+    With ``portable_math`` (default: yes, unless ``RLNAV_PORTABLE_MATH=0``), reproducible mode
+    also computes what libtorch sends to MKL's vector math (``sqrt``, ``exp``, ``log``, ``tanh``
+    ...) by one code path on every CPU (``rlnav.portable_math``; process-wide while the block
+    runs).
 
     Yields the provenance of the settings in force (``machine_provenance``). Without the flush,
     training slows 3-5x after a dozen epochs: Adam's moment estimates of units whose gradients
@@ -97,9 +103,9 @@ def torch_settings(
         portable_math = portable_math_requested()
     portable: contextlib.AbstractContextManager = contextlib.nullcontext()
     if reproducible and portable_math:
-        from rlnav.portable_math import PortableMath
+        from rlnav.portable_math import portable_math as replace_vector_math
 
-        portable = PortableMath()
+        portable = replace_vector_math()
     try:
         with portable:
             record = machine_provenance(reproducible)

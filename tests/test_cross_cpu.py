@@ -318,8 +318,9 @@ def test_digests_equal_the_committed_ones_under_restricted_dispatch() -> None:
     changed = 0
     for name, disabled in RESTRICTED.items():
         found = json.loads(
-            _run(["-m", "rlnav.goldens", "--layers", ",".join(NUMPY_LAYERS), "--json"], disabled)
-            .stdout
+            _run(
+                ["-m", "rlnav.goldens", "--layers", ",".join(NUMPY_LAYERS), "--json"], disabled
+            ).stdout
         )
         assert found == {k: golden[k] for k in NUMPY_LAYERS}, name
         changed += _run(["-c", CANARY], disabled).stdout != native_canary
@@ -350,7 +351,8 @@ def test_doctor_reproduces_and_names_a_differing_layer(tmp_path: Path) -> None:
     record = tmp_path / "here.json"
     ok = doctor("--json", str(record))
     assert ok.returncode == 0, ok.stdout[-3000:] + ok.stderr[-3000:]
-    assert "all 13 layers reproduce" in ok.stdout and "OpenBLAS kernel" in ok.stdout
+    assert "all 12 layers reproduce" in ok.stdout and "OpenBLAS kernel" in ok.stdout
+    assert "30 functions replaced; kept: vmdErfInv vmsErfInv" in ok.stdout
     written = json.loads(record.read_text())
     assert written["digests"] == goldens.committed() and written["differ"] == []
     written["digests"]["labels"] = "0" * 64
@@ -389,36 +391,135 @@ def test_content_hash_sees_one_pixel_the_file_sizes_do_not(tmp_path: Path) -> No
     assert FrameDataset.open(root).content_hash() == content
 
 
-def test_portable_math_computes_mkl_vector_math_ops_by_one_path() -> None:
-    """Inside PortableMath, torch's sqrt is IEEE's (MKL's is not: some differ in the last bit),
-    exp, log, tanh, sin and cos are the C library's in float64 rounded, in place too, and
-    gradients flow; an MKL vector-math op it has no form of raises instead of running."""
+def test_portable_math_replaces_every_mkl_vector_math_slot_and_restores_them() -> None:
+    """Every MKL vector-math function libtorch_cpu links to is replaced inside the block (but the
+    documented ``UNREPLACED``), the slots agree with binutils' reading of the file where it is
+    installed, and on exit they point back at MKL (nested blocks too)."""
+    import shutil
+
+    from rlnav import portable_math as pm
+
+    slots = pm.jump_slots(pm.libtorch_cpu_path())
+    assert {"vmsSqrt", "vmsExp", "vmsLn", "vmsTanh", "vmdExp"} <= set(slots)
+    if shutil.which("readelf"):
+        out = subprocess.run(
+            ["readelf", "-rW", str(pm.libtorch_cpu_path())], capture_output=True, text=True
+        ).stdout
+        seen = {
+            f[4]: int(f[0], 16)
+            for f in (line.split() for line in out.splitlines())
+            if len(f) >= 5 and f[2] == "R_X86_64_JUMP_SLOT" and f[4][:3] in ("vms", "vmd")
+        }
+        assert seen == slots
+    assert not any(pm.replaced_slots().values())
+    with pm.portable_math():
+        with pm.portable_math():
+            inner = pm.replaced_slots()
+        still = pm.replaced_slots()
+    assert {k for k, v in inner.items() if not v} == set(pm.UNREPLACED) & set(slots)
+    assert still == inner
+    assert not any(pm.replaced_slots().values())
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_portable_math_gives_ieee_roots_and_the_c_librarys_functions(dtype: str) -> None:
+    """Inside the block torch's sqrt is IEEE's (MKL's is not, for float32 here: 20% differ in
+    the last bit) and exp, log, tanh, sin, cos, tan, arc functions, erf, erfc, log2 and log10 are
+    the C library's double-precision results rounded once, in place too, over a tensor ATen's
+    two threads split; logsumexp, which calls MKL's exp from inside ATen, follows; gradients
+    flow; torch_settings' reproducible mode turns it on unless RLNAV_PORTABLE_MATH=0."""
+    import math
+
     import torch
 
-    from rlnav.portable_math import PortableMath
-
-    x = torch.rand(100_000, generator=torch.Generator().manual_seed(0)) * 1e-3 + 1e-6
-    exact = torch.from_numpy(np.sqrt(x.numpy()))
-    with PortableMath():
-        got = x.sqrt()
-        y = x.clone()
-        y.sqrt_()
-        funcs = {name: getattr(x, name)() for name in ("exp", "log", "tanh", "sin", "cos")}
-        w = x[:10].clone().requires_grad_()
-        w.sqrt().sum().backward()
-        with pytest.raises(NotImplementedError, match="vector math"):
-            x.erf()
-    assert torch.equal(got, exact) and torch.equal(y, exact)
-    assert torch.equal(w.grad, 0.5 / exact[:10])
-    for name, value in funcs.items():
-        ref = getattr(libm, name)(x.numpy().astype(np.float64)).astype(np.float32)
-        assert np.array_equal(value.numpy(), ref), name
-    outside = x.sqrt()
-    if not torch.equal(outside, exact):  # MKL's roots, where the CPU makes them inexact
-        assert (outside != exact).float().mean() > 0.01
+    from rlnav.portable_math import portable_math
     from rlnav.torch_setup import torch_settings
 
-    with torch_settings(1, reproducible=True, portable_math=True) as prov:
+    torch.set_num_threads(2)
+    g = torch.Generator().manual_seed(0)
+    x = (torch.rand(20_000, generator=g, dtype=torch.float64) * 0.98 + 0.01).to(
+        getattr(torch, dtype)
+    )
+    exact = torch.from_numpy(np.sqrt(x.numpy()))
+    names = [
+        "exp",
+        "log",
+        "tanh",
+        "sin",
+        "cos",
+        "tan",
+        "acos",
+        "asin",
+        "atan",
+        "erf",
+        "erfc",
+        "log2",
+        "log10",
+    ]
+    with portable_math():
+        got = x.sqrt()
+        y = x.clone()
+        y.exp_()
+        funcs = {name: getattr(torch, name)(x) for name in names}
+        m = x.reshape(200, 100)
+        lse = torch.logsumexp(m, 1)
+        w = x[:10].clone().requires_grad_()
+        w.sqrt().sum().backward()
+    assert torch.equal(got, exact)
+    assert torch.equal(w.grad, 0.5 / exact[:10])
+    for name, value in funcs.items():
+        fn = getattr(math, name)
+        ref = np.array([fn(v) for v in x.double().tolist()]).astype(dtype)
+        assert np.array_equal(value.numpy(), ref), name
+    assert torch.equal(y, funcs["exp"])
+    mx = m.amax(1, keepdim=True)
+    e = torch.tensor([math.exp(v) for v in (m - mx).double().flatten().tolist()], dtype=x.dtype)
+    s = e.reshape(200, 100).sum(1)
+    ref_lse = torch.tensor([math.log(v) for v in s.double().tolist()], dtype=x.dtype)
+    assert torch.equal(lse, ref_lse + mx.squeeze(1))
+    outside = x.sqrt()
+    if dtype == "float32":
+        assert (outside != exact).float().mean() > 0.01  # MKL's roots
+    with torch_settings(1, reproducible=True) as prov:
         assert prov["portable_math"] and torch.equal(x.sqrt(), exact)
     with torch_settings(1, reproducible=True, portable_math=False) as prov:
         assert not prov["portable_math"] and torch.equal(x.sqrt(), outside)
+    with torch_settings(1, reproducible=False) as prov:
+        assert not prov["portable_math"] and torch.equal(x.sqrt(), outside)
+
+
+def test_resume_refuses_a_run_trained_with_the_other_vector_math(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A reproducible run trained with MKL's vector math (or recorded before the flag existed)
+    is not continued by a process that uses rlnav.portable_math, nor the other way round: its
+    weights would mix the two; with the same math it is "already finished"."""
+    from rlnav.runs.schema import RunError, base_record, finished_before
+
+    recipe = {"reproducible": True, "epochs": 2}
+    run = tmp_path / "run"
+    run.mkdir()
+
+    def write(machine: dict) -> None:
+        record = base_record("supervised", "two-stage", 0, recipe, machine, "test", {})
+        record["finished"] = True
+        (run / "config.json").write_text(json.dumps(record))
+
+    monkeypatch.delenv("RLNAV_PORTABLE_MATH", raising=False)
+    for old_machine in ({"portable_math": False}, {}):
+        write(old_machine)
+        with pytest.raises(RunError, match="set RLNAV_PORTABLE_MATH=0"):
+            finished_before(run, "supervised", "two-stage", 0, recipe, resume=True)
+    monkeypatch.setenv("RLNAV_PORTABLE_MATH", "0")
+    assert finished_before(run, "supervised", "two-stage", 0, recipe, resume=True)
+    write({"portable_math": True})
+    with pytest.raises(RunError, match="unset RLNAV_PORTABLE_MATH"):
+        finished_before(run, "supervised", "two-stage", 0, recipe, resume=True)
+    monkeypatch.delenv("RLNAV_PORTABLE_MATH")
+    assert finished_before(run, "supervised", "two-stage", 0, recipe, resume=True)
+    fast = {"reproducible": False, "epochs": 2}
+    record = json.loads((run / "config.json").read_text())
+    record["recipe"] = fast
+    (run / "config.json").write_text(json.dumps(record))
+    monkeypatch.setenv("RLNAV_PORTABLE_MATH", "0")
+    assert finished_before(run, "supervised", "two-stage", 0, fast, resume=True)

@@ -11,9 +11,10 @@
 # Every step is seeded; finished runs are skipped when it is run again.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source results/mkl-math.sh  # MKL's vector math, as these results were trained
 SEEDS="${SEEDS:-0 1 2}"
 FAMILIES="${FAMILIES:-corridor mixed}"
-[ -f runs/quickstart/two-stage-seed0-1500x6/model.safetensors ] || rlnav compare --out results/quickstart
+[ -f runs/quickstart/two-stage-seed0-1500x6/model.safetensors ] || rlnav compare --out runs/quickstart-mkl-math
 for family in $FAMILIES; do
   rlnav data demos --expert privileged --family $family --episodes 200 --seed 0 --out data/demos/$family
 done

@@ -24,6 +24,7 @@
 # step); every other fusion reads windows of K. Every step is seeded; finished runs are skipped.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source results/mkl-math.sh  # MKL's vector math, as these results were trained
 SEEDS="${SEEDS:-0 1 2}"
 BACKBONES="${BACKBONES:-direct-rgb two-stage}"
 K=3

@@ -12,11 +12,12 @@
 # Every step is seeded; finished runs are skipped when it is run again.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source results/mkl-math.sh  # MKL's vector math, as these results were trained
 SEEDS="0 1 2"
 FAMILIES="corridor mixed"
 for seed in $SEEDS; do
   for b in two-stage direct-rgb; do
-    [ -f runs/quickstart/$b-seed$seed-1500x6/model.safetensors ] || rlnav compare --out results/quickstart
+    [ -f runs/quickstart/$b-seed$seed-1500x6/model.safetensors ] || rlnav compare --out runs/quickstart-mkl-math
   done
 done
 for family in $FAMILIES; do

@@ -13,8 +13,9 @@
 # Every step is seeded; finished runs are skipped when it is run again.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source results/mkl-math.sh  # MKL's vector math, as these results were trained
 SEEDS="0 1 2"
-[ -f runs/quickstart/two-stage-seed0-1500x6/model.safetensors ] || rlnav compare --out results/quickstart
+[ -f runs/quickstart/two-stage-seed0-1500x6/model.safetensors ] || rlnav compare --out runs/quickstart-mkl-math
 for seed in $SEEDS; do
   for b in two-stage direct-rgb; do
     rlnav train --algo supervised --backbone $b --seed $seed --resume \

@@ -23,6 +23,8 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+from rlnav.process_env import portable_math_requested
+
 ALGOS = ("supervised", "ppo", "bc")
 REQUIRED = ("algo", "backbone", "seed", "recipe")
 
@@ -170,4 +172,14 @@ def finished_before(
     if old["recipe"] != recipe:
         changed = sorted(k for k, v in recipe.items() if old["recipe"].get(k) != v)
         raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
+    if recipe.get("reproducible"):
+        # Runs recorded before rlnav.portable_math existed carry no flag: MKL's vector math.
+        was = bool((old.get("machine") or {}).get("portable_math", False))
+        if was != portable_math_requested():
+            raise RunError(
+                f"{out}: trained with "
+                + ("rlnav.portable_math" if was else "MKL's vector math (RLNAV_PORTABLE_MATH=0)")
+                + ", this process uses the other; --resume would mix them: use another --out or "
+                + ("unset RLNAV_PORTABLE_MATH" if was else "set RLNAV_PORTABLE_MATH=0")
+            )
     return bool(old.get("finished"))
