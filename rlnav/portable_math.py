@@ -21,9 +21,9 @@ function compiled here by numba that computes the same thing on every CPU:
   LeRobot's policy here never call it).
 
 On exit the slots get their old targets back. The slots are process-wide, so the replacement
-covers every thread (ATen's intra-op pool, autograd) and a forked data-loader worker. The cost,
-measured by ``rlnav bench perception``: a scalar C-library call per element instead of MKL's
-vector code, a few percent of a training step.
+covers every thread (ATen's intra-op pool, autograd) and a forked data-loader worker. The cost: a scalar C-library call per element instead of MKL's
+vector code, about 16% of the two-stage network's training throughput (``rlnav bench
+perception``).
 """
 
 from __future__ import annotations
@@ -69,14 +69,12 @@ _single = cfunc(
     types.void(
         types.int32, types.CPointer(types.float32), types.CPointer(types.float32), types.int64
     ),
-    nopython=True,
     cache=True,
 )
 _double = cfunc(
     types.void(
         types.int32, types.CPointer(types.float64), types.CPointer(types.float64), types.int64
     ),
-    nopython=True,
     cache=True,
 )
 # The C library's functions, called from compiled code. Each replacement is written out (not

@@ -20,7 +20,7 @@ Two layers, because torch reads some settings once per process and others at any
 Measured on this project's machine (AMD EPYC, AVX2), with 15 Adam steps of the two-stage and
 direct-RGB classifiers: each of the ATen capability, MKL's branch, oneDNN's ISA and the thread
 count changes the weights when varied alone; in reproducible mode no outside setting that can be
-varied here does (``tests/test_reproducible.py``). It costs 1.7-2.3x in training speed. Under an
+varied here does (``tests/test_reproducible.py``). It costs 1.4-3.5x in training speed. Under an
 emulated Intel CPU the same training gives the same weights only with the vector math replaced;
 ``docs/reproducibility.md`` says what is and is not promised.
 """
