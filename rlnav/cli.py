@@ -20,7 +20,9 @@ User errors (bad names, files, keys, values) print one line and exit with status
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
+import os
 import signal
 import sys
 from pathlib import Path
@@ -658,18 +660,32 @@ def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
 
     data = args.data
     if data is None:  # the run's family, this split: collected on first use
-        import json
+        import re
 
         from rlnav.algos.supervised import ensure_dataset
+        from rlnav.runs.schema import read_record
+        from rlnav.world.config import known_families
 
         if args.run == "random":
             raise ConfigError("eval-offline random needs --data (a labelled dataset)")
+        record = read_record(Path(args.run))
         cfg_path = Path(args.run) / "config.json"
-        if not cfg_path.is_file():
-            raise ConfigError(f"{cfg_path}: no such file; is {args.run} a run folder?")
-        recipe = json.loads(cfg_path.read_text())["recipe"]
-        data = f"data/{recipe['family']}-{args.split}"
-        ensure_dataset(data, recipe["family"], args.split, 2000, recipe["data_seed"] + 2, console)
+        recipe = record["recipe"]
+        family, seed = recipe.get("family"), recipe.get("data_seed")
+        if record["algo"] != "supervised" or not isinstance(seed, int):
+            raise ConfigError(
+                f"{cfg_path}: a {record['algo']} run records no supervised dataset; "
+                "give --data (a labelled dataset, e.g. from rlnav data collect)"
+            )
+        if not (isinstance(family, str) and re.fullmatch(r"[a-z0-9_-]+", family)) or (
+            family not in known_families()
+        ):
+            raise ConfigError(
+                f"{cfg_path}: key 'recipe.family' = {family!r} is not a built-in family name, "
+                "so no dataset location follows from it; give --data"
+            )
+        data = f"data/{family}-{args.split}"
+        ensure_dataset(data, family, args.split, 2000, seed + 2, console)
     r = evaluate_run(
         args.run, Path(data), Path(args.out) if args.out else None, seed=args.seed, split=args.split
     )
@@ -708,8 +724,11 @@ def _cmd_eval(args: argparse.Namespace, console: Console) -> int:
     families = args.family or ["corridor", "office", "clutter", "mixed"]
     for family in families:
         load_family(family)  # a bad name fails before anything runs
-    if args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    cores = len(os.sched_getaffinity(0))
+    if not 1 <= args.workers <= cores:
+        raise ConfigError(
+            f"--workers must be 1 to {cores} (the cores this process may use), got {args.workers}"
+        )
     policies = [resolve(t) for t in args.targets]  # every target checked before work starts
     specs = [EvalSpec(f, args.task, args.split, args.episodes, args.seed) for f in families]
     if args.workers > 1:
@@ -1082,15 +1101,17 @@ def main(argv: list[str] | None = None) -> int:
         apply_reproducible_env()
     from rlnav.data.format import DatasetError
     from rlnav.env import InvalidActionError
-    from rlnav.files import disk_full, sweep_temporaries
+    from rlnav.files import disk_full, hold_output, sweep_temporaries
     from rlnav.runs.schema import RunError
     from rlnav.world.world import WorldGenerationError
 
     console = Console(width=max(Console().width, 110))
     try:
-        if getattr(args, "out", None):  # what an earlier, killed run of it left behind
-            sweep_temporaries(Path(args.out))
-        return int(args.func(args, console))
+        with contextlib.ExitStack() as held:
+            if getattr(args, "out", None):
+                held.enter_context(hold_output(Path(args.out)))  # one writer per --out
+                sweep_temporaries(Path(args.out))  # what an earlier, killed run of it left
+            return int(args.func(args, console))
     except (
         ConfigError,
         DatasetError,

@@ -37,7 +37,7 @@ import rlnav.lerobot_policy  # noqa: F401  (offline, quiet LeRobot)
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
 from rlnav.data.format import DatasetError
 from rlnav.env import NavEnv
-from rlnav.files import atomic_write
+from rlnav.files import atomic_write, temporary_beside
 from rlnav.sim import SPEED_M_S
 
 REPO_ID = "rlnav/demos"
@@ -348,7 +348,7 @@ def write_episodes(
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root = Path(root)
-    tmp = root.with_name(f".{root.name}.tmp")
+    tmp = temporary_beside(root)
     shutil.rmtree(tmp, ignore_errors=True)
     env = demo_env(spec)
     ds = LeRobotDataset.create(
@@ -371,7 +371,7 @@ def merge_datasets(parts: Sequence[Path], out: Path, spec: DemoSpec | None = Non
     """One LeRobot dataset at ``out`` holding the episodes of ``parts`` in order (LeRobot's
     ``aggregate_datasets``), renamed into place once complete; ``spec`` is recorded with it."""
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.tmp")
+    tmp = temporary_beside(out)
     shutil.rmtree(tmp, ignore_errors=True)
     _merge([Path(p) for p in parts], tmp)
     if spec is not None:

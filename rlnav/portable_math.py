@@ -21,9 +21,9 @@ function compiled here by numba that computes the same thing on every CPU:
   LeRobot's policy here never call it).
 
 On exit the slots get their old targets back. The slots are process-wide, so the replacement
-covers every thread (ATen's intra-op pool, autograd) and a forked data-loader worker. The cost: a scalar C-library call per element instead of MKL's
-vector code, about 16% of the two-stage network's training throughput (``rlnav bench
-perception``).
+covers every thread (ATen's intra-op pool, autograd) and a forked data-loader worker. The cost:
+a scalar C-library call per element instead of MKL's vector code, about 16% of the two-stage
+network's training throughput (``rlnav bench perception``).
 """
 
 from __future__ import annotations

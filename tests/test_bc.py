@@ -381,3 +381,46 @@ def test_depth_and_normal_demos_train_an_oracle_bc_policy(tmp_path):
     policy = load_policy(out)
     assert set(policy.obs_keys) == {"depth", "normal", "goal"}
     assert policy.act(obs, {}) in range(5)
+
+
+def test_a_processor_file_naming_code_runs_nothing(bc_run, tmp_path):
+    """A shared BC run whose preprocessor names ``os.system``, or a class of a module planted on
+    the path whose import has a side effect, is refused before anything is imported or called:
+    one line, exit 2, no file made."""
+    planted = tmp_path / "planted"
+    (planted / "evilpkg").mkdir(parents=True)
+    (planted / "evilpkg" / "__init__.py").write_text("")
+    marker = tmp_path / "IMPORTED"
+    (planted / "evilpkg" / "mod.py").write_text(
+        f"open({str(marker)!r}, 'w').close()\nclass Net:\n    pass\n"
+    )
+    pwned = tmp_path / "PWNED"
+    run = tmp_path / "shared"
+    shutil.copytree(bc_run, run)
+    pre = run / "pretrained_model" / "policy_preprocessor.json"
+    good = pre.read_text()
+
+    def plant(step):
+        record = json.loads(good)
+        record["steps"].insert(0, step)
+        pre.write_text(json.dumps(record))
+
+    plant({"class": "os.system", "config": {"command": f"touch {pwned}"}})
+    proc = subprocess.run(  # as a user runs it: the command, exit code and stderr
+        [sys.executable, "-m", "rlnav.cli", "eval", str(run), "--family", "corridor",
+         "--episodes", "1", "--out", str(tmp_path / "ev")],
+        capture_output=True, text=True, cwd=tmp_path, timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert "policy_preprocessor.json: step 0: key 'class' is not allowed" in proc.stderr
+    assert not pwned.exists()
+    plant({"class": "evilpkg.mod:Net", "config": {}})
+    sys.path.insert(0, str(planted))
+    try:
+        with pytest.raises(RunError, match="key 'class' is not allowed"):
+            load_policy(run)
+    finally:
+        sys.path.remove(str(planted))
+        sys.modules.pop("evilpkg", None)
+    assert not marker.exists() and "evilpkg.mod" not in sys.modules

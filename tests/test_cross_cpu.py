@@ -426,8 +426,9 @@ def test_portable_math_gives_ieee_roots_and_the_c_librarys_functions(dtype: str)
     """Inside the block torch's sqrt is IEEE's (MKL's is not, for float32 here: 20% differ in
     the last bit) and exp, log, tanh, sin, cos, tan, arc functions, erf, erfc, log2 and log10 are
     the C library's double-precision results rounded once, in place too, over a tensor ATen's
-    two threads split; logsumexp, which calls MKL's exp from inside ATen, follows; gradients
-    flow; torch_settings' reproducible mode turns it on unless RLNAV_PORTABLE_MATH=0."""
+    two threads split (its grain is 2,048 elements); logsumexp, which calls MKL's exp from
+    inside ATen, follows; gradients flow; torch_settings' reproducible mode turns it on unless
+    RLNAV_PORTABLE_MATH=0."""
     import math
 
     import torch
@@ -437,7 +438,7 @@ def test_portable_math_gives_ieee_roots_and_the_c_librarys_functions(dtype: str)
 
     torch.set_num_threads(2)
     g = torch.Generator().manual_seed(0)
-    x = (torch.rand(20_000, generator=g, dtype=torch.float64) * 0.98 + 0.01).to(
+    x = (torch.rand(6_000, generator=g, dtype=torch.float64) * 0.98 + 0.01).to(
         getattr(torch, dtype)
     )
     exact = torch.from_numpy(np.sqrt(x.numpy()))
@@ -461,7 +462,7 @@ def test_portable_math_gives_ieee_roots_and_the_c_librarys_functions(dtype: str)
         y = x.clone()
         y.exp_()
         funcs = {name: getattr(torch, name)(x) for name in names}
-        m = x.reshape(200, 100)
+        m = x.reshape(60, 100)
         lse = torch.logsumexp(m, 1)
         w = x[:10].clone().requires_grad_()
         w.sqrt().sum().backward()
@@ -474,7 +475,7 @@ def test_portable_math_gives_ieee_roots_and_the_c_librarys_functions(dtype: str)
     assert torch.equal(y, funcs["exp"])
     mx = m.amax(1, keepdim=True)
     e = torch.tensor([math.exp(v) for v in (m - mx).double().flatten().tolist()], dtype=x.dtype)
-    s = e.reshape(200, 100).sum(1)
+    s = e.reshape(60, 100).sum(1)
     ref_lse = torch.tensor([math.log(v) for v in s.double().tolist()], dtype=x.dtype)
     assert torch.equal(lse, ref_lse + mx.squeeze(1))
     outside = x.sqrt()

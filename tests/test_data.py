@@ -85,7 +85,7 @@ def test_same_seed_same_dataset_and_resume(dataset, tmp_path) -> None:
     collect(SMALL, again, console=QUIET)
     # Interrupt: lose shard 2 and leave a half-written temporary shard behind.
     shutil.rmtree(again / "shard-00002")
-    (again / ".shard-00003.abc.tmp").mkdir()
+    (again / ".shard-00003.abc.rlnav-tmp").mkdir()
     with pytest.raises(DatasetError, match="--resume"):
         collect(SMALL, again, console=QUIET)
     collect(SMALL, again, resume=True, console=QUIET)

@@ -150,10 +150,10 @@ def test_a_kill_during_the_first_meta_write_leaves_a_folder_collect_accepts(
 ) -> None:
     out = tmp_path / "d"
     out.mkdir()
-    (out / ".meta.x1y2.tmp").write_text('{"form')  # what the kill left: a temporary file only
+    (out / ".meta.x1y2.rlnav-tmp").write_text('{"form')  # what the kill left: a temporary only
     cfg = CollectConfig("corridor", "train", 8, 0, **SMALL)
     collect(cfg, out, resume=resume, console=QUIET)
-    assert len(FrameDataset.open(out)) == 8 and not list(out.glob(".*.tmp"))
+    assert len(FrameDataset.open(out)) == 8 and not list(out.glob(".*.rlnav-tmp"))
     (tmp_path / "e").mkdir()
     (tmp_path / "e" / "notes.txt").write_text("mine")
     with pytest.raises(DatasetError, match="not empty and holds no dataset"):

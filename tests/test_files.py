@@ -25,12 +25,16 @@ def test_a_failed_atomic_write_keeps_the_old_file_and_leaves_nothing(tmp_path) -
 @pytest.mark.parametrize(
     ("name", "temporary"),
     [
-        (".summary.json.tmp", True),  # fixed-name writers (csv, checkpoints)
-        (".summary.json.k2j3_x.tmp", True),  # mkstemp's
-        (".closed_loop.png.tmp.png", True),  # matplotlib needs the suffix
-        (".episode.tmp.mp4", True),
-        (".shard-00003.a8f_q.tmp", True),
-        ("summary.json.tmp", False),  # not hidden: a user's
+        (".dataset.rlnav-tmp", True),  # fixed-name writers (demos, BC checkpoints)
+        (".dataset.rlnav-old", True),  # a folder's previous version while it is replaced
+        (".summary.json.k2j3_x.rlnav-tmp", True),  # mkstemp's
+        (".closed_loop.png.k2j3_x.rlnav-tmp.png", True),  # matplotlib needs the suffix
+        (".episode.k2j3_x.rlnav-tmp.mp4", True),
+        (".shard-00003.a8f_q.rlnav-tmp", True),
+        (".summary.json.tmp", False),  # a user's (or another program's) own temporary
+        (".notes.k2j3_x.tmp", False),
+        ("summary.json.rlnav-tmp", False),  # not hidden
+        (".rlnav-tmp", False),
         (".tmp", False),
         (".gitignore", False),
         (".hidden.tmpl", False),
@@ -43,14 +47,15 @@ def test_which_names_are_temporaries(tmp_path, name, temporary) -> None:
 def test_sweep_removes_temporaries_only(tmp_path) -> None:
     out = tmp_path / "run"
     keep = [out / "config.json", out / ".notes", out / "last" / "state.json", out / "x.tmp"]
-    keep += [out / ".git" / ".index.abc.tmp"]  # hidden folders that are no temporary: not entered
-    keep += [tmp_path / ".other.abc.tmp"]  # another output's temporary beside this one
-    gone = [out / ".config.json.abc.tmp", out / "last" / ".optimizer.pt.tmp"]
-    gone += [out / "plots" / ".curve.png.tmp.png", tmp_path / ".run.q1w2.tmp"]
+    keep += [out / ".git" / ".index.abc.rlnav-tmp"]  # hidden folders (no temporary): not entered
+    keep += [tmp_path / ".other.abc.rlnav-tmp"]  # another output's temporary beside this one
+    keep += [out / ".mine.tmp", out / "notes" / ".draft.abc.tmp"]  # a user's own temporaries
+    gone = [out / ".config.json.abc.rlnav-tmp", out / "last" / ".optimizer.pt.rlnav-tmp"]
+    gone += [out / "plots" / ".curve.png.x.rlnav-tmp.png", tmp_path / ".run.q1w2.rlnav-tmp"]
     for p in keep + gone:
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_bytes(b"x")
-    shard = out / ".shard-00001.zz.tmp"  # a temporary folder, with its files
+    shard = out / ".shard-00001.zz.rlnav-tmp"  # a temporary folder, with its files
     (shard / "depth.npy").parent.mkdir(parents=True)
     np.save(shard / "depth.npy", np.zeros(3))
     removed = sweep_temporaries(out)
@@ -64,7 +69,7 @@ def test_sweep_removes_temporaries_only(tmp_path) -> None:
 def test_a_command_sweeps_what_a_killed_run_left_at_its_out(tmp_path) -> None:
     out = tmp_path / "ds"
     out.mkdir()
-    left = [out / ".meta.k2j3.tmp", tmp_path / ".ds.abc123.tmp"]  # collect's and import's
+    left = [out / ".meta.k2j3.rlnav-tmp", tmp_path / ".ds.abc123.rlnav-tmp"]  # collect's, import's
     for p in left:
         p.write_text("half")
     args = ["data", "collect", "--family", "corridor", "--split", "train", "--frames", "4"]

@@ -11,6 +11,7 @@ from safetensors.torch import load_file
 from rlnav.algos import ppo
 from rlnav.algos.ppo import load_config, train_ppo
 from rlnav.runs import RunError
+from tests.reliability import tally
 from tests.test_ppo import QUIET, TINY
 
 # two rollouts of 2 envs x 16 steps, an evaluation after each; episodes of up to 11 steps, so a
@@ -98,3 +99,68 @@ def test_a_replay_that_does_not_come_back_is_refused(tmp_path, monkeypatch) -> N
     record.write_text(json.dumps(saved))
     with pytest.raises(RunError, match="did not come back to its saved observation"):
         train_ppo("direct-rgb", 5, tmp_path / "run", cfg, resume=True, console=QUIET)
+
+
+def test_a_bad_state_file_is_refused_and_loses_no_checkpoint(tmp_path, monkeypatch) -> None:
+    """``--resume`` checks ``last/state.json`` and the rollout record before it removes or reads
+    anything: a name outside ``last/``, garbage, a missing key or a rollout record of the wrong
+    shape is one line, and the real checkpoint is still there afterwards (and then resumes)."""
+    cfg = load_config(overrides=BUDGET)
+    run = tmp_path / "run"
+    with monkeypatch.context() as m:
+        _stop_after_first_checkpoint(m)
+        with pytest.raises(Stopped):
+            train_ppo("direct-rgb", 5, run, cfg, console=QUIET)
+    state_path = run / "last" / "state.json"
+    good = state_path.read_text()
+    real = _last(run)
+    files = sorted(p.name for p in real.iterdir())
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    for bad, message in [
+        ({"checkpoint": "../../outside"}, "must name a folder of last/"),
+        ({"checkpoint": str(outside)}, "must name a folder of last/"),
+        ({"checkpoint": "999999999999"}, "which is not a folder there"),
+        ({"timesteps": "32"}, "'timesteps' must be a whole number"),
+        ({"history": [1, 2]}, "'history' must be a list of evaluation rows"),
+        ({"best": [1]}, "'best' must be null"),
+    ]:
+        state_path.write_text(json.dumps({**json.loads(good), **bad}))
+        tally("files", "a PPO run's last/state.json or rollout record tampered", "tried")
+        with pytest.raises(RunError, match=message):
+            train_ppo("direct-rgb", 5, run, cfg, resume=True, console=QUIET)
+        assert sorted(p.name for p in real.iterdir()) == files
+        tally("files", "a PPO run's last/state.json or rollout record tampered", "refused")
+    state_path.write_text("{not json")
+    with pytest.raises(RunError, match="not valid JSON"):
+        train_ppo("direct-rgb", 5, run, cfg, resume=True, console=QUIET)
+    state_path.write_text(good)
+    rollout = real / "rollout.json"
+    saved = rollout.read_text()
+    for text in ("[1, 2]", json.dumps({**json.loads(saved), "numpy_rng": [1]})):
+        rollout.write_text(text)
+        with pytest.raises(RunError, match=r"rollout\.json"):
+            train_ppo("direct-rgb", 5, run, cfg, resume=True, console=QUIET)
+        assert sorted(p.name for p in real.iterdir()) == files
+    rollout.write_text(saved)
+    train_ppo("direct-rgb", 5, run, cfg, resume=True, console=QUIET)
+    assert json.loads((run / "config.json").read_text())["finished"]
+
+
+def test_the_restored_observation_keeps_sb3s_memory_layout() -> None:
+    """SB3's image transpose hands PPO a channels-last view of a channels-first array; the
+    resume restored a contiguous copy, on which a convolution rounds otherwise, so the first
+    update after a resume differed in the last bits (seen with MKL's COMPATIBLE branch)."""
+    import numpy as np
+
+    from rlnav.algos.ppo_resume import _axes_order, _in_axes_order
+
+    nhwc = np.arange(2 * 32 * 40 * 3, dtype=np.uint8).reshape(2, 32, 40, 3)
+    view = np.transpose(nhwc, (0, 3, 1, 2))  # what VecTransposeImage gives
+    saved = np.ascontiguousarray(view)  # what safetensors keeps
+    assert saved.strides != view.strides
+    back = _in_axes_order(saved, _axes_order(view))
+    assert back.strides == view.strides and np.array_equal(back, view)
+    plain = np.zeros((2, 2), np.float32)
+    assert _in_axes_order(plain, _axes_order(plain)) is plain
+    assert _in_axes_order(plain, None) is plain

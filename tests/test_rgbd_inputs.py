@@ -248,7 +248,7 @@ def test_a_killed_import_leaves_no_temporary_and_no_traceback(frames, tmp_path, 
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 120
-    while not list(tmp_path.glob(".ds.*.tmp/shard-*")) and not list(tmp_path.glob(".ds.*.tmp")):
+    while not list(tmp_path.glob(".ds.*.rlnav-tmp")):
         assert time.time() < deadline and proc.poll() is None
         time.sleep(0.05)
     time.sleep(0.5)
@@ -275,9 +275,9 @@ def test_a_kill_between_the_overwrite_renames_loses_no_dataset(frames, tmp_path)
     n, it = read_rgbd_folder(folder, 5000.0)
     out = import_rgbd(n, it, K, tmp_path / "ds", source="tum", console=QUIET)
     before = FrameDataset.open(out).field("depth").copy()
-    out.rename(tmp_path / ".ds.old")  # the state the kill left
+    out.rename(tmp_path / ".ds.rlnav-old")  # the state the kill left
     n, it = read_rgbd_folder(folder, 5000.0)
     with pytest.raises(RGBDImportError, match="already exists"):
         import_rgbd(n, it, K, out, source="tum", console=QUIET)
     assert np.array_equal(FrameDataset.open(out).field("depth"), before)
-    assert not (tmp_path / ".ds.old").exists()
+    assert not (tmp_path / ".ds.rlnav-old").exists()

@@ -101,8 +101,13 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(
         ("recipe.features_dim", -4, r"key 'recipe.features_dim' = -4 is out of range"),
         ("recipe.fusion", "bogus", r"key 'recipe.fusion' = 'bogus' is not valid"),
         ("recipe.goal", "yes", r"key 'recipe.goal' = 'yes' is not valid; expected bool"),
-        ("recipe", [1], r"key 'recipe' = \[1\]; expected a mapping"),
+        ("recipe", [1], r"key 'recipe' must be a JSON object"),
         ("image_size", [0, 0], r"key 'image_size' = \[0, 0\]; expected \[H, W\]"),
+        ("image_size", [8, 8], r"direct-rgb cannot be built for 8x8 images"),
+        ("backbone", ["direct-rgb"], r"key 'backbone' must be a string"),
+        ("backbone", 3, r"key 'backbone' must be a string"),
+        ("seed", "0", r"key 'seed' must be a whole number"),
+        ("finished", "false", r"key 'finished' must be true or false"),
     ],
 )
 def test_a_runs_recorded_settings_are_checked_as_a_recipes_are(
@@ -121,3 +126,35 @@ def test_a_runs_recorded_settings_are_checked_as_a_recipes_are(
     with pytest.raises((ConfigError, RunError), match=r"config.json: " + match):
         load_policy(run)
     tally("files", "a run whose config.json holds wrong types or ranges", "refused")
+
+
+def test_a_network_too_large_to_build_is_refused_before_it_is_allocated(tmp_path) -> None:
+    from rlnav.runs.load import MAX_PARAMETERS, build_model_checked
+
+    where = tmp_path / "config.json"
+    with pytest.raises(RunError, match=f"at most {MAX_PARAMETERS:,} are built"):
+        build_model_checked(where, "direct-rgb", 65536, 1024, 1024)
+    assert build_model_checked(where, "direct-rgb", 16, 32, 40) is not None
+
+
+def test_a_config_nested_too_deeply_is_one_line(direct_rgb_run, tmp_path) -> None:
+    run = _copy(direct_rgb_run, tmp_path)
+    (run / "config.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(RunError, match=r"config\.json: nested too deeply"):
+        load_policy(run)
+
+
+def test_weights_holding_nan_are_refused(direct_rgb_run, tmp_path) -> None:
+    """A run whose weights are NaN flew episodes and wrote a summary (exit 0): NaN logits."""
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    run = _copy(direct_rgb_run, tmp_path)
+    weights = load_file(str(run / "model.safetensors"))
+    name = sorted(k for k, t in weights.items() if torch.is_floating_point(t))[0]
+    weights[name] = torch.full_like(weights[name], float("nan"))
+    save_file(weights, str(run / "model.safetensors"))
+    tally("files", "a run whose weights hold NaN", "tried")
+    with pytest.raises(RunError, match=f"tensor '{name}' holds NaN or inf"):
+        load_policy(run)
+    tally("files", "a run whose weights hold NaN", "refused")

@@ -12,6 +12,7 @@ from rlnav.data.window import (
     frame_history,
     window_rows,
 )
+from rlnav.primitives import DEFAULT_PRIMITIVES
 
 QUIET = Console(quiet=True)
 K = 3
@@ -52,7 +53,15 @@ def _frame_dataset(root, rgb: np.ndarray, episode: np.ndarray, step: np.ndarray)
     }
     assert set(arrays) == set(FIELDS)
     root.mkdir()
-    write_meta(root, {"format": FORMAT, "version": VERSION, "families": ["corridor"]})
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "families": ["corridor"],
+        "primitives": list(DEFAULT_PRIMITIVES.names),
+        "intrinsics": {"fx": w / 2, "fy": w / 2, "cx": w / 2, "cy": h / 2},
+        "camera": {"height": h, "width": w},
+    }
+    write_meta(root, meta)
     write_shard(root, 0, arrays)
     return FrameDataset.open(root)
 

@@ -64,18 +64,26 @@ class LeRobotPolicy:
 
 def load_lerobot_policy(path: Path, name: str = "") -> LeRobotPolicy:
     """A LeRobot ``pretrained_model`` folder (``config.json`` of type ``rlnav_bc``,
-    ``model.safetensors``, processor files) as a policy; safetensors only, no pickles."""
+    ``model.safetensors``, processor files) as a policy; safetensors only, no pickles, and no
+    processor step that names a class (``rlnav.lerobot_policy.trusted_files``), so that nothing
+    a file names is imported."""
+    from draccus.utils import DecodingError
     from lerobot.policies.factory import make_pre_post_processors
     from safetensors import SafetensorError
 
     from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
-    from rlnav.runs.schema import RunError
+    from rlnav.lerobot_policy.trusted_files import check_pretrained_folder
+    from rlnav.runs.schema import RunError, check_finite
 
     path = Path(path)
+    check_pretrained_folder(path)
     try:
         policy = RlnavBCPolicy.from_pretrained(path)
         pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(path))
-    except (OSError, ValueError, RuntimeError, KeyError, SafetensorError) as exc:
+    except (
+        OSError, ValueError, RuntimeError, KeyError, TypeError, SafetensorError, DecodingError
+    ) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RunError(f"{path}: not a loadable rlnav_bc checkpoint ({first})") from None
+    check_finite(path / "model.safetensors", policy.state_dict().items())
     return LeRobotPolicy(policy, pre, name or f"bc {policy.config.backbone}")

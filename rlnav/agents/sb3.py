@@ -387,7 +387,13 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
 
     recipe_of_record(PPOConfig, record, Path(run) / "config.json")  # types and ranges
     weights = load_weights(run)
-    policy, frozen, obs_keys = build_policy(record)
+    try:
+        policy, frozen, obs_keys = build_policy(record)
+    except (RuntimeError, ValueError, TypeError, KeyError, IndexError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RunError(
+            f"{run}/config.json: the recorded settings build no policy ({first[:120]})"
+        ) from None
     try:
         policy.load_state_dict(prefixed(weights, "policy."))
         if frozen is not None:

@@ -55,7 +55,13 @@ from rlnav.demos import (
     write_episodes,
 )
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
-from rlnav.files import atomic_write, replacing, sweep_temporaries
+from rlnav.files import (
+    atomic_write,
+    read_json,
+    replacing,
+    sweep_temporaries,
+    temporary_beside,
+)
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
@@ -424,7 +430,7 @@ class BCTrainer:
         for k in ("success", "route_progress", "collided"):
             writer.add_scalar(f"eval/{k}", row[k], self.step)
         ckpt = get_step_checkpoint_dir(self.out, self.total_steps, self.step)
-        tmp = ckpt.with_name(f".{ckpt.name}.tmp")
+        tmp = temporary_beside(ckpt)
         shutil.rmtree(tmp, ignore_errors=True)
         save_checkpoint(
             tmp,
@@ -475,12 +481,24 @@ class BCTrainer:
         from lerobot.common.train_utils import load_training_state
         from safetensors.torch import load_model
 
-        state = json.loads((self.out / "state.json").read_text())
+        state = _read_bc_state(self.out / "state.json")
+        checkpoints = (self.out / "checkpoints").resolve()
         last = (self.out / "checkpoints" / "last").resolve()
-        load_model(self.policy, str(last / "pretrained_model" / "model.safetensors"), strict=True)
-        step, self.optimizer, self.scheduler = load_training_state(
-            last, self.optimizer, self.scheduler
-        )
+        if last.parent != checkpoints or not last.is_dir():
+            raise RunError(
+                f"{self.out / 'checkpoints' / 'last'}: must be one of the run's own checkpoints "
+                f"(it leads to {last})"
+            )
+        try:
+            load_model(
+                self.policy, str(last / "pretrained_model" / "model.safetensors"), strict=True
+            )
+            step, self.optimizer, self.scheduler = load_training_state(
+                last, self.optimizer, self.scheduler
+            )
+        except (OSError, ValueError, RuntimeError, KeyError, TypeError) as exc:
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise RunError(f"{last}: the checkpoint does not read back ({first[:120]})") from None
         self.step, self.round = int(step), int(state["round"])
         self.history, self.best_row = state["history"], state["best_row"]
         self.best = (float(state["best"][0]), float(state["best"][1])) if state["best"] else None
@@ -521,12 +539,39 @@ class BCTrainer:
             merge_datasets(self.roots(), self.out / "dataset", self.spec)
 
 
+def _read_bc_state(path: Path) -> dict[str, Any]:
+    """A BC run's ``state.json``, checked: one-line RunErrors name the key."""
+    state = read_json(path, RunError, max_bytes=16 << 20)
+    if not isinstance(state, dict):
+        raise RunError(f"{path}: expected a JSON object")
+    for key in ("round", "history", "best", "best_row", "data_wait_s", "compute_s", "wall_s"):
+        if key not in state:
+            raise RunError(f"{path}: key {key!r} missing")
+    numbers = ("data_wait_s", "compute_s", "wall_s")
+    if not isinstance(state["round"], int) or isinstance(state["round"], bool) or not all(
+        isinstance(state[k], int | float) and not isinstance(state[k], bool) for k in numbers
+    ):
+        raise RunError(f"{path}: keys 'round', {', '.join(map(repr, numbers))} must be numbers")
+    if not isinstance(state["history"], list) or not all(
+        isinstance(r, dict) for r in state["history"]
+    ):
+        raise RunError(f"{path}: key 'history' must be a list of evaluation rows")
+    best = state["best"]
+    if best is not None and not (
+        isinstance(best, list)
+        and len(best) == 2
+        and all(isinstance(b, int | float) and not isinstance(b, bool) for b in best)
+    ):
+        raise RunError(f"{path}: key 'best' must be null or [success, progress]")
+    return state
+
+
 def _replace_dir(src: Path, dst: Path) -> None:
     """Copy folder ``src`` to ``dst``, replacing it only once the copy is complete."""
-    tmp = dst.with_name(f".{dst.name}.tmp")
+    tmp = temporary_beside(dst)
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(src, tmp)
-    old = dst.with_name(f".{dst.name}.old")
+    old = temporary_beside(dst, "old")
     shutil.rmtree(old, ignore_errors=True)
     if dst.exists():
         dst.rename(old)

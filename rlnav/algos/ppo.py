@@ -29,6 +29,8 @@ from __future__ import annotations
 import csv
 import functools
 import json
+import math
+import re
 import shutil
 import time
 import warnings
@@ -64,7 +66,7 @@ from rlnav.data.batch import obs_to_tensors
 from rlnav.data.window import MAX_FRAMES, frame_history
 from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
-from rlnav.files import atomic_write, replacing, sweep_temporaries
+from rlnav.files import atomic_write, read_json, replacing, sweep_temporaries
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
@@ -486,20 +488,16 @@ class PPOTrainer:
         from rlnav.runs.schema import load_weights
 
         last = self.out / "last"
-        state = json.loads((last / "state.json").read_text())
-        if "checkpoint" not in state:
-            raise RunError(
-                f"{last}/state.json: no key 'checkpoint' (written by an older rlnav, without "
-                "the rollout state an exact resume needs); start the run again without --resume"
-            )
-        folder = last / str(state["checkpoint"])
-        _drop_other_checkpoints(last, folder.name)
+        state = _read_last_state(last / "state.json")
+        folder = last / state["checkpoint"]
         tensors = load_weights(folder, "weights.safetensors")
         self.model.policy.load_state_dict(prefixed(tensors, "policy."))
         optim = load_checkpoint(folder / "optimizer.pt", ("state", "param_groups"))
         self.model.policy.optimizer.load_state_dict(optim)
         history = self.venv.history if isinstance(self.venv, FrozenFeatures) else None
         restore_rollout_state(self.model, self.venv, folder, history)
+        # only now, with every piece of the checkpoint read: the others go
+        _drop_other_checkpoints(last, folder.name)
         self.history = state["history"]
         self.best = (float(state["best"][0]), float(state["best"][1])) if state["best"] else None
         if self.best is not None:
@@ -509,6 +507,52 @@ class PPOTrainer:
         self.model.num_timesteps = done
         self.next_eval = done + (self.cfg.eval_freq or self.cfg.total_timesteps)
         return done
+
+
+_CHECKPOINT_NAME = re.compile(r"^[0-9]{12}$")
+
+
+def _read_last_state(path: Path) -> dict[str, Any]:
+    """``last/state.json``, checked before anything is loaded or removed: a one-line
+    :class:`RunError` names the key that is missing, of the wrong type or names a folder that is
+    not one of ``last/``'s own checkpoints."""
+    state = read_json(path, RunError, max_bytes=16 << 20)
+    if not isinstance(state, dict):
+        raise RunError(f"{path}: expected a JSON object")
+    if "checkpoint" not in state:
+        raise RunError(
+            f"{path}: no key 'checkpoint' (written by an older rlnav, without the rollout state "
+            "an exact resume needs); start the run again without --resume"
+        )
+    name = state["checkpoint"]
+    if not isinstance(name, str) or not _CHECKPOINT_NAME.match(name):
+        raise RunError(f"{path}: key 'checkpoint' must name a folder of last/ (12 digits)")
+    folder = path.parent / name
+    if folder.is_symlink() or not folder.is_dir():
+        raise RunError(f"{path}: key 'checkpoint' names {folder}, which is not a folder there")
+    timesteps = state.get("timesteps")
+    if not isinstance(timesteps, int) or isinstance(timesteps, bool) or timesteps < 0:
+        raise RunError(f"{path}: key 'timesteps' must be a whole number >= 0")
+    if int(name) != timesteps:
+        raise RunError(f"{path}: key 'timesteps' {timesteps} is not its checkpoint's ({name})")
+    best = state.get("best")
+    if best is not None and not (
+        isinstance(best, list) and len(best) == 2 and all(_is_number(b) for b in best)
+    ):
+        raise RunError(f"{path}: key 'best' must be null or [success, progress]")
+    history = state.get("history")
+    if not isinstance(history, list) or not all(
+        isinstance(r, dict) and _is_number(r.get("success")) and _is_number(r.get("route_progress"))
+        for r in history
+    ):
+        raise RunError(f"{path}: key 'history' must be a list of evaluation rows")
+    if not _is_number(state.get("wall_s")):
+        raise RunError(f"{path}: key 'wall_s' must be a number")
+    return state
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _drop_other_checkpoints(last: Path, keep: str) -> None:
@@ -538,6 +582,8 @@ def train_ppo(
     if finished_before(out, "ppo", backbone, seed, asdict(cfg), resume):
         console.print(f"{out}: already finished")
         return out
+    if resume and (out / "last" / "state.json").is_file():
+        _read_last_state(out / "last" / "state.json")  # a bad one stops before anything is built
     out.mkdir(parents=True, exist_ok=True)
     sweep_temporaries(out)  # what a killed earlier run left
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:

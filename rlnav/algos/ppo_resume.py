@@ -32,7 +32,7 @@ from safetensors.torch import load_file, save_file
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
 
-from rlnav.files import atomic_write, replacing
+from rlnav.files import atomic_write, read_json, replacing
 from rlnav.runs.schema import RunError
 
 TENSORS = "rollout.safetensors"
@@ -107,6 +107,9 @@ def save_rollout_state(model: BaseAlgorithm, venv: VecEnv, folder: Path) -> None
         "ep_info_buffer": [_plain(e) for e in model.ep_info_buffer or ()],
         "ep_success_buffer": [bool(s) for s in model.ep_success_buffer or ()],
         "n_updates": int(getattr(model, "_n_updates", 0)),
+        # each array's axes from the outermost in memory: SB3's image transpose leaves a
+        # channels-last view, and a convolution rounds otherwise on a contiguous copy
+        "obs_axes_order": {k: _axes_order(np.asarray(v)) for k, v in obs.items()},
     }
     with replacing(folder / TENSORS) as tmp:
         save_file(tensors, str(tmp))
@@ -121,9 +124,53 @@ def restore_rollout_state(
     observation. A RunError naming the folder if the files are missing or do not fit."""
     try:
         tensors = load_file(str(folder / TENSORS))
-        record = json.loads((folder / RECORD).read_text())
     except (OSError, ValueError) as exc:
         raise RunError(f"{folder}: the saved rollout state does not read back ({exc})") from None
+    record = read_json(folder / RECORD, RunError, max_bytes=64 << 20)
+    _check_record(folder / RECORD, record, tensors)
+    try:
+        _restore(model, venv, folder, frozen_history, tensors, record)
+    except RunError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise RunError(
+            f"{folder}: the saved rollout state does not fit this run ({type(exc).__name__}: "
+            f"{str(exc)[:120]}); start it again without --resume"
+        ) from None
+
+
+_RECORD_KEYS = {
+    "envs": list,
+    "numpy_rng": list,
+    "python_rng": list,
+    "ep_info_buffer": list,
+    "ep_success_buffer": list,
+    "n_updates": int,
+}
+
+
+def _check_record(path: Path, record: Any, tensors: dict[str, torch.Tensor]) -> None:
+    """One-line RunErrors for a rollout record of the wrong shape (before anything is set)."""
+    if not isinstance(record, dict):
+        raise RunError(f"{path}: expected a JSON object")
+    for key, kind in _RECORD_KEYS.items():
+        if not isinstance(record.get(key), kind) or isinstance(record.get(key), bool):
+            raise RunError(f"{path}: key {key!r} must be a {kind.__name__}")
+    if len(record["numpy_rng"]) != 5 or len(record["python_rng"]) != 3:
+        raise RunError(f"{path}: keys 'numpy_rng' and 'python_rng' are not generator states")
+    for key in ("episode_starts", "torch_rng"):
+        if key not in tensors:
+            raise RunError(f"{path.parent / TENSORS}: tensor {key!r} missing")
+
+
+def _restore(
+    model: BaseAlgorithm,
+    venv: VecEnv,
+    folder: Path,
+    frozen_history: np.ndarray | None,
+    tensors: dict[str, torch.Tensor],
+    record: dict[str, Any],
+) -> None:
     obs = {k[4:]: t.numpy() for k, t in tensors.items() if k.startswith("obs.")}
     if len(record["envs"]) != venv.num_envs:
         raise RunError(
@@ -143,7 +190,8 @@ def restore_rollout_state(
                 f"{folder}: env {i} did not come back to its saved observation, so this run "
                 "cannot continue exactly; start it again without --resume"
             )
-    model._last_obs = obs
+    orders = record.get("obs_axes_order", {})  # absent in checkpoints of older rlnav versions
+    model._last_obs = {k: _in_axes_order(v, orders.get(k)) for k, v in obs.items()}
     model._last_episode_starts = tensors["episode_starts"].numpy().astype(bool)
     if frozen_history is not None and obs["features"].ndim == 3:
         frozen_history[:] = obs["features"]
@@ -163,6 +211,18 @@ def restore_rollout_state(
     version, mt, py_gauss = record["python_rng"]
     random.setstate((version, tuple(mt), py_gauss))
     torch.set_rng_state(tensors["torch_rng"])
+
+
+def _axes_order(a: np.ndarray) -> list[int]:
+    """``a``'s axes sorted from the largest stride to the smallest (its memory order)."""
+    return [int(i) for i in np.argsort([-s for s in a.strides], kind="stable")]
+
+
+def _in_axes_order(a: np.ndarray, order: list[int] | None) -> np.ndarray:
+    """``a`` (the same values) laid out in memory in axes ``order`` (:func:`_axes_order`)."""
+    if order is None or sorted(order) != list(range(a.ndim)) or order == list(range(a.ndim)):
+        return a
+    return np.ascontiguousarray(a.transpose(order)).transpose(np.argsort(order))
 
 
 def _plain(info: dict[str, Any]) -> dict[str, Any]:

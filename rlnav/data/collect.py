@@ -40,6 +40,7 @@ from rlnav.data.format import (
     write_shard,
 )
 from rlnav.data.truth import primitive_safety
+from rlnav.files import is_temporary
 from rlnav.labels import CostParams, Intrinsics, Labeller
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.sim import Simulator
@@ -275,7 +276,7 @@ def collect(
         done = set(complete_shards(out))
     elif out.is_dir():
         # a kill during the first meta.json write leaves only a writer's temporary files
-        temporary = [p for p in out.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp")]
+        temporary = [p for p in out.iterdir() if is_temporary(p)]
         if len(temporary) != len(list(out.iterdir())):
             raise DatasetError(f"{out}: folder is not empty and holds no dataset")
         for p in temporary:

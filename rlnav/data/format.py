@@ -40,7 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from rlnav.files import atomic_write, replacing
+from rlnav.data.schema import check_meta, check_shard
+from rlnav.files import TMP, atomic_write, read_json, replacing
 
 FORMAT = "rlnav-frames"
 VERSION = 1
@@ -84,15 +85,15 @@ def read_meta(root: Path) -> dict[str, Any]:
     path = Path(root) / META
     if not path.is_file():
         raise DatasetError(f"{root}: not an rlnav dataset (no {META})")
-    try:
-        meta = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    meta = read_json(path, DatasetError, max_bytes=16 << 20)
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{path}: expected a JSON object, not {type(meta).__name__}")
     if meta.get("format") != FORMAT or meta.get("version") != VERSION:
         raise DatasetError(
             f"{path}: key 'format'/'version' = {meta.get('format')!r}/"
             f"{meta.get('version')!r}; expected {FORMAT!r}/{VERSION}"
         )
+    check_meta(path, meta)
     return meta
 
 
@@ -117,13 +118,15 @@ def complete_shards(root: Path) -> list[int]:
     for p in Path(root).iterdir():
         m = SHARD_RE.match(p.name)
         if m and p.is_dir() and all((p / f"{f}.npy").is_file() for f in FIELDS):
+            if p.is_symlink() or any((p / f"{f}.npy").is_symlink() for f in FIELDS):
+                raise DatasetError(f"{p}: a symbolic link; a dataset's shards are its own files")
             out.append(int(m.group(1)))
     return sorted(out)
 
 
 def remove_partial(root: Path) -> None:
     """Delete temporary folders an interrupted writer left behind."""
-    for p in Path(root).glob(".shard-*.tmp"):
+    for p in Path(root).glob(f".shard-*{TMP}"):
         shutil.rmtree(p, ignore_errors=True)
 
 
@@ -137,7 +140,7 @@ def _check_complete(
     them: an interrupted writer leaves fewer), every field of a shard has its length, values
     that must be finite are, and labels name a primitive."""
     want = meta.get("shards")
-    if isinstance(want, int) and indices != list(range(want)):
+    if isinstance(want, int) and (len(indices) != want or indices != list(range(want))):
         raise DatasetError(
             f"{root}/meta.json: key 'shards' = {want}, but the complete shards on disk are "
             f"{len(indices)} ({_span(indices)}): an interrupted writer? rerun it with --resume"
@@ -202,6 +205,7 @@ class FrameDataset:
                     arrays[f] = np.load(folder / f"{f}.npy", mmap_mode="r", allow_pickle=False)
                 except ValueError as exc:  # a pickled object array among them, a torn header
                     raise DatasetError(f"{folder}/{f}.npy: unreadable array ({exc})") from None
+            check_shard(folder, arrays, meta)
             shards.append(arrays)
         if not shards:
             raise DatasetError(f"{root}: no complete shards")

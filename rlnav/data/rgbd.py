@@ -38,7 +38,7 @@ from rlnav.data.format import (
     write_meta,
     write_shard,
 )
-from rlnav.files import disk_full
+from rlnav.files import TMP, disk_full, temporary_beside
 from rlnav.labels import CostParams, Intrinsics, Labeller
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.world import ROBOT_RADIUS_M
@@ -389,7 +389,30 @@ def decode_depth(raw: np.ndarray, scale: float, encoding: str = "plain") -> np.n
     return depth
 
 
+MAX_IMAGE_PIXELS = 50_000_000  # 8K x 6K: a larger image is refused before it is decoded
+
+
+def _check_image_size(path: Path) -> None:
+    """An RGBDImportError if ``path``'s header declares more than :data:`MAX_IMAGE_PIXELS`
+    (a decompression bomb: a few kB of PNG that decode to gigabytes). Only the header is read."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+    except Image.DecompressionBombError:
+        w = h = MAX_IMAGE_PIXELS  # PIL's own, larger bound: over ours too
+    except (OSError, ValueError, SyntaxError):
+        return  # not an image PIL knows: OpenCV's reader says so below
+    if w * h > MAX_IMAGE_PIXELS:
+        raise RGBDImportError(
+            f"{path}: {w}x{h} pixels declared; at most {MAX_IMAGE_PIXELS:,} are decoded"
+        )
+
+
 def _read_pair(rp: Path, dp: Path, depth_scale: float, encoding: str) -> Frame:
+    _check_image_size(rp)
+    _check_image_size(dp)
     bgr = cv2.imread(str(rp), cv2.IMREAD_COLOR)
     raw = cv2.imread(str(dp), cv2.IMREAD_UNCHANGED)
     if bgr is None:
@@ -508,7 +531,7 @@ def import_rgbd(
     """
     console = console or Console()
     out = Path(out)
-    old = out.with_name(f".{out.name}.old")
+    old = temporary_beside(out, "old")
     if not out.exists() and (old / "meta.json").is_file():
         old.rename(out)  # a kill between the two renames of an --overwrite: the old one is back
     if out.exists() and not overwrite:
@@ -532,7 +555,7 @@ def import_rgbd(
     files: dict[str, str] = dict(source_files or {})
     params = CostParams.named(cost)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=TMP))
     try:
         labeller, k_out = None, None
         buffer: dict[str, list] = {f: [] for f in FIELDS}

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import contextlib
-import json
 from collections.abc import Iterator
 from pathlib import Path
 
 import torch
 
 from rlnav.agents.base import Policy
+from rlnav.files import read_json
 from rlnav.perception.fusion import FusedClassifier
 from rlnav.perception.registry import (
     PrimitiveClassifier,
@@ -38,6 +38,41 @@ def build_model(
         return build_classifier(backbone, features_dim, height, width, goal=goal)
     net = get_backbone(backbone)(features_dim=features_dim, height=height, width=width)
     return FusedClassifier(net, fusion, frames, goal=goal)
+
+
+MAX_PARAMETERS = 400_000_000  # 1.6 GB of float32: far above any network rlnav trains
+
+
+def build_model_checked(
+    source: Path,
+    backbone: str,
+    features_dim: int,
+    height: int,
+    width: int,
+    goal: bool = False,
+    fusion: str = "none",
+    frames: int = 1,
+) -> Classifier:
+    """:func:`build_model` for settings read from ``source``, first built on torch's ``meta``
+    device (no memory) so that a size too small for the backbone, or a network of more than
+    :data:`MAX_PARAMETERS` parameters, is a one-line RunError instead of a torch error or an
+    allocation of many gigabytes."""
+    args = (backbone, features_dim, height, width, goal, fusion, frames)
+    try:
+        with torch.device("meta"):
+            probe = build_model(*args)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RunError(
+            f"{source}: {backbone} cannot be built for {height}x{width} images ({first[:100]})"
+        ) from None
+    n = sum(p.numel() for p in probe.parameters())
+    if n > MAX_PARAMETERS:
+        raise RunError(
+            f"{source}: {backbone} at {height}x{width} with features_dim {features_dim} would "
+            f"have {n:,} parameters ({n * 4 / 2**30:.1f} GiB); at most {MAX_PARAMETERS:,} are built"
+        )
+    return build_model(*args)
 
 
 @contextlib.contextmanager
@@ -77,8 +112,8 @@ def _load_classifier(run: Path) -> tuple[Classifier, dict]:
         raise RunError(f"{source}: key 'image_size' = {size!r}; expected [H, W] in 8..1024")
     h, w = size
     cfg = recipe_of_record(SupervisedConfig, record, source)  # types and ranges, as a recipe
-    model = build_model(
-        record["backbone"], cfg.features_dim, h, w, cfg.goal, cfg.fusion, cfg.frames
+    model = build_model_checked(
+        source, record["backbone"], cfg.features_dim, h, w, cfg.goal, cfg.fusion, cfg.frames
     )
     try:
         model.load_state_dict(load_weights(run))
@@ -97,9 +132,10 @@ def is_lerobot_checkpoint(path: Path) -> bool:
     if not config.is_file():
         return False
     try:
-        return json.loads(config.read_text()).get("type") == "rlnav_bc"
-    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
-        return False
+        record = read_json(config, RunError, max_bytes=1 << 20)
+    except RunError:
+        return False  # read_record says what is wrong with it
+    return isinstance(record, dict) and record.get("type") == "rlnav_bc"
 
 
 def load_policy(run: Path | str) -> Policy:

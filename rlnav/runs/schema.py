@@ -17,12 +17,12 @@ keeps them in LeRobot's layout, ``pretrained_model/{config.json, model.safetenso
 from __future__ import annotations
 
 import contextlib
-import json
 import platform
 import subprocess
 from pathlib import Path
 from typing import Any
 
+from rlnav.files import read_json
 from rlnav.process_env import portable_math_requested
 
 ALGOS = ("supervised", "ppo", "bc")
@@ -94,15 +94,22 @@ def read_record(run: Path, finished: bool = True) -> dict[str, Any]:
         raise RunError(f"{run}: no such run folder")
     if not path.is_file():
         raise RunError(f"{path}: no such file; is {run} a run folder?")
-    try:
-        record = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise RunError(f"{path}: not valid JSON ({exc})") from None
+    record = read_json(path, RunError, max_bytes=16 << 20)
     if not isinstance(record, dict):
         raise RunError(f"{path}: expected a JSON object")
     missing = [k for k in REQUIRED if k not in record]
     if missing:
         raise RunError(f"{path}: key(s) {', '.join(missing)} missing; is {run} an rlnav run?")
+    kinds = {"backbone": str, "seed": int, "recipe": dict, "finished": bool, "machine": dict}
+    for key, kind in kinds.items():
+        value = record.get(key, kind())
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise RunError(f"{path}: key {key!r} must be {_KIND_NAMES[kind]}")
+    for key in ("frames",):
+        if key in record and not (
+            isinstance(record[key], int) and not isinstance(record[key], bool)
+        ):
+            raise RunError(f"{path}: key {key!r} must be a whole number")
     if record["algo"] not in ALGOS:
         raise RunError(
             f"{path}: key 'algo' = {record['algo']!r} is not known; expected one of "
@@ -111,6 +118,14 @@ def read_record(run: Path, finished: bool = True) -> dict[str, Any]:
     if finished and not record.get("finished", False):
         raise RunError(f"{path}: the run has not finished (key 'finished' is false)")
     return record
+
+
+_KIND_NAMES = {
+    str: "a string",
+    int: "a whole number",
+    dict: "a JSON object",
+    bool: "true or false",
+}
 
 
 def load_checkpoint(path: Path, keys: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -143,9 +158,21 @@ def load_weights(run: Path, name: str = "model.safetensors") -> dict[str, Any]:
     if not path.is_file():
         raise RunError(f"{path}: no such file (weights expected)")
     try:
-        return load_file(str(path))
+        tensors = load_file(str(path))
     except (SafetensorError, OSError, ValueError) as exc:
         raise RunError(f"{path}: not a readable safetensors file ({exc})") from None
+    check_finite(path, tensors.items())
+    return tensors
+
+
+def check_finite(path: Path, tensors: Any) -> None:
+    """A RunError naming ``path`` and the tensor if any of ``tensors`` ((name, tensor) pairs)
+    holds NaN or inf: such weights give NaN logits, whose argmax flies one primitive forever."""
+    import torch
+
+    for key, t in tensors:
+        if torch.is_floating_point(t) and not bool(torch.isfinite(t).all()):
+            raise RunError(f"{path}: tensor {key!r} holds NaN or inf; the weights are unusable")
 
 
 def finished_before(
