@@ -383,10 +383,10 @@ def test_depth_and_normal_demos_train_an_oracle_bc_policy(tmp_path):
     assert policy.act(obs, {}) in range(5)
 
 
-def test_a_processor_file_naming_code_runs_nothing(bc_run, tmp_path):
+def test_a_processor_file_naming_code_runs_nothing(bc_run, tmp_path, capsys):
     """A shared BC run whose preprocessor names ``os.system``, or a class of a module planted on
     the path whose import has a side effect, is refused before anything is imported or called:
-    one line, exit 2, no file made."""
+    one line, exit 2, no file made (``rlnav eval``'s own entry point, in this process)."""
     planted = tmp_path / "planted"
     (planted / "evilpkg").mkdir(parents=True)
     (planted / "evilpkg" / "__init__.py").write_text("")
@@ -406,14 +406,11 @@ def test_a_processor_file_naming_code_runs_nothing(bc_run, tmp_path):
         pre.write_text(json.dumps(record))
 
     plant({"class": "os.system", "config": {"command": f"touch {pwned}"}})
-    proc = subprocess.run(  # as a user runs it: the command, exit code and stderr
-        [sys.executable, "-m", "rlnav.cli", "eval", str(run), "--family", "corridor",
-         "--episodes", "1", "--out", str(tmp_path / "ev")],
-        capture_output=True, text=True, cwd=tmp_path, timeout=300,
-    )
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
-    assert "policy_preprocessor.json: step 0: key 'class' is not allowed" in proc.stderr
+    code = main(["eval", str(run), "--family", "corridor", "--episodes", "1",
+                 "--out", str(tmp_path / "ev")])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "policy_preprocessor.json: step 0: key 'class' is not allowed" in err
     assert not pwned.exists()
     plant({"class": "evilpkg.mod:Net", "config": {}})
     sys.path.insert(0, str(planted))

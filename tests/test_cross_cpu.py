@@ -393,24 +393,21 @@ def test_content_hash_sees_one_pixel_the_file_sizes_do_not(tmp_path: Path) -> No
 
 def test_portable_math_replaces_every_mkl_vector_math_slot_and_restores_them() -> None:
     """Every MKL vector-math function libtorch_cpu links to is replaced inside the block (but the
-    documented ``UNREPLACED``), the slots agree with binutils' reading of the file where it is
-    installed, and on exit they point back at MKL (nested blocks too)."""
-    import shutil
+    documented ``UNREPLACED``), the slots the ELF parser finds hold, before, the addresses the
+    dynamic linker gives those symbols (so they are the right slots), and on exit they point
+    back at MKL (nested blocks too)."""
+    import ctypes
 
     from rlnav import portable_math as pm
 
-    slots = pm.jump_slots(pm.libtorch_cpu_path())
+    path = pm.libtorch_cpu_path()
+    slots = pm.jump_slots(path)
     assert {"vmsSqrt", "vmsExp", "vmsLn", "vmsTanh", "vmdExp"} <= set(slots)
-    if shutil.which("readelf"):
-        out = subprocess.run(
-            ["readelf", "-rW", str(pm.libtorch_cpu_path())], capture_output=True, text=True
-        ).stdout
-        seen = {
-            f[4]: int(f[0], 16)
-            for f in (line.split() for line in out.splitlines())
-            if len(f) >= 5 and f[2] == "R_X86_64_JUMP_SLOT" and f[4][:3] in ("vms", "vmd")
-        }
-        assert seen == slots
+    lib = ctypes.CDLL(str(path), mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+    base = pm._load_base(path)
+    for name, offset in slots.items():
+        target = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+        assert ctypes.c_uint64.from_address(base + offset).value == target, name
     assert not any(pm.replaced_slots().values())
     with pm.portable_math():
         with pm.portable_math():

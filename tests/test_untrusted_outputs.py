@@ -265,3 +265,39 @@ def test_an_image_declaring_too_many_pixels_is_refused_before_decoding(tmp_path:
     with pytest.raises(RGBDImportError, match=f"at most {MAX_IMAGE_PIXELS:,} are decoded"):
         _read_pair(bomb, depth, 5000.0, "plain")
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 100_000  # KiB
+
+
+@pytest.mark.parametrize(
+    ("algo", "recipe", "message"),
+    [
+        ("ppo", {"family": "corridor"}, "a ppo run records no supervised dataset; give --data"),
+        ("bc", {}, "a bc run records no supervised dataset; give --data"),
+        ("supervised", {"family": "../elsewhere/x.yaml", "data_seed": 0},
+         "is not a built-in family name"),
+    ],
+)
+def test_eval_offline_without_data_writes_nowhere_a_file_names(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], algo: str, recipe: dict, message: str
+) -> None:
+    """``rlnav eval-offline RUN`` without ``--data`` collects the run's family's frames under
+    ``data/``: a BC or PPO run was a KeyError traceback, and a recipe family naming a path
+    made it write 2,000 frames where the path points (issues 23 and 24)."""
+    import os
+
+    from rlnav.cli import main
+    from rlnav.runs.schema import base_record
+
+    run = tmp_path / "run"
+    run.mkdir()
+    record = base_record(algo, "direct-rgb", 0, recipe, {}, "test", {})
+    record["finished"] = True
+    (run / "config.json").write_text(json.dumps(record))
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        assert main(["eval-offline", str(run)]) == 2
+    finally:
+        os.chdir(cwd)
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no data/, no elsewhere/
