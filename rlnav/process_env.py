@@ -39,3 +39,19 @@ def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:
     """
     target = os.environ if environ is None else environ
     target.update(REPRODUCIBLE_ENV)
+
+
+def die_with_parent() -> None:
+    """Have the kernel kill this process when the process that started it dies (Linux's
+    ``PR_SET_PDEATHSIG``): a worker's first call, so that a ``kill -9`` of its parent (``rlnav
+    eval --workers N``) leaves no worker behind. Exits at once if the parent is already gone."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the pool's own shutdown still applies
+        return
+    if os.getppid() == 1:  # the parent died before the call
+        os._exit(1)

@@ -188,50 +188,66 @@ def test_worker_counts_are_bounded_by_the_cores(capsys: pytest.CaptureFixture[st
     assert f"--workers must be 1 to {cores}" in capsys.readouterr().err
 
 
-@pytest.mark.expensive
+PARENT = """
+import sys, time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from rlnav.process_env import die_with_parent
+pool = ProcessPoolExecutor(2, get_context("spawn"), initializer=die_with_parent)
+for f in [pool.submit(time.sleep, 0.1) for _ in range(4)]:
+    f.result()  # both workers have run their initializer
+busy = [pool.submit(time.sleep, 100) for _ in range(2)]  # as workers flying episodes are
+time.sleep(0.5)
+print("ready", flush=True)
+time.sleep(120)
+"""
+
+
 def test_eval_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
-    """``kill -9`` of ``rlnav eval --workers 2`` leaves no worker running."""
+    """``rlnav eval --workers N``'s workers start with ``die_with_parent``: a ``kill -9`` of
+    their parent leaves none running (they had stayed, about 0.9 GB each, with the resource
+    tracker)."""
     import os
     import signal
     import subprocess
     import sys
     import time
 
+    from rlnav.eval import run as eval_run
+
+    called = []
+    eval_run.die_with_parent, saved = (lambda: called.append(1)), eval_run.die_with_parent
+    try:
+        eval_run._init_worker([], reproducible=False)
+    finally:
+        eval_run.die_with_parent = saved
+        eval_run._WORKER.clear()
+    assert called == [1]  # the pool's initializer calls it first
+
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rlnav.cli", "eval", "straight", "random", "--family", "corridor",
-         "--episodes", "400", "--workers", "2", "--out", str(tmp_path / "ev")],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True
     )
-
-    def descendants() -> set[int]:
-        found, frontier = set(), {proc.pid}
-        while frontier:
-            pid = frontier.pop()
-            try:
-                kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
-            except OSError:
-                continue
-            new = {int(k) for k in kids} - found
-            found |= new
-            frontier |= new
-        return found
-
-    deadline = time.time() + 120
-    while len(descendants()) < 2:
-        assert time.time() < deadline and proc.poll() is None
-        time.sleep(0.2)
-    children = descendants()
-    tally("faults", "SIGKILL of rlnav eval --workers 2 (its workers)", "injected")
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    children = {
+        int(k) for k in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    }
+    assert len(children) >= 2
+    tally("faults", "SIGKILL of the parent of rlnav eval's workers", "injected")
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+
+    def running(pid: int) -> bool:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            return False
+        return state != "Z"
+
     deadline = time.time() + 30
-    alive = children
-    while alive and time.time() < deadline:
-        time.sleep(0.2)
-        alive = {p for p in children if Path(f"/proc/{p}").exists()
-                 and "Z" not in Path(f"/proc/{p}/stat").read_text().split()[2:3]}
-    assert not alive
-    tally("faults", "SIGKILL of rlnav eval --workers 2 (its workers)", "survived")
+    while any(running(p) for p in children) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(running(p) for p in children)
+    tally("faults", "SIGKILL of the parent of rlnav eval's workers", "survived")
 
 
 def _png_header_only(path: Path, width: int, height: int) -> None:

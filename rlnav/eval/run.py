@@ -5,7 +5,6 @@ interval) and, with ``--video``, an MP4 of the first episode."""
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,6 +34,7 @@ from rlnav.eval.closed_loop import (
 from rlnav.eval.figures import interval_plot, trajectories_figure, write_mp4
 from rlnav.eval.summary import cell, markdown_table, summarise
 from rlnav.files import atomic_write
+from rlnav.process_env import die_with_parent
 from rlnav.torch_setup import torch_settings
 from rlnav.viz import finite_json
 
@@ -111,23 +111,8 @@ CHUNK_EPISODES = 4  # episodes per task handed to a worker (one env per policy a
 _WORKER: dict[str, Any] = {}  # a worker process's policies and envs
 
 
-def _die_with_parent() -> None:
-    """Have the kernel kill this process when the process that started it dies (Linux's
-    ``PR_SET_PDEATHSIG``), so that a ``kill -9`` of ``rlnav eval`` leaves no worker behind."""
-    import ctypes
-    import signal
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux: the pool's own shutdown still applies
-        return
-    if os.getppid() == 1:  # the parent died before the call
-        os._exit(1)
-
-
 def _init_worker(targets: Sequence[str], reproducible: bool) -> None:
-    _die_with_parent()
+    die_with_parent()
     settings = torch_settings(1, deterministic=True, reproducible=reproducible)
     settings.__enter__()  # for the worker's whole life
     cv2.setNumThreads(1)  # the envs' OpenCV too: one thread per worker
