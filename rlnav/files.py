@@ -160,18 +160,20 @@ def read_json(
         raise error(f"{path}: nested too deeply (at most {max_depth} levels)") from None
     except OSError as exc:
         raise error(f"{path}: cannot be read ({exc.strerror})") from None
-    if _json_depth(value, max_depth) > max_depth:
+    if nesting_depth(value, max_depth) > max_depth:
         raise error(f"{path}: nested more than {max_depth} levels deep")
     return value
 
 
-def _json_depth(value: Any, limit: int, level: int = 0) -> int:
+def nesting_depth(value: Any, limit: int, level: int = 0) -> int:
+    """How deep mappings and lists nest in ``value`` (parsed JSON or YAML), counting no
+    further than just past ``limit``."""
     if level > limit:
         return level
     if isinstance(value, dict):
-        return max((_json_depth(v, limit, level + 1) for v in value.values()), default=level + 1)
+        return max((nesting_depth(v, limit, level + 1) for v in value.values()), default=level + 1)
     if isinstance(value, list):
-        return max((_json_depth(v, limit, level + 1) for v in value), default=level + 1)
+        return max((nesting_depth(v, limit, level + 1) for v in value), default=level + 1)
     return level
 
 
@@ -191,7 +193,7 @@ def hold_output(out: Path) -> Iterator[None]:
         out.parent.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):  # a file on the way: say so of --out itself
         raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(out)) from None
-    lock = out.with_name(f".{out.name}.rlnav-lock")
+    lock = temporary_beside(out, "lock")  # not a temporary the sweep removes: held, then gone
     while True:
         try:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666 & ~_UMASK)

@@ -482,13 +482,13 @@ class PPOTrainer:
             writer.writeheader()
             writer.writerows(self.history)
 
-    def resume(self) -> int:
-        """Load ``last/``: weights, optimiser, curve and the rollout state (``ppo_resume``), so
-        the run continues as if never stopped. Returns the timesteps already trained."""
+    def resume(self, state: dict[str, Any]) -> int:
+        """Load ``last/`` as ``state`` (its checked ``state.json``, :func:`_read_last_state`)
+        names it: weights, optimiser, curve and the rollout state (``ppo_resume``), so the run
+        continues as if never stopped. Returns the timesteps already trained."""
         from rlnav.runs.schema import load_weights
 
         last = self.out / "last"
-        state = _read_last_state(last / "state.json")
         folder = last / state["checkpoint"]
         tensors = load_weights(folder, "weights.safetensors")
         self.model.policy.load_state_dict(prefixed(tensors, "policy."))
@@ -582,14 +582,15 @@ def train_ppo(
     if finished_before(out, "ppo", backbone, seed, asdict(cfg), resume):
         console.print(f"{out}: already finished")
         return out
+    state = None
     if resume and (out / "last" / "state.json").is_file():
-        _read_last_state(out / "last" / "state.json")  # a bad one stops before anything is built
+        state = _read_last_state(out / "last" / "state.json")  # checked before anything is built
     out.mkdir(parents=True, exist_ok=True)
     sweep_temporaries(out)  # what a killed earlier run left
     with torch_settings(cfg.threads, deterministic=True, reproducible=cfg.reproducible) as machine:
         trainer = PPOTrainer(backbone, seed, out, cfg, console)
         trainer.build()
-        done = trainer.resume() if resume and (out / "last" / "state.json").is_file() else 0
+        done = trainer.resume(state) if state is not None else 0
         record = base_record(
             "ppo",
             backbone,

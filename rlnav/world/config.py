@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from rlnav.files import nesting_depth
+
 SPLITS = ("train", "val", "test")
 
 
@@ -159,19 +161,9 @@ def read_yaml(path: Path) -> Any:
         raise ConfigError(f"{path}: nested too deeply") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
-    if _depth(raw) > MAX_YAML_DEPTH:
+    if nesting_depth(raw, MAX_YAML_DEPTH) > MAX_YAML_DEPTH:
         raise ConfigError(f"{path}: nested more than {MAX_YAML_DEPTH} levels deep")
     return raw
-
-
-def _depth(value: Any, level: int = 0) -> int:
-    if level > MAX_YAML_DEPTH:
-        return level
-    if isinstance(value, dict):
-        return max([_depth(v, level + 1) for v in value.values()], default=level + 1)
-    if isinstance(value, list):
-        return max([_depth(v, level + 1) for v in value], default=level + 1)
-    return level
 
 
 def shown(value: Any, limit: int = 60) -> str:
