@@ -37,7 +37,7 @@ import rlnav.lerobot_policy  # noqa: F401  (offline, quiet LeRobot)
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
 from rlnav.data.format import DatasetError
 from rlnav.env import NavEnv
-from rlnav.files import atomic_write, temporary_beside
+from rlnav.files import atomic_write, read_json, temporary_beside
 from rlnav.sim import SPEED_M_S
 
 REPO_ID = "rlnav/demos"
@@ -299,21 +299,25 @@ def record_demos(spec: DemoSpec, out: Path, console: Any = None) -> Path:
 
 
 def read_spec(root: Path) -> dict[str, Any] | None:
-    """The :class:`DemoSpec` (as JSON) a dataset was recorded with, or None."""
+    """The :class:`DemoSpec` (as JSON) a dataset was recorded with, checked
+    (:func:`rlnav.demos_schema.check_spec`), or None when the dataset has none."""
+    from rlnav.demos_schema import check_spec
+
     path = Path(root) / "meta" / SPEC_FILE
-    if not path.is_file():
+    if not path.exists():
         return None
-    try:
-        out = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: not valid JSON ({exc})") from None
-    return out if isinstance(out, dict) else None
+    out = read_json(path, DatasetError)
+    check_spec(path, out)
+    return out
 
 
 def open_demos(root: Path, **kwargs: Any) -> Any:
-    """LeRobot's ``LeRobotDataset`` for a local demo root, checked: a missing, incomplete or
-    corrupt dataset is a one-line :class:`DatasetError` naming the file."""
+    """LeRobot's ``LeRobotDataset`` for a local demo root, checked first
+    (:func:`rlnav.demos_schema.check_demos`): a missing, incomplete, corrupt or inconsistent
+    dataset is a one-line :class:`DatasetError` naming the file."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from rlnav.demos_schema import check_demos
 
     root = Path(root)
     info = root / "meta" / "info.json"
@@ -324,6 +328,7 @@ def open_demos(root: Path, **kwargs: Any) -> Any:
             else ""
         )
         raise DatasetError(f"{info}: no such file; {root} is not a LeRobot dataset{hint}")
+    check_demos(root)
     try:
         ds = LeRobotDataset(REPO_ID, root=root, video_backend="pyav", **kwargs)
         expected = ds.meta.total_frames

@@ -47,6 +47,7 @@ from rlnav.data.format import DatasetError
 from rlnav.data.window import MAX_FRAMES, delta_indices, window_rows
 from rlnav.demos import (
     REPO_ID,
+    SPEC_FILE,
     DemoSpec,
     fly_labelled,
     merge_datasets,
@@ -54,6 +55,7 @@ from rlnav.demos import (
     read_spec,
     write_episodes,
 )
+from rlnav.demos_schema import check_spec
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.files import (
     atomic_write,
@@ -66,7 +68,7 @@ from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.runs.schema import RunError, base_record, finished_before
+from rlnav.runs.schema import RunError, base_record, check_row, finished_before
 from rlnav.torch_setup import torch_settings
 
 BEST = "pretrained_model"
@@ -231,9 +233,7 @@ class BCTrainer:
                 f"{self.demos}/meta/rlnav_demos.json: no such file; "
                 "record demos with `rlnav data demos`"
             )
-        self.spec = DemoSpec(
-            **{**spec, "images": tuple(spec["images"]), "size": tuple(spec["size"])}
-        )
+        self.spec = DemoSpec(**check_spec(self.demos / "meta" / SPEC_FILE, spec))
         self.keys = tuple(get_backbone(backbone).obs_keys)
         self.history: list[dict[str, Any]] = []
         self.best: tuple[float, float] | None = None
@@ -542,28 +542,48 @@ class BCTrainer:
 def _read_bc_state(path: Path) -> dict[str, Any]:
     """A BC run's ``state.json``, checked: one-line RunErrors name the key."""
     state = read_json(path, RunError, max_bytes=16 << 20)
-    if not isinstance(state, dict):
-        raise RunError(f"{path}: expected a JSON object")
-    for key in ("round", "history", "best", "best_row", "data_wait_s", "compute_s", "wall_s"):
-        if key not in state:
-            raise RunError(f"{path}: key {key!r} missing")
-    numbers = ("data_wait_s", "compute_s", "wall_s")
-    if not isinstance(state["round"], int) or isinstance(state["round"], bool) or not all(
-        isinstance(state[k], int | float) and not isinstance(state[k], bool) for k in numbers
-    ):
-        raise RunError(f"{path}: keys 'round', {', '.join(map(repr, numbers))} must be numbers")
-    if not isinstance(state["history"], list) or not all(
-        isinstance(r, dict) for r in state["history"]
-    ):
+    if not isinstance(state, dict) or set(state) != set(STATE_KEYS):
+        got = sorted(state) if isinstance(state, dict) else type(state).__name__
+        raise RunError(f"{path}: expected an object with keys {', '.join(STATE_KEYS)}, got {got}")
+    for key in ("step", "round"):
+        if isinstance(state[key], bool) or not isinstance(state[key], int) or state[key] < 0:
+            raise RunError(f"{path}: key {key!r} = {state[key]!r}; expected a whole number >= 0")
+    for key in ("data_wait_s", "compute_s", "wall_s"):
+        value = state[key]
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value < 1e12:
+            raise RunError(f"{path}: key {key!r} = {value!r}; expected seconds >= 0")
+    if not isinstance(state["history"], list):
         raise RunError(f"{path}: key 'history' must be a list of evaluation rows")
+    for i, row in enumerate(state["history"]):
+        check_row(path, f"history.{i}", row, HISTORY_COLUMNS)
+    if state["best_row"] != {}:
+        check_row(path, "best_row", state["best_row"], HISTORY_COLUMNS)
     best = state["best"]
     if best is not None and not (
         isinstance(best, list)
         and len(best) == 2
         and all(isinstance(b, int | float) and not isinstance(b, bool) for b in best)
+        and all(0 <= b <= 1 for b in best)
     ):
-        raise RunError(f"{path}: key 'best' must be null or [success, progress]")
+        raise RunError(f"{path}: key 'best' must be null or [success, progress] in [0, 1]")
     return state
+
+
+STATE_KEYS = ("step", "round", "best", "best_row", "history", "data_wait_s", "compute_s", "wall_s")
+HISTORY_COLUMNS = {
+    "step": "count",
+    "round": "count",
+    "episodes": "count",
+    "frames": "count",
+    "success": "fraction",
+    "route_progress": "fraction",
+    "collided": "fraction",
+    "train_loss": "real",
+    "train_accuracy": "real",
+    "samples_per_s": "nonnegative",
+    "data_wait_share": "real",
+    "wall_s": "nonnegative",
+}
 
 
 def _replace_dir(src: Path, dst: Path) -> None:

@@ -1,0 +1,292 @@
+"""What a demo dataset (``rlnav data demos``, a DAgger round) must hold, checked before LeRobot
+reads it.
+
+A demo dataset is a LeRobot v3 folder plus ``meta/rlnav_demos.json`` (the :class:`DemoSpec` it
+was recorded with). LeRobot trusts its files: a count in ``meta/info.json`` that the parquet
+files do not hold, an action outside the five primitives (a torch ``IndexError`` deep in the
+loss), an image that is not a PNG or is 10,000 pixels square (decoded whole, once per frame: the
+machine runs out of memory) all reach it. Here every key rlnav reads has its type and range, the
+spec, ``info.json`` and the parquet files agree, and each image's PNG header (not its pixels) is
+read for its size, so a decompression bomb is refused before anything is decoded. Each failure
+is one :class:`~rlnav.data.format.DatasetError` naming the file, the key or column and what was
+expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rlnav.data.format import DatasetError
+from rlnav.files import read_json
+from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.world.config import ConfigError, resolve_family_path
+
+MAX_SIDE = 1024  # NavEnv's largest image side
+MAX_EPISODES = 10_000_000
+# LeRobot v3's layout (lerobot.datasets.utils.DEFAULT_DATA_PATH): rlnav writes no other
+CODEBASE_VERSION = "v3.0"
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+FEATURE_SHAPES: dict[str, tuple[str, tuple[int | str, ...]]] = {
+    "observation.images.rgb": ("image", ("H", "W", 3)),
+    "observation.depth": ("float32", ("H", "W", 1)),
+    "observation.normal": ("float32", ("H", "W", 3)),
+    "observation.goal": ("float32", (2,)),
+    "action": ("int64", (1,)),
+}
+FINITE_COLUMNS = (
+    "observation.goal",
+    "pose",
+    "next.reward",
+    "observation.depth",
+    "observation.normal",
+)
+
+
+def _is_whole(value: Any, low: int, high: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+
+
+def check_spec(path: Path, raw: Any) -> dict[str, Any]:
+    """``raw`` (the parsed ``rlnav_demos.json`` at ``path``) as :class:`DemoSpec` keyword
+    arguments (tuples for lists), or a DatasetError naming the file and the key."""
+    from rlnav.demos import DEMO_IMAGES, DemoSpec
+
+    if not isinstance(raw, dict):
+        raise DatasetError(
+            f"{path}: expected a JSON object (the spec the demos were recorded with)"
+        )
+    fields = {f.name: f for f in dataclasses.fields(DemoSpec)}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise DatasetError(
+            f"{path}: key {unknown[0]!r} is not a demo setting; expected {', '.join(fields)}"
+        )
+    required = ("family", "episodes", "seed", "task", "split", "images", "size")
+    missing = [k for k in required if k not in raw]
+    if missing:
+        raise DatasetError(f"{path}: key {missing[0]!r} missing; not an rlnav demo dataset")
+    out = dict(raw)
+    for key in ("family", "task", "split", "expert"):
+        if key in raw and not isinstance(raw[key], str):
+            raise DatasetError(f"{path}: key {key!r} = {raw[key]!r}; expected a string")
+    for key, low, high in (
+        ("episodes", 1, MAX_EPISODES),
+        ("seed", 0, 2**31 - 1),
+        ("offset", 0, 2**40),
+    ):
+        if key in raw and not _is_whole(raw[key], low, high):
+            raise DatasetError(
+                f"{path}: key {key!r} = {raw[key]!r}; expected a whole number in [{low}, {high}]"
+            )
+    size = raw["size"]
+    if not (
+        isinstance(size, list) and len(size) == 2 and all(_is_whole(v, 8, MAX_SIDE) for v in size)
+    ):
+        raise DatasetError(
+            f"{path}: key 'size' = {size!r}; expected [height, width] in 8..{MAX_SIDE}"
+        )
+    images = raw["images"]
+    if not (
+        isinstance(images, list)
+        and "rgb" in images
+        and all(k in DEMO_IMAGES for k in images)
+        and len(set(images)) == len(images)
+    ):
+        raise DatasetError(
+            f"{path}: key 'images' = {images!r}; expected rgb and optionally depth, normal"
+        )
+    if "extra" in raw and not isinstance(raw["extra"], dict):
+        raise DatasetError(f"{path}: key 'extra' = {raw['extra']!r}; expected a JSON object")
+    try:
+        resolve_family_path(raw["family"])
+    except ConfigError as exc:
+        raise DatasetError(f"{path}: key 'family': {exc}") from None
+    out["images"], out["size"] = tuple(images), tuple(size)
+    return out
+
+
+def _check_features(info_path: Path, info: dict[str, Any], spec: Any) -> None:
+    features = info.get("features")
+    if not isinstance(features, dict):
+        raise DatasetError(f"{info_path}: key 'features' missing or not an object")
+    h, w = spec.size
+    wanted = ["observation.images.rgb", "observation.goal", "action"]
+    wanted += [f"observation.{k}" for k in ("depth", "normal") if k in spec.images]
+    for key in wanted:
+        dtype, shape = FEATURE_SHAPES[key]
+        shape = tuple(h if d == "H" else w if d == "W" else d for d in shape)
+        spec_file = info_path.with_name("rlnav_demos.json")
+        feature = features.get(key)
+        if not isinstance(feature, dict):
+            raise DatasetError(
+                f"{info_path}: feature {key!r} missing (expected by {spec_file.name}'s images)"
+            )
+        got = feature.get("shape")
+        if feature.get("dtype") != dtype or not isinstance(got, list) or tuple(got) != shape:
+            raise DatasetError(
+                f"{info_path}: feature {key!r} is {feature.get('dtype')!r} of shape {got!r}; "
+                f"expected {dtype} of shape {list(shape)} ({spec_file.name} says size {h}x{w})"
+            )
+    for key in ("observation.depth", "observation.normal"):
+        if key in features and key.split(".")[1] not in spec.images:
+            raise DatasetError(
+                f"{info_path}: feature {key!r} is not among rlnav_demos.json's images "
+                f"{list(spec.images)}"
+            )
+
+
+def _check_info(info_path: Path, info: Any, spec: Any) -> dict[str, Any]:
+    if not isinstance(info, dict):
+        raise DatasetError(f"{info_path}: expected a JSON object (LeRobot's dataset info)")
+    for key, low, high in (
+        ("total_episodes", 1, MAX_EPISODES),
+        ("total_frames", 1, 10**12),
+        ("fps", 1, 1000),
+    ):
+        if not _is_whole(info.get(key), low, high):
+            raise DatasetError(
+                f"{info_path}: key {key!r} = {info.get(key)!r}; expected a whole number in "
+                f"[{low}, {high}]"
+            )
+    if info["total_frames"] < info["total_episodes"]:
+        raise DatasetError(
+            f"{info_path}: {info['total_frames']} frames in {info['total_episodes']} episodes; "
+            "every episode has a frame"
+        )
+    if info.get("codebase_version") != CODEBASE_VERSION:
+        raise DatasetError(
+            f"{info_path}: key 'codebase_version' = {info.get('codebase_version')!r}; expected "
+            f"{CODEBASE_VERSION!r} (LeRobot's dataset format this rlnav reads)"
+        )
+    if info.get("data_path") != DATA_PATH or info.get("video_path") is not None:
+        raise DatasetError(
+            f"{info_path}: key 'data_path' = {info.get('data_path')!r}, 'video_path' = "
+            f"{info.get('video_path')!r}; expected {DATA_PATH!r} and null (rlnav's layout)"
+        )
+    _check_features(info_path, info, spec)
+    return info
+
+
+def _check_images(path: Path, column: Any, size: tuple[int, int]) -> None:
+    """Each row's PNG header: an image of ``size`` (H, W), RGB, its bytes in the file (a
+    ``path`` would be read from wherever it points)."""
+    from PIL import Image, UnidentifiedImageError
+
+    h, w = size
+    for row, cell in enumerate(column.to_pylist()):
+        data = cell.get("bytes") if isinstance(cell, dict) else None
+        if not isinstance(data, bytes):
+            raise DatasetError(
+                f"{path}: column 'observation.images.rgb' row {row} holds no image bytes"
+            )
+        try:
+            with warnings.catch_warnings():  # a bomb's size is refused below, not warned of
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                with Image.open(io.BytesIO(data), formats=["PNG"]) as img:  # the header only
+                    got, mode = img.size, img.mode
+        except (UnidentifiedImageError, Image.DecompressionBombError, OSError, ValueError):
+            raise DatasetError(
+                f"{path}: column 'observation.images.rgb' row {row} is not a PNG image"
+            ) from None
+        if got != (w, h) or mode != "RGB":
+            raise DatasetError(
+                f"{path}: column 'observation.images.rgb' row {row} is a {got[1]}x{got[0]} "
+                f"{mode} image; expected {h}x{w} RGB"
+            )
+
+
+def _check_parquet(path: Path, spec: Any, columns: list[str]) -> tuple[int, set[int]]:
+    """(rows, episode indices) of one data file, its columns checked."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        schema = pq.read_schema(path)
+        missing = [c for c in columns if c not in schema.names]
+        if missing:
+            raise DatasetError(f"{path}: column {missing[0]!r} missing (meta/info.json has it)")
+        table = pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DatasetError(f"{path}: not a readable parquet file ({first[:120]})") from None
+
+    def values(name: str) -> np.ndarray:
+        col = table.column(name).combine_chunks()
+        try:
+            while pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
+                col = col.flatten()
+            return np.asarray(col.to_numpy(zero_copy_only=False))
+        except (pa.ArrowException, TypeError, ValueError):
+            raise DatasetError(f"{path}: column {name!r} is not numeric") from None
+
+    n_primitives = len(DEFAULT_PRIMITIVES)
+    for name in ("action", "flown_action"):
+        if name in table.column_names:
+            a = values(name)
+            if a.dtype.kind not in "iu" or (a.size and (a.min() < 0 or a.max() >= n_primitives)):
+                raise DatasetError(
+                    f"{path}: column {name!r} holds {a.dtype} values outside 0..{n_primitives - 1}"
+                    f" (one of the {n_primitives} primitives expected)"
+                )
+    for name in FINITE_COLUMNS:
+        if name in table.column_names:
+            v = values(name)
+            if v.dtype.kind != "f" or not bool(np.isfinite(v).all()):
+                raise DatasetError(f"{path}: column {name!r} holds NaN, inf or non-numbers")
+    frame_index = values("frame_index")
+    if frame_index.dtype.kind not in "iu" or (frame_index.size and frame_index.min() < 0):
+        raise DatasetError(f"{path}: column 'frame_index' holds negative or non-whole values")
+    _check_images(path, table.column("observation.images.rgb"), spec.size)
+    episodes = values("episode_index")
+    if episodes.dtype.kind not in "iu":
+        raise DatasetError(f"{path}: column 'episode_index' is not whole numbers")
+    return table.num_rows, {int(e) for e in np.unique(episodes)}
+
+
+def check_demos(root: Path) -> Any:
+    """The :class:`DemoSpec` a demo dataset at ``root`` was recorded with, after checking its
+    spec, ``meta/info.json`` and every data file against each other (see module doc)."""
+    from rlnav.demos import SPEC_FILE, DemoSpec
+
+    root = Path(root)
+    spec_path = root / "meta" / SPEC_FILE
+    if not spec_path.is_file():
+        raise DatasetError(f"{spec_path}: no such file; record demos with `rlnav data demos`")
+    spec = DemoSpec(**check_spec(spec_path, read_json(spec_path, DatasetError)))
+    info_path = root / "meta" / "info.json"
+    info = _check_info(info_path, read_json(info_path, DatasetError, max_bytes=16 << 20), spec)
+    for needed in ("tasks.parquet", "episodes"):
+        if not (root / "meta" / needed).exists():
+            raise DatasetError(f"{root / 'meta' / needed}: no such file; the dataset is incomplete")
+    data = root / "data"
+    paths = sorted(data.glob("*/*.parquet")) if data.is_dir() else []
+    if not paths:
+        raise DatasetError(f"{data}: no parquet files; not a LeRobot dataset")
+    inside = root.resolve()
+    columns = ["episode_index", "frame_index", *_feature_columns(info)]
+    rows, episodes = 0, set[int]()
+    for path in paths:
+        if path.is_symlink() or path.parent.is_symlink() or not path.is_file():
+            raise DatasetError(f"{path}: a link or not a regular file; a dataset holds its files")
+        if not path.resolve().is_relative_to(inside):
+            raise DatasetError(f"{path}: outside {root}")
+        n, eps = _check_parquet(path, spec, columns)
+        rows, episodes = rows + n, episodes | eps
+    if rows != info["total_frames"] or len(episodes) != info["total_episodes"]:
+        raise DatasetError(
+            f"{info_path}: says {info['total_frames']} frames in {info['total_episodes']} episodes;"
+            f" {data} holds {rows} frames in {len(episodes)} episodes"
+        )
+    return spec
+
+
+def _feature_columns(info: dict[str, Any]) -> list[str]:
+    """The parquet columns of the features rlnav reads and checks."""
+    wanted = ["observation.images.rgb", "action", "flown_action", *FINITE_COLUMNS]
+    return [c for c in dict.fromkeys(wanted) if c in info["features"]]
