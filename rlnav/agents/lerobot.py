@@ -67,23 +67,41 @@ def load_lerobot_policy(path: Path, name: str = "") -> LeRobotPolicy:
     ``model.safetensors``, processor files) as a policy; safetensors only, no pickles, and no
     processor step that names a class (``rlnav.lerobot_policy.trusted_files``), so that nothing
     a file names is imported."""
-    from draccus.utils import DecodingError
+    from draccus.utils import ParsingError
     from lerobot.policies.factory import make_pre_post_processors
     from safetensors import SafetensorError
 
-    from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
+    from rlnav.lerobot_policy import RlnavBCConfig
+    from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy, image_hw
     from rlnav.lerobot_policy.trusted_files import check_pretrained_folder
+    from rlnav.runs.load import check_parameters, probe_parameters
     from rlnav.runs.schema import RunError, check_finite
 
     path = Path(path)
     check_pretrained_folder(path)
-    try:
-        policy = RlnavBCPolicy.from_pretrained(path)
-        pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(path))
-    except (
-        OSError, ValueError, RuntimeError, KeyError, TypeError, SafetensorError, DecodingError
-    ) as exc:
+    unreadable = (
+        OSError, ValueError, RuntimeError, KeyError, TypeError, IndexError, AssertionError,
+        SafetensorError, ParsingError,
+    )  # draccus, LeRobot and torch raise these on a file they cannot use
+
+    def refused(exc: Exception, where: Path) -> RunError:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RunError(f"{path}: not a loadable rlnav_bc checkpoint ({first})") from None
+        return RunError(f"{where}: not a loadable rlnav_bc checkpoint ({first[:160]})")
+
+    try:
+        config = RlnavBCConfig.from_pretrained(path)
+        h, w = image_hw(config)
+    except unreadable as exc:
+        raise refused(exc, path / "config.json") from None
+    if not all(isinstance(v, int) and 8 <= v <= 1024 for v in (h, w)):
+        raise RunError(f"{path / 'config.json'}: image size {h!r}x{w!r}; expected 8..1024 pixels")
+    # counted on the meta device first: a huge features_dim is refused before memory is taken
+    n = probe_parameters(path / "config.json", config.backbone, h, w, lambda: RlnavBCPolicy(config))
+    check_parameters(path / "config.json", f"rlnav_bc {config.backbone} at {h}x{w}", n)
+    try:
+        policy = RlnavBCPolicy.from_pretrained(path, config=config)
+        pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(path))
+    except unreadable as exc:
+        raise refused(exc, path) from None
     check_finite(path / "model.safetensors", policy.state_dict().items())
     return LeRobotPolicy(policy, pre, name or f"bc {policy.config.backbone}")

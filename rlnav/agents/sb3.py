@@ -223,6 +223,7 @@ def policy_kwargs(
         raise ValueError(
             f"policy_kwargs: key {unknown[0]!r} not supported; use {', '.join(POLICY_KWARGS)}"
         )
+    _check_policy_kwargs(raw)
     out = dict(raw)
     if "activation_fn" in out:
         name = out["activation_fn"]
@@ -244,6 +245,33 @@ def policy_kwargs(
     if fusion == "gru":
         out["lstm_hidden_size"] = LSTM_HIDDEN
     return out
+
+
+def _layers(value: Any) -> bool:
+    return isinstance(value, list) and all(
+        isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 65536 for n in value
+    )
+
+
+def _check_policy_kwargs(raw: dict[str, Any]) -> None:
+    """A ValueError unless every value is one SB3 uses as rlnav passes it (SB3 ignores many
+    wrong ones silently: a ``net_arch`` dict with other keys than pi/vf, a string for a bool)."""
+    arch = raw.get("net_arch", [])
+    if not (
+        _layers(arch)
+        or (
+            isinstance(arch, dict)
+            and set(arch) <= {"pi", "vf"}
+            and all(map(_layers, arch.values()))
+        )
+    ):
+        raise ValueError(
+            f"policy_kwargs.net_arch = {arch!r}; expected a list of layer widths (1..65536) or "
+            "{pi: [...], vf: [...]}"
+        )
+    for key in ("ortho_init", "share_features_extractor"):
+        if key in raw and not isinstance(raw[key], bool):
+            raise ValueError(f"policy_kwargs.{key} = {raw[key]!r}; expected true or false")
 
 
 def windowed(fusion: str, frames: int) -> bool:
@@ -383,17 +411,23 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     the SB3 zip beside it is for SB3 users and is never read here)."""
     from rlnav.algos.ppo import PPOConfig, build_policy
     from rlnav.config import recipe_of_record
+    from rlnav.runs.load import check_parameters
     from rlnav.runs.schema import RunError, load_weights
 
-    recipe_of_record(PPOConfig, record, Path(run) / "config.json")  # types and ranges
+    source = Path(run) / "config.json"
+    recipe_of_record(PPOConfig, record, source)  # types and ranges
     weights = load_weights(run)
+    unbuildable = (RuntimeError, ValueError, TypeError, KeyError, IndexError)
     try:
-        policy, frozen, obs_keys = build_policy(record)
-    except (RuntimeError, ValueError, TypeError, KeyError, IndexError) as exc:
+        # built on the meta device first: a huge features_dim or net_arch takes no memory
+        with torch.device("meta"):
+            probe = build_policy(record)[0]
+    except unbuildable as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RunError(
-            f"{run}/config.json: the recorded settings build no policy ({first[:120]})"
-        ) from None
+        raise RunError(f"{source}: the recorded settings build no policy ({first[:120]})") from None
+    n = sum(p.numel() for p in probe.parameters())
+    check_parameters(source, f"PPO {record['backbone']} at {record['env']['size']}", n)
+    policy, frozen, obs_keys = build_policy(record)
     try:
         policy.load_state_dict(prefixed(weights, "policy."))
         if frozen is not None:

@@ -70,7 +70,13 @@ from rlnav.files import atomic_write, read_json, replacing, sweep_temporaries
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
-from rlnav.runs.schema import RunError, base_record, finished_before, load_checkpoint
+from rlnav.runs.schema import (
+    RunError,
+    base_record,
+    check_row,
+    finished_before,
+    load_checkpoint,
+)
 from rlnav.torch_setup import torch_settings
 
 PREFETCH_WORLDS = 32  # per training worker: about a rollout's resets with an untrained policy
@@ -266,9 +272,12 @@ def build_policy(
     recipe, backbone = record["recipe"], record["backbone"]
     fusion, frames = str(recipe.get("fusion", "none")), int(recipe.get("frames", 1))
     window = frames if windowed(fusion, frames) else 1
+    if not isinstance(record.get("env"), dict):
+        raise ValueError("key 'env' must be a JSON object of NavEnv settings")
     env = NavEnv(**record["env"])
     space = env.observation_space
-    assert isinstance(space, gym.spaces.Dict)
+    if not isinstance(space, gym.spaces.Dict):
+        raise ValueError("key 'env' must give NavEnv's dict observations")
     frozen = None
     if recipe["backbone_mode"] == "frozen":
         frozen = _frozen_backbone(backbone, space, recipe["features_dim"], None)
@@ -537,18 +546,36 @@ def _read_last_state(path: Path) -> dict[str, Any]:
         raise RunError(f"{path}: key 'timesteps' {timesteps} is not its checkpoint's ({name})")
     best = state.get("best")
     if best is not None and not (
-        isinstance(best, list) and len(best) == 2 and all(_is_number(b) for b in best)
+        isinstance(best, list)
+        and len(best) == 2
+        and all(_is_number(b) and 0.0 <= b <= 1.0 for b in best)
     ):
-        raise RunError(f"{path}: key 'best' must be null or [success, progress]")
+        raise RunError(f"{path}: key 'best' must be null or [success, progress] in [0, 1]")
     history = state.get("history")
-    if not isinstance(history, list) or not all(
-        isinstance(r, dict) and _is_number(r.get("success")) and _is_number(r.get("route_progress"))
-        for r in history
-    ):
+    if not isinstance(history, list):
         raise RunError(f"{path}: key 'history' must be a list of evaluation rows")
-    if not _is_number(state.get("wall_s")):
-        raise RunError(f"{path}: key 'wall_s' must be a number")
+    for i, row in enumerate(history):
+        check_row(path, f"history.{i}", row, HISTORY_COLUMNS)
+    scores = [(r["success"], r["route_progress"]) for r in history]
+    if (best is None) != (not scores) or (best is not None and tuple(best) != max(scores)):
+        raise RunError(f"{path}: key 'best' is not the best of key 'history'")
+    if history and history[-1]["timesteps"] != timesteps:
+        raise RunError(f"{path}: key 'timesteps' is not the last evaluation's")
+    wall: Any = state.get("wall_s")
+    if not _is_number(wall) or wall < 0 or set(state) != set(STATE_KEYS):
+        raise RunError(f"{path}: expected keys {', '.join(STATE_KEYS)} with 'wall_s' >= 0")
     return state
+
+
+STATE_KEYS = ("timesteps", "checkpoint", "best", "history", "wall_s")
+HISTORY_COLUMNS = {
+    "timesteps": "count",
+    "success": "fraction",
+    "route_progress": "fraction",
+    "collided": "fraction",
+    "train_episode_reward": "real",
+    "wall_s": "nonnegative",
+}
 
 
 def _is_number(value: Any) -> bool:

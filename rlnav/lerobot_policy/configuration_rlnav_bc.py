@@ -84,6 +84,15 @@ class RlnavBCConfig(PreTrainedConfig):
             raise ValueError(f"fusion={self.fusion!r}; expected one of {', '.join(FUSIONS)}")
         if not 1 <= self.n_obs_steps <= MAX_FRAMES:
             raise ValueError(f"n_obs_steps={self.n_obs_steps}; expected 1..{MAX_FRAMES}")
+        for name, low, high in (
+            ("features_dim", 4, 65536),
+            ("head_hidden", 0, 65536),
+            ("gru_hidden", 1, 65536),
+            ("n_primitives", 5, 5),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"{name}={value!r}; expected a whole number in [{low}, {high}]")
 
     @property
     def observation_delta_indices(self) -> list[int] | None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import torch
@@ -58,21 +58,36 @@ def build_model_checked(
     :data:`MAX_PARAMETERS` parameters, is a one-line RunError instead of a torch error or an
     allocation of many gigabytes."""
     args = (backbone, features_dim, height, width, goal, fusion, frames)
+    check_parameters(source, f"{backbone} at {height}x{width} with features_dim {features_dim}",
+                     probe_parameters(source, backbone, height, width, lambda: build_model(*args)))
+    return build_model(*args)
+
+
+def probe_parameters(
+    source: Path, backbone: str, height: int, width: int, build: Callable[[], torch.nn.Module]
+) -> int:
+    """The parameters of the network ``build`` makes, counted on torch's ``meta`` device (no
+    memory): a backbone that cannot take ``height`` x ``width`` images is a RunError naming
+    ``source``."""
     try:
         with torch.device("meta"):
-            probe = build_model(*args)
-    except RuntimeError as exc:
+            probe = build()
+    except (RuntimeError, ValueError, TypeError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RunError(
             f"{source}: {backbone} cannot be built for {height}x{width} images ({first[:100]})"
         ) from None
-    n = sum(p.numel() for p in probe.parameters())
+    return sum(p.numel() for p in probe.parameters())
+
+
+def check_parameters(source: Path, what: str, n: int) -> None:
+    """A RunError naming ``source`` when a network (``what``) would have more than
+    :data:`MAX_PARAMETERS` parameters."""
     if n > MAX_PARAMETERS:
         raise RunError(
-            f"{source}: {backbone} at {height}x{width} with features_dim {features_dim} would "
-            f"have {n:,} parameters ({n * 4 / 2**30:.1f} GiB); at most {MAX_PARAMETERS:,} are built"
+            f"{source}: {what} would have {n:,} parameters ({n * 4 / 2**30:.1f} GiB); "
+            f"at most {MAX_PARAMETERS:,} are built"
         )
-    return build_model(*args)
 
 
 @contextlib.contextmanager

@@ -210,3 +210,31 @@ def finished_before(
                 + ("unset RLNAV_PORTABLE_MATH" if was else "set RLNAV_PORTABLE_MATH=0")
             )
     return bool(old.get("finished"))
+
+
+# What a column of an evaluation row (a resumable state's history) may hold.
+ROW_KINDS: dict[str, tuple[str, Any]] = {
+    "count": ("a whole number >= 0", lambda v: isinstance(v, int) and v >= 0),
+    "fraction": ("a number in [0, 1]", lambda v: _real(v) and 0.0 <= v <= 1.0),
+    "nonnegative": ("a number >= 0", lambda v: _real(v) and v >= 0.0),
+    "real": ("a number (or NaN)", lambda v: isinstance(v, int | float)),
+}
+
+
+def _real(value: Any) -> bool:
+    import math
+
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
+def check_row(path: Path, key: str, row: Any, columns: dict[str, str]) -> None:
+    """A RunError naming ``path`` and ``key`` unless ``row`` is an object with exactly
+    ``columns`` (name -> a :data:`ROW_KINDS` kind), each value of its kind."""
+    if not isinstance(row, dict) or set(row) != set(columns):
+        got = sorted(row) if isinstance(row, dict) else type(row).__name__
+        raise RunError(f"{path}: key {key!r} must be an evaluation row {sorted(columns)}: {got}")
+    for name, kind in columns.items():
+        text, ok = ROW_KINDS[kind]
+        value = row[name]
+        if isinstance(value, bool) or not ok(value):
+            raise RunError(f"{path}: key '{key}.{name}' = {value!r}; expected {text}")
