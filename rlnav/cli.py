@@ -101,10 +101,15 @@ def _cmd_env_list(args: argparse.Namespace, console: Console) -> int:
 
 def _cmd_env_show(args: argparse.Namespace, console: Console) -> int:
     from rlnav.camera import CameraSpec
+    from rlnav.env import MAX_IMAGE_PX, MAX_MOVING
     from rlnav.viz import save_png, world_sheet
-    from rlnav.world.config import load_family
+    from rlnav.world.config import checked_whole, load_family
     from rlnav.world.families import generate_world
 
+    # the env's own bounds: what this shows is what NavEnv accepts
+    for v in args.size:
+        checked_whole("--size", v, 8, MAX_IMAGE_PX)
+    checked_whole("--moving-obstacles", args.moving_obstacles, 0, MAX_MOVING)
     config = load_family(args.family)
     seeds = config.splits[args.split]
     seed = seeds.start if args.seed is None else args.seed

@@ -56,6 +56,25 @@ def test_user_errors_are_one_line_exit_2_no_traceback(args, pattern, tmp_path) -
     assert not (tmp_path / "x.png").exists()
 
 
+@pytest.mark.parametrize(
+    ("flags", "pattern"),
+    [
+        (["--size", "4x4"], r"--size must be a whole number in \[8, 1024\], got 4"),
+        (["--size", "5000x80"], r"--size must be a whole number in \[8, 1024\], got 5000"),
+        (["--moving-obstacles", "1000"], r"--moving-obstacles must be a whole number in \[0, 64\]"),
+    ],
+)
+def test_env_show_refuses_what_the_env_refuses(flags, pattern, tmp_path, capsys) -> None:
+    """`rlnav env show` drew 5000x80 cameras and 1000 moving obstacles that NavEnv refuses."""
+    import re
+
+    out = tmp_path / "x.png"
+    assert main(["env", "show", "corridor", "--out", str(out), *flags]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and re.search(pattern, err), err
+    assert not out.exists()
+
+
 def test_bad_yaml_key_from_the_command_line(tmp_path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text(

@@ -339,3 +339,18 @@ def test_the_labeller_gives_finite_costs_and_a_valid_label_for_any_depth(depth) 
     assert ((out.label >= 0) & (out.label < 5)).all()
     assert np.array_equal(out.label, out.costs.argmin(axis=1))
     tally("inputs", "depth images to the labeller (NaN, inf, negative)", "accepted")
+
+
+@pytest.mark.parametrize("where", ["recipe", "family"])
+def test_a_key_written_twice_is_refused(tmp_path, where) -> None:
+    """PyYAML keeps the last of two equal keys: a family file's first `length` was dropped."""
+    path = tmp_path / f"{where}.yaml"
+    if where == "recipe":
+        path.write_text("lr: 0.001\nbatch_size: 8\nlr: 0.1\n")
+    else:
+        path.write_text("family: corridor\nsplits: {train: [0, 9]}\nparams:\n"
+                        "  bends: 1\n  bends: 3\n")
+    tally("inputs", "YAML keys written twice (recipe, family file)", "tried")
+    with pytest.raises(ConfigError, match=r"not valid YAML .*key .(lr|bends). appears twice"):
+        read_yaml(path)
+    tally("inputs", "YAML keys written twice (recipe, family file)", "refused")

@@ -182,3 +182,14 @@ def test_cli_import_error_is_one_line(tmp_path) -> None:
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "x.mat" in proc.stderr
+
+
+def test_nyu_mat_with_float_colour_holding_nan_is_refused(frames, tmp_path) -> None:
+    """Float colour was cast to uint8 (NaN became some byte) and imported, exit 0."""
+    mat = tmp_path / "nyu.mat"
+    bad = [(np.where(rgb > 128, np.nan, rgb.astype(np.float32)), d, x) for rgb, d, x in frames]
+    write_nyu(mat, bad)
+    n, it = read_nyu_mat(mat)
+    with pytest.raises(RGBDImportError, match=r"nyu.mat: 'images' are float32; expected uint8"):
+        import_rgbd(n, it, NYU_INTRINSICS, tmp_path / "ds", source="nyu", console=QUIET)
+    assert not (tmp_path / "ds").exists()

@@ -30,7 +30,7 @@ from tests.reliability import tally
 from .conftest import free_poses
 
 QUIET = Console(quiet=True)
-K = Intrinsics(518.86, 519.47, 325.58, 253.74)
+K = Intrinsics(518.86 / 4, 519.47 / 4, 325.58 / 4, 253.74 / 4)  # NYU's, for the 120x160 frames
 
 
 @pytest.fixture(scope="module")
@@ -281,3 +281,22 @@ def test_a_kill_between_the_overwrite_renames_loses_no_dataset(frames, tmp_path)
         import_rgbd(n, it, K, out, source="tum", console=QUIET)
     assert np.array_equal(FrameDataset.open(out).field("depth"), before)
     assert not (tmp_path / ".ds.rlnav-old").exists()
+
+
+@pytest.mark.parametrize(
+    ("k", "message"),
+    [
+        (Intrinsics(1e308, 1e308, 80.0, 60.0), r"fields of view 0 x 0 degrees"),
+        (Intrinsics(130.0, 130.0, -1e6, 60.0), r"cx=-1000000.0, cy=60.0: the principal point"),
+        (Intrinsics(0.5, 0.5, 80.0, 60.0), r"fields of view 179 x 179 degrees"),
+    ],
+)
+def test_intrinsics_that_do_not_fit_the_frames_are_refused(frames, tmp_path, k, message) -> None:
+    """fx 1e308 and cx -1e6 were accepted (finite, fx > 0) and labelled every frame."""
+    folder = _folder(tmp_path / "src", frames, ["a", "b"])
+    n, it = read_rgbd_folder(folder, 5000.0)
+    tally("inputs", "intrinsics implausible for the frames (fov, principal point)", "tried")
+    with pytest.raises(RGBDImportError, match=message):
+        import_rgbd(n, it, k, tmp_path / "ds", source="tum", console=QUIET)
+    assert not (tmp_path / "ds").exists()
+    tally("inputs", "intrinsics implausible for the frames (fov, principal point)", "refused")

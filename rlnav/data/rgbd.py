@@ -305,7 +305,11 @@ def read_nyu_mat(path: Path) -> tuple[int, Iterator[Frame]]:
                         f"{path}: frame {i} unreadable (truncated file?): "
                         f"{str(exc).splitlines()[0]}"
                     ) from None
-                yield np.ascontiguousarray(rgb.astype(np.uint8)), depth, f"{path.name}[{i}]", {}
+                if rgb.dtype != np.uint8:  # a cast would turn NaN or 300.0 into some byte
+                    raise RGBDImportError(
+                        f"{path}: 'images' are {rgb.dtype}; expected uint8 colour (0..255)"
+                    )
+                yield np.ascontiguousarray(rgb), depth, f"{path.name}[{i}]", {}
         finally:
             f.close()
 
@@ -507,6 +511,29 @@ def read_7scenes(folder: Path, depth_scale: float = 1000.0) -> tuple[int, Iterat
     return len(pairs), read_rgbd_pairs(pairs, depth_scale)
 
 
+MIN_FOV_DEG, MAX_FOV_DEG = 1.0, 170.0
+
+
+def check_intrinsics_fit(k: Intrinsics, shape: tuple[int, ...], name: str) -> None:
+    """An RGBDImportError unless pinhole intrinsics ``k`` (pixels) are plausible for frames of
+    ``shape`` (H, W): the principal point inside the frame and each field of view within
+    [1, 170] degrees (fx 1e308 or cx -1e6 would label every frame from a point cloud that is not
+    the scene's)."""
+    h, w = shape[:2]
+    fov_x = float(np.degrees(2 * np.arctan2(w, 2 * k.fx)))
+    fov_y = float(np.degrees(2 * np.arctan2(h, 2 * k.fy)))
+    if not (0 <= k.cx <= w and 0 <= k.cy <= h):
+        raise RGBDImportError(
+            f"intrinsics cx={k.cx}, cy={k.cy}: the principal point must lie in the first frame "
+            f"({name}, {h}x{w} pixels)"
+        )
+    if not (MIN_FOV_DEG <= fov_x <= MAX_FOV_DEG and MIN_FOV_DEG <= fov_y <= MAX_FOV_DEG):
+        raise RGBDImportError(
+            f"intrinsics fx={k.fx}, fy={k.fy}: fields of view {fov_x:.3g} x {fov_y:.3g} degrees "
+            f"for {name}'s {h}x{w} pixels; expected {MIN_FOV_DEG:g}..{MAX_FOV_DEG:g}"
+        )
+
+
 def import_rgbd(
     count: int,
     frames: Iterator[Frame],
@@ -575,6 +602,8 @@ def import_rgbd(
                         f"{name}: colour {rgb.shape[:2]} and depth {depth.shape} sizes differ"
                     )
                 check_depth(depth, name, depth_scale)
+                if i == 0:
+                    check_intrinsics_fit(intrinsics, depth.shape, name)
                 _, _, ch, cw = crop_box(depth.shape, size)
                 if ch < size[0] or cw < size[1]:
                     raise RGBDImportError(
