@@ -55,7 +55,7 @@ def _is_whole(value: Any, low: int, high: int) -> bool:
 def check_spec(path: Path, raw: Any) -> dict[str, Any]:
     """``raw`` (the parsed ``rlnav_demos.json`` at ``path``) as :class:`DemoSpec` keyword
     arguments (tuples for lists), or a DatasetError naming the file and the key."""
-    from rlnav.demos import DEMO_IMAGES, DemoSpec
+    from rlnav.demos import DEMO_IMAGES, TASK_PROMPTS, DemoSpec
 
     if not isinstance(raw, dict):
         raise DatasetError(
@@ -103,6 +103,11 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
         )
     if "extra" in raw and not isinstance(raw["extra"], dict):
         raise DatasetError(f"{path}: key 'extra' = {raw['extra']!r}; expected a JSON object")
+    if raw["task"] not in TASK_PROMPTS or raw.get("expert", "privileged") != "privileged":
+        raise DatasetError(
+            f"{path}: key 'task' = {raw['task']!r}, 'expert' = {raw.get('expert')!r}; expected "
+            f"{' or '.join(TASK_PROMPTS)} and 'privileged'"
+        )
     try:
         resolve_family_path(raw["family"])
     except ConfigError as exc:

@@ -8,7 +8,9 @@ set, the session writes PATH (JSON) and PATH with ``.md`` (the table) at its end
 
 Outcomes: ``injected`` / ``survived`` (faults), ``tried`` / ``refused`` (a one-line error) /
 ``accepted`` (a correct result; a wrong one fails its test, so the table's ``wrong`` column
-is what the suite found wrong and did not fail on: tried - refused - accepted).
+is what the suite found wrong and did not fail on: tried - refused - accepted). Files planted
+or tampered are ``tried`` / ``refused`` / ``same`` (read, and the reader's result is the
+untampered file's: a key it does not use).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ COUNTS: defaultdict[tuple[str, str], Counter[str]] = defaultdict(Counter)
 KINDS = {
     "faults": ("injected", "survived"),
     "inputs": ("tried", "refused", "accepted"),
-    "files": ("tried", "refused"),
+    "files": ("tried", "refused", "same"),
 }
 
 
@@ -38,7 +40,7 @@ def table() -> str:
     titles = {
         "faults": "| Fault injected | Injected | Survived |",
         "inputs": "| Hostile input | Tried | Refused in one line | Accepted, correct | Wrong |",
-        "files": "| File planted | Tried | Refused |",
+        "files": "| File planted or tampered | Tried | Refused | Accepted, same result |",
     }
     for kind, outcomes in KINDS.items():
         rows = sorted((case, c) for (k, case), c in COUNTS.items() if k == kind)

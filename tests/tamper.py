@@ -1,0 +1,203 @@
+"""A generic tamperer: a fixed catalogue of mutations for any JSON file and any safetensors
+file rlnav writes, and the oracle every reader is held to.
+
+JSON: every key path (object keys and list positions, up to a depth) gets one mutation of
+:data:`VALUE_MUTATIONS`, cycling through the catalogue in path order (so each kind lands on many
+keys and each key gets one kind); each file also gets every one of :data:`FILE_MUTATIONS`.
+safetensors: :data:`TENSOR_MUTATIONS` rewrite the header or the bytes.
+
+The oracle (:func:`judge`): a reader either refuses in one line (an rlnav error whose message
+names the tampered file's folder, no other exception) or its result equals the pristine file's
+result; no module a file names is imported and memory stays under a bound.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import resource
+import struct
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from rlnav.data.format import DatasetError
+from rlnav.runs import RunError
+from rlnav.world.config import ConfigError
+
+REFUSALS = (RunError, ConfigError, DatasetError)
+MEMORY_BOUND_KIB = 400_000
+PLANTED = ("this", "antigravity")  # modules whose import has a visible side effect
+
+
+def deep(n: int) -> Any:
+    value: Any = 1
+    for _ in range(n):
+        value = [value]
+    return value
+
+
+VALUE_MUTATIONS: dict[str, Callable[[Any], Any]] = {
+    "deleted": lambda v: _DELETE,
+    "a string": lambda v: "x",
+    "a number": lambda v: 7,
+    "true": lambda v: True,
+    "null": lambda v: None,
+    "a list": lambda v: [],
+    "an object": lambda v: {},
+    "1e308": lambda v: 1e308,
+    "negative": lambda v: -1,
+    "nested 40 deep": lambda v: deep(40),
+    "a class name": lambda v: "this:Zen",
+}
+_DELETE = object()
+
+FILE_MUTATIONS: dict[str, Callable[[bytes], bytes]] = {
+    "truncated": lambda b: b[: len(b) // 2],
+    "empty": lambda b: b"",
+    "UTF-16": lambda b: b.decode("utf-8").encode("utf-16"),
+    "nested 100,000 deep": lambda b: b"[" * 100_000 + b"]" * 100_000,
+    "a JSON list": lambda b: b"[1, 2]",
+}
+
+
+def key_paths(value: Any, depth: int, prefix: tuple = ()) -> Iterator[tuple]:
+    """Every key path into ``value`` (object keys, list positions) of at most ``depth`` steps."""
+    if depth == 0:
+        return
+    items = (
+        value.items()
+        if isinstance(value, dict)
+        else enumerate(value[:3])
+        if isinstance(value, list)
+        else ()
+    )
+    for key, child in items:
+        yield (*prefix, key)
+        yield from key_paths(child, depth - 1, (*prefix, key))
+
+
+def json_cases(
+    doc: Any, depth: int, offset: int = 0, vary_numbers: bool = True
+) -> Iterator[tuple[str, Any]]:
+    """(case name, mutated document) for each key path of ``doc``, one catalogue mutation each,
+    skipping a mutation that would leave the value as it is. Without ``vary_numbers`` a number
+    is not replaced by another number: for files whose numbers are data a reader carries on
+    (a resumable state's wall time, a spec's seed), checked in type and range only."""
+    kinds = list(VALUE_MUTATIONS)
+    for i, path in enumerate(key_paths(doc, depth)):
+        for j in range(len(kinds)):
+            kind = kinds[(i + offset + j) % len(kinds)]
+            out = copy.deepcopy(doc)
+            parent = out
+            for key in path[:-1]:
+                parent = parent[key]
+            old = parent[path[-1]]
+            new = VALUE_MUTATIONS[kind](old)
+            if new is not _DELETE and type(new) is type(old) and new == old:
+                continue  # a no-op here: the next kind
+            if not vary_numbers and _is_number(old) and _is_number(new):
+                continue
+            if new is _DELETE:
+                del parent[path[-1]]
+            else:
+                parent[path[-1]] = new
+            yield f"{'.'.join(map(str, path))} {kind}", out
+            break
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def json_file_cases(
+    path: Path, depth: int, offset: int = 0, vary_numbers: bool = True
+) -> Iterator[tuple[str, bytes]]:
+    """(case name, new bytes of ``path``): :func:`json_cases` and every file mutation."""
+    raw = path.read_bytes()
+    for name, doc in json_cases(json.loads(raw), depth, offset, vary_numbers):
+        yield name, json.dumps(doc).encode()
+    for name, fn in FILE_MUTATIONS.items():
+        yield name, fn(raw)
+
+
+def _header(raw: bytes) -> tuple[dict[str, Any], bytes]:
+    n = struct.unpack("<Q", raw[:8])[0]
+    return json.loads(raw[8 : 8 + n]), raw[8 + n :]
+
+
+def _with_header(header: dict[str, Any], body: bytes) -> bytes:
+    text = json.dumps(header).encode()
+    return struct.pack("<Q", len(text)) + text + body
+
+
+def _first_float(header: dict[str, Any]) -> str:
+    return sorted(k for k, v in header.items() if k != "__metadata__" and v["dtype"] == "F32")[0]
+
+
+def _edit(fn: Callable[[dict[str, Any], str], None]) -> Callable[[bytes], bytes]:
+    def go(raw: bytes) -> bytes:
+        header, body = _header(raw)
+        fn(header, _first_float(header))
+        return _with_header(header, body)
+
+    return go
+
+
+TENSOR_MUTATIONS: dict[str, Callable[[bytes], bytes]] = {
+    "truncated": lambda b: b[: len(b) // 2],
+    "empty": lambda b: b"",
+    "a pickle": lambda b: b"\x80\x04\x95" + b"\x00" * 64,
+    "header length past the end": lambda b: struct.pack("<Q", 1 << 40) + b[8:],
+    "a tensor's dtype changed": _edit(lambda h, k: h[k].update(dtype="F16")),
+    "a tensor's shape changed": _edit(lambda h, k: h[k].update(shape=[*h[k]["shape"], 1][::-1])),
+    "a tensor's offsets past the end": _edit(
+        lambda h, k: h[k].update(data_offsets=[0, 1 << 40])
+    ),
+    "a tensor removed": _edit(lambda h, k: h.pop(k)),
+    "a tensor renamed": _edit(lambda h, k: h.update({k + "_x": h.pop(k)})),
+    "a tensor added": _edit(lambda h, k: h.update({"planted.weight": dict(h[k])})),
+    "header not JSON": lambda b: struct.pack("<Q", 8) + b"{not jso" + b[8:],
+}
+
+
+class Verdict:
+    """How one case ended: 'refused', 'same' (accepted, same result) or a failure text."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, int] = {"tried": 0, "refused": 0, "same": 0}
+        self.failures: list[str] = []
+
+    def judge(
+        self,
+        case: str,
+        folder: Path,
+        read: Callable[[], Any],
+        pristine: Any,
+    ) -> None:
+        """Run ``read`` (a reader of the tampered ``folder``) and hold it to the oracle."""
+        self.counts["tried"] += 1
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        planted = [m for m in PLANTED if m in sys.modules]
+        try:
+            result = read()
+        except REFUSALS as exc:
+            lines = str(exc).strip().splitlines()
+            if len(lines) != 1 or str(folder) not in lines[0]:
+                self.failures.append(f"{case}: refused, but not in one line naming it: {exc}")
+            else:
+                self.counts["refused"] += 1
+        except Exception as exc:  # what the command would print as a traceback
+            self.failures.append(f"{case}: {type(exc).__name__}: {str(exc)[:200]}")
+        else:
+            if result == pristine:
+                self.counts["same"] += 1
+            else:
+                self.failures.append(f"{case}: accepted silently ({str(result)[:100]} != pristine)")
+        grew = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+        if grew > MEMORY_BOUND_KIB:
+            self.failures.append(f"{case}: memory grew by {grew // 1024} MiB")
+        imported = [m for m in PLANTED if m in sys.modules and m not in planted]
+        if imported:
+            self.failures.append(f"{case}: imported {imported}")

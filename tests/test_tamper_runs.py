@@ -1,0 +1,229 @@
+"""The generic tamperer (tests/tamper.py) on every file of a run folder and a demo dataset
+(issue 23): a supervised, a PPO and a BC run's config.json, weights and resumable state, BC's
+LeRobot config and processor files, and the demos' spec, info.json and parquet columns. Each
+reader refuses in one line naming the file, or gives the pristine file's result."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rich.console import Console
+
+from rlnav.env import NavEnv
+from rlnav.runs import load_policy
+from tests.reliability import tally
+from tests.tamper import TENSOR_MUTATIONS, Verdict, json_file_cases
+
+pytestmark = pytest.mark.expensive
+QUIET = Console(quiet=True)
+SIZE = (32, 40)
+
+
+@pytest.fixture(scope="module")
+def observations() -> list[dict[str, Any]]:
+    """Four corridor observations at 32x40 with every image key and the goal."""
+    env = NavEnv(family="corridor", split="val", size=SIZE, obs_keys=["rgb"], goal=True)
+    obs, _ = env.reset(seed=4)
+    out = [obs]
+    for a in (2, 1, 3):
+        obs, *_ = env.step(a)
+        out.append(obs)
+    env.close()
+    return out
+
+
+def _acts(run: Path, observations: list[dict[str, Any]]) -> list[int]:
+    policy = load_policy(run)
+    policy.reset(0)
+    return [policy.act(obs, {}) for obs in observations]
+
+
+def _tamper(
+    verdict: Verdict,
+    pristine_run: Path,
+    tmp_path: Path,
+    rel: str,
+    cases: Any,
+    read: Callable[[Path], Any],
+) -> None:
+    """Each (name, bytes) of ``cases`` written to ``rel`` in a fresh copy of the run, then
+    ``read`` of the copy judged against ``read`` of the pristine run."""
+    expected = read(pristine_run)
+    for name, data in cases:
+        copy = tmp_path / "t" / pristine_run.name
+        shutil.rmtree(copy.parent, ignore_errors=True)
+        shutil.copytree(pristine_run, copy, symlinks=True, ignore=shutil.ignore_patterns("tb"))
+        (copy / rel).write_bytes(data)
+        verdict.judge(f"{rel}: {name}", copy, lambda c=copy: read(c), expected)
+
+
+def _tensor_cases(path: Path) -> list[tuple[str, bytes]]:
+    raw = path.read_bytes()
+    return [(name, fn(raw)) for name, fn in TENSOR_MUTATIONS.items()]
+
+
+def _report(verdict: Verdict, row: str) -> None:
+    tally("files", row, "tried", verdict.counts["tried"])
+    tally("files", row, "refused", verdict.counts["refused"])
+    tally("files", row, "same", verdict.counts["same"])
+    assert not verdict.failures, f"{len(verdict.failures)} cases:\n" + "\n".join(verdict.failures)
+
+
+def test_supervised_run_files_tampered(direct_rgb_run, tmp_path, observations) -> None:
+    verdict = Verdict()
+    acts = lambda run: _acts(run, observations)  # noqa: E731
+    _tamper(verdict, direct_rgb_run, tmp_path, "config.json",
+            json_file_cases(direct_rgb_run / "config.json", 2), acts)
+    _tamper(verdict, direct_rgb_run, tmp_path, "model.safetensors",
+            _tensor_cases(direct_rgb_run / "model.safetensors"), acts)
+    _report(verdict, "a supervised run's config.json or weights (the tamperer's catalogue)")
+
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory) -> Path:
+    """A tiny finished PPO direct-RGB run at 32x40 with a resumable ``last/``."""
+    from rlnav.algos.ppo import load_config, train_ppo
+
+    cfg = load_config(overrides={
+        "n_envs": 2, "vec_env": "dummy", "n_steps": 16, "batch_size": 16, "n_epochs": 1,
+        "total_timesteps": 32, "eval_freq": 16, "eval_episodes": 1, "features_dim": 8,
+        "image_size": list(SIZE), "max_steps": 8, "reproducible": False,
+    })
+    return train_ppo("direct-rgb", 0, tmp_path_factory.mktemp("ppo") / "run", cfg, console=QUIET)
+
+
+def test_ppo_run_files_tampered(ppo_run, tmp_path, observations) -> None:
+    from rlnav.algos.ppo import _read_last_state
+
+    verdict = Verdict()
+    acts = lambda run: _acts(run, observations)  # noqa: E731
+    _tamper(verdict, ppo_run, tmp_path, "config.json",
+            json_file_cases(ppo_run / "config.json", 3), acts)
+    _tamper(verdict, ppo_run, tmp_path, "model.safetensors",
+            _tensor_cases(ppo_run / "model.safetensors"), acts)
+    _tamper(verdict, ppo_run, tmp_path, "last/state.json",
+            json_file_cases(ppo_run / "last" / "state.json", 3, vary_numbers=False),
+            lambda run: _read_last_state(run / "last" / "state.json"))
+    _report(verdict, "a PPO run's config.json, weights or last/state.json (the catalogue)")
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory) -> Path:
+    """Two expert episodes in corridor worlds at 32x40."""
+    from rlnav.demos import DemoSpec, record_demos
+
+    out = tmp_path_factory.mktemp("demos") / "corridor"
+    return record_demos(DemoSpec("corridor", episodes=2, seed=3, size=SIZE), out, console=QUIET)
+
+
+@pytest.fixture(scope="module")
+def bc_run(demos, tmp_path_factory) -> Path:
+    """A tiny BC run through ``rlnav train --algo bc``."""
+    from rlnav.cli import main
+
+    out = tmp_path_factory.mktemp("bc") / "run"
+    args = ["train", "--algo", "bc", "--backbone", "direct-rgb", "--out", str(out),
+            "--set", f"dataset={demos}"]
+    for kv in ("steps=2", "eval_freq=1", "eval_episodes=1", "features_dim=8", "head_hidden=8",
+               "batch_size=4", "reproducible=false"):
+        args += ["--set", kv]
+    assert main(args) == 0
+    return out
+
+
+def test_bc_run_files_tampered(bc_run, tmp_path, observations) -> None:
+    from rlnav.algos.bc import _read_bc_state
+
+    verdict = Verdict()
+    acts = lambda run: _acts(run, observations)  # noqa: E731
+    for rel, depth in (("config.json", 2), ("pretrained_model/config.json", 3),
+                       ("pretrained_model/policy_preprocessor.json", 6),
+                       ("pretrained_model/policy_postprocessor.json", 6)):
+        _tamper(verdict, bc_run, tmp_path, rel, json_file_cases(bc_run / rel, depth), acts)
+    _tamper(verdict, bc_run, tmp_path, "pretrained_model/model.safetensors",
+            _tensor_cases(bc_run / "pretrained_model" / "model.safetensors"), acts)
+    _tamper(verdict, bc_run, tmp_path, "state.json",
+            json_file_cases(bc_run / "state.json", 3, vary_numbers=False),
+            lambda run: _read_bc_state(run / "state.json"))
+    _report(verdict, "a BC run's config, LeRobot config, processors, weights or state (catalogue)")
+
+
+def test_demo_files_tampered(demos, tmp_path) -> None:
+    from rlnav.demos_schema import check_demos
+
+    verdict = Verdict()
+    for rel, depth, vary in (("meta/rlnav_demos.json", 2, False), ("meta/info.json", 3, True)):
+        cases = json_file_cases(demos / rel, depth, vary_numbers=vary)
+        _tamper(verdict, demos, tmp_path, rel, cases, check_demos)
+    _report(verdict, "a demo dataset's spec or info.json (the tamperer's catalogue)")
+
+
+def _png(h: int, w: int) -> bytes:
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.new("RGB", (w, h)).save(buf, "PNG")
+    return buf.getvalue()
+
+
+def _column(name: str, fn: Callable[[list], list]) -> Callable[[Any], Any]:
+    import pyarrow as pa
+
+    def go(table: Any) -> Any:
+        i = table.schema.get_field_index(name)
+        field = table.schema.field(name)
+        return table.set_column(i, field, pa.array(fn(table.column(name).to_pylist()), field.type))
+
+    return go
+
+
+PARQUET_MUTATIONS: dict[str, Callable[[Any], Any]] = {
+    "action 7": _column("action", lambda c: [7] * len(c)),
+    "action -1": _column("action", lambda c: [-1] * len(c)),
+    "flown_action 5": _column("flown_action", lambda c: [5] * len(c)),
+    "goal NaN": _column("observation.goal", lambda c: [[float("nan"), 0.0]] * len(c)),
+    "pose inf": _column("pose", lambda c: [[float("inf"), 0.0, 0.0]] * len(c)),
+    "image not a PNG": _column("observation.images.rgb",
+                               lambda c: [{"bytes": b"not a png", "path": None}] * len(c)),
+    "image of another size": _column("observation.images.rgb",
+                                     lambda c: [{"bytes": _png(64, 80), "path": None}] * len(c)),
+    "image a 10,000 px square bomb": _column(
+        "observation.images.rgb", lambda c: [{"bytes": _png(10_000, 10_000), "path": None}] * len(c)
+    ),
+    "image read from a path": _column("observation.images.rgb",
+                                      lambda c: [{"bytes": None, "path": "/etc/passwd"}] * len(c)),
+    "frame_index negative": _column("frame_index", lambda c: [-1] * len(c)),
+    "action column dropped": lambda t: t.drop(["action"]),
+}
+
+
+@pytest.mark.parametrize("mutation", sorted(PARQUET_MUTATIONS))
+def test_demo_parquet_tampered(demos, tmp_path, capsys, mutation) -> None:
+    """Each was a traceback (IndexError in the loss, PIL's UnidentifiedImageError, a torch
+    shape error), NaN trained silently, or (the bomb) the machine ran out of memory decoding
+    85 frames of 300 MB: now one line naming the parquet file, before LeRobot decodes any."""
+    import resource
+
+    import pyarrow.parquet as pq
+
+    from rlnav.cli import main
+
+    root = Path(shutil.copytree(demos, tmp_path / "d"))
+    path = next((root / "data").rglob("*.parquet"))
+    pq.write_table(PARQUET_MUTATIONS[mutation](pq.read_table(path)), path)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    tally("files", "a demo dataset's parquet rows tampered", "tried")
+    code = main(["train", "--algo", "bc", "--backbone", "direct-rgb", "--out",
+                 str(tmp_path / "run"), "--set", f"dataset={root}", "--set", "steps=1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert str(path) in err and not (tmp_path / "run" / "config.json").exists()
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000
+    tally("files", "a demo dataset's parquet rows tampered", "refused")
