@@ -122,7 +122,7 @@ def test_a_bad_state_file_is_refused_and_loses_no_checkpoint(tmp_path, monkeypat
         ({"checkpoint": str(outside)}, "must name a folder of last/"),
         ({"checkpoint": "999999999999"}, "which is not a folder there"),
         ({"timesteps": "32"}, "'timesteps' must be a whole number"),
-        ({"history": [1, 2]}, "'history' must be a list of evaluation rows"),
+        ({"history": [1, 2]}, "'history.0' must be an evaluation row"),
         ({"best": [1]}, "'best' must be null"),
     ]:
         state_path.write_text(json.dumps({**json.loads(good), **bad}))

@@ -18,6 +18,7 @@ from rlnav.cli import main
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset
 from tests.reliability import tally
+from tests.tamper import deep
 
 QUIET = Console(quiet=True)
 SMALL = {"height": 16, "width": 20, "frames_per_shard": 8}
@@ -28,13 +29,6 @@ def pristine(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """16 corridor frames in two shards."""
     out = tmp_path_factory.mktemp("pristine") / "d"
     return collect(CollectConfig("corridor", "train", 16, 0, **SMALL), out, console=QUIET)
-
-
-def _deep(n: int) -> object:
-    value: object = 1
-    for _ in range(n):
-        value = [value]
-    return value
 
 
 META_MUTATIONS: dict[str, Callable[[dict], None]] = {
@@ -54,7 +48,7 @@ META_MUTATIONS: dict[str, Callable[[dict], None]] = {
     "families emptied": lambda m: m.update(families=[]),
     "split contradicts collect": lambda m: m.update(split="test"),
     "collect a list": lambda m: m.update(collect=[1]),
-    "nested 40 deep": lambda m: m.update(extra=_deep(40)),
+    "nested 40 deep": lambda m: m.update(extra=deep(40)),
 }
 # the mutations a reader may accept: the key is not needed to read the frames
 MAY_ACCEPT = {"families emptied"}

@@ -420,8 +420,11 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     unbuildable = (RuntimeError, ValueError, TypeError, KeyError, IndexError)
     try:
         # built on the meta device first: a huge features_dim or net_arch takes no memory
+        # (as if trained from scratch: a frozen backbone loads a state, which meta tensors lack;
+        # the count is the same backbone and a head at least as large)
+        scratch = {**record, "recipe": {**record["recipe"], "backbone_mode": "scratch"}}
         with torch.device("meta"):
-            probe = build_policy(record)[0]
+            probe = build_policy(scratch)[0]
     except unbuildable as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RunError(f"{source}: the recorded settings build no policy ({first[:120]})") from None

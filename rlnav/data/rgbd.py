@@ -520,8 +520,8 @@ def check_intrinsics_fit(k: Intrinsics, shape: tuple[int, ...], name: str) -> No
     [1, 170] degrees (fx 1e308 or cx -1e6 would label every frame from a point cloud that is not
     the scene's)."""
     h, w = shape[:2]
-    fov_x = float(np.degrees(2 * np.arctan2(w, 2 * k.fx)))
-    fov_y = float(np.degrees(2 * np.arctan2(h, 2 * k.fy)))
+    fov_x = math.degrees(2 * math.atan2(w, 2 * k.fx))
+    fov_y = math.degrees(2 * math.atan2(h, 2 * k.fy))
     if not (0 <= k.cx <= w and 0 <= k.cy <= h):
         raise RGBDImportError(
             f"intrinsics cx={k.cx}, cy={k.cy}: the principal point must lie in the first frame "
