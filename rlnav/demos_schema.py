@@ -32,13 +32,6 @@ MAX_EPISODES = 10_000_000
 # LeRobot v3's layout (lerobot.datasets.utils.DEFAULT_DATA_PATH): rlnav writes no other
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
-FEATURE_SHAPES: dict[str, tuple[str, tuple[int | str, ...]]] = {
-    "observation.images.rgb": ("image", ("H", "W", 3)),
-    "observation.depth": ("float32", ("H", "W", 1)),
-    "observation.normal": ("float32", ("H", "W", 3)),
-    "observation.goal": ("float32", (2,)),
-    "action": ("int64", (1,)),
-}
 FINITE_COLUMNS = (
     "observation.goal",
     "pose",
@@ -117,32 +110,35 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
 
 
 def _check_features(info_path: Path, info: dict[str, Any], spec: Any) -> None:
+    """``info.json``'s features must be exactly those a recording of ``spec`` writes (rlnav's
+    and LeRobot's own), each of its dtype and shape."""
+    from lerobot.utils.constants import DEFAULT_FEATURES
+
+    from rlnav.demos import features as recorded
+
     features = info.get("features")
     if not isinstance(features, dict):
         raise DatasetError(f"{info_path}: key 'features' missing or not an object")
-    h, w = spec.size
-    wanted = ["observation.images.rgb", "observation.goal", "action"]
-    wanted += [f"observation.{k}" for k in ("depth", "normal") if k in spec.images]
-    for key in wanted:
-        dtype, shape = FEATURE_SHAPES[key]
-        shape = tuple(h if d == "H" else w if d == "W" else d for d in shape)
-        spec_file = info_path.with_name("rlnav_demos.json")
-        feature = features.get(key)
-        if not isinstance(feature, dict):
+    expected = {**recorded(spec), **DEFAULT_FEATURES}
+    names = f"rlnav_demos.json says size {spec.size[0]}x{spec.size[1]}, images {list(spec.images)}"
+    for key in sorted(set(expected) | set(features)):
+        if key not in features:
+            raise DatasetError(f"{info_path}: feature {key!r} missing ({names})")
+        if key not in expected:
+            raise DatasetError(f"{info_path}: feature {key!r} is not one rlnav records ({names})")
+        feature, want = features[key], expected[key]
+        shape = list(want["shape"])
+        if (
+            not isinstance(feature, dict)
+            or feature.get("dtype") != want["dtype"]
+            or feature.get("shape") != shape
+        ):
+            got = feature
+            if isinstance(feature, dict):
+                got = [feature.get("dtype"), feature.get("shape")]
             raise DatasetError(
-                f"{info_path}: feature {key!r} missing (expected by {spec_file.name}'s images)"
-            )
-        got = feature.get("shape")
-        if feature.get("dtype") != dtype or not isinstance(got, list) or tuple(got) != shape:
-            raise DatasetError(
-                f"{info_path}: feature {key!r} is {feature.get('dtype')!r} of shape {got!r}; "
-                f"expected {dtype} of shape {list(shape)} ({spec_file.name} says size {h}x{w})"
-            )
-    for key in ("observation.depth", "observation.normal"):
-        if key in features and key.split(".")[1] not in spec.images:
-            raise DatasetError(
-                f"{info_path}: feature {key!r} is not among rlnav_demos.json's images "
-                f"{list(spec.images)}"
+                f"{info_path}: feature {key!r} is {got!r}; expected {want['dtype']} of shape "
+                f"{shape} ({names})"
             )
 
 
@@ -206,52 +202,125 @@ def _check_images(path: Path, column: Any, size: tuple[int, int]) -> None:
             )
 
 
-def _check_parquet(path: Path, spec: Any, columns: list[str]) -> tuple[int, set[int]]:
-    """(rows, episode indices) of one data file, its columns checked."""
+def _arrow_matches(kind: Any, dtype: str, shape: list[int]) -> bool:
+    """Whether a parquet column's arrow type stores a LeRobot feature of ``dtype`` and
+    ``shape`` as LeRobot writes it (shape ``[1]`` as a scalar, images as bytes and a path)."""
+    import pyarrow as pa
+
+    if isinstance(kind, pa.ExtensionType):  # the datasets library's ArrayND for 2-D and up
+        kind = kind.storage_type
+    if dtype == "image":
+        return pa.types.is_struct(kind) and {f.name for f in kind} == {"bytes", "path"}
+    base = {"float32": pa.float32(), "int64": pa.int64(), "bool": pa.bool_()}.get(dtype)
+    if base is None:
+        return False
+    if list(shape) == [1]:
+        return kind == base
+    for n in shape:  # outermost axis first
+        if not (pa.types.is_list(kind) or pa.types.is_fixed_size_list(kind)):
+            return False
+        if pa.types.is_fixed_size_list(kind) and kind.list_size != n:
+            return False
+        kind = kind.value_type
+    return kind == base
+
+
+def _check_parquet(
+    path: Path, spec: Any, info: dict[str, Any], first_row: int
+) -> tuple[int, set[int]]:
+    """(rows, episode indices) of one data file whose rows start at ``first_row`` of the
+    dataset: every feature's column present and of its type, then the values checked."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    features = info["features"]
     try:
         schema = pq.read_schema(path)
-        missing = [c for c in columns if c not in schema.names]
-        if missing:
-            raise DatasetError(f"{path}: column {missing[0]!r} missing (meta/info.json has it)")
-        table = pq.read_table(path, columns=columns)
     except (pa.ArrowException, OSError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise DatasetError(f"{path}: not a readable parquet file ({first[:120]})") from None
+    for name, feature in features.items():
+        if name not in schema.names:
+            raise DatasetError(f"{path}: column {name!r} missing (meta/info.json has it)")
+        kind = schema.field(name).type
+        if not _arrow_matches(kind, feature.get("dtype"), feature.get("shape") or []):
+            raise DatasetError(
+                f"{path}: column {name!r} is {kind}; meta/info.json says "
+                f"{feature.get('dtype')} of shape {feature.get('shape')}"
+            )
+    try:
+        table = pq.read_table(path, columns=list(features))
+    except (pa.ArrowException, OSError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DatasetError(f"{path}: not a readable parquet file ({first[:120]})") from None
+    for name in features:
+        if table.column(name).null_count:
+            raise DatasetError(f"{path}: column {name!r} holds nulls")
 
     def values(name: str) -> np.ndarray:
         col = table.column(name).combine_chunks()
-        try:
-            while pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
-                col = col.flatten()
-            return np.asarray(col.to_numpy(zero_copy_only=False))
-        except (pa.ArrowException, TypeError, ValueError):
-            raise DatasetError(f"{path}: column {name!r} is not numeric") from None
+        if isinstance(col, pa.ExtensionArray):
+            col = col.storage
+        while pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):
+            col = col.flatten()
+        return np.asarray(col.to_numpy(zero_copy_only=False))
 
     n_primitives = len(DEFAULT_PRIMITIVES)
     for name in ("action", "flown_action"):
-        if name in table.column_names:
+        if name in features:
             a = values(name)
-            if a.dtype.kind not in "iu" or (a.size and (a.min() < 0 or a.max() >= n_primitives)):
+            if a.size and (a.min() < 0 or a.max() >= n_primitives):
                 raise DatasetError(
-                    f"{path}: column {name!r} holds {a.dtype} values outside 0..{n_primitives - 1}"
+                    f"{path}: column {name!r} holds values outside 0..{n_primitives - 1}"
                     f" (one of the {n_primitives} primitives expected)"
                 )
     for name in FINITE_COLUMNS:
-        if name in table.column_names:
-            v = values(name)
-            if v.dtype.kind != "f" or not bool(np.isfinite(v).all()):
-                raise DatasetError(f"{path}: column {name!r} holds NaN, inf or non-numbers")
-    frame_index = values("frame_index")
-    if frame_index.dtype.kind not in "iu" or (frame_index.size and frame_index.min() < 0):
-        raise DatasetError(f"{path}: column 'frame_index' holds negative or non-whole values")
+        if name in features and not bool(np.isfinite(values(name)).all()):
+            raise DatasetError(f"{path}: column {name!r} holds NaN or inf")
+    _check_order(path, info, first_row, {n: values(n) for n in ORDER_COLUMNS if n in features})
     _check_images(path, table.column("observation.images.rgb"), spec.size)
-    episodes = values("episode_index")
-    if episodes.dtype.kind not in "iu":
-        raise DatasetError(f"{path}: column 'episode_index' is not whole numbers")
-    return table.num_rows, {int(e) for e in np.unique(episodes)}
+    return table.num_rows, {int(e) for e in np.unique(values("episode_index"))}
+
+
+ORDER_COLUMNS = (
+    "index", "episode_index", "frame_index", "timestamp", "task_index", "next.done",
+    "next.success", "world_seed", "start_seed",
+)
+
+
+def _check_order(path: Path, info: dict[str, Any], first: int, v: dict[str, np.ndarray]) -> None:
+    """The bookkeeping LeRobot and rlnav read: rows numbered from ``first``, episodes in order
+    with frames 0, 1, ... at 1/fps seconds apart, tasks known, an episode's seeds constant and
+    ``next.done`` on its last frame only."""
+    def bad(name: str, expected: str) -> DatasetError:
+        return DatasetError(f"{path}: column {name!r} is not {expected}")
+
+    n = len(v["index"])
+    if not np.array_equal(v["index"], np.arange(first, first + n)):
+        raise bad("index", f"the rows' numbers {first}..{first + n - 1}")
+    episodes = v["episode_index"]
+    if n and (np.any(np.diff(episodes) < 0) or episodes.min() < 0):
+        raise bad("episode_index", "episode numbers >= 0 in order")
+    starts = np.r_[True, episodes[1:] != episodes[:-1]] if n else np.zeros(0, bool)
+    ends = np.r_[starts[1:], True] if n else np.zeros(0, bool)
+    begin = np.maximum.accumulate(np.where(starts, np.arange(n), 0))
+    if not np.array_equal(v["frame_index"], np.arange(n) - begin):
+        raise bad("frame_index", "0, 1, ... within each episode")
+    if "timestamp" in v and not np.allclose(
+        v["timestamp"], v["frame_index"] / info["fps"], rtol=0, atol=1e-4
+    ):
+        raise bad("timestamp", f"frame_index / fps ({info['fps']})")
+    tasks = info.get("total_tasks")
+    if "task_index" in v and (not _is_whole(tasks, 1, 10**6) or np.any(v["task_index"] < 0)
+                              or np.any(v["task_index"] >= tasks)):
+        raise bad("task_index", f"one of the {tasks} tasks")
+    if "next.done" in v and not np.array_equal(v["next.done"], ends):
+        raise bad("next.done", "true on each episode's last frame only")
+    if "next.success" in v and np.any(v["next.success"] & ~ends):
+        raise bad("next.success", "true only on an episode's last frame")
+    for name in ("world_seed", "start_seed"):
+        if name in v and (np.any(v[name] < 0) or np.any(v[name] != v[name][begin])):
+            raise bad(name, "a seed >= 0, the same through each episode")
 
 
 def check_demos(root: Path) -> Any:
@@ -274,24 +343,18 @@ def check_demos(root: Path) -> Any:
     if not paths:
         raise DatasetError(f"{data}: no parquet files; not a LeRobot dataset")
     inside = root.resolve()
-    columns = ["episode_index", "frame_index", *_feature_columns(info)]
     rows, episodes = 0, set[int]()
     for path in paths:
         if path.is_symlink() or path.parent.is_symlink() or not path.is_file():
             raise DatasetError(f"{path}: a link or not a regular file; a dataset holds its files")
         if not path.resolve().is_relative_to(inside):
             raise DatasetError(f"{path}: outside {root}")
-        n, eps = _check_parquet(path, spec, columns)
+        n, eps = _check_parquet(path, spec, info, rows)
         rows, episodes = rows + n, episodes | eps
-    if rows != info["total_frames"] or len(episodes) != info["total_episodes"]:
+    if rows != info["total_frames"] or episodes != set(range(info["total_episodes"])):
         raise DatasetError(
             f"{info_path}: says {info['total_frames']} frames in {info['total_episodes']} episodes;"
             f" {data} holds {rows} frames in {len(episodes)} episodes"
         )
     return spec
 
-
-def _feature_columns(info: dict[str, Any]) -> list[str]:
-    """The parquet columns of the features rlnav reads and checks."""
-    wanted = ["observation.images.rgb", "action", "flown_action", *FINITE_COLUMNS]
-    return [c for c in dict.fromkeys(wanted) if c in info["features"]]

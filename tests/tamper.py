@@ -201,3 +201,64 @@ class Verdict:
         imported = [m for m in PLANTED if m in sys.modules and m not in planted]
         if imported:
             self.failures.append(f"{case}: imported {imported}")
+
+
+def parquet_cases(path: Path) -> Iterator[tuple[str, bytes]]:
+    """(case name, new bytes of the parquet file ``path``): every column dropped, all null,
+    as text, out of range (-1 for whole numbers, NaN for reals, no bytes for an image) and,
+    for the bookkeeping columns, in reverse order."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+
+    def leaf(kind: Any) -> Any:
+        while pa.types.is_list(kind) or pa.types.is_fixed_size_list(kind):
+            kind = kind.value_type
+        return kind
+
+    def out_of_range(col: Any) -> Any:
+        kind = leaf(col.type)
+        if pa.types.is_struct(col.type):
+            return pa.array([{"bytes": None, "path": "/etc/hostname"}] * len(col), col.type)
+        if not (pa.types.is_integer(kind) or pa.types.is_floating(kind)):
+            return None
+        value = -1 if pa.types.is_integer(kind) else float("nan")
+        rows = col.to_pylist()
+
+        def replaced(r: Any) -> Any:
+            return [replaced(x) for x in r] if isinstance(r, list) else value
+
+        return pa.array([replaced(r) for r in rows], col.type)
+
+    kinds: dict[str, Callable[[Any], Any]] = {
+        "dropped": lambda col: _DROP,
+        "all null": lambda col: pa.nulls(len(col), col.type),
+        "as text": lambda col: pc.cast(col, pa.string()) if not pa.types.is_nested(col.type)
+        else pa.array([str(v) for v in col.to_pylist()]),
+        "out of range": out_of_range,
+    }
+    order = {"index", "episode_index", "frame_index", "timestamp", "next.done"}
+    for name in table.column_names:
+        col = table.column(name).combine_chunks()
+        chosen = dict(kinds)
+        if name in order:
+            chosen["reversed"] = lambda c: c.take(pa.array(range(len(c) - 1, -1, -1)))
+        for kind, fn in chosen.items():
+            new = fn(col)
+            if new is None:
+                continue
+            i = table.schema.get_field_index(name)
+            if new is _DROP:
+                out = table.remove_column(i)
+            else:
+                out = table.set_column(i, pa.field(name, new.type), new)
+            buf = io.BytesIO()
+            pq.write_table(out, buf)
+            yield f"{name} {kind}", buf.getvalue()
+
+
+_DROP = object()

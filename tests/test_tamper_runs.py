@@ -204,26 +204,48 @@ PARQUET_MUTATIONS: dict[str, Callable[[Any], Any]] = {
 }
 
 
-@pytest.mark.parametrize("mutation", sorted(PARQUET_MUTATIONS))
-def test_demo_parquet_tampered(demos, tmp_path, capsys, mutation) -> None:
+def test_demo_parquet_rows_tampered(demos, tmp_path, capsys) -> None:
     """Each was a traceback (IndexError in the loss, PIL's UnidentifiedImageError, a torch
     shape error), NaN trained silently, or (the bomb) the machine ran out of memory decoding
-    85 frames of 300 MB: now one line naming the parquet file, before LeRobot decodes any."""
+    85 frames of 300 MB: now one line naming the parquet file, before LeRobot decodes any,
+    through ``rlnav train --algo bc``."""
     import resource
 
     import pyarrow.parquet as pq
 
     from rlnav.cli import main
 
-    root = Path(shutil.copytree(demos, tmp_path / "d"))
-    path = next((root / "data").rglob("*.parquet"))
-    pq.write_table(PARQUET_MUTATIONS[mutation](pq.read_table(path)), path)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    tally("files", "a demo dataset's parquet rows tampered", "tried")
-    code = main(["train", "--algo", "bc", "--backbone", "direct-rgb", "--out",
-                 str(tmp_path / "run"), "--set", f"dataset={root}", "--set", "steps=1"])
-    err = capsys.readouterr().err
-    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    assert str(path) in err and not (tmp_path / "run" / "config.json").exists()
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000
-    tally("files", "a demo dataset's parquet rows tampered", "refused")
+    for mutation, fn in PARQUET_MUTATIONS.items():
+        root = Path(shutil.copytree(demos, tmp_path / mutation))
+        path = next((root / "data").rglob("*.parquet"))
+        pq.write_table(fn(pq.read_table(path)), path)
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        tally("files", "a demo dataset's parquet rows tampered", "tried")
+        out = tmp_path / f"run-{mutation}"
+        code = main(["train", "--algo", "bc", "--backbone", "direct-rgb", "--out", str(out),
+                     "--set", f"dataset={root}", "--set", "steps=1"])
+        err = capsys.readouterr().err
+        assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+        assert str(path) in err and not (out / "config.json").exists(), mutation
+        assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000, mutation
+        tally("files", "a demo dataset's parquet rows tampered", "refused")
+
+
+def _frames(root: Path) -> dict[str, Any]:
+    """What BC trains on: every frame's uint8 RGB, goal, action and episode start, through
+    ``open_demos`` (which checks the dataset first) and LeRobot."""
+    from rlnav.algos.bc import FrameCache
+
+    cache = FrameCache(root, ("rgb",))
+    return {k: v.numpy().tolist() for k, v in cache.data.items()}
+
+
+def test_demo_parquet_columns_tampered(demos, tmp_path) -> None:
+    """Every column of the demos' parquet file dropped, null, text, out of range or (the
+    bookkeeping ones) reversed: refused in one line, or BC reads the same frames."""
+    from tests.tamper import parquet_cases
+
+    rel = str(next((demos / "data").rglob("*.parquet")).relative_to(demos))
+    verdict = Verdict()
+    _tamper(verdict, demos, tmp_path, rel, parquet_cases(demos / rel), _frames)
+    _report(verdict, "a demo dataset's parquet columns (the tamperer's catalogue)")
