@@ -249,3 +249,51 @@ def test_demo_parquet_columns_tampered(demos, tmp_path) -> None:
     verdict = Verdict()
     _tamper(verdict, demos, tmp_path, rel, parquet_cases(demos / rel), _frames)
     _report(verdict, "a demo dataset's parquet columns (the tamperer's catalogue)")
+
+
+def _resumer(bc_run: Path) -> Callable[[Path], Any]:
+    """What a BC ``--resume`` restores from a run folder (its step, optimizer, scheduler,
+    weights and history), through one trainer built once and resumed from each copy."""
+    import json
+
+    import torch
+
+    from rlnav.algos.bc import BCConfig, BCTrainer
+
+    recipe = json.loads((bc_run / "config.json").read_text())["recipe"]
+    trainer = BCTrainer("direct-rgb", 0, bc_run, BCConfig(**recipe), QUIET)
+    trainer.build()
+
+    def resumed(run: Path) -> Any:
+        trainer.out = run
+        trainer.resume()
+        opt = trainer.optimizer.state_dict()
+        return {
+            "step": trainer.step,
+            "groups": json.dumps(opt["param_groups"], default=str),
+            "scheduler": json.dumps(trainer.scheduler.state_dict(), default=str),
+            "state": sorted((k, n, float(t.sum())) for k, v in opt["state"].items()
+                            for n, t in v.items()),
+            "weights": float(sum(p.double().sum() for p in trainer.policy.parameters())),
+            "rng": int(torch.get_rng_state().sum()),
+            "history": trainer.history,
+        }
+
+    return resumed
+
+
+def test_bc_checkpoint_training_state_tampered(bc_run, tmp_path) -> None:
+    """LeRobot's training_state/ loaded anything: "betas": "x" failed at the next step (a
+    traceback mid-training), state tensors of another shape were taken."""
+    resumed = _resumer(bc_run)
+    verdict = Verdict()
+    state = Path("checkpoints/last/training_state")
+    for name in ("training_step.json", "optimizer_param_groups.json", "scheduler_state.json"):
+        cases = json_file_cases(bc_run / state / name, 3, vary_numbers=False)
+        _tamper(verdict, bc_run, tmp_path, str(state / name), cases, resumed)
+    for name in ("optimizer_state.safetensors", "rng_state.safetensors"):
+        cases = _tensor_cases(bc_run / state / name)
+        _tamper(verdict, bc_run, tmp_path, str(state / name), cases, resumed)
+    weights = "checkpoints/last/pretrained_model/model.safetensors"
+    _tamper(verdict, bc_run, tmp_path, weights, _tensor_cases(bc_run / weights), resumed)
+    _report(verdict, "a BC checkpoint's training_state or weights at --resume (catalogue)")

@@ -479,7 +479,10 @@ class BCTrainer:
     def resume(self) -> None:
         """Continue from ``state.json`` and the last LeRobot checkpoint."""
         from lerobot.common.train_utils import load_training_state
+        from safetensors import SafetensorError
         from safetensors.torch import load_model
+
+        from rlnav.lerobot_policy.training_state import check_training_state
 
         state = _read_bc_state(self.out / "state.json")
         checkpoints = (self.out / "checkpoints").resolve()
@@ -489,6 +492,7 @@ class BCTrainer:
                 f"{self.out / 'checkpoints' / 'last'}: must be one of the run's own checkpoints "
                 f"(it leads to {last})"
             )
+        check_training_state(last, self.optimizer, self.scheduler, state["step"])
         try:
             load_model(
                 self.policy, str(last / "pretrained_model" / "model.safetensors"), strict=True
@@ -496,7 +500,7 @@ class BCTrainer:
             step, self.optimizer, self.scheduler = load_training_state(
                 last, self.optimizer, self.scheduler
             )
-        except (OSError, ValueError, RuntimeError, KeyError, TypeError) as exc:
+        except (OSError, ValueError, RuntimeError, KeyError, TypeError, SafetensorError) as exc:
             first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise RunError(f"{last}: the checkpoint does not read back ({first[:120]})") from None
         self.step, self.round = int(step), int(state["round"])
