@@ -297,3 +297,84 @@ def test_bc_checkpoint_training_state_tampered(bc_run, tmp_path) -> None:
     weights = "checkpoints/last/pretrained_model/model.safetensors"
     _tamper(verdict, bc_run, tmp_path, weights, _tensor_cases(bc_run / weights), resumed)
     _report(verdict, "a BC checkpoint's training_state or weights at --resume (catalogue)")
+
+
+def _ppo_resumer(ppo_run: Path) -> Callable[[Path], Any]:
+    """What a PPO ``--resume`` restores from a run folder's ``last/`` (weights, optimizer,
+    timesteps, generators), through one trainer built once and resumed from each copy."""
+    import json
+    import random
+
+    import numpy as np
+    import torch
+
+    from rlnav.algos.ppo import PPOConfig, PPOTrainer, _read_last_state
+
+    recipe = json.loads((ppo_run / "config.json").read_text())["recipe"]
+    trainer = PPOTrainer("direct-rgb", 0, ppo_run, PPOConfig(**recipe), QUIET)
+    trainer.build()
+
+    def resumed(run: Path) -> Any:
+        trainer.out = run
+        done = trainer.resume(_read_last_state(run / "last" / "state.json"))
+        opt = trainer.model.policy.optimizer.state_dict()
+        return {
+            "done": done,
+            "weights": float(sum(p.double().sum() for p in trainer.model.policy.parameters())),
+            "groups": json.dumps(opt["param_groups"], default=str),
+            "state": sorted((k, n, float(t.sum())) for k, v in opt["state"].items()
+                            for n, t in v.items()),
+            "rng": (int(torch.get_rng_state().sum()), float(np.random.random()),  # noqa: NPY002
+                    random.random()),
+            "updates": trainer.model._n_updates,
+        }
+
+    return resumed
+
+
+def test_ppo_last_checkpoint_tampered(ppo_run, tmp_path) -> None:
+    """A PPO checkpoint's weights of another shape, an optimizer state that torch takes and
+    fails on at the next step, a truncated rollout tensor file: tracebacks before."""
+    import json
+
+    resumed = _ppo_resumer(ppo_run)
+    verdict = Verdict()
+    name = json.loads((ppo_run / "last" / "state.json").read_text())["checkpoint"]
+    folder = Path("last") / name
+    for file in ("weights.safetensors", "rollout.safetensors"):
+        cases = _tensor_cases(ppo_run / folder / file)
+        _tamper(verdict, ppo_run, tmp_path, str(folder / file), cases, resumed)
+    cases = json_file_cases(ppo_run / folder / "rollout.json", 3, vary_numbers=False)
+    _tamper(verdict, ppo_run, tmp_path, str(folder / "rollout.json"), cases, resumed)
+    raw = (ppo_run / folder / "optimizer.pt").read_bytes()
+    cases = [("truncated", raw[: len(raw) // 2]), ("empty", b""), ("a pickle", b"\x80\x04K\x01.")]
+    cases += _optimizer_cases(ppo_run / folder / "optimizer.pt")
+    _tamper(verdict, ppo_run, tmp_path, str(folder / "optimizer.pt"), cases, resumed)
+    _report(verdict, "a PPO checkpoint's weights, optimizer or rollout state at --resume")
+
+
+def _optimizer_cases(path: Path) -> list[tuple[str, bytes]]:
+    """optimizer.pt rewritten by torch with one change each: a param-group value of another
+    type, a parameter more, a state tensor of another shape, NaN in a state tensor."""
+    import io
+
+    import torch
+
+    def saved(edit: Callable[[dict], None]) -> bytes:
+        state = torch.load(path, weights_only=True)
+        edit(state)
+        buf = io.BytesIO()
+        torch.save(state, buf)
+        return buf.getvalue()
+
+    first = lambda s: next(iter(s["state"].values()))  # noqa: E731
+    return [
+        ("betas a string", saved(lambda s: s["param_groups"][0].update(betas="x"))),
+        ("lr negative", saved(lambda s: s["param_groups"][0].update(lr=-1.0))),
+        ("a parameter more", saved(lambda s: s["param_groups"][0]["params"].append(999))),
+        ("a group key deleted", saved(lambda s: s["param_groups"][0].pop("eps"))),
+        ("exp_avg of another shape",
+         saved(lambda s: first(s).update(exp_avg=torch.zeros(3, 3)))),
+        ("exp_avg_sq NaN", saved(lambda s: first(s)["exp_avg_sq"].fill_(float("nan")))),
+        ("state of a parameter it lacks", saved(lambda s: s["state"].update({999: first(s)}))),
+    ]

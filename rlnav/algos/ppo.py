@@ -70,6 +70,7 @@ from rlnav.files import atomic_write, read_json, replacing, sweep_temporaries
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
+from rlnav.runs.optimizer_state import check_optimizer_state
 from rlnav.runs.schema import (
     RunError,
     base_record,
@@ -500,8 +501,14 @@ class PPOTrainer:
         last = self.out / "last"
         folder = last / state["checkpoint"]
         tensors = load_weights(folder, "weights.safetensors")
-        self.model.policy.load_state_dict(prefixed(tensors, "policy."))
+        try:
+            self.model.policy.load_state_dict(prefixed(tensors, "policy."))
+        except RuntimeError as exc:
+            first = str(exc).splitlines()[0]
+            where = folder / "weights.safetensors"
+            raise RunError(f"{where}: does not fit the run ({first})") from None
         optim = load_checkpoint(folder / "optimizer.pt", ("state", "param_groups"))
+        check_optimizer_state(folder / "optimizer.pt", optim, self.model.policy.optimizer)
         self.model.policy.optimizer.load_state_dict(optim)
         history = self.venv.history if isinstance(self.venv, FrozenFeatures) else None
         restore_rollout_state(self.model, self.venv, folder, history)

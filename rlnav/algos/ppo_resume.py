@@ -28,6 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
@@ -124,7 +125,7 @@ def restore_rollout_state(
     observation. A RunError naming the folder if the files are missing or do not fit."""
     try:
         tensors = load_file(str(folder / TENSORS))
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, SafetensorError) as exc:
         raise RunError(f"{folder}: the saved rollout state does not read back ({exc})") from None
     record = read_json(folder / RECORD, RunError, max_bytes=64 << 20)
     _check_record(folder / RECORD, record, tensors)
@@ -156,11 +157,43 @@ def _check_record(path: Path, record: Any, tensors: dict[str, torch.Tensor]) -> 
     for key, kind in _RECORD_KEYS.items():
         if not isinstance(record.get(key), kind) or isinstance(record.get(key), bool):
             raise RunError(f"{path}: key {key!r} must be a {kind.__name__}")
-    if len(record["numpy_rng"]) != 5 or len(record["python_rng"]) != 3:
+    if not (_is_numpy_state(record["numpy_rng"]) and _is_python_state(record["python_rng"])):
         raise RunError(f"{path}: keys 'numpy_rng' and 'python_rng' are not generator states")
     for key in ("episode_starts", "torch_rng"):
         if key not in tensors:
             raise RunError(f"{path.parent / TENSORS}: tensor {key!r} missing")
+
+
+def _whole(v: Any, low: int, high: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
+
+
+def _is_numpy_state(v: Any) -> bool:
+    """NumPy's legacy ``get_state()`` as JSON: MT19937, 624 words, position, cached Gaussian."""
+    return (
+        isinstance(v, list)
+        and len(v) == 5
+        and v[0] == "MT19937"
+        and isinstance(v[1], list)
+        and len(v[1]) == 624
+        and all(_whole(w, 0, 2**32 - 1) for w in v[1])
+        and _whole(v[2], 0, 624)
+        and _whole(v[3], 0, 1)
+        and isinstance(v[4], float)
+    )
+
+
+def _is_python_state(v: Any) -> bool:
+    """``random.getstate()`` as JSON: version 3, 625 words, the cached Gaussian or null."""
+    return (
+        isinstance(v, list)
+        and len(v) == 3
+        and v[0] == 3
+        and isinstance(v[1], list)
+        and len(v[1]) == 625
+        and all(_whole(w, 0, 2**32 - 1) for w in v[1])
+        and (v[2] is None or isinstance(v[2], float))
+    )
 
 
 def _restore(

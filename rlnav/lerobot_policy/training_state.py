@@ -13,48 +13,12 @@ the key.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 from rlnav.files import read_json
+from rlnav.runs.optimizer_state import same_structure
 from rlnav.runs.schema import RunError
-
-
-def _kind(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "true or false"
-    if isinstance(value, int | float):
-        return "a number"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, list | tuple):
-        return "a list"
-    if isinstance(value, dict):
-        return "an object"
-    return type(value).__name__
-
-
-def same_structure(path: Path, saved: Any, live: Any, key: str = "") -> None:
-    """A RunError naming ``path`` and the key unless ``saved`` (parsed JSON) has ``live``'s
-    structure: the same object keys, list lengths and JSON types, numbers finite and >= 0."""
-    where = key or "the top level"
-    if _kind(saved) != _kind(live):
-        raise RunError(f"{path}: {where} is {_kind(saved)}; expected {_kind(live)}")
-    if isinstance(live, dict):
-        if set(saved) != {str(k) for k in live}:
-            raise RunError(f"{path}: {where} has keys {sorted(saved)}; expected {sorted(live)}")
-        for k, v in live.items():
-            same_structure(path, saved[str(k)], v, f"{key}.{k}" if key else str(k))
-    elif isinstance(live, list | tuple):
-        if len(saved) != len(live):
-            raise RunError(f"{path}: {where} has {len(saved)} items; expected {len(live)}")
-        for i, (s, v) in enumerate(zip(saved, live, strict=True)):
-            same_structure(path, s, v, f"{key}.{i}" if key else str(i))
-    elif _kind(live) == "a number" and not (math.isfinite(saved) and saved >= 0):
-        raise RunError(f"{path}: {where} = {saved!r}; expected a finite number >= 0")
 
 
 def _check_tensors(path: Path, expected: dict[str, tuple[str, tuple[int, ...]]]) -> None:
