@@ -492,7 +492,7 @@ class BCTrainer:
                 f"{self.out / 'checkpoints' / 'last'}: must be one of the run's own checkpoints "
                 f"(it leads to {last})"
             )
-        check_training_state(last, self.optimizer, self.scheduler, state["step"])
+        check_training_state(last, self.optimizer, self.scheduler)
         try:
             load_model(
                 self.policy, str(last / "pretrained_model" / "model.safetensors"), strict=True

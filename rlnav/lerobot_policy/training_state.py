@@ -5,7 +5,7 @@ LeRobot's ``load_training_state`` trusts its files: torch's ``Optimizer.load_sta
 any param-group values (``"betas": "x"`` fails only at the next step, a traceback mid-training)
 and state tensors of any shape, and a scheduler state of other keys is merged in. Here each JSON
 file must have the structure and JSON types of the live object's own state (numbers finite and
->= 0, the same parameter indices), the step must be ``state.json``'s, and the safetensors files
+>= 0, the same parameter indices), the step a whole number, and the safetensors files
 must hold exactly the tensor names, dtypes and shapes the optimizer and LeRobot's RNG state
 have, all finite. Each failure is one :class:`~rlnav.runs.schema.RunError` naming the file and
 the key.
@@ -51,19 +51,25 @@ def _check_tensors(path: Path, expected: dict[str, tuple[str, tuple[int, ...]]])
         raise RunError(f"{path}: not a readable safetensors file ({exc})") from None
 
 
+def _count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
 _DTYPES = {"float32": "F32", "int64": "I64", "uint8": "U8", "float64": "F64", "int32": "I32"}
 
 
-def check_training_state(checkpoint: Path, optimizer: Any, scheduler: Any, step: int) -> None:
+def check_training_state(checkpoint: Path, optimizer: Any, scheduler: Any) -> None:
     """Check ``checkpoint/training_state`` (LeRobot's layout) against the live ``optimizer``
-    and ``scheduler`` and the run's ``step`` (see module doc)."""
+    and ``scheduler`` (see module doc)."""
     from lerobot.utils.random_utils import serialize_rng_state
 
     folder = Path(checkpoint) / "training_state"
     path = folder / "training_step.json"
     saved = read_json(path, RunError)
-    if saved != {"step": step} or isinstance(saved.get("step"), bool):
-        raise RunError(f"{path}: expected {{'step': {step}}} (state.json's step), got {saved!r}")
+    # Not required to equal state.json's step: a kill between the checkpoint's link and
+    # state.json leaves the checkpoint one evaluation ahead, and the resume goes on from it.
+    if not (isinstance(saved, dict) and set(saved) == {"step"} and _count(saved["step"])):
+        raise RunError(f"{path}: expected {{'step': a whole number >= 0}}, got {saved!r}")
     live = optimizer.state_dict()
     groups = [{k: v for k, v in g.items()} for g in live["param_groups"]]
     path = folder / "optimizer_param_groups.json"
