@@ -149,6 +149,9 @@ def _check_info(info_path: Path, info: Any, spec: Any) -> dict[str, Any]:
         ("total_episodes", 1, MAX_EPISODES),
         ("total_frames", 1, 10**12),
         ("fps", 1, 1000),
+        ("chunks_size", 1, 10**9),  # these three size what LeRobot writes (a DAgger merge)
+        ("data_files_size_in_mb", 1, 10**9),
+        ("video_files_size_in_mb", 1, 10**9),
     ):
         if not _is_whole(info.get(key), low, high):
             raise DatasetError(

@@ -216,6 +216,8 @@ class NavEnv(gym.Env):
         if task not in TASKS:
             raise ConfigError(f"NavEnv: task {task!r} not known; choose from {', '.join(TASKS)}")
         self.task = task
+        if not isinstance(goal, bool | np.bool_):
+            raise ConfigError(f"NavEnv: goal must be true or false, got {goal!r}")
         self.goal = bool(goal)
         if render_view not in RENDER_VIEWS:
             raise ConfigError(

@@ -168,6 +168,7 @@ class Verdict:
     def __init__(self) -> None:
         self.counts: dict[str, int] = {"tried": 0, "refused": 0, "same": 0}
         self.failures: list[str] = []
+        self.same: list[str] = []  # the cases read with the untampered result
 
     def judge(
         self,
@@ -193,6 +194,7 @@ class Verdict:
         else:
             if result == pristine:
                 self.counts["same"] += 1
+                self.same.append(case)
             else:
                 self.failures.append(f"{case}: accepted silently ({str(result)[:100]} != pristine)")
         grew = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before

@@ -67,6 +67,7 @@ def _tensor_cases(path: Path) -> list[tuple[str, bytes]]:
 
 
 def _report(verdict: Verdict, row: str) -> None:
+    print(f"{row}: read with the untampered result:", *verdict.same, sep="\n  ")
     tally("files", row, "tried", verdict.counts["tried"])
     tally("files", row, "refused", verdict.counts["refused"])
     tally("files", row, "same", verdict.counts["same"])
@@ -251,6 +252,11 @@ def test_demo_parquet_columns_tampered(demos, tmp_path) -> None:
     _report(verdict, "a demo dataset's parquet columns (the tamperer's catalogue)")
 
 
+def _total(params: Any) -> float:
+    """The sum of every weight, in double precision (a checksum of what was loaded)."""
+    return float(sum(p.detach().double().sum() for p in params))
+
+
 def _resumer(bc_run: Path) -> Callable[[Path], Any]:
     """What a BC ``--resume`` restores from a run folder (its step, optimizer, scheduler,
     weights and history), through one trainer built once and resumed from each copy."""
@@ -274,7 +280,7 @@ def _resumer(bc_run: Path) -> Callable[[Path], Any]:
             "scheduler": json.dumps(trainer.scheduler.state_dict(), default=str),
             "state": sorted((k, n, float(t.sum())) for k, v in opt["state"].items()
                             for n, t in v.items()),
-            "weights": float(sum(p.double().sum() for p in trainer.policy.parameters())),
+            "weights": _total(trainer.policy.parameters()),
             "rng": int(torch.get_rng_state().sum()),
             "history": trainer.history,
         }
@@ -320,13 +326,15 @@ def _ppo_resumer(ppo_run: Path) -> Callable[[Path], Any]:
         opt = trainer.model.policy.optimizer.state_dict()
         return {
             "done": done,
-            "weights": float(sum(p.double().sum() for p in trainer.model.policy.parameters())),
+            "weights": _total(trainer.model.policy.parameters()),
             "groups": json.dumps(opt["param_groups"], default=str),
             "state": sorted((k, n, float(t.sum())) for k, v in opt["state"].items()
                             for n, t in v.items()),
             "rng": (int(torch.get_rng_state().sum()), float(np.random.random()),  # noqa: NPY002
                     random.random()),
             "updates": trainer.model._n_updates,
+            "episodes": (list(trainer.model.ep_info_buffer), list(trainer.model.ep_success_buffer)),
+            "layout": {k: v.strides for k, v in trainer.model._last_obs.items()},
         }
 
     return resumed

@@ -99,7 +99,7 @@ def test_a_run_naming_a_module_is_refused_and_the_module_never_runs(
     [
         ("recipe.features_dim", "x", r"key 'recipe.features_dim' = 'x' is not valid; expected int"),
         ("recipe.features_dim", -4, r"key 'recipe.features_dim' = -4 is out of range"),
-        ("recipe.fusion", "bogus", r"key 'recipe.fusion' = 'bogus' is not valid"),
+        ("recipe.fusion", "bogus", r"key 'fusion' = 'none' but the recipe trained with 'bogus'"),
         ("recipe.goal", "yes", r"key 'recipe.goal' = 'yes' is not valid; expected bool"),
         ("recipe", [1], r"key 'recipe' must be a JSON object"),
         ("image_size", [0, 0], r"key 'image_size' = \[0, 0\]; expected \[H, W\]"),

@@ -20,6 +20,7 @@ Tensors go to ``rollout.safetensors`` and the rest to ``rollout.json``: nothing 
 from __future__ import annotations
 
 import json
+import math
 import random
 from collections import deque
 from pathlib import Path
@@ -162,6 +163,41 @@ def _check_record(path: Path, record: Any, tensors: dict[str, torch.Tensor]) -> 
     for key in ("episode_starts", "torch_rng"):
         if key not in tensors:
             raise RunError(f"{path.parent / TENSORS}: tensor {key!r} missing")
+    for i, info in enumerate(record["ep_info_buffer"]):  # SB3 averages r, l, t when it logs
+        if not (
+            isinstance(info, dict)
+            and {"r", "l", "t"} <= set(info)
+            and _finite(info["r"])
+            and _whole(info["l"], 0, 2**62)
+            and _finite(info["t"])
+            and info["t"] >= 0
+            and all(isinstance(v, bool) for k, v in info.items() if k not in ("r", "l", "t"))
+        ):
+            raise RunError(f"{path}: key 'ep_info_buffer.{i}' is not an episode's r, l, t")
+    successes = record["ep_success_buffer"]
+    if not all(isinstance(v, bool) for v in successes):
+        raise RunError(f"{path}: key 'ep_success_buffer' must hold true or false")
+    # SB3 fills both buffers at the same episode ends (Monitor records is_success too)
+    flags = [info.get("is_success") for info in record["ep_info_buffer"]]
+    if all(f is not None for f in flags) and flags != successes:
+        raise RunError(f"{path}: keys 'ep_info_buffer' and 'ep_success_buffer' disagree")
+    orders = record.get("obs_axes_order", {})
+    observed = {k[4:]: t.ndim for k, t in tensors.items() if k.startswith("obs.")}
+    if (
+        not isinstance(orders, dict)
+        or not set(orders) <= set(observed)
+        or not all(
+            isinstance(v, list)
+            and all(_whole(a, 0, 64) for a in v)
+            and sorted(v) == list(range(observed[k]))
+            for k, v in orders.items()
+        )
+    ):
+        raise RunError(f"{path}: key 'obs_axes_order' must give each observation's axes")
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _whole(v: Any, low: int, high: int) -> bool:

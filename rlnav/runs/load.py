@@ -172,8 +172,18 @@ def _load_policy(run: Path) -> Policy:
     record = read_record(run)
     if record["algo"] == "bc":
         from rlnav.agents.lerobot import load_lerobot_policy
+        from rlnav.algos.bc import BCConfig
+        from rlnav.config import recipe_of_record
 
-        return load_lerobot_policy(run / "pretrained_model", name=f"bc {record['backbone']}")
+        recipe_of_record(BCConfig, record, run / "config.json")  # types and ranges
+        policy = load_lerobot_policy(run / "pretrained_model", name=f"bc {record['backbone']}")
+        trained = policy.policy.config.backbone
+        if trained != record["backbone"]:
+            raise RunError(
+                f"{run / 'config.json'}: key 'backbone' = {record['backbone']!r}, but "
+                f"pretrained_model/config.json holds a {trained!r} policy"
+            )
+        return policy
     if record["algo"] == "supervised":
         model, record = load_classifier(run)
         return ClassifierPolicy(model, record, name=f"supervised {record['backbone']}")

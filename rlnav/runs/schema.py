@@ -110,6 +110,14 @@ def read_record(run: Path, finished: bool = True) -> dict[str, Any]:
             isinstance(record[key], int) and not isinstance(record[key], bool)
         ):
             raise RunError(f"{path}: key {key!r} must be a whole number")
+    recipe = record["recipe"]
+    for key, default in (("fusion", "none"), ("frames", 1)):
+        # the top-level copies label a run in tables; they must be what it was trained with
+        if key in record and record[key] != recipe.get(key, default):
+            raise RunError(
+                f"{path}: key {key!r} = {record[key]!r} but the recipe trained with "
+                f"{recipe.get(key, default)!r}"
+            )
     if record["algo"] not in ALGOS:
         raise RunError(
             f"{path}: key 'algo' = {record['algo']!r} is not known; expected one of "
