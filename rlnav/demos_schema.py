@@ -23,15 +23,12 @@ from typing import Any
 import numpy as np
 
 from rlnav.data.format import DatasetError
+from rlnav.env import MAX_IMAGE_PX
 from rlnav.files import read_json
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.config import ConfigError, resolve_family_path
 
-MAX_SIDE = 1024  # NavEnv's largest image side
 MAX_EPISODES = 10_000_000
-# LeRobot v3's layout (lerobot.datasets.utils.DEFAULT_DATA_PATH): rlnav writes no other
-CODEBASE_VERSION = "v3.0"
-DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 FINITE_COLUMNS = (
     "observation.goal",
     "pose",
@@ -79,10 +76,12 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
             )
     size = raw["size"]
     if not (
-        isinstance(size, list) and len(size) == 2 and all(_is_whole(v, 8, MAX_SIDE) for v in size)
+        isinstance(size, list)
+        and len(size) == 2
+        and all(_is_whole(v, 8, MAX_IMAGE_PX) for v in size)
     ):
         raise DatasetError(
-            f"{path}: key 'size' = {size!r}; expected [height, width] in 8..{MAX_SIDE}"
+            f"{path}: key 'size' = {size!r}; expected [height, width] in 8..{MAX_IMAGE_PX}"
         )
     images = raw["images"]
     if not (
@@ -143,6 +142,10 @@ def _check_features(info_path: Path, info: dict[str, Any], spec: Any) -> None:
 
 
 def _check_info(info_path: Path, info: Any, spec: Any) -> dict[str, Any]:
+    # the layout and version of the LeRobot rlnav records with; rlnav writes no other
+    from lerobot.datasets.dataset_metadata import CODEBASE_VERSION
+    from lerobot.datasets.utils import DEFAULT_DATA_PATH as DATA_PATH
+
     if not isinstance(info, dict):
         raise DatasetError(f"{info_path}: expected a JSON object (LeRobot's dataset info)")
     for key, low, high in (
@@ -286,8 +289,15 @@ def _check_parquet(
 
 
 ORDER_COLUMNS = (
-    "index", "episode_index", "frame_index", "timestamp", "task_index", "next.done",
-    "next.success", "world_seed", "start_seed",
+    "index",
+    "episode_index",
+    "frame_index",
+    "timestamp",
+    "task_index",
+    "next.done",
+    "next.success",
+    "world_seed",
+    "start_seed",
 )
 
 
@@ -295,6 +305,7 @@ def _check_order(path: Path, info: dict[str, Any], first: int, v: dict[str, np.n
     """The bookkeeping LeRobot and rlnav read: rows numbered from ``first``, episodes in order
     with frames 0, 1, ... at 1/fps seconds apart, tasks known, an episode's seeds constant and
     ``next.done`` on its last frame only."""
+
     def bad(name: str, expected: str) -> DatasetError:
         return DatasetError(f"{path}: column {name!r} is not {expected}")
 
@@ -314,8 +325,11 @@ def _check_order(path: Path, info: dict[str, Any], first: int, v: dict[str, np.n
     ):
         raise bad("timestamp", f"frame_index / fps ({info['fps']})")
     tasks = info.get("total_tasks")
-    if "task_index" in v and (not _is_whole(tasks, 1, 10**6) or np.any(v["task_index"] < 0)
-                              or np.any(v["task_index"] >= tasks)):
+    if "task_index" in v and (
+        not _is_whole(tasks, 1, 10**6)
+        or np.any(v["task_index"] < 0)
+        or np.any(v["task_index"] >= tasks)
+    ):
         raise bad("task_index", f"one of the {tasks} tasks")
     if "next.done" in v and not np.array_equal(v["next.done"], ends):
         raise bad("next.done", "true on each episode's last frame only")
@@ -360,4 +374,3 @@ def check_demos(root: Path) -> Any:
             f" {data} holds {rows} frames in {len(episodes)} episodes"
         )
     return spec
-
