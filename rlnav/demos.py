@@ -36,6 +36,7 @@ import numpy as np
 import rlnav.lerobot_policy  # noqa: F401  (offline, quiet LeRobot)
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
 from rlnav.data.format import DatasetError
+from rlnav.demos_schema import store_family
 from rlnav.env import NavEnv
 from rlnav.files import atomic_write, read_json, temporary_beside
 from rlnav.sim import SPEED_M_S
@@ -292,6 +293,7 @@ def record_demos(spec: DemoSpec, out: Path, console: Any = None) -> Path:
     shutil.rmtree(merged, ignore_errors=True)
     _merge([staging / f"chunk-{k:03d}" for k in range(len(starts))], merged)
     atomic_write(merged / "meta" / SPEC_FILE, json.dumps(wanted, indent=2).encode())
+    store_family(spec.family, merged / "meta")
     merged.rename(out)
     shutil.rmtree(staging)
     console.print(f"wrote {spec.episodes} episodes ({frames} frames) to {out}")
@@ -368,6 +370,7 @@ def write_episodes(
     finally:
         ds.finalize()
     atomic_write(tmp / "meta" / SPEC_FILE, json.dumps(spec.to_json(), indent=2).encode())
+    store_family(spec.family, tmp / "meta")
     tmp.rename(root)
     return root
 
@@ -381,5 +384,6 @@ def merge_datasets(parts: Sequence[Path], out: Path, spec: DemoSpec | None = Non
     _merge([Path(p) for p in parts], tmp)
     if spec is not None:
         atomic_write(tmp / "meta" / SPEC_FILE, json.dumps(spec.to_json(), indent=2).encode())
+        store_family(spec.family, tmp / "meta")
     tmp.rename(out)
     return out

@@ -100,12 +100,39 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
             f"{path}: key 'task' = {raw['task']!r}, 'expert' = {raw.get('expert')!r}; expected "
             f"{' or '.join(TASK_PROMPTS)} and 'privileged'"
         )
+    if is_family_file(raw["family"]):
+        # a family file was recorded as the dataset's own copy: that is what is read, never a
+        # file elsewhere that the spec names
+        own = Path(path).parent / FAMILY_FILE
+        if own.is_symlink() or not own.is_file():
+            raise DatasetError(
+                f"{path}: key 'family' = {raw['family']!r} names a family file, and the dataset "
+                f"holds no copy of it ({own}); rlnav reads no file a dataset names"
+            )
+        out["family"] = str(own)
     try:
-        resolve_family_path(raw["family"])
+        resolve_family_path(out["family"])
     except ConfigError as exc:
         raise DatasetError(f"{path}: key 'family': {exc}") from None
     out["images"], out["size"] = tuple(images), tuple(size)
     return out
+
+
+FAMILY_FILE = "family.yaml"  # in meta/: the family file demos were recorded in, copied
+
+
+def is_family_file(family: str) -> bool:
+    """Whether a demo spec's ``family`` names a YAML file rather than a built-in family."""
+    return Path(family).suffix in (".yaml", ".yml")
+
+
+def store_family(family: str, meta: Path) -> None:
+    """Copy the family file ``family`` names (if it names one) into a dataset's ``meta/``."""
+    if is_family_file(family):
+        import shutil
+
+        meta.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(family, meta / FAMILY_FILE)
 
 
 def _check_features(info_path: Path, info: dict[str, Any], spec: Any) -> None:

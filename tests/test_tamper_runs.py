@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 from rich.console import Console
 
+from rlnav.data.format import DatasetError
 from rlnav.env import NavEnv
 from rlnav.runs import load_policy
 from tests.reliability import tally
@@ -386,3 +387,36 @@ def _optimizer_cases(path: Path) -> list[tuple[str, bytes]]:
         ("exp_avg_sq NaN", saved(lambda s: first(s)["exp_avg_sq"].fill_(float("nan")))),
         ("state of a parameter it lacks", saved(lambda s: s["state"].update({999: first(s)}))),
     ]
+
+
+def test_demos_in_a_family_file_read_their_own_copy_of_it(tmp_path, capsys) -> None:
+    """A demo spec naming a family file made BC read that file wherever it pointed (a file
+    outside the dataset read because one inside names it): the recording keeps a copy in
+    meta/, and only the copy is read."""
+    from rlnav.cli import main
+    from rlnav.demos import DemoSpec, record_demos
+    from rlnav.demos_schema import FAMILY_FILE, check_demos
+    from rlnav.world.config import envs_dir
+
+    mine = tmp_path / "my-corridor.yaml"
+    shutil.copyfile(envs_dir() / "corridor.yaml", mine)
+    spec = DemoSpec(str(mine), episodes=1, seed=1, size=SIZE)
+    out = record_demos(spec, tmp_path / "demos", console=QUIET)
+    copy = out / "meta" / FAMILY_FILE
+    assert copy.read_bytes() == mine.read_bytes()
+    mine.unlink()  # the file the spec names is gone: the dataset still trains
+    assert check_demos(out).family == str(copy)
+    args = ["train", "--algo", "bc", "--backbone", "direct-rgb", "--out", str(tmp_path / "run"),
+            "--set", f"dataset={out}"]
+    for kv in ("steps=1", "eval_freq=0", "eval_episodes=1", "features_dim=8", "head_hidden=8",
+               "batch_size=4", "reproducible=false"):
+        args += ["--set", kv]
+    assert main(args) == 0, capsys.readouterr().err
+    tally("files", "a demo spec naming a family file elsewhere", "tried", 2)
+    copy.unlink()
+    copy.symlink_to(envs_dir() / "corridor.yaml")  # a link out of the dataset, then none
+    for remove in (copy.unlink, lambda: None):
+        with pytest.raises(DatasetError, match=r"names a family file, and the dataset holds no"):
+            check_demos(out)
+        remove()
+    tally("files", "a demo spec naming a family file elsewhere", "refused", 2)
