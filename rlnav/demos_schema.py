@@ -25,6 +25,7 @@ import numpy as np
 from rlnav.data.format import DatasetError
 from rlnav.env import MAX_IMAGE_PX
 from rlnav.files import read_json
+from rlnav.json_values import is_whole
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.config import ConfigError, resolve_family_path
 
@@ -38,8 +39,6 @@ FINITE_COLUMNS = (
 )
 
 
-def _is_whole(value: Any, low: int, high: int) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
 
 
 def check_spec(path: Path, raw: Any) -> dict[str, Any]:
@@ -70,7 +69,7 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
         ("seed", 0, 2**31 - 1),
         ("offset", 0, 2**40),
     ):
-        if key in raw and not _is_whole(raw[key], low, high):
+        if key in raw and not is_whole(raw[key], low, high):
             raise DatasetError(
                 f"{path}: key {key!r} = {raw[key]!r}; expected a whole number in [{low}, {high}]"
             )
@@ -78,7 +77,7 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
     if not (
         isinstance(size, list)
         and len(size) == 2
-        and all(_is_whole(v, 8, MAX_IMAGE_PX) for v in size)
+        and all(is_whole(v, 8, MAX_IMAGE_PX) for v in size)
     ):
         raise DatasetError(
             f"{path}: key 'size' = {size!r}; expected [height, width] in 8..{MAX_IMAGE_PX}"
@@ -183,7 +182,7 @@ def _check_info(info_path: Path, info: Any, spec: Any) -> dict[str, Any]:
         ("data_files_size_in_mb", 1, 10**9),
         ("video_files_size_in_mb", 1, 10**9),
     ):
-        if not _is_whole(info.get(key), low, high):
+        if not is_whole(info.get(key), low, high):
             raise DatasetError(
                 f"{info_path}: key {key!r} = {info.get(key)!r}; expected a whole number in "
                 f"[{low}, {high}]"
@@ -353,7 +352,7 @@ def _check_order(path: Path, info: dict[str, Any], first: int, v: dict[str, np.n
         raise bad("timestamp", f"frame_index / fps ({info['fps']})")
     tasks = info.get("total_tasks")
     if "task_index" in v and (
-        not _is_whole(tasks, 1, 10**6)
+        not is_whole(tasks, 1, 10**6)
         or np.any(v["task_index"] < 0)
         or np.any(v["task_index"] >= tasks)
     ):

@@ -29,7 +29,6 @@ from __future__ import annotations
 import csv
 import functools
 import json
-import math
 import re
 import shutil
 import time
@@ -67,6 +66,7 @@ from rlnav.data.window import MAX_FRAMES, frame_history
 from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.files import atomic_write, read_json, replacing, sweep_temporaries
+from rlnav.json_values import is_finite
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, Backbone, get_backbone
 from rlnav.runs.load import load_classifier
@@ -555,7 +555,7 @@ def _read_last_state(path: Path) -> dict[str, Any]:
     if best is not None and not (
         isinstance(best, list)
         and len(best) == 2
-        and all(_is_number(b) and 0.0 <= b <= 1.0 for b in best)
+        and all(is_finite(b) and 0.0 <= b <= 1.0 for b in best)
     ):
         raise RunError(f"{path}: key 'best' must be null or [success, progress] in [0, 1]")
     history = state.get("history")
@@ -569,7 +569,7 @@ def _read_last_state(path: Path) -> dict[str, Any]:
     if history and history[-1]["timesteps"] != timesteps:
         raise RunError(f"{path}: key 'timesteps' is not the last evaluation's")
     wall: Any = state.get("wall_s")
-    if not _is_number(wall) or wall < 0 or set(state) != set(STATE_KEYS):
+    if not is_finite(wall) or wall < 0 or set(state) != set(STATE_KEYS):
         raise RunError(f"{path}: expected keys {', '.join(STATE_KEYS)} with 'wall_s' >= 0")
     return state
 
@@ -585,8 +585,6 @@ HISTORY_COLUMNS = {
 }
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _drop_other_checkpoints(last: Path, keep: str) -> None:

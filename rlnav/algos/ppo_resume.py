@@ -20,7 +20,6 @@ Tensors go to ``rollout.safetensors`` and the rest to ``rollout.json``: nothing 
 from __future__ import annotations
 
 import json
-import math
 import random
 from collections import deque
 from pathlib import Path
@@ -35,6 +34,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
 
 from rlnav.files import atomic_write, read_json, replacing
+from rlnav.json_values import is_finite, is_whole
 from rlnav.runs.schema import RunError
 
 TENSORS = "rollout.safetensors"
@@ -167,9 +167,9 @@ def _check_record(path: Path, record: Any, tensors: dict[str, torch.Tensor]) -> 
         if not (
             isinstance(info, dict)
             and {"r", "l", "t"} <= set(info)
-            and _finite(info["r"])
-            and _whole(info["l"], 0, 2**62)
-            and _finite(info["t"])
+            and is_finite(info["r"])
+            and is_whole(info["l"], 0, 2**62)
+            and is_finite(info["t"])
             and info["t"] >= 0
             and all(isinstance(v, bool) for k, v in info.items() if k not in ("r", "l", "t"))
         ):
@@ -188,7 +188,7 @@ def _check_record(path: Path, record: Any, tensors: dict[str, torch.Tensor]) -> 
         or not set(orders) <= set(observed)
         or not all(
             isinstance(v, list)
-            and all(_whole(a, 0, 64) for a in v)
+            and all(is_whole(a, 0, 64) for a in v)
             and sorted(v) == list(range(observed[k]))
             for k, v in orders.items()
         )
@@ -196,12 +196,8 @@ def _check_record(path: Path, record: Any, tensors: dict[str, torch.Tensor]) -> 
         raise RunError(f"{path}: key 'obs_axes_order' must give each observation's axes")
 
 
-def _finite(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _whole(v: Any, low: int, high: int) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
 
 
 def _is_numpy_state(v: Any) -> bool:
@@ -212,9 +208,9 @@ def _is_numpy_state(v: Any) -> bool:
         and v[0] == "MT19937"
         and isinstance(v[1], list)
         and len(v[1]) == 624
-        and all(_whole(w, 0, 2**32 - 1) for w in v[1])
-        and _whole(v[2], 0, 624)
-        and _whole(v[3], 0, 1)
+        and all(is_whole(w, 0, 2**32 - 1) for w in v[1])
+        and is_whole(v[2], 0, 624)
+        and is_whole(v[3], 0, 1)
         and isinstance(v[4], float)
     )
 
@@ -227,7 +223,7 @@ def _is_python_state(v: Any) -> bool:
         and v[0] == 3
         and isinstance(v[1], list)
         and len(v[1]) == 625
-        and all(_whole(w, 0, 2**32 - 1) for w in v[1])
+        and all(is_whole(w, 0, 2**32 - 1) for w in v[1])
         and (v[2] is None or isinstance(v[2], float))
     )
 

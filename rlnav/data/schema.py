@@ -11,11 +11,12 @@ expected. The checks read only ``.npy`` headers (the arrays are memory-mapped); 
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from rlnav.json_values import is_finite, is_whole
 
 MAX_SHARDS = 100_000
 MAX_FRAMES = 1_000_000_000
@@ -47,12 +48,8 @@ def _error(message: str) -> Exception:
     return DatasetError(message)
 
 
-def _whole(value: Any, low: int, high: int) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
 
 
-def _finite(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def check_meta(path: Path, meta: Any) -> None:
@@ -61,7 +58,7 @@ def check_meta(path: Path, meta: Any) -> None:
     if not isinstance(meta, dict):
         raise _error(f"{path}: expected a JSON object, not {type(meta).__name__}")
     for key, high in (("shards", MAX_SHARDS), ("frames", MAX_FRAMES)):
-        if key in meta and not _whole(meta[key], 0, high):
+        if key in meta and not is_whole(meta[key], 0, high):
             raise _error(f"{path}: key {key!r} must be a whole number in [0, {high:,}]")
     primitives = meta.get("primitives")
     if not (
@@ -71,13 +68,13 @@ def check_meta(path: Path, meta: Any) -> None:
     ):
         raise _error(f"{path}: key 'primitives' must be a list of 1 to {MAX_PRIMITIVES} names")
     k = meta.get("intrinsics")
-    if not isinstance(k, dict) or not all(_finite(k.get(c)) for c in ("fx", "fy", "cx", "cy")):
+    if not isinstance(k, dict) or not all(is_finite(k.get(c)) for c in ("fx", "fy", "cx", "cy")):
         raise _error(f"{path}: key 'intrinsics' must be an object of numbers fx, fy, cx, cy")
     if k["fx"] <= 0 or k["fy"] <= 0:
         raise _error(f"{path}: key 'intrinsics': fx and fy must be > 0 (pixels)")
     camera = meta.get("camera")
     if not isinstance(camera, dict) or not all(
-        _whole(camera.get(s), 1, MAX_SIDE) for s in ("height", "width")
+        is_whole(camera.get(s), 1, MAX_SIDE) for s in ("height", "width")
     ):
         raise _error(
             f"{path}: key 'camera' must be an object with 'height' and 'width' in "

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from rlnav.files import read_json
+from rlnav.json_values import is_whole
 from rlnav.runs.optimizer_state import same_structure
 from rlnav.runs.schema import RunError
 
@@ -51,9 +52,6 @@ def _check_tensors(path: Path, expected: dict[str, tuple[str, tuple[int, ...]]])
         raise RunError(f"{path}: not a readable safetensors file ({exc})") from None
 
 
-def _count(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
-
 
 _DTYPES = {"float32": "F32", "int64": "I64", "uint8": "U8", "float64": "F64", "int32": "I32"}
 
@@ -68,7 +66,8 @@ def check_training_state(checkpoint: Path, optimizer: Any, scheduler: Any) -> No
     saved = read_json(path, RunError)
     # Not required to equal state.json's step: a kill between the checkpoint's link and
     # state.json leaves the checkpoint one evaluation ahead, and the resume goes on from it.
-    if not (isinstance(saved, dict) and set(saved) == {"step"} and _count(saved["step"])):
+    step_ok = isinstance(saved, dict) and is_whole(saved.get("step"), 0, 2**63)
+    if not step_ok or set(saved) != {"step"}:
         raise RunError(f"{path}: expected {{'step': a whole number >= 0}}, got {saved!r}")
     live = optimizer.state_dict()
     groups = [{k: v for k, v in g.items()} for g in live["param_groups"]]

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from rlnav.files import read_json
+from rlnav.json_values import is_finite
 from rlnav.process_env import portable_math_requested
 
 ALGOS = ("supervised", "ppo", "bc")
@@ -223,16 +224,12 @@ def finished_before(
 # What a column of an evaluation row (a resumable state's history) may hold.
 ROW_KINDS: dict[str, tuple[str, Any]] = {
     "count": ("a whole number >= 0", lambda v: isinstance(v, int) and v >= 0),
-    "fraction": ("a number in [0, 1]", lambda v: _real(v) and 0.0 <= v <= 1.0),
-    "nonnegative": ("a number >= 0", lambda v: _real(v) and v >= 0.0),
+    "fraction": ("a number in [0, 1]", lambda v: is_finite(v) and 0.0 <= v <= 1.0),
+    "nonnegative": ("a number >= 0", lambda v: is_finite(v) and v >= 0.0),
     "real": ("a number (or NaN)", lambda v: isinstance(v, int | float)),
 }
 
 
-def _real(value: Any) -> bool:
-    import math
-
-    return isinstance(value, int | float) and math.isfinite(value)
 
 
 def check_row(path: Path, key: str, row: Any, columns: dict[str, str]) -> None:
