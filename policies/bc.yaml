@@ -1,6 +1,6 @@
 # Recipe for `rlnav train --algo bc` (behaviour cloning of the privileged expert with LeRobot:
 # the rlnav_bc policy, LeRobot's AdamW + cosine presets and checkpoint layout; keys:
-# rlnav/algos/bc.py, BCConfig). Override any key with --set KEY=VALUE.
+# rlnav/algos/bc/, BCConfig). Override any key with --set KEY=VALUE.
 dataset: ""               # demo dataset root from `rlnav data demos` (required: --set dataset=DIR)
 backbone_mode: scratch    # scratch | finetune | frozen (the last two need init_from)
 init_from: ""             # a finished supervised run whose backbone BC starts from

@@ -1,4 +1,4 @@
-# Recipe for `rlnav train --algo ppo` (stable-baselines3 PPO; keys: rlnav/algos/ppo.py,
+# Recipe for `rlnav train --algo ppo` (stable-baselines3 PPO; keys: rlnav/algos/ppo/,
 # PPOConfig; SB3's names where SB3 has one). Override any key with --set KEY=VALUE.
 family: corridor          # world family (or a family YAML file)
 task: route               # route: reach the route's end; roam: fly max_steps without a crash

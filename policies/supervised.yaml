@@ -1,6 +1,6 @@
 # Recipe for `rlnav train --algo supervised` (the paper's training: stage 1 on RGB -> depth and
 # normals; stage 2 on true depth and normals with horizontal-flip augmentation; the baselines
-# with the same settings). Keys: see rlnav/algos/supervised.py, SupervisedConfig.
+# with the same settings). Keys: see rlnav/algos/supervised/, SupervisedConfig.
 epochs: 12            # stage 2 / classifier epochs
 stage1_epochs: 12     # stage 1 epochs (two-stage backbones)
 batch_size: 64

@@ -388,7 +388,8 @@ def bench_perception(
 
     from rich.console import Console
 
-    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.train import train_supervised
     from rlnav.perception.registry import PrimitiveClassifier, get_backbone
     from rlnav.torch_setup import configure_torch
 
@@ -478,15 +479,15 @@ def _fusion_policy(algo: str, backbone: str, fusion: str, frames: int) -> Policy
     import gymnasium as gym
 
     if algo == "supervised":
-        from rlnav.agents.classifier import ClassifierPolicy
-        from rlnav.runs.load import build_model
+        from rlnav.algos.supervised.model import build_model
+        from rlnav.algos.supervised.policy import ClassifierPolicy
 
         model = build_model(backbone, 256, 64, 80, goal=True, fusion=fusion, frames=frames)
         return ClassifierPolicy(model, {"image_size": [64, 80]}, f"{backbone} {fusion}")
     if algo == "bc":
         from lerobot.configs.types import FeatureType, PolicyFeature
 
-        from rlnav.agents.lerobot import LeRobotPolicy
+        from rlnav.algos.bc.policy import LeRobotPolicy
         from rlnav.lerobot_policy import RlnavBCConfig
         from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
         from rlnav.lerobot_policy.processor_rlnav_bc import make_rlnav_bc_pre_post_processors
@@ -505,7 +506,8 @@ def _fusion_policy(algo: str, backbone: str, fusion: str, frames: int) -> Policy
         )
         pre, _ = make_rlnav_bc_pre_post_processors(cfg)
         return LeRobotPolicy(RlnavBCPolicy(cfg), pre, f"bc {backbone}")
-    from rlnav.agents.sb3 import SB3Policy, policy_class, policy_kwargs, sb3_space, windowed
+    from rlnav.algos.ppo.model import policy_class, policy_kwargs, sb3_space, windowed
+    from rlnav.algos.ppo.policy import SB3Policy
     from rlnav.data.window import frame_history
     env = NavEnv("corridor", obs_keys=["rgb"], goal=True, size=(64, 80))
     window = frames if windowed(fusion, frames) else 1

@@ -60,7 +60,8 @@ def bench_one(
     demos: Path, backbone: str, mode: str, steps: int, batch_size: int
 ) -> dict[str, float]:
     """Samples/s and data-wait share of both ways for one backbone (see module doc)."""
-    from rlnav.algos.bc import BCTrainer, load_config
+    from rlnav.algos.bc.config import load_config
+    from rlnav.algos.bc.train import BCTrainer
 
     with tempfile.TemporaryDirectory() as tmp:
         overrides: dict[str, Any] = {

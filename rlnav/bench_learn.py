@@ -59,7 +59,8 @@ CONFIGS = (
 
 def ppo_rate(backbone: str, mode: str, zero_cost: bool, updates: int = 2) -> float:
     """Env steps per second of PPO iterations (collect + train) for one configuration."""
-    from rlnav.algos.ppo import PPOTrainer, load_config
+    from rlnav.algos.ppo.config import load_config
+    from rlnav.algos.ppo.train import PPOTrainer
     from rlnav.torch_setup import torch_settings
 
     cfg = load_config(overrides={"backbone_mode": mode, "eval_freq": 0, "reproducible": False})

@@ -30,6 +30,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from rlnav.algos.registry import known_algos
 from rlnav.world.config import ConfigError, load_family
 
 EXIT_USER_ERROR = 2
@@ -193,8 +194,10 @@ def _cmd_bench_learn(args: argparse.Namespace, console: Console) -> int:
         f"frozen two-stage / nature-cnn: {ratios['frozen_two_stage_vs_nature_cnn']:.2f} "
         "(target >= 0.5, aim 1.0)"
     )
-    for key in ("nature_cnn_rlnav_env_vs_zero_cost_env",
-                "frozen_two_stage_rlnav_env_vs_zero_cost_env"):
+    for key in (
+        "nature_cnn_rlnav_env_vs_zero_cost_env",
+        "frozen_two_stage_rlnav_env_vs_zero_cost_env",
+    ):
         console.print(
             f"{key.replace('_', ' ')}: {ratios[key]:.2f} (target >= 0.8: the env costs <= 20%)"
         )
@@ -227,6 +230,7 @@ def _cmd_bench_bc(args: argparse.Namespace, console: Console) -> int:
         )
         with torch_settings(2, deterministic=True, reproducible=False):
             rates = bench_bc(demos, args.steps, args.batch_size, console)
+
     def unit(key: str) -> str:
         return "share" if "share" in key else "s" if key.endswith(" s") else "samples/s"
 
@@ -412,8 +416,7 @@ def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
             if name.startswith(f"{group},") and not name.endswith(", 1 frame"):
                 growth[name] = m.median / one - 1.0
                 console.print(
-                    f"{name}: {growth[name]:+.0%} against the single frame "
-                    "(target: under +20%)"
+                    f"{name}: {growth[name]:+.0%} against the single frame (target: under +20%)"
                 )
     if args.out:
         _write_bench(
@@ -635,28 +638,16 @@ def _cmd_train(args: argparse.Namespace, console: Console) -> int:
         if getattr(args, key) is not None:
             parsed[key] = getattr(args, key)
     recipe = Path(args.recipe) if args.recipe else None
-    name = args.backbone.replace(":", ".")
-    if args.algo == "ppo":
-        from rlnav.algos.ppo import load_config as load_ppo_config
-        from rlnav.algos.ppo import train_ppo
+    from rlnav.algos.registry import get_algo
 
-        ppo_cfg = load_ppo_config(recipe, parsed)
-        out = Path(args.out or f"runs/ppo/{name}-{ppo_cfg.backbone_mode}-seed{args.seed}")
-        train_ppo(args.backbone, args.seed, out, ppo_cfg, resume=args.resume, console=console)
-        return 0
-    if args.algo == "bc":
-        from rlnav.algos.bc import load_config as load_bc_config
-        from rlnav.algos.bc import train_bc
-
-        bc_cfg = load_bc_config(recipe, parsed)
-        out = Path(args.out or f"runs/bc/{name}-{bc_cfg.backbone_mode}-seed{args.seed}")
-        train_bc(args.backbone, args.seed, out, bc_cfg, resume=args.resume, console=console)
-        return 0
-    from rlnav.algos.supervised import load_config, train_supervised
-
-    cfg = load_config(recipe, parsed)
-    out = Path(args.out or f"runs/supervised/{name}-seed{args.seed}")
-    train_supervised(args.backbone, args.seed, out, cfg, resume=args.resume, console=console)
+    algo = get_algo(args.algo)
+    cfg = algo.load_config(recipe, parsed)
+    out = (
+        Path(args.out)
+        if args.out
+        else algo.default_out(args.backbone.replace(":", "."), cfg, args.seed)
+    )
+    algo.train_run(args.backbone, args.seed, out, cfg, args.resume, console)
     return 0
 
 
@@ -667,7 +658,7 @@ def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
     if data is None:  # the run's family, this split: collected on first use
         import re
 
-        from rlnav.algos.supervised import ensure_dataset
+        from rlnav.algos.supervised.train import ensure_dataset
         from rlnav.runs.schema import read_record
         from rlnav.world.config import known_families
 
@@ -742,10 +733,12 @@ def _cmd_eval(args: argparse.Namespace, console: Console) -> int:
         )
     else:
         episodes = evaluate_targets(policies, specs, console, reproducible=not args.fast)
-    command = "rlnav eval " + " ".join(args.targets) + "".join(
-        f" --family {f}" for f in families
-    ) + (
-        f" --task {args.task} --split {args.split} --episodes {args.episodes} --seed {args.seed}"
+    command = (
+        "rlnav eval "
+        + " ".join(args.targets)
+        + "".join(f" --family {f}" for f in families)
+        + f" --task {args.task} --split {args.split}"
+        + f" --episodes {args.episodes} --seed {args.seed}"
     )
     rows = write_results(episodes, Path(args.out), command)
     print_summary(rows, console)
@@ -816,7 +809,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     tr = sub.add_parser("train", help="train a policy")
-    tr.add_argument("--algo", required=True, choices=("supervised", "bc", "ppo"))
+    tr.add_argument("--algo", required=True, choices=known_algos())
     tr.add_argument(
         "--backbone", required=True, help="registered name, entry point or package.module:Class"
     )
@@ -852,7 +845,9 @@ def build_parser() -> argparse.ArgumentParser:
         "random / straight / route-follower / expert",
     )
     cl.add_argument(
-        "--family", action="append", default=None,
+        "--family",
+        action="append",
+        default=None,
         help="world family (repeat for several; default: corridor office clutter mixed)",
     )
     cl.add_argument("--task", default="route", choices=("route", "roam"))
@@ -861,12 +856,15 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("--seed", type=int, default=0, help="start seed of episode 0")
     cl.add_argument("--out", default="runs/eval", help="output folder")
     cl.add_argument(
-        "--video", default=None,
+        "--video",
+        default=None,
         help="also write an MP4 of the first episode here, one per policy for several "
         "(the policy's name after the file's stem)",
     )
     cl.add_argument(
-        "--workers", type=int, default=1,
+        "--workers",
+        type=int,
+        default=1,
         help="processes flying episodes side by side (one torch thread each; the numbers do "
         "not depend on it); at most the number of cores",
     )

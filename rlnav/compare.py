@@ -41,7 +41,8 @@ def train_supervised_runs(
     seeds: range, frames: int, epochs: int, console: Console, reproducible: bool = True
 ) -> list[Path]:
     """Train (or reuse) the small supervised runs of the main job; their run folders."""
-    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.train import train_supervised
 
     cfg = load_config(
         overrides={

@@ -177,7 +177,7 @@ def _train_probe() -> tuple[str, str]:
     """(weights digest, logits digest) of 4 Adam steps of both classifiers, reproducible mode."""
     import torch
 
-    from rlnav.runs.load import build_model
+    from rlnav.algos.supervised.model import build_model
     from rlnav.torch_setup import torch_settings
 
     trained = {}
@@ -214,7 +214,7 @@ def _policy_gradient_probe() -> str:
     (its ``logsumexp`` runs MKL's vector math from inside ATen)."""
     import torch
 
-    from rlnav.runs.load import build_model
+    from rlnav.algos.supervised.model import build_model
     from rlnav.torch_setup import torch_settings
 
     with torch_settings(2, reproducible=True):

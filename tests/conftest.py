@@ -46,7 +46,8 @@ def direct_rgb_run(tmp_path_factory):
     runs that start from or freeze its backbone."""
     from rich.console import Console
 
-    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.train import train_supervised
     from rlnav.data.collect import CollectConfig, collect
 
     quiet = Console(quiet=True)

@@ -8,7 +8,7 @@ import pytest
 from rich.console import Console
 
 from rlnav.agents import REFERENCE_NAMES, Expert, Policy, reference_policy
-from rlnav.agents.classifier import ClassifierPolicy
+from rlnav.algos.supervised.policy import ClassifierPolicy
 from rlnav.cli import main
 from rlnav.env import GOAL_AHEAD_M, NavEnv
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, evaluate_policy, spl
@@ -21,7 +21,8 @@ TIMING = ("latency_ms_median", "latency_ms_p95", "latencies_ms")
 
 @pytest.fixture(scope="module")
 def tiny_supervised_run(tmp_path_factory):
-    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.train import train_supervised
     from rlnav.data.collect import CollectConfig, collect
 
     root = tmp_path_factory.mktemp("sup")
@@ -281,7 +282,8 @@ def test_summaries_refuse_a_cell_flown_twice() -> None:
 def test_runs_of_other_recipes_get_their_own_rows(tiny_supervised_run, tmp_path) -> None:
     """Two supervised direct-RGB runs of seed 3, one trained 1 epoch and one 2: they pooled
     into one row under one label. Now each keeps its row, its label tagged with its recipe."""
-    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.train import train_supervised
     from rlnav.eval.run import resolve_all
 
     recipe = read_record(tiny_supervised_run)["recipe"]

@@ -13,7 +13,8 @@ from rich.console import Console
 
 from rlnav import demos as demos_mod
 from rlnav.agents.expert import Expert
-from rlnav.algos.bc import load_config, train_bc
+from rlnav.algos.bc.config import load_config
+from rlnav.algos.bc.train import train_bc
 from rlnav.cli import main
 from rlnav.demos import REPO_ID, DemoSpec, demo_env, open_demos, record_demos
 from rlnav.env import NavEnv
@@ -141,7 +142,7 @@ def test_bc_checkpoint_is_lerobot_and_acts_as_load_policy(bc_run):
     native = RlnavBCPolicy.from_pretrained(ckpt)  # LeRobot's own loader
     policy = load_policy(bc_run)
     assert policy.obs_keys == ("rgb", "goal")
-    from rlnav.agents.lerobot import lerobot_batch
+    from rlnav.algos.bc.policy import lerobot_batch
 
     for obs in _obs_sequence():
         keys = policy.obs_keys
@@ -159,7 +160,7 @@ def test_bc_training_changes_weights_and_lowers_the_loss(demos, tmp_path):
     cfg = load_config(overrides={**TINY, "dataset": str(demos), "steps": 60, "eval_freq": 0,
                                  "lr": 3e-3})
     out = train_bc("direct-rgb", 1, tmp_path / "run", cfg, console=QUIET)
-    from rlnav.algos.bc import BCTrainer
+    from rlnav.algos.bc.train import BCTrainer
 
     fresh = BCTrainer("direct-rgb", 1, tmp_path / "other", cfg, QUIET)
     fresh.build()
@@ -175,7 +176,7 @@ def test_bc_training_changes_weights_and_lowers_the_loss(demos, tmp_path):
 def test_bc_resume_after_an_interruption_gives_the_same_weights(demos, tmp_path, monkeypatch):
     from safetensors.torch import load_file
 
-    import rlnav.algos.bc as bc
+    import rlnav.algos.bc.train as bc
 
     cfg = load_config(overrides={**TINY, "dataset": str(demos), "reproducible": True})
     whole = train_bc("direct-rgb", 2, tmp_path / "whole", cfg, console=QUIET)
@@ -214,7 +215,7 @@ def test_a_kill_just_after_the_checkpoint_link_resumes_the_whole_history(
     ended one evaluation short. It is now inside the checkpoint, linked with it."""
     import csv
 
-    import rlnav.algos.bc as bc
+    import rlnav.algos.bc.train as bc
 
     cfg = load_config(
         overrides={**TINY, "dataset": str(demos), "reproducible": True, "eval_freq": 6}
@@ -248,10 +249,10 @@ def test_frozen_bc_leaves_the_backbone_unchanged_and_finetune_changes_it(demos, 
     fine-tuned one starts from it and changes."""
     from safetensors.torch import load_file
 
-    from rlnav.algos.supervised import load_config as sup_config
-    from rlnav.algos.supervised import train_supervised
+    from rlnav.algos.supervised.config import load_config as sup_config
+    from rlnav.algos.supervised.policy import load_classifier
+    from rlnav.algos.supervised.train import train_supervised
     from rlnav.data.collect import CollectConfig, collect
-    from rlnav.runs.load import load_classifier
 
     for split, n, seed in (("train", 32, 0), ("val", 16, 1)):
         collect(CollectConfig("corridor", split, n, seed, height=SIZE[0], width=SIZE[1]),
@@ -307,7 +308,7 @@ def test_dagger_resume_after_a_round_gives_the_same_weights(demos, tmp_path, mon
     run's weights, reusing the round's recorded episodes."""
     from safetensors.torch import load_file
 
-    import rlnav.algos.bc as bc
+    import rlnav.algos.bc.train as bc
 
     cfg = load_config(overrides={**TINY, "dataset": str(demos), "dagger_rounds": 2,
                                  "dagger_episodes": 1, "dagger_steps": 12, "eval_freq": 0,
@@ -351,7 +352,7 @@ def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path
     assert done.returncode == 0, done.stderr[-2000:]
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     policy = load_policy(ckpt)
-    from rlnav.agents.lerobot import lerobot_batch
+    from rlnav.algos.bc.policy import lerobot_batch
     from rlnav.lerobot_policy.modeling_rlnav_bc import RlnavBCPolicy
 
     native = RlnavBCPolicy.from_pretrained(ckpt)

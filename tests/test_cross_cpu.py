@@ -370,7 +370,7 @@ def test_doctor_reproduces_and_names_a_differing_layer(tmp_path: Path) -> None:
 def test_content_hash_sees_one_pixel_the_file_sizes_do_not(tmp_path: Path) -> None:
     from rich.console import Console
 
-    from rlnav.algos.supervised import dataset_hash
+    from rlnav.algos.supervised.train import dataset_hash
     from rlnav.data.collect import CollectConfig, collect
     from rlnav.data.format import FrameDataset
 

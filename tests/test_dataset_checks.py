@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from rlnav.algos.supervised import ensure_dataset
+from rlnav.algos.supervised.train import ensure_dataset
 from rlnav.cli import main
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset, shard_name

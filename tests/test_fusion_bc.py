@@ -5,8 +5,9 @@ import pytest
 import torch
 from rich.console import Console
 
-from rlnav.agents.lerobot import LeRobotPolicy, lerobot_batch
-from rlnav.algos.bc import FrameCache, load_config, train_bc
+from rlnav.algos.bc.config import load_config
+from rlnav.algos.bc.policy import LeRobotPolicy, lerobot_batch
+from rlnav.algos.bc.train import FrameCache, train_bc
 from rlnav.demos import REPO_ID, DemoSpec, demo_env, record_demos
 from rlnav.runs import load_policy, read_record
 
@@ -107,7 +108,7 @@ def test_each_fusion_checkpoint_acts_in_closed_loop_as_on_padded_windows(
 def test_frozen_windows_gather_each_frames_features_flipped_with_it(
     demos, direct_rgb_run, tmp_path
 ) -> None:
-    from rlnav.algos.bc import BCTrainer
+    from rlnav.algos.bc.train import BCTrainer
     from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
 
     cfg = load_config(

@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from rlnav.agents.sb3 import SB3Policy
-from rlnav.algos.ppo import FrozenFeatures, load_config, train_ppo
+from rlnav.algos.ppo.config import load_config
+from rlnav.algos.ppo.model import FrozenFeatures
+from rlnav.algos.ppo.policy import SB3Policy
+from rlnav.algos.ppo.train import train_ppo
 from rlnav.data.batch import obs_to_tensors
 from rlnav.data.window import frame_history
 from rlnav.env import NavEnv

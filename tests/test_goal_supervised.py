@@ -8,7 +8,8 @@ import pytest
 import torch
 from rich.console import Console
 
-from rlnav.algos.supervised import load_config, train_supervised
+from rlnav.algos.supervised.config import load_config
+from rlnav.algos.supervised.train import train_supervised
 from rlnav.data.batch import to_batch
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset

@@ -13,8 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from rlnav.algos.ppo import PPOConfig
-from rlnav.algos.ppo import load_config as ppo_config
+from rlnav.algos.ppo.config import PPOConfig
+from rlnav.algos.ppo.config import load_config as ppo_config
 from rlnav.cli import main
 from rlnav.config import load_recipe
 from rlnav.runs import RunError

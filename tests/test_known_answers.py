@@ -143,7 +143,7 @@ def test_max_dispersion_set_is_symmetric_for_any_candidate_count(n_candidates) -
 
 
 def test_flip_maps_labels_by_the_primitive_set() -> None:
-    from rlnav.algos.supervised import to_batch
+    from rlnav.algos.supervised.train import to_batch
 
     seven = max_dispersion_set(7)
     arrays = {
@@ -170,7 +170,8 @@ def test_window_ids_are_unique_when_the_last_shard_is_smaller(tmp_path) -> None:
 
 
 def test_split_mismatches_are_errors(tmp_path) -> None:
-    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.train import train_supervised
     from rlnav.eval.offline import evaluate_run
 
     val = collect(CollectConfig("corridor", "val", 16, 1), tmp_path / "val", console=QUIET)

@@ -9,8 +9,10 @@ import torch
 from rich.console import Console
 from safetensors.torch import save_file
 
-from rlnav.algos import supervised
-from rlnav.algos.supervised import load_config, train_supervised
+from rlnav.algos.supervised import train as supervised
+from rlnav.algos.supervised.config import load_config
+from rlnav.algos.supervised.policy import load_classifier as load_run
+from rlnav.algos.supervised.train import train_supervised
 from rlnav.data.batch import to_batch
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.eval.offline import evaluate_run, predict_logits
@@ -18,7 +20,6 @@ from rlnav.perception import get_backbone, known_backbones
 from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
 from rlnav.perception.registry import Backbone, PrimitiveClassifier
 from rlnav.perception.registry import build_classifier as build_model
-from rlnav.runs.load import load_classifier as load_run
 
 QUIET = Console(quiet=True)
 BUILTIN = ["direct-rgb", "nature-cnn", "oracle", "two-stage", "two-stage-depth"]

@@ -5,8 +5,9 @@ import pytest
 import torch
 from rich.console import Console
 
-from rlnav.agents.sb3 import SB3Policy
-from rlnav.algos.ppo import load_config, train_ppo
+from rlnav.algos.ppo.config import load_config
+from rlnav.algos.ppo.policy import SB3Policy
+from rlnav.algos.ppo.train import train_ppo
 from rlnav.cli import main
 from rlnav.env import NavEnv
 from rlnav.runs import RunError, load_policy, read_record
@@ -33,8 +34,8 @@ TINY = {
 @pytest.fixture(scope="module")
 def two_stage_run(tmp_path_factory):
     """A tiny supervised two-stage run to start PPO's backbone from."""
-    from rlnav.algos.supervised import load_config as sup_config
-    from rlnav.algos.supervised import train_supervised
+    from rlnav.algos.supervised.config import load_config as sup_config
+    from rlnav.algos.supervised.train import train_supervised
     from rlnav.data.collect import CollectConfig, collect
 
     root = tmp_path_factory.mktemp("init")
@@ -66,7 +67,7 @@ def _backbone_weights(tensors: dict, prefix: str) -> dict:
 @pytest.mark.parametrize("mode", ["scratch", "finetune", "frozen"])
 def test_each_mode_checkpoint_loads_and_acts_as_the_live_model(mode, two_stage_run,
                                                                tmp_path) -> None:
-    from rlnav.algos.ppo import PPOTrainer
+    from rlnav.algos.ppo.train import PPOTrainer
 
     cfg = load_config(overrides={**TINY, "backbone_mode": mode,
                                  "init_from": "" if mode == "scratch" else str(two_stage_run)})

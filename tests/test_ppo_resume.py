@@ -8,8 +8,9 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from rlnav.algos import ppo
-from rlnav.algos.ppo import load_config, train_ppo
+from rlnav.algos.ppo import train as ppo
+from rlnav.algos.ppo.config import load_config
+from rlnav.algos.ppo.train import train_ppo
 from rlnav.runs import RunError
 from tests.reliability import tally
 from tests.test_ppo import QUIET, TINY
@@ -153,7 +154,7 @@ def test_the_restored_observation_keeps_sb3s_memory_layout() -> None:
     update after a resume differed in the last bits (seen with MKL's COMPATIBLE branch)."""
     import numpy as np
 
-    from rlnav.algos.ppo_resume import _axes_order, _in_axes_order
+    from rlnav.algos.ppo.resume import _axes_order, _in_axes_order
 
     nhwc = np.arange(2 * 32 * 40 * 3, dtype=np.uint8).reshape(2, 32, 40, 3)
     view = np.transpose(nhwc, (0, 3, 1, 2))  # what VecTransposeImage gives

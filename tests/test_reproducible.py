@@ -89,7 +89,8 @@ def test_torch_settings_are_scoped() -> None:
 
 
 def test_training_leaves_the_process_settings_as_they_were(data, tmp_path) -> None:
-    from rlnav.algos.supervised import load_config, train_supervised
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.train import train_supervised
 
     torch.set_num_threads(2)
     deterministic = torch.are_deterministic_algorithms_enabled()

@@ -151,7 +151,8 @@ def test_supervised_run_files_tampered(direct_rgb_run, tmp_path, observations, c
 @pytest.fixture(scope="module")
 def ppo_run(tmp_path_factory) -> Path:
     """A tiny finished PPO direct-RGB run at 32x40 with a resumable ``last/``."""
-    from rlnav.algos.ppo import load_config, train_ppo
+    from rlnav.algos.ppo.config import load_config
+    from rlnav.algos.ppo.train import train_ppo
 
     cfg = load_config(overrides={
         "n_envs": 2, "vec_env": "dummy", "n_steps": 16, "batch_size": 16, "n_epochs": 1,
@@ -162,7 +163,7 @@ def ppo_run(tmp_path_factory) -> Path:
 
 
 def test_ppo_run_files_tampered(ppo_run, tmp_path, observations, capsys) -> None:
-    from rlnav.algos.ppo import _read_last_state
+    from rlnav.algos.ppo.train import _read_last_state
 
     verdict = Verdict()
     acts = lambda run: _acts(run, observations)  # noqa: E731
@@ -203,7 +204,7 @@ def bc_run(demos, tmp_path_factory) -> Path:
 
 
 def test_bc_run_files_tampered(bc_run, tmp_path, observations, capsys) -> None:
-    from rlnav.algos.bc import _read_bc_state
+    from rlnav.algos.bc.train import _read_bc_state
 
     verdict = Verdict()
     acts = lambda run: _acts(run, observations)  # noqa: E731
@@ -318,7 +319,7 @@ def test_demo_parquet_rows_tampered(demos, tmp_path, capsys) -> None:
 def _frames(root: Path) -> dict[str, Any]:
     """What BC trains on: every frame's uint8 RGB, goal, action and episode start, through
     ``open_demos`` (which checks the dataset first) and LeRobot."""
-    from rlnav.algos.bc import FrameCache
+    from rlnav.algos.bc.train import FrameCache
 
     cache = FrameCache(root, ("rgb",))
     return {k: v.numpy().tolist() for k, v in cache.data.items()}
@@ -348,7 +349,8 @@ def _resumer(bc_run: Path) -> Callable[[Path], Any]:
 
     import torch
 
-    from rlnav.algos.bc import BCConfig, BCTrainer
+    from rlnav.algos.bc.config import BCConfig
+    from rlnav.algos.bc.train import BCTrainer
 
     recipe = json.loads((bc_run / "config.json").read_text())["recipe"]
     trainer = BCTrainer("direct-rgb", 0, bc_run, BCConfig(**recipe), QUIET)
@@ -402,7 +404,8 @@ def _ppo_resumer(ppo_run: Path) -> Callable[[Path], Any]:
     import numpy as np
     import torch
 
-    from rlnav.algos.ppo import PPOConfig, PPOTrainer, _read_last_state
+    from rlnav.algos.ppo.config import PPOConfig
+    from rlnav.algos.ppo.train import PPOTrainer, _read_last_state
 
     recipe = json.loads((ppo_run / "config.json").read_text())["recipe"]
     trainer = PPOTrainer("direct-rgb", 0, ppo_run, PPOConfig(**recipe), QUIET)
@@ -598,10 +601,11 @@ def interrupted_supervised(direct_rgb_run, tmp_path_factory) -> Path:
     unfinished and the checkpoint.pt that epoch wrote."""
     import json
 
-    import rlnav.algos.supervised as supervised
+    import rlnav.algos.supervised.train as supervised
+    from rlnav.algos.supervised.config import load_config as load_supervised_config
 
     recipe = json.loads((direct_rgb_run / "config.json").read_text())["recipe"]
-    cfg = supervised.load_config(overrides={**recipe, "epochs": 2})
+    cfg = load_supervised_config(overrides={**recipe, "epochs": 2})
     out = tmp_path_factory.mktemp("interrupted") / "run"
     real, calls = supervised._epoch, []
 
@@ -676,9 +680,9 @@ def test_supervised_checkpoint_tampered(interrupted_supervised, tmp_path, capsys
     line naming the file, by the reader and by ``rlnav train --resume``, which keeps it."""
     import json
 
-    import rlnav.algos.supervised as supervised
-    from rlnav.algos.supervised_resume import read_checkpoint
-    from rlnav.runs.load import build_model
+    import rlnav.algos.supervised.train as supervised
+    from rlnav.algos.supervised.model import build_model
+    from rlnav.algos.supervised.resume import read_checkpoint
 
     record = json.loads((interrupted_supervised / "config.json").read_text())
     cfg = supervised.SupervisedConfig(**record["recipe"])

@@ -129,7 +129,8 @@ def test_a_runs_recorded_settings_are_checked_as_a_recipes_are(
 
 
 def test_a_network_too_large_to_build_is_refused_before_it_is_allocated(tmp_path) -> None:
-    from rlnav.runs.load import MAX_PARAMETERS, build_model_checked
+    from rlnav.algos.supervised.model import build_model_checked
+    from rlnav.runs.load import MAX_PARAMETERS
 
     where = tmp_path / "config.json"
     with pytest.raises(RunError, match=f"at most {MAX_PARAMETERS:,} are built"):

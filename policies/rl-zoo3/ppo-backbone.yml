@@ -21,7 +21,7 @@ rlnav/Corridor-v0: &defaults
   max_grad_norm: 0.5
   # each episode's success in rl-zoo3's monitor files (for plot_train -y success)
   monitor_kwargs: "dict(info_keywords=('is_success',))"
-  policy_kwargs: "dict(features_extractor_class=__import__('rlnav.agents.sb3', fromlist=['NavExtractor']).NavExtractor, features_extractor_kwargs=dict(backbone='two-stage', features_dim=256), net_arch=dict(pi=[64], vf=[64]))"
+  policy_kwargs: "dict(features_extractor_class=__import__('rlnav.algos.ppo.model', fromlist=['NavExtractor']).NavExtractor, features_extractor_kwargs=dict(backbone='two-stage', features_dim=256), net_arch=dict(pi=[64], vf=[64]))"
 rlnav/Office-v0: *defaults
 rlnav/Clutter-v0: *defaults
 rlnav/Mixed-v0: *defaults

@@ -175,12 +175,11 @@ def _curve_record(run: Path) -> tuple[dict[str, Any], Any]:
 
     record = read_record(run, finished=False)
     path = run / "config.json"
-    if record["algo"] == "ppo":
-        from rlnav.algos.ppo import PPOConfig as config_class
-    elif record["algo"] == "bc":
-        from rlnav.algos.bc import BCConfig as config_class  # type: ignore[assignment]
-    else:
+    from rlnav.algos.registry import get_algo
+
+    if record["algo"] == "supervised":  # its metrics.csv is per epoch, offline
         raise RunError(f"{path}: a {record['algo']} run has no learning curve (PPO or BC)")
+    config_class = get_algo(record["algo"]).config_class()
     backbone = record["backbone"]
     if backbone not in known_backbones() and ":" not in backbone:
         raise RunError(f"{path}: key 'backbone' = {backbone[:80]!r} is not a known backbone "

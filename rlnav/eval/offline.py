@@ -227,13 +227,24 @@ def _predict_chain(model: Any, ds: FrameDataset) -> tuple[np.ndarray, np.ndarray
     return np.concatenate(logits), np.concatenate(depths), np.concatenate(normals)
 
 
+def _classifier(run: Path) -> tuple[Any, dict[str, Any]]:
+    """A finished supervised run's network and record (offline metrics score a classifier's
+    predictions on labelled frames; the other algos' policies are flown by ``rlnav eval``)."""
+    from rlnav.runs import RunError, load_policy, read_record
+
+    record = read_record(run)
+    if record["algo"] != "supervised":
+        raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
+    policy = load_policy(run)
+    return policy.model, policy.record  # type: ignore[attr-defined]
+
+
 def evaluate_run(
     run: str, data: Path, out: Path | None = None, seed: int = 0, split: str = "test"
 ) -> dict[str, Any]:
     """Evaluate a finished run (or ``"random"``, uniform predictions under ``seed``)."""
     from rlnav.perception.fusion import FusedClassifier
     from rlnav.perception.registry import TwoStageBackbone
-    from rlnav.runs.load import load_classifier
 
     ds = FrameDataset.open(data)
     ds.require_split(split, f"--split {split}")
@@ -243,7 +254,7 @@ def evaluate_run(
         out = Path(out or f"runs/random-seed{seed}")
         info: dict[str, Any] = {"variant": "random", "seed": seed}
     else:
-        model, config = load_classifier(Path(run))
+        model, config = _classifier(Path(run))
         out = Path(out or run)
         frames = int(config.get("frames", 1))
         variant = config["backbone"] + (f" {config['fusion']}/{frames}" if frames > 1 else "")

@@ -34,7 +34,7 @@ from rlnav.eval.closed_loop import (
     run_episode,
 )
 from rlnav.eval.figures import interval_plot, trajectories_figure, write_mp4
-from rlnav.eval.identity import checkpoint_identity, keyed, recipe_hash
+from rlnav.eval.identity import keyed, recipe_hash
 from rlnav.eval.summary import cell, markdown_table, summarise
 from rlnav.files import atomic_write
 from rlnav.process_env import die_with_parent
@@ -46,28 +46,27 @@ def resolve(target: str) -> tuple[PolicyKey, Policy]:
     """A reference policy's name or a run folder -> (its key, the policy)."""
     if target in REFERENCE_NAMES:
         return PolicyKey(target), reference_policy(target)
+    from rlnav.algos.registry import checkpoint_algo
     from rlnav.runs import load_policy, read_record
-    from rlnav.runs.load import is_lerobot_checkpoint
 
-    if is_lerobot_checkpoint(Path(target)):  # a lerobot-train checkpoint: no rlnav record
-        policy = load_policy(target)
-        cfg = policy.policy.config  # type: ignore[attr-defined]
-        mode = cfg.backbone_mode
-        backbone = cfg.backbone + (f"/{mode}" if mode != "scratch" else "")
-        fusion = cfg.fusion + (f"/{cfg.n_obs_steps}" if cfg.n_obs_steps > 1 else "")
-        seed, recipe = checkpoint_identity(Path(target))
-        return PolicyKey("bc", backbone, fusion, seed, recipe), policy
     policy = load_policy(target)  # checks the whole run before its record is read for the key
-    record = read_record(Path(target))
+    bare = checkpoint_algo(Path(target))
+    if bare is not None:  # e.g. a lerobot-train checkpoint: no rlnav record
+        return bare.checkpoint_key(Path(target), policy), policy
+    return run_key(read_record(Path(target))), policy
+
+
+def run_key(record: dict) -> PolicyKey:
+    """A run folder's row key: its algo's label (``row_algo``: ``+goal``, ``+dagger``), backbone
+    and mode, fusion and window, seed and the hash of its recipe without the seed."""
+    from rlnav.algos.registry import get_algo
+
     mode = record["recipe"].get("backbone_mode", "scratch")
     backbone = record["backbone"] + (f"/{mode}" if mode != "scratch" else "")
-    algo = record["algo"] + ("+dagger" if record["recipe"].get("dagger_rounds") else "")
-    if record["algo"] == "supervised" and record["recipe"].get("goal"):
-        algo += "+goal"  # reads the goal and learned the route task's label
+    algo = get_algo(record["algo"]).row_algo(record)
     fusion, frames = str(record.get("fusion", "none")), int(record.get("frames", 1))
     fusion += f"/{frames}" if frames > 1 else ""  # keyed by fusion and window length
-    key = PolicyKey(algo, backbone, fusion, int(record["seed"]), recipe_hash(record))
-    return key, policy
+    return PolicyKey(algo, backbone, fusion, int(record["seed"]), recipe_hash(record))
 
 
 def resolve_all(targets: Sequence[str]) -> list[tuple[PolicyKey, Policy]]:

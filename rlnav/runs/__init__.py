@@ -5,16 +5,16 @@ from typing import TYPE_CHECKING, Any
 from rlnav.runs.schema import RunError, base_record, read_record
 
 if TYPE_CHECKING:
-    from rlnav.runs.load import load_classifier, load_policy
+    from rlnav.runs.load import load_policy
 
-__all__ = ["RunError", "base_record", "load_classifier", "load_policy", "read_record"]
+__all__ = ["RunError", "base_record", "load_policy", "read_record"]
 
 
 def __getattr__(name: str) -> Any:
-    # The loaders import torch; the schema (and RunError) do not, so the command's start-up
+    # The loader imports torch; the schema (and RunError) do not, so the command's start-up
     # and its error handling stay torch-free until a command loads a run.
-    if name in ("load_classifier", "load_policy"):
+    if name == "load_policy":
         from rlnav.runs import load
 
-        return getattr(load, name)
+        return load.load_policy
     raise AttributeError(f"module 'rlnav.runs' has no attribute {name!r}")

@@ -2,7 +2,7 @@
 
 Every run folder holds ``config.json`` with at least::
 
-    algo      "supervised" | "ppo" | "bc"       backbone  registered backbone name
+    algo      a registered algo (rlnav.algos)   backbone  registered backbone name
     fusion    "none" (multi-frame fusions later) frames    observations per decision (1)
     seed      training seed                     recipe    the algo's settings, as used
     datasets  {role: {path, hash, frames}}      versions  python, torch, rlnav, ...
@@ -26,7 +26,6 @@ from rlnav.files import read_json
 from rlnav.json_values import is_finite
 from rlnav.process_env import portable_math_requested
 
-ALGOS = ("supervised", "ppo", "bc")
 REQUIRED = ("algo", "backbone", "seed", "recipe")
 
 
@@ -119,10 +118,12 @@ def read_record(run: Path, finished: bool = True) -> dict[str, Any]:
                 f"{path}: key {key!r} = {record[key]!r} but the recipe trained with "
                 f"{recipe.get(key, default)!r}"
             )
-    if record["algo"] not in ALGOS:
+    from rlnav.algos.registry import known_algos
+
+    if record["algo"] not in known_algos():
         raise RunError(
             f"{path}: key 'algo' = {record['algo']!r} is not known; expected one of "
-            + ", ".join(ALGOS)
+            + ", ".join(known_algos())
         )
     if finished and not record.get("finished", False):
         raise RunError(f"{path}: the run has not finished (key 'finished' is false)")

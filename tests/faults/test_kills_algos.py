@@ -49,7 +49,7 @@ def test_ppo_training_killed_at_random_moments_resumes_to_the_same_weights(
     tmp_path, capsys
 ) -> None:
     """PPO's resume continues from its last evaluation's weights, optimiser, envs' episodes,
-    observation and generators (rlnav.algos.ppo_resume), so it ends where the uninterrupted run
+    observation and generators (rlnav.algos.ppo.resume), so it ends where the uninterrupted run
     does: same weights, same learning curve; nothing half-written on the way."""
     base = ("train", "--algo", "ppo", "--backbone", "direct-rgb", "--seed", "1")
     base += _sets(n_envs=2, vec_env="subproc", n_steps=16, batch_size=16, n_epochs=2)

@@ -1,6 +1,6 @@
 """``rlnav train --algo ppo``: stable-baselines3's PPO on the nav env, any backbone.
 
-The backbone is the actor-critic's features extractor (:class:`rlnav.agents.sb3.NavExtractor`,
+The backbone is the actor-critic's features extractor (:class:`rlnav.algos.ppo.model.NavExtractor`,
 with the ``goal`` observation appended when the task gives one) in one of three modes:
 
 - ``scratch``: initialised at random, trained by PPO;
@@ -36,7 +36,7 @@ import shutil
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -48,30 +48,26 @@ from safetensors.torch import save_file
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from rlnav.agents.sb3 import (
+from rlnav.algos.ppo.config import PPOConfig, env_kwargs
+from rlnav.algos.ppo.model import (
+    FrozenFeatures,
     NavExtractor,
-    SB3Policy,
-    image_keys,
+    _frozen_backbone,
     policy_class,
     policy_kwargs,
-    prefixed,
-    sb3_space,
     windowed,
 )
-from rlnav.algos.ppo_resume import EpisodeReplay, restore_rollout_state, save_rollout_state
-from rlnav.config import load_recipe, recipes_dir, setting
-from rlnav.data.batch import obs_to_tensors
-from rlnav.data.window import MAX_FRAMES, frame_history
+from rlnav.algos.ppo.policy import SB3Policy, prefixed
+from rlnav.algos.ppo.resume import EpisodeReplay, restore_rollout_state, save_rollout_state
+from rlnav.algos.supervised.policy import load_classifier
+from rlnav.data.window import frame_history
 from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.files import atomic_write, read_json, replacing, sweep_temporaries
 from rlnav.json_values import is_finite
-from rlnav.perception.fusion import FUSIONS
-from rlnav.perception.registry import MODES, Backbone, get_backbone
-from rlnav.runs.load import load_classifier
+from rlnav.perception.registry import Backbone, get_backbone
 from rlnav.runs.optimizer_state import check_optimizer_state
 from rlnav.runs.schema import (
     RunError,
@@ -83,144 +79,6 @@ from rlnav.runs.schema import (
 from rlnav.torch_setup import torch_settings
 
 PREFETCH_WORLDS = 32  # per training worker: about a rollout's resets with an untrained policy
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """Settings of a PPO run (``policies/ppo.yaml``); SB3's names where SB3 has one."""
-
-    family: str = "corridor"
-    task: str = setting("route", choices=("route", "roam"))
-    goal: bool = True
-    image_size: list[int] = field(default_factory=lambda: [64, 80])
-    num_worlds: int = setting(0, 0, 10**7)  # 0: every world of the train split
-    max_steps: int = setting(0, 0, 100000)  # 0: the env's default
-    n_envs: int = setting(4, 1, 64)
-    vec_env: str = setting("subproc", choices=("subproc", "dummy"))
-    total_timesteps: int = setting(100_000, 1, 10**9)
-    learning_rate: float = setting(3e-4, 1e-8, 1.0)
-    n_steps: int = setting(256, 2, 1 << 20)
-    batch_size: int = setting(256, 2, 1 << 20)
-    n_epochs: int = setting(4, 1, 1000)
-    gamma: float = setting(0.99, 0.0, 1.0)
-    gae_lambda: float = setting(0.95, 0.0, 1.0)
-    clip_range: float = setting(0.2, 0.0, 10.0)
-    ent_coef: float = setting(0.01, 0.0, 10.0)
-    vf_coef: float = setting(0.5, 0.0, 10.0)
-    max_grad_norm: float = setting(0.5, 0.0, 1000.0)
-    features_dim: int = setting(256, 4, 65536)
-    policy_kwargs: dict[str, Any] = field(
-        default_factory=lambda: {"net_arch": {"pi": [64], "vf": [64]}}
-    )
-    backbone_mode: str = setting("scratch", choices=MODES)
-    init_from: str = ""
-    eval_freq: int = setting(10_000, 0, 10**9)  # env steps between evaluations; 0: at the end
-    eval_episodes: int = setting(10, 1, 100000)
-    # Multi-frame fusion (rlnav.agents.sb3.NavExtractor): windows of `frames` observations
-    # (rlnav.data.window.frame_history) fused by none|stack|late, or `gru`: sb3-contrib's
-    # RecurrentPPO, one observation a step and a recurrent state over the episode (frames 1).
-    frames: int = setting(1, 1, MAX_FRAMES)
-    fusion: str = setting("none", choices=FUSIONS)
-    threads: int = setting(1, 1, 256)
-    reproducible: bool = True
-
-
-def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> PPOConfig:
-    """The recipe from ``path`` (default ``policies/ppo.yaml``)."""
-    source = path or recipes_dir("policies") / "ppo.yaml"
-    cfg = load_recipe(PPOConfig, source, overrides)
-    if len(cfg.image_size) != 2 or not all(8 <= v <= 1024 for v in cfg.image_size):
-        raise RunError(f"{source}: key 'image_size' = {cfg.image_size}; expected [H, W] in 8..1024")
-    try:
-        policy_kwargs(cfg.policy_kwargs, "", cfg.features_dim)
-    except ValueError as exc:
-        raise RunError(f"{source}: {exc}") from None
-    if cfg.fusion == "gru" and cfg.frames != 1:
-        raise RunError(
-            f"{source}: key 'frames' = {cfg.frames} with fusion gru; PPO's gru is recurrent "
-            "(RecurrentPPO: one frame a step, the state spans the episode), so frames must be 1"
-        )
-    return cfg
-
-
-def env_kwargs(cfg: PPOConfig, backbone: str, split: str = "train") -> dict[str, Any]:
-    """The NavEnv settings a run trains (split train) or validates (split val) in."""
-    kwargs: dict[str, Any] = {
-        "family": cfg.family,
-        "split": split,
-        "task": cfg.task,
-        "obs_keys": list(get_backbone(backbone).obs_keys),
-        "goal": cfg.goal,
-        "size": list(cfg.image_size),
-    }
-    if cfg.num_worlds and split == "train":
-        kwargs["num_worlds"] = cfg.num_worlds
-    if cfg.max_steps:
-        kwargs["max_steps"] = cfg.max_steps
-    return kwargs
-
-
-def features_space(space: gym.spaces.Dict, dim: int, frames: int = 1) -> gym.spaces.Dict:
-    """What a frozen-backbone actor-critic reads: ``features`` (dim,), or a window of them
-    (frames, dim), and the env's newest ``goal``."""
-    shape = (frames, dim) if frames > 1 else (dim,)
-    members: dict[str, gym.spaces.Space] = {
-        "features": gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
-    }
-    if "goal" in space.spaces:
-        members["goal"] = space.spaces["goal"]
-    return gym.spaces.Dict(members)
-
-
-class FrozenFeatures(VecEnvWrapper):
-    """Replaces the images of every observation by a frozen backbone's features, computed once
-    per step for all envs: ``{"features": (F,), "goal": (2,)}``. With ``frames`` K > 1 it
-    keeps each env's last K features, ``features`` (K, F) oldest first, padded at an
-    episode's start with its first frame's (the rule of ``frame_history``, on features)."""
-
-    def __init__(self, venv: VecEnv, backbone: Backbone, frames: int = 1) -> None:
-        self.backbone = backbone.eval()
-        self.frames = frames
-        space = venv.observation_space
-        assert isinstance(space, gym.spaces.Dict)
-        self.keys = image_keys(space)
-        self.history = np.zeros((venv.num_envs, frames, backbone.features_dim), np.float32)
-        super().__init__(
-            venv, observation_space=features_space(space, backbone.features_dim, frames)
-        )
-
-    def convert(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """A batch of env observations -> features (and goal)."""
-        with torch.inference_mode():
-            feats = self.backbone(obs_to_tensors({k: obs[k] for k in self.keys})).numpy()
-        out = {"features": feats}
-        if "goal" in obs:
-            out["goal"] = np.asarray(obs["goal"], np.float32)
-        return out
-
-    def reset(self) -> Any:
-        out = self.convert(self.venv.reset())  # type: ignore[arg-type]
-        if self.frames > 1:
-            self.history[:] = out["features"][:, None]
-            out["features"] = self.history.copy()
-        return out
-
-    def step_wait(self) -> Any:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        out = self.convert(obs)  # type: ignore[arg-type]
-        for i, info in enumerate(infos):  # PPO bootstraps truncated episodes from the last one
-            if "terminal_observation" in info:
-                last = {k: v[None] for k, v in info["terminal_observation"].items()}
-                term = {k: v[0] for k, v in self.convert(last).items()}
-                if self.frames > 1:
-                    term["features"] = np.concatenate([self.history[i, 1:], term["features"][None]])
-                info["terminal_observation"] = term
-        if self.frames > 1:
-            self.history[:, :-1] = self.history[:, 1:].copy()
-            self.history[:, -1] = out["features"]
-            self.history[dones] = out["features"][dones][:, None]  # a new episode starts full
-            out["features"] = self.history.copy()
-        return out, rewards, dones, infos
 
 
 def training_wrappers(env: gym.Env, frames: int = 1) -> gym.Env:
@@ -256,47 +114,6 @@ def _start_backbone(backbone: str, cfg: PPOConfig) -> dict[str, torch.Tensor] | 
             f"the recipe has {cfg.image_size}"
         )
     return model.backbone.state_dict()
-
-
-def _frozen_backbone(
-    backbone: str, space: gym.spaces.Dict, features_dim: int, state: dict | None
-) -> Backbone:
-    images = gym.spaces.Dict({k: space.spaces[k] for k in image_keys(space)})
-    net = get_backbone(backbone)(images, features_dim)
-    net.set_mode("frozen", state if state is not None else net.state_dict())
-    return net
-
-
-def build_policy(
-    record: dict[str, Any],
-) -> tuple[ActorCriticPolicy, Backbone | None, tuple[str, ...]]:
-    """A PPO run's actor-critic (and frozen backbone) with fresh weights, from its config:
-    (policy, frozen backbone or None, the env observation keys it reads)."""
-    recipe, backbone = record["recipe"], record["backbone"]
-    fusion, frames = str(recipe.get("fusion", "none")), int(recipe.get("frames", 1))
-    window = frames if windowed(fusion, frames) else 1
-    if not isinstance(record.get("env"), dict):
-        raise ValueError("key 'env' must be a JSON object of NavEnv settings")
-    env = NavEnv(**record["env"])
-    space = env.observation_space
-    if not isinstance(space, gym.spaces.Dict):
-        raise ValueError("key 'env' must give NavEnv's dict observations")
-    frozen = None
-    if recipe["backbone_mode"] == "frozen":
-        frozen = _frozen_backbone(backbone, space, recipe["features_dim"], None)
-        policy_space: gym.spaces.Space = features_space(space, frozen.features_dim, window)
-    elif window > 1:
-        policy_space = frame_history(env, window).observation_space
-    else:
-        policy_space = sb3_space(space)
-    env.close()
-    kwargs = policy_kwargs(
-        recipe["policy_kwargs"], backbone, recipe["features_dim"], fusion, frames
-    )
-    policy = policy_class(fusion, window)(
-        policy_space, gym.spaces.Discrete(5), lambda _: 0.0, **kwargs
-    )
-    return policy, frozen, tuple(space.spaces)
 
 
 def weights(model: PPO, frozen: Backbone | None) -> dict[str, torch.Tensor]:
@@ -393,9 +210,9 @@ class PPOTrainer:
         )
         self.frozen: Backbone | None = None
         if frozen:
-            self.frozen = _frozen_backbone(
-                self.backbone, venv.observation_space, cfg.features_dim, start  # type: ignore[arg-type]
-            )
+            space = venv.observation_space
+            assert isinstance(space, gym.spaces.Dict)
+            self.frozen = _frozen_backbone(self.backbone, space, cfg.features_dim, start)
             venv = FrozenFeatures(venv, self.frozen, self.window)
         self.venv = venv
         algo: type[PPO] = PPO
@@ -609,8 +426,6 @@ HISTORY_COLUMNS = {
     "train_episode_reward": "real",
     "wall_s": "nonnegative",
 }
-
-
 
 
 def _drop_other_checkpoints(last: Path, keep: str) -> None:

@@ -15,7 +15,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from rlnav.eval.closed_loop import PolicyKey
+from rlnav.files import read_json
 from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF
+from rlnav.runs.schema import RunError
 
 
 def lerobot_batch(obs: dict[str, np.ndarray], keys: tuple[str, ...]) -> dict[str, Tensor]:
@@ -80,8 +83,15 @@ def load_lerobot_policy(path: Path, name: str = "") -> LeRobotPolicy:
     path = Path(path)
     check_pretrained_folder(path)
     unreadable = (
-        OSError, ValueError, RuntimeError, KeyError, TypeError, IndexError, AssertionError,
-        SafetensorError, ParsingError,
+        OSError,
+        ValueError,
+        RuntimeError,
+        KeyError,
+        TypeError,
+        IndexError,
+        AssertionError,
+        SafetensorError,
+        ParsingError,
     )  # draccus, LeRobot and torch raise these on a file they cannot use
 
     def refused(exc: Exception, where: Path) -> RunError:
@@ -105,3 +115,48 @@ def load_lerobot_policy(path: Path, name: str = "") -> LeRobotPolicy:
         raise refused(exc, path) from None
     check_finite(path / "model.safetensors", policy.state_dict().items())
     return LeRobotPolicy(policy, pre, name or f"bc {policy.config.backbone}")
+
+
+def is_lerobot_checkpoint(path: Path) -> bool:
+    """Whether ``path`` is a LeRobot ``pretrained_model`` folder of rlnav's ``rlnav_bc`` policy
+    (from ``rlnav train --algo bc`` or the unmodified ``lerobot-train``)."""
+    config = Path(path) / "config.json"
+    if not config.is_file():
+        return False
+    try:
+        record = read_json(config, RunError, max_bytes=1 << 20)
+    except RunError:
+        return False  # read_record says what is wrong with it
+    return isinstance(record, dict) and record.get("type") == "rlnav_bc"
+
+
+def load_bc_run(run: Path, record: dict[str, Any]) -> LeRobotPolicy:
+    """A finished ``rlnav train --algo bc`` run's policy (its ``pretrained_model/``, the best
+    checkpoint), checked against the run's record."""
+    from rlnav.algos.bc.config import BCConfig
+    from rlnav.config import recipe_of_record
+    from rlnav.runs.schema import RunError
+
+    recipe_of_record(BCConfig, record, run / "config.json")  # types and ranges
+    policy = load_lerobot_policy(run / "pretrained_model", name=f"bc {record['backbone']}")
+    trained = policy.policy.config.backbone
+    if trained != record["backbone"]:
+        raise RunError(
+            f"{run / 'config.json'}: key 'backbone' = {record['backbone']!r}, but "
+            f"pretrained_model/config.json holds a {trained!r} policy"
+        )
+    return policy
+
+
+def checkpoint_key(path: Path, policy: LeRobotPolicy) -> PolicyKey:
+    """The row key of a bare LeRobot checkpoint (``lerobot-train``'s, no rlnav record): the
+    backbone and mode, fusion and window its config holds, the seed and recipe hash of the
+    ``train_config.json`` beside it (:func:`rlnav.eval.identity.checkpoint_identity`)."""
+    from rlnav.eval.identity import checkpoint_identity
+
+    cfg = policy.policy.config
+    mode = cfg.backbone_mode
+    backbone = cfg.backbone + (f"/{mode}" if mode != "scratch" else "")
+    fusion = cfg.fusion + (f"/{cfg.n_obs_steps}" if cfg.n_obs_steps > 1 else "")
+    seed, recipe = checkpoint_identity(Path(path))
+    return PolicyKey("bc", backbone, fusion, seed, recipe)

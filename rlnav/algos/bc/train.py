@@ -33,7 +33,7 @@ import csv
 import json
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +42,9 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from rlnav.config import load_recipe, recipes_dir, setting
+from rlnav.algos.bc.config import BCConfig
 from rlnav.data.format import DatasetError
-from rlnav.data.window import MAX_FRAMES, delta_indices, window_rows
+from rlnav.data.window import delta_indices, window_rows
 from rlnav.demos import (
     REPO_ID,
     SPEC_FILE,
@@ -65,48 +65,12 @@ from rlnav.files import (
     temporary_beside,
 )
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
-from rlnav.perception.fusion import FUSIONS
-from rlnav.perception.registry import MODES, get_backbone
+from rlnav.perception.registry import get_backbone
 from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.runs.schema import RunError, base_record, check_row, finished_before
 from rlnav.torch_setup import torch_settings
 
 BEST = "pretrained_model"
-
-
-@dataclass(frozen=True)
-class BCConfig:
-    """Settings of a BC run (``policies/bc.yaml``)."""
-
-    dataset: str = ""  # a demo dataset from `rlnav data demos` (required)
-    backbone_mode: str = setting("scratch", choices=MODES)
-    init_from: str = ""  # a finished supervised run (finetune, frozen)
-    features_dim: int = setting(256, 4, 65536)
-    head_hidden: int = setting(64, 0, 65536)
-    use_goal: bool = True
-    steps: int = setting(1500, 1, 10**8)
-    batch_size: int = setting(64, 1, 1 << 16)
-    lr: float = setting(1e-3, 1e-8, 1.0)
-    weight_decay: float = setting(1e-4, 0.0, 1.0)
-    warmup_steps: int = setting(50, 0, 10**8)
-    label_smoothing: float = setting(0.0, 0.0, 0.99)
-    flip: bool = True  # mirror images, negate the goal bearing, action k -> 4 - k
-    eval_freq: int = setting(500, 0, 10**8)  # steps between validation evaluations; 0: at the end
-    eval_episodes: int = setting(10, 1, 100000)
-    dagger_rounds: int = setting(0, 0, 100)
-    dagger_episodes: int = setting(50, 1, 100000)
-    dagger_steps: int = setting(500, 1, 10**8)
-    # Multi-frame fusion: windows of `frames` demo frames (LeRobot's delta_timestamps; one
-    # decision apart) joined by `fusion` (rlnav.perception.fusion).
-    frames: int = setting(1, 1, MAX_FRAMES)
-    fusion: str = setting("none", choices=FUSIONS)
-    threads: int = setting(2, 1, 256)
-    reproducible: bool = True
-
-
-def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> BCConfig:
-    """The recipe from ``path`` (default ``policies/bc.yaml``)."""
-    return load_recipe(BCConfig, path or recipes_dir("policies") / "bc.yaml", overrides)
 
 
 class FrameCache:
@@ -391,7 +355,7 @@ class BCTrainer:
         return self.data_wait_s / total if total else 0.0
 
     def live_policy(self) -> Any:
-        from rlnav.agents.lerobot import LeRobotPolicy
+        from rlnav.algos.bc.policy import LeRobotPolicy
 
         return LeRobotPolicy(self.policy, self.pre, f"bc {self.backbone}")
 

@@ -78,8 +78,9 @@ def _history(path: Path, text: Any, names: list[str]) -> list[dict[str, Any]]:
     for i, row in enumerate(rows):
         if not isinstance(row, dict) or row.get("phase") not in names:
             raise RunError(f"{path}: key 'history.{i}.phase' must be one of {names}")
-        check_row(path, f"history.{i}", {k: v for k, v in row.items() if k != "phase"},
-                  HISTORY_COLUMNS)
+        check_row(
+            path, f"history.{i}", {k: v for k, v in row.items() if k != "phase"}, HISTORY_COLUMNS
+        )
     return rows
 
 

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from rlnav.algos.supervised.model import Classifier, build_model_checked
 from rlnav.data.batch import obs_to_tensors
 from rlnav.perception.fusion import FeatureWindow, FusedClassifier, GRUWindow
-from rlnav.perception.registry import PrimitiveClassifier
+from rlnav.perception.registry import (
+    PrimitiveClassifier,
+)
+from rlnav.runs.load import backbones_named_by
+from rlnav.runs.schema import RunError, load_weights, read_record
 
 
 class ClassifierPolicy:
@@ -62,3 +68,39 @@ class ClassifierPolicy:
 
     def act(self, obs: Any, info: dict[str, Any]) -> int:
         return int(self.logits(obs).argmax(1)[0])
+
+
+def load_classifier(run: Path) -> tuple[Classifier, dict]:
+    """A finished supervised run's classifier (weights from safetensors) and its config."""
+    with backbones_named_by(Path(run) / "config.json"):
+        return _load_classifier(Path(run))
+
+
+def _load_classifier(run: Path) -> tuple[Classifier, dict]:
+    from rlnav.algos.supervised.config import SupervisedConfig
+    from rlnav.config import recipe_of_record
+
+    record = read_record(run)
+    if record["algo"] != "supervised":
+        raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
+    source = run / "config.json"
+    size = record.get("image_size")
+    if not (
+        isinstance(size, list)
+        and len(size) == 2
+        and all(isinstance(v, int) and 8 <= v <= 1024 for v in size)
+    ):
+        raise RunError(f"{source}: key 'image_size' = {size!r}; expected [H, W] in 8..1024")
+    h, w = size
+    cfg = recipe_of_record(SupervisedConfig, record, source)  # types and ranges, as a recipe
+    model = build_model_checked(
+        source, record["backbone"], cfg.features_dim, h, w, cfg.goal, cfg.fusion, cfg.frames
+    )
+    try:
+        model.load_state_dict(load_weights(run))
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        msg = f"{run}/model.safetensors: does not fit {record['backbone']} ({first})"
+        raise RunError(msg) from None
+    model.eval()
+    return model, record

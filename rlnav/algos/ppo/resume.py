@@ -122,7 +122,7 @@ def restore_rollout_state(
     model: BaseAlgorithm, venv: VecEnv, folder: Path, frozen_history: np.ndarray | None = None
 ) -> None:
     """Put ``model`` and its envs where :func:`save_rollout_state` found them. ``frozen_history``
-    is a :class:`~rlnav.algos.ppo.FrozenFeatures` window buffer to refill from the saved
+    is a :class:`~rlnav.algos.ppo.model.FrozenFeatures` window buffer to refill from the saved
     observation. A RunError naming the folder if the files are missing or do not fit."""
     try:
         tensors = load_file(str(folder / TENSORS))
@@ -194,10 +194,6 @@ def _check_record(path: Path, record: Any, tensors: dict[str, torch.Tensor]) -> 
         )
     ):
         raise RunError(f"{path}: key 'obs_axes_order' must give each observation's axes")
-
-
-
-
 
 
 def _is_numpy_state(v: Any) -> bool:

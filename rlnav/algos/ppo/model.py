@@ -3,14 +3,13 @@
 A PPO run's actor-critic reads the observation through :class:`NavExtractor`: a registered
 backbone on the images, concatenated with the scaled ``goal`` when the task gives one. With a
 frozen backbone, training computes its features once per collected step
-(:class:`rlnav.algos.ppo.FrozenFeatures`) and the actor-critic reads ``features`` instead of
+(:class:`rlnav.algos.ppo.model.FrozenFeatures`) and the actor-critic reads ``features`` instead of
 images; :class:`SB3Policy` then runs the frozen backbone itself, so that both kinds of run act
 on raw env observations.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -19,10 +18,16 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, MlpExtractor
-from stable_baselines3.common.vec_env import VecTransposeImage
+from stable_baselines3.common.vec_env import (
+    VecEnv,
+    VecEnvWrapper,
+    VecTransposeImage,
+)
 from torch import Tensor, nn
 
 from rlnav.data.batch import obs_to_tensors, scaled_goal
+from rlnav.data.window import frame_history
+from rlnav.env import NavEnv
 from rlnav.perception.registry import Backbone, get_backbone
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
@@ -291,164 +296,105 @@ def policy_class(fusion: str, frames: int) -> type[ActorCriticPolicy]:
     return LateFusionPolicy if fusion == "late" and frames > 1 else ActorCriticPolicy
 
 
-class SB3Policy:
-    """An SB3 actor-critic acting deterministically (argmax) on raw env observations.
+def features_space(space: gym.spaces.Dict, dim: int, frames: int = 1) -> gym.spaces.Dict:
+    """What a frozen-backbone actor-critic reads: ``features`` (dim,), or a window of them
+    (frames, dim), and the env's newest ``goal``."""
+    shape = (frames, dim) if frames > 1 else (dim,)
+    members: dict[str, gym.spaces.Space] = {
+        "features": gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
+    }
+    if "goal" in space.spaces:
+        members["goal"] = space.spaces["goal"]
+    return gym.spaces.Dict(members)
 
-    A windowed run (``frames`` > 1) keeps the per-frame features of the episode's last frames
-    (:class:`rlnav.perception.fusion.FeatureWindow`, padded at the start as
-    ``frame_history`` pads observations), so the backbone runs once per observation; a
-    recurrent run (``recurrent``) carries its LSTM state from step to step. :meth:`reset`
-    forgets both at an episode start.
-    """
 
-    privileged = False
+class FrozenFeatures(VecEnvWrapper):
+    """Replaces the images of every observation by a frozen backbone's features, computed once
+    per step for all envs: ``{"features": (F,), "goal": (2,)}``. With ``frames`` K > 1 it
+    keeps each env's last K features, ``features`` (K, F) oldest first, padded at an
+    episode's start with its first frame's (the rule of ``frame_history``, on features)."""
 
-    def __init__(
-        self,
-        policy: ActorCriticPolicy,
-        obs_keys: tuple[str, ...],
-        frozen: Backbone | None = None,
-        image_size: tuple[int, int] | None = None,
-        name: str = "ppo",
-        frames: int = 1,
-        recurrent: bool = False,
-    ) -> None:
-        from rlnav.perception.fusion import FeatureWindow
+    def __init__(self, venv: VecEnv, backbone: Backbone, frames: int = 1) -> None:
+        self.backbone = backbone.eval()
+        self.frames = frames
+        space = venv.observation_space
+        assert isinstance(space, gym.spaces.Dict)
+        self.keys = image_keys(space)
+        self.history = np.zeros((venv.num_envs, frames, backbone.features_dim), np.float32)
+        super().__init__(
+            venv, observation_space=features_space(space, backbone.features_dim, frames)
+        )
 
-        self.policy = policy
-        self.frozen = frozen
-        self.obs_keys = obs_keys
-        self.image_size = image_size
-        self.name = name
-        self.n_obs_steps = frames
-        self.recurrent = recurrent
-        lstm = getattr(policy, "lstm_actor", None)
-        one_layer = isinstance(lstm, nn.LSTM) and lstm.num_layers == 1 and not lstm.bidirectional
-        if recurrent and not one_layer:
-            raise ValueError("SB3Policy steps a one-layer, one-way LSTM (RecurrentPPO's default)")
-        policy.set_training_mode(False)  # once: it walks every module
-        self._window = FeatureWindow(frames) if frames > 1 else None
-        self._state: Any = None
-        self._start = True
-
-    def reset(self, seed: int | None = None) -> None:
-        if self._window is not None:
-            self._window.reset()
-        self._state, self._start = None, True
-
-    def policy_obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """One env observation -> the batch of one the actor-critic reads."""
-        batch = {k: np.asarray(obs[k])[None] for k in self.obs_keys}
-        if self.frozen is None:
-            return batch
-        images = {k: v for k, v in batch.items() if k != "goal"}
+    def convert(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """A batch of env observations -> features (and goal)."""
         with torch.inference_mode():
-            feats = self.frozen(obs_to_tensors(images)).numpy()
-        return {"features": feats} | ({"goal": batch["goal"]} if "goal" in batch else {})
+            feats = self.backbone(obs_to_tensors({k: obs[k] for k in self.keys})).numpy()
+        out = {"features": feats}
+        if "goal" in obs:
+            out["goal"] = np.asarray(obs["goal"], np.float32)
+        return out
 
-    def _windowed_logits(self, obs: dict[str, np.ndarray]) -> Tensor:
-        """Action logits (1, 5) of the newest observation with the kept window's features."""
-        assert self._window is not None
-        policy = self.policy
-        extractor = policy.pi_features_extractor
-        assert isinstance(extractor, NavExtractor)
-        one = self.policy_obs(obs)
-        with torch.inference_mode():
-            if self.frozen is not None:
-                feats = torch.from_numpy(one["features"])
-            else:  # the scaling NavExtractor gives a window's frames
-                assert extractor.backbone is not None
-                images = {k: one[k] for k in extractor.backbone.obs_keys}
-                feats = extractor.frame_features(obs_to_tensors(images))
-            goal = torch.from_numpy(np.asarray(one["goal"], np.float32)) if "goal" in one else None
-            window = self._window.push(feats)
-            fused = extractor.fuse(window, goal)
-            return policy.action_net(policy.mlp_extractor.forward_actor(fused))
+    def reset(self) -> Any:
+        out = self.convert(self.venv.reset())  # type: ignore[arg-type]
+        if self.frames > 1:
+            self.history[:] = out["features"][:, None]
+            out["features"] = self.history.copy()
+        return out
 
-    def _logits(self, obs: dict[str, np.ndarray]) -> Tensor:
-        """Action logits (1, 5) of one observation: the networks SB3's ``predict`` runs, called
-        directly (no distribution object, no numpy round trips); a recurrent policy steps its
-        LSTM cell from the kept state (zero at an episode's start, as RecurrentPPO's
-        ``predict``)."""
-        from stable_baselines3.common.policies import BaseModel
-
-        policy = self.policy
-        with torch.inference_mode():
-            obs_t, _ = policy.obs_to_tensor(self.policy_obs(obs))
-            features = BaseModel.extract_features(policy, obs_t, policy.pi_features_extractor)
-            if self.recurrent:
-                from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
-
-                assert isinstance(policy, RecurrentActorCriticPolicy)
-                lstm = policy.lstm_actor
-                if self._state is None or self._start:  # zero at an episode's start
-                    zero = torch.zeros(1, lstm.hidden_size)
-                    self._state = (zero, zero)
-                # one cell step: nn.LSTM's sequence call costs more than the step itself
-                names = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
-                w: list[Tensor] = [getattr(lstm, f"{n}_l0") for n in names]
-                self._state = torch.lstm_cell(features, self._state, *w)
-                latent = self._state[0]
-                self._start = False
-            else:
-                latent = features
-            return policy.action_net(policy.mlp_extractor.forward_actor(latent))
-
-    def act(self, obs: Any, info: dict[str, Any]) -> int:
-        if self._window is not None:
-            return int(self._windowed_logits(obs).argmax(1)[0])
-        return int(self._logits(obs).argmax(1)[0])
+    def step_wait(self) -> Any:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        out = self.convert(obs)  # type: ignore[arg-type]
+        for i, info in enumerate(infos):  # PPO bootstraps truncated episodes from the last one
+            if "terminal_observation" in info:
+                last = {k: v[None] for k, v in info["terminal_observation"].items()}
+                term = {k: v[0] for k, v in self.convert(last).items()}
+                if self.frames > 1:
+                    term["features"] = np.concatenate([self.history[i, 1:], term["features"][None]])
+                info["terminal_observation"] = term
+        if self.frames > 1:
+            self.history[:, :-1] = self.history[:, 1:].copy()
+            self.history[:, -1] = out["features"]
+            self.history[dones] = out["features"][dones][:, None]  # a new episode starts full
+            out["features"] = self.history.copy()
+        return out, rewards, dones, infos
 
 
-def prefixed(tensors: dict[str, Any], prefix: str) -> dict[str, Any]:
-    """The entries of ``tensors`` under ``prefix``, with the prefix removed (a PPO run's
-    ``model.safetensors`` holds ``policy.*`` and, if frozen, ``backbone.*``)."""
-    return {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+def _frozen_backbone(
+    backbone: str, space: gym.spaces.Dict, features_dim: int, state: dict | None
+) -> Backbone:
+    images = gym.spaces.Dict({k: space.spaces[k] for k in image_keys(space)})
+    net = get_backbone(backbone)(images, features_dim)
+    net.set_mode("frozen", state if state is not None else net.state_dict())
+    return net
 
 
-def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
-    """A finished PPO run's policy from ``model.safetensors`` and ``config.json`` (no pickle:
-    the SB3 zip beside it is for SB3 users and is never read here)."""
-    from rlnav.algos.ppo import PPOConfig, build_policy
-    from rlnav.config import recipe_of_record
-    from rlnav.runs.load import check_parameters
-    from rlnav.runs.schema import RunError, load_weights
-
-    source = Path(run) / "config.json"
-    recipe_of_record(PPOConfig, record, source)  # types and ranges
-    weights = load_weights(run)
-    unbuildable = (RuntimeError, ValueError, TypeError, KeyError, IndexError)
-    try:
-        # built on the meta device first: a huge features_dim or net_arch takes no memory
-        # (as if trained from scratch: a frozen backbone loads a state, which meta tensors lack;
-        # the count is the same backbone and a head at least as large)
-        scratch = {**record, "recipe": {**record["recipe"], "backbone_mode": "scratch"}}
-        with torch.device("meta"):
-            probe = build_policy(scratch)[0]
-    except unbuildable as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RunError(f"{source}: the recorded settings build no policy ({first[:120]})") from None
-    n = sum(p.numel() for p in probe.parameters())
-    check_parameters(source, f"PPO {record['backbone']} at {record['env']['size']}", n)
-    policy, frozen, obs_keys = build_policy(record)
-    try:
-        policy.load_state_dict(prefixed(weights, "policy."))
-        if frozen is not None:
-            frozen.load_state_dict(prefixed(weights, "backbone."))
-    except RuntimeError as exc:
-        first = str(exc).splitlines()[0]
-        msg = f"{run}/model.safetensors: does not fit the run's config ({first})"
-        raise RunError(msg) from None
-    policy.set_training_mode(False)
-    size = tuple(record["env"]["size"])
-    name = f"ppo {record['backbone']}"
-    fusion, frames = str(record["recipe"].get("fusion", "none")), int(record.get("frames", 1))
-    return SB3Policy(
-        policy,
-        obs_keys,
-        frozen,
-        (int(size[0]), int(size[1])),
-        name,
-        frames=frames if windowed(fusion, frames) else 1,
-        recurrent=fusion == "gru",
+def build_policy(
+    record: dict[str, Any],
+) -> tuple[ActorCriticPolicy, Backbone | None, tuple[str, ...]]:
+    """A PPO run's actor-critic (and frozen backbone) with fresh weights, from its config:
+    (policy, frozen backbone or None, the env observation keys it reads)."""
+    recipe, backbone = record["recipe"], record["backbone"]
+    fusion, frames = str(recipe.get("fusion", "none")), int(recipe.get("frames", 1))
+    window = frames if windowed(fusion, frames) else 1
+    if not isinstance(record.get("env"), dict):
+        raise ValueError("key 'env' must be a JSON object of NavEnv settings")
+    env = NavEnv(**record["env"])
+    space = env.observation_space
+    if not isinstance(space, gym.spaces.Dict):
+        raise ValueError("key 'env' must give NavEnv's dict observations")
+    frozen = None
+    if recipe["backbone_mode"] == "frozen":
+        frozen = _frozen_backbone(backbone, space, recipe["features_dim"], None)
+        policy_space: gym.spaces.Space = features_space(space, frozen.features_dim, window)
+    elif window > 1:
+        policy_space = frame_history(env, window).observation_space
+    else:
+        policy_space = sb3_space(space)
+    env.close()
+    kwargs = policy_kwargs(
+        recipe["policy_kwargs"], backbone, recipe["features_dim"], fusion, frames
     )
+    policy = policy_class(fusion, window)(
+        policy_space, gym.spaces.Discrete(5), lambda _: 0.0, **kwargs
+    )
+    return policy, frozen, tuple(space.spaces)

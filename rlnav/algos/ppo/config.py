@@ -1,0 +1,93 @@
+"""The PPO recipe (``policies/ppo.yaml``), SB3's names where SB3 has one."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rlnav.algos.ppo.model import (
+    policy_kwargs,
+)
+from rlnav.config import load_recipe, recipes_dir, setting
+from rlnav.data.window import MAX_FRAMES
+from rlnav.perception.fusion import FUSIONS
+from rlnav.perception.registry import MODES, get_backbone
+from rlnav.runs.schema import (
+    RunError,
+)
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Settings of a PPO run (``policies/ppo.yaml``); SB3's names where SB3 has one."""
+
+    family: str = "corridor"
+    task: str = setting("route", choices=("route", "roam"))
+    goal: bool = True
+    image_size: list[int] = field(default_factory=lambda: [64, 80])
+    num_worlds: int = setting(0, 0, 10**7)  # 0: every world of the train split
+    max_steps: int = setting(0, 0, 100000)  # 0: the env's default
+    n_envs: int = setting(4, 1, 64)
+    vec_env: str = setting("subproc", choices=("subproc", "dummy"))
+    total_timesteps: int = setting(100_000, 1, 10**9)
+    learning_rate: float = setting(3e-4, 1e-8, 1.0)
+    n_steps: int = setting(256, 2, 1 << 20)
+    batch_size: int = setting(256, 2, 1 << 20)
+    n_epochs: int = setting(4, 1, 1000)
+    gamma: float = setting(0.99, 0.0, 1.0)
+    gae_lambda: float = setting(0.95, 0.0, 1.0)
+    clip_range: float = setting(0.2, 0.0, 10.0)
+    ent_coef: float = setting(0.01, 0.0, 10.0)
+    vf_coef: float = setting(0.5, 0.0, 10.0)
+    max_grad_norm: float = setting(0.5, 0.0, 1000.0)
+    features_dim: int = setting(256, 4, 65536)
+    policy_kwargs: dict[str, Any] = field(
+        default_factory=lambda: {"net_arch": {"pi": [64], "vf": [64]}}
+    )
+    backbone_mode: str = setting("scratch", choices=MODES)
+    init_from: str = ""
+    eval_freq: int = setting(10_000, 0, 10**9)  # env steps between evaluations; 0: at the end
+    eval_episodes: int = setting(10, 1, 100000)
+    # Multi-frame fusion (rlnav.algos.ppo.model.NavExtractor): windows of `frames` observations
+    # (rlnav.data.window.frame_history) fused by none|stack|late, or `gru`: sb3-contrib's
+    # RecurrentPPO, one observation a step and a recurrent state over the episode (frames 1).
+    frames: int = setting(1, 1, MAX_FRAMES)
+    fusion: str = setting("none", choices=FUSIONS)
+    threads: int = setting(1, 1, 256)
+    reproducible: bool = True
+
+
+def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> PPOConfig:
+    """The recipe from ``path`` (default ``policies/ppo.yaml``)."""
+    source = path or recipes_dir("policies") / "ppo.yaml"
+    cfg = load_recipe(PPOConfig, source, overrides)
+    if len(cfg.image_size) != 2 or not all(8 <= v <= 1024 for v in cfg.image_size):
+        raise RunError(f"{source}: key 'image_size' = {cfg.image_size}; expected [H, W] in 8..1024")
+    try:
+        policy_kwargs(cfg.policy_kwargs, "", cfg.features_dim)
+    except ValueError as exc:
+        raise RunError(f"{source}: {exc}") from None
+    if cfg.fusion == "gru" and cfg.frames != 1:
+        raise RunError(
+            f"{source}: key 'frames' = {cfg.frames} with fusion gru; PPO's gru is recurrent "
+            "(RecurrentPPO: one frame a step, the state spans the episode), so frames must be 1"
+        )
+    return cfg
+
+
+def env_kwargs(cfg: PPOConfig, backbone: str, split: str = "train") -> dict[str, Any]:
+    """The NavEnv settings a run trains (split train) or validates (split val) in."""
+    kwargs: dict[str, Any] = {
+        "family": cfg.family,
+        "split": split,
+        "task": cfg.task,
+        "obs_keys": list(get_backbone(backbone).obs_keys),
+        "goal": cfg.goal,
+        "size": list(cfg.image_size),
+    }
+    if cfg.num_worlds and split == "train":
+        kwargs["num_worlds"] = cfg.num_worlds
+    if cfg.max_steps:
+        kwargs["max_steps"] = cfg.max_steps
+    return kwargs

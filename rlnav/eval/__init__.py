@@ -1,0 +1,1 @@
+"""Closed-loop and offline evaluation: episodes, summaries with intervals, figures."""

@@ -1,0 +1,1 @@
+"""Algorithms that exist only to show how one is added (``docs/extending.md``)."""
