@@ -22,4 +22,4 @@ dagger_steps: 500         # optimiser steps after each round
 frames: 1                 # frames per decision K: LeRobot delta_timestamps windows, one decision apart
 fusion: none              # none | stack | late | gru: how the K frames' features are joined
 threads: 2                # torch threads (no data workers: frames are decoded once)
-reproducible: true        # CPU-independent kernels (rlnav.torch_setup); --fast turns it off
+reproducible: true        # CPU-independent kernels (rlnav.core.torch_setup); --fast turns it off

@@ -29,4 +29,4 @@ eval_episodes: 10
 frames: 1                 # observations per decision K (frame_history windows); gru needs 1
 fusion: none              # none | stack | late over a window; gru: RecurrentPPO (an LSTM state)
 threads: 1                # torch threads in the learner: 1 beside 4 workers on 2 cores
-reproducible: true        # CPU-independent kernels (rlnav.torch_setup); --fast turns it off
+reproducible: true        # CPU-independent kernels (rlnav.core.torch_setup); --fast turns it off

@@ -1,4 +1,4 @@
-# Sourced by the run.sh of the studies trained before rlnav.portable_math joined the reproducible
+# Sourced by the run.sh of the studies trained before rlnav.core.portable_math joined the reproducible
 # mode (2026-12-22: results/route, results/fusion, results/ppo, results/bc). It keeps MKL's own
 # vector math, so that they give their committed numbers on the machine kind that made them (AMD
 # Zen, AVX2); without it the weights are the same on Intel and AMD CPUs but are not the committed
@@ -9,7 +9,7 @@ export RLNAV_PORTABLE_MATH=0
 for cfg in runs/quickstart/*/config.json; do
   [ -f "$cfg" ] || continue
   if grep -q '"portable_math": true' "$cfg"; then
-    echo "$cfg: trained with rlnav.portable_math; this study needs runs/quickstart trained with" \
+    echo "$cfg: trained with rlnav.core.portable_math; this study needs runs/quickstart trained with" \
       "RLNAV_PORTABLE_MATH=0: move runs/quickstart aside and run it again" >&2
     exit 2
   fi

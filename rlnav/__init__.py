@@ -24,4 +24,4 @@ ENV_IDS = {
 
 for _family, _env_id in ENV_IDS.items():
     if _env_id not in registry:
-        register(id=_env_id, entry_point="rlnav.env:NavEnv", kwargs={"family": _family})
+        register(id=_env_id, entry_point="rlnav.sim.env:NavEnv", kwargs={"family": _family})

@@ -11,6 +11,8 @@
     rlnav data collect --family F --split S --frames N --seed S --out DIR
     rlnav data demos --family F --episodes N --seed S --out DIR
     rlnav data stats DATASET
+    rlnav data verify DATASET
+    rlnav select-checkpoint LEROBOT_OUTPUT_DIR   rlnav's BC model selection for lerobot-train
     rlnav data import-rgbd nyu FILE.mat --out DIR | folder DIR --fx .. --out DIR
     rlnav doctor                           does this machine reproduce the committed numbers?
 
@@ -61,8 +63,8 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def _cmd_doctor(args: argparse.Namespace, console: Console) -> int:
-    from rlnav import goldens
-    from rlnav.doctor import run_doctor
+    from rlnav.repro import goldens
+    from rlnav.repro.doctor import run_doctor
 
     layers = goldens.LAYERS
     if args.layers:
@@ -101,9 +103,9 @@ def _cmd_env_list(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_env_show(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.camera import CameraSpec
-    from rlnav.env import MAX_IMAGE_PX, MAX_MOVING
-    from rlnav.viz import save_png, world_sheet
+    from rlnav.sim.camera import CameraSpec
+    from rlnav.sim.env import MAX_IMAGE_PX, MAX_MOVING
+    from rlnav.sim.viz import save_png, world_sheet
     from rlnav.world.config import checked_whole, load_family
     from rlnav.world.families import generate_world
 
@@ -143,7 +145,7 @@ def _print_measurements(title: str, results: dict, console: Console, fmt: str = 
 
 
 def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench import bench_env
+    from rlnav.bench.stages import bench_env
 
     console.print(
         f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, one process "
@@ -172,8 +174,8 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_bench_learn(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench import Measurement
-    from rlnav.bench_learn import bench_learn
+    from rlnav.bench.learn import bench_learn
+    from rlnav.bench.stages import Measurement
 
     console.print(
         f"measuring PPO: {args.updates} updates of 1,024 steps per configuration after a "
@@ -215,10 +217,10 @@ def _cmd_bench_learn(args: argparse.Namespace, console: Console) -> int:
 def _cmd_bench_bc(args: argparse.Namespace, console: Console) -> int:
     import tempfile
 
-    from rlnav.bench import Measurement
-    from rlnav.bench_bc import bench_bc
-    from rlnav.demos import DemoSpec, record_demos
-    from rlnav.torch_setup import torch_settings
+    from rlnav.bench.bc import bench_bc
+    from rlnav.bench.stages import Measurement
+    from rlnav.core.torch_setup import torch_settings
+    from rlnav.demos.record import DemoSpec, record_demos
 
     with tempfile.TemporaryDirectory() as tmp:
         demos = Path(args.demos) if args.demos else Path(tmp) / "demos"
@@ -258,7 +260,7 @@ def _cmd_bench_bc(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_bench_labels(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench import bench_labels
+    from rlnav.bench.stages import bench_labels
 
     console.print(
         f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, "
@@ -284,7 +286,7 @@ def _cmd_bench_labels(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench import bench_perception
+    from rlnav.bench.stages import bench_perception
 
     console.print(
         f"measuring: {args.repeats} interleaved passes, torch on {args.threads} "
@@ -319,7 +321,7 @@ def _cmd_bench_soak(args: argparse.Namespace, console: Console) -> int:
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from rlnav.bench_soak import plot_soak, soak
+    from rlnav.bench.soak import plot_soak, soak
 
     columns = (
         TextColumn("[bold]soak"),
@@ -363,7 +365,7 @@ def _cmd_bench_worlds(args: argparse.Namespace, console: Console) -> int:
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from rlnav.world.fuzz import fuzz_worlds
+    from rlnav.sim.fuzz import fuzz_worlds
 
     families = args.families.split(",")
     reports = []
@@ -400,7 +402,7 @@ def _cmd_bench_worlds(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench import FUSION_ALGOS, FUSION_BACKBONES, bench_fusion
+    from rlnav.bench.stages import FUSION_ALGOS, FUSION_BACKBONES, bench_fusion
 
     console.print(
         f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, torch on "
@@ -434,7 +436,7 @@ def _write_json(path: Path, record: dict) -> None:
     """A benchmark's JSON record at ``path`` (its folder made, written atomically)."""
     import json
 
-    from rlnav.files import atomic_write
+    from rlnav.core.files import atomic_write
 
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, json.dumps(record, indent=2).encode())
@@ -477,7 +479,7 @@ def _cmd_data_collect(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_data_demos(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.demos import DemoSpec, record_demos
+    from rlnav.demos.record import DemoSpec, record_demos
 
     spec = DemoSpec(
         family=args.family,
@@ -496,9 +498,9 @@ def _cmd_data_demos(args: argparse.Namespace, console: Console) -> int:
 def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
     import json
 
+    from rlnav.core.files import atomic_write
     from rlnav.data.format import FrameDataset
     from rlnav.data.stats import dataset_stats, plot_stats, print_stats
-    from rlnav.files import atomic_write
 
     root = Path(args.dataset)
     ds = FrameDataset.open(root)
@@ -512,12 +514,26 @@ def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_data_verify(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.data.format import FrameDataset
+
+    ds = FrameDataset.open(Path(args.dataset))
+    checked = ds.verify()  # a changed shard is a DatasetError naming it (exit 2)
+    unchecked = len(ds.shards) - checked
+    console.print(
+        f"{args.dataset}: {checked} of {len(ds.shards)} shards hold what was written at collection"
+        + (f"; {unchecked} predate digests (nothing to compare)" if unchecked else "")
+        + f"; identity {ds.digest()}"
+    )
+    return 0
+
+
 def _cmd_data_label_check(args: argparse.Namespace, console: Console) -> int:
     import json
 
+    from rlnav.core.files import atomic_write
     from rlnav.data.label_check import COMPARISONS, label_agreement
-    from rlnav.files import atomic_write
-    from rlnav.labels import CostParams
+    from rlnav.data.labels import CostParams
 
     table = Table(title="cost-label agreement with the rendered frame's label")
     table.add_column("family")
@@ -550,6 +566,7 @@ def _cmd_data_label_check(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.data.labels import Intrinsics
     from rlnav.data.rgbd import (
         NYU_INTRINSICS,
         SEVEN_SCENES_INTRINSICS,
@@ -559,7 +576,6 @@ def _cmd_data_import(args: argparse.Namespace, console: Console) -> int:
         read_rgbd_folder,
         sha256_file,
     )
-    from rlnav.labels import Intrinsics
 
     given = [n for n in ("fx", "fy", "cx", "cy") if getattr(args, n) is not None]
     files: dict[str, str] = {}
@@ -651,6 +667,17 @@ def _cmd_train(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_select_checkpoint(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.algos.bc.select import select_checkpoint
+    from rlnav.core.torch_setup import torch_settings
+
+    if not 1 <= args.episodes <= 100000:
+        raise ConfigError(f"--episodes {args.episodes}: expected 1..100000")
+    with torch_settings(1, deterministic=True, reproducible=not args.fast):
+        select_checkpoint(Path(args.output_dir), args.episodes, console)
+    return 0
+
+
 def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
     from rlnav.eval.offline import evaluate_run
 
@@ -692,7 +719,7 @@ def _cmd_eval_offline(args: argparse.Namespace, console: Console) -> int:
     console.print(table)
     conf = Table(title="confusion (rows: label, columns: prediction)")
     conf.add_column("")
-    from rlnav.primitives import DEFAULT_PRIMITIVES
+    from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 
     for name in DEFAULT_PRIMITIVES.names:
         conf.add_column(name)
@@ -763,7 +790,7 @@ def _cmd_curves(args: argparse.Namespace, console: Console) -> int:
 
 
 def _cmd_paper_table(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.paper_table import build_table
+    from rlnav.eval.paper_table import build_table
 
     build_table(Path(args.runs), Path(args.out))
     console.print((Path(args.out) / "table.md").read_text())
@@ -878,6 +905,15 @@ def build_parser() -> argparse.ArgumentParser:
     cu.add_argument("--out", required=True, help="PNG file to write")
     cu.set_defaults(func=_cmd_curves)
 
+    sel = sub.add_parser(
+        "select-checkpoint",
+        help="rlnav's closed-loop model selection over a lerobot-train run's checkpoints",
+    )
+    sel.add_argument("output_dir", help="lerobot-train's --output_dir (an rlnav_bc run)")
+    sel.add_argument("--episodes", type=int, default=10, help="validation episodes (BC's default)")
+    sel.add_argument("--fast", action="store_true", help="CPU-dependent kernels (faster)")
+    sel.set_defaults(func=_cmd_select_checkpoint)
+
     ev = sub.add_parser("eval-offline", help="the paper's offline table for a run")
     ev.add_argument("run", help="a run folder, or 'random' for uniform predictions")
     ev.add_argument(
@@ -918,7 +954,7 @@ def build_parser() -> argparse.ArgumentParser:
     doc.add_argument(
         "--layers",
         default=None,
-        help="comma-separated golden layers to check (default: all; see rlnav/goldens.py)",
+        help="comma-separated golden layers to check (default: all; see rlnav/repro/goldens.py)",
     )
     doc.add_argument("--json", default=None, help="also write the record and digests here")
     doc.add_argument(
@@ -1036,6 +1072,11 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("dataset")
     st.add_argument("--out", default=None, help="PNG (default DATASET/label_distribution.png)")
     st.set_defaults(func=_cmd_data_stats)
+    ver = data.add_parser(
+        "verify", help="check every shard against the digest written with it at collection"
+    )
+    ver.add_argument("dataset")
+    ver.set_defaults(func=_cmd_data_verify)
     chk = data.add_parser("label-check", help="rendered labels vs labels from true geometry")
     chk.add_argument("--families", nargs="+", default=["corridor", "office", "clutter"])
     chk.add_argument("--worlds", type=int, default=4)
@@ -1096,17 +1137,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run a subcommand; user errors exit 2 with one line, no traceback."""
-    from rlnav.process_env import apply_reproducible_env
+    from rlnav.core.process_env import apply_reproducible_env
 
     args = build_parser().parse_args(argv)
     signal.signal(signal.SIGTERM, _terminate)  # cleanup handlers run, as on Ctrl-C
     if args.command not in ("bench",) and not getattr(args, "fast", False):
         # Before anything imports torch: ATen's and MKL's kernels are fixed per process.
         apply_reproducible_env()
+    from rlnav.core.files import disk_full, hold_output, sweep_temporaries
     from rlnav.data.format import DatasetError
-    from rlnav.env import InvalidActionError
-    from rlnav.files import disk_full, hold_output, sweep_temporaries
     from rlnav.runs.schema import RunError
+    from rlnav.sim.env import InvalidActionError
     from rlnav.world.world import WorldGenerationError
 
     console = Console(width=max(Console().width, 110))

@@ -19,7 +19,7 @@ from rich.console import Console
 from rlnav.eval.closed_loop import EvalSpec
 from rlnav.eval.figures import metric_bars
 from rlnav.eval.run import evaluate_targets, print_summary, resolve_all, write_results
-from rlnav.viz import save_png, stack_rows, world_sheet
+from rlnav.sim.viz import save_png, stack_rows, world_sheet
 from rlnav.world.config import known_families, load_family
 from rlnav.world.families import generate_world
 

@@ -10,10 +10,10 @@ from rich.console import Console
 from rlnav.agents import REFERENCE_NAMES, Expert, Policy, reference_policy
 from rlnav.algos.supervised.policy import ClassifierPolicy
 from rlnav.cli import main
-from rlnav.env import GOAL_AHEAD_M, NavEnv
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, evaluate_policy, spl
 from rlnav.eval.summary import summarise
 from rlnav.runs import RunError, load_policy, read_record
+from rlnav.sim.env import GOAL_AHEAD_M, NavEnv
 
 QUIET = Console(quiet=True)
 TIMING = ("latency_ms_median", "latency_ms_p95", "latencies_ms")
@@ -308,7 +308,7 @@ def test_the_rl_zoo3_files_ask_the_monitor_for_success() -> None:
     expression, for every env of both files, must give the Monitor above its keyword."""
     import yaml
 
-    from rlnav.config import recipes_dir
+    from rlnav.runs.recipe import recipes_dir
 
     for name in ("ppo-backbone.yml", "ppo-cnn.yml"):
         hyper = yaml.safe_load((recipes_dir("policies") / "rl-zoo3" / name).read_text())

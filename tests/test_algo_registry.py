@@ -15,8 +15,8 @@ from safetensors.torch import load_file
 
 from rlnav.algos import registry
 from rlnav.cli import main
-from rlnav.env import NavEnv
 from rlnav.runs import RunError, load_policy, read_record
+from rlnav.sim.env import NavEnv
 
 REPO = Path(__file__).resolve().parent.parent
 TOY = "tests.toy_algos.a2c"

@@ -6,8 +6,8 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from rlnav.env import NavEnv
 from rlnav.perception.registry import get_backbone, image_size
+from rlnav.sim.env import NavEnv
 
 DICT_KEYS = {
     "two-stage": ["rgb"],

@@ -11,14 +11,14 @@ import pytest
 import torch
 from rich.console import Console
 
-from rlnav import demos as demos_mod
 from rlnav.agents.expert import Expert
 from rlnav.algos.bc.config import load_config
 from rlnav.algos.bc.train import train_bc
 from rlnav.cli import main
-from rlnav.demos import REPO_ID, DemoSpec, demo_env, open_demos, record_demos
-from rlnav.env import NavEnv
+from rlnav.demos import record as demos_mod
+from rlnav.demos.record import REPO_ID, DemoSpec, demo_env, open_demos, record_demos
 from rlnav.runs import RunError, load_policy, read_record
+from rlnav.sim.env import NavEnv
 
 pytestmark = pytest.mark.expensive  # every test here records demos or trains
 QUIET = Console(quiet=True)
@@ -336,6 +336,56 @@ def test_dagger_resume_after_a_round_gives_the_same_weights(demos, tmp_path, mon
     assert open_demos(tmp_path / "cut" / "dataset").meta.total_episodes == SPEC.episodes + 2
 
 
+def test_the_policy_mirrors_in_forward_as_rlnav_mirrors_its_batches(demos, tmp_path):
+    """lerobot-train's recipe is rlnav's (issue 24, defect 9): in training mode the policy's
+    forward mirrors each sample with probability 1/2 from torch's generator, exactly as
+    rlnav's trainer mirrors the batches it builds; rlnav's trainer turns the policy's off."""
+    from rlnav.algos.bc.train import BCTrainer
+    from rlnav.lerobot_policy.modeling_rlnav_bc import mirrored
+
+    cfg = load_config(overrides={**TINY, "dataset": str(demos)})
+    trainer = BCTrainer("direct-rgb", 0, tmp_path / "run", cfg, QUIET)
+    trainer.build()
+    trainer.load_frames()
+    policy = trainer.policy
+    assert policy.config.flip_augmentation and not policy.mirror_in_forward
+    idx = torch.arange(12)
+    plain = trainer.pre(trainer.frames.batch(idx))
+    flip = torch.rand(12, generator=torch.Generator().manual_seed(1)) < 0.5
+    assert bool(flip.any()) and not bool(flip.all())
+    # rlnav's batches mirrored where flip is: the function the policy's forward uses
+    own = trainer.pre(trainer.frames.batch(idx, flip))
+    mine = mirrored(plain, flip, 5)
+    assert own.keys() == mine.keys()
+    assert all(torch.equal(v, mine[k]) if torch.is_tensor(v) else v == mine[k]
+               for k, v in own.items())
+    # known answers: width reversed, bearing negated, primitive k -> 4 - k, the rest untouched
+    rgb, goal, action = (plain[k] for k in ("observation.images.rgb", "observation.goal", "action"))
+    assert torch.equal(mine["observation.images.rgb"][flip], rgb[flip].flip(-1))
+    assert torch.equal(mine["observation.goal"][flip][:, 1], -goal[flip][:, 1])
+    action = action.reshape(-1)
+    assert torch.equal(mine["action"].reshape(-1)[flip], 4 - action[flip])
+    assert torch.equal(mine["observation.images.rgb"][~flip], rgb[~flip])
+    assert torch.equal(mirrored(mine, flip, 5)["action"].reshape(-1), action)
+    # in lerobot-train the policy mirrors itself: the same loss as on the mirrored batch (the
+    # generator advanced by the same draw, so that any dropout draws the same masks)
+    def loss(batch, mirror: bool):
+        policy.mirror_in_forward = mirror
+        torch.manual_seed(7)
+        if not mirror:
+            drawn = torch.rand(12) < 0.5
+            batch = batch(drawn) if callable(batch) else batch
+        with torch.no_grad():
+            return policy.forward(batch)[0]
+
+    policy.train()
+    inside = loss(plain, True)
+    assert torch.equal(inside, loss(lambda drawn: mirrored(plain, drawn, 5), False))
+    assert not torch.equal(inside, loss(plain, False))  # it did mirror some samples
+    policy.eval()
+    assert torch.equal(loss(plain, True), loss(plain, False))  # not outside training
+
+
 def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path):
     """The unmodified ``lerobot-train`` with rlnav installed; the checkpoint goes through
     ``load_policy`` and ``rlnav eval``."""
@@ -346,7 +396,7 @@ def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path
            "--policy.backbone=direct-rgb", "--policy.features_dim=16", "--policy.device=cpu",
            "--policy.push_to_hub=false", f"--dataset.repo_id={REPO_ID}",
            f"--dataset.root={demos}", f"--output_dir={out}", "--steps=4", "--batch_size=4",
-           "--save_freq=4", "--num_workers=0", "--wandb.enable=false"]
+           "--save_freq=2", "--num_workers=0", "--wandb.enable=false"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
                           env={**os.environ, "HF_HUB_OFFLINE": "1"})
     assert done.returncode == 0, done.stderr[-2000:]
@@ -365,6 +415,17 @@ def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path
                  "--out", str(tmp_path / "eval")]) == 0
     line = json.loads((tmp_path / "eval" / "episodes.jsonl").read_text().splitlines()[0])
     assert line["algo"] == "bc" and line["backbone"] == "direct-rgb"
+    # rlnav's closed-loop model selection over lerobot-train's checkpoints (steps 2 and 4)
+    assert main(["select-checkpoint", str(out), "--episodes", "2", "--fast"]) == 0
+    chosen = json.loads((out / "rlnav_selection.json").read_text())
+    assert [r["step"] for r in chosen["checkpoints"]] == [2, 4]
+    assert chosen["validation"] == {"family": "corridor", "task": "route", "split": "val",
+                                    "episodes": 2, "seed": 10_000}
+    scores = [(r["success"], r["route_progress"]) for r in chosen["checkpoints"]]
+    first_best = scores.index(max(scores))  # the earliest of the best, as rlnav's BC keeps
+    assert chosen["best"]["step"] == [2, 4][first_best]
+    assert chosen["best"]["path"] == str(out / "checkpoints" / f"{chosen['best']['step']:06d}"
+                                         / "pretrained_model")
 
 
 def test_corrupt_demos_and_checkpoints_give_one_line_errors(demos, bc_run, tmp_path, capsys):
@@ -496,7 +557,7 @@ def test_a_bc_run_records_its_demos_content_hash(demos, tmp_path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from rlnav.demos_schema import demos_content_hash
+    from rlnav.demos.schema import demos_content_hash
 
     copy = shutil.copytree(demos, tmp_path / "copy")
     assert demos_content_hash(copy) == demos_content_hash(demos)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rlnav.bootstrap import (
+from rlnav.eval.bootstrap import (
     bootstrap_interval,
     bootstrap_intervals,
     intervals_overlap,

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from rlnav.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Scene, render_world
-from rlnav.sim import Simulator
+from rlnav.sim.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Scene, render_world
+from rlnav.sim.physics import Simulator
 from rlnav.world import generate_world, known_families, load_family
 
 from .conftest import free_poses

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlnav import goldens, libm
+from rlnav.core import libm
+from rlnav.repro import goldens
 
 ROOT = Path(__file__).resolve().parents[1]
 NUMPY_LAYERS = (*goldens.WORLD_LAYERS, "flights", "agents", "dataset")
@@ -151,11 +152,11 @@ def _violations(path: Path) -> list[str]:
             and node.value.id in ("np", "numpy")
             and node.attr in DISPATCHED | BLAS
         ):
-            found.append(f"{where(node)}: np.{node.attr} (use rlnav.libm or math)")
+            found.append(f"{where(node)}: np.{node.attr} (use rlnav.core.libm or math)")
         if isinstance(node, ast.Attribute) and node.attr == "dot":
-            found.append(f"{where(node)}: .dot (BLAS; use rlnav.libm.dot2)")
+            found.append(f"{where(node)}: .dot (BLAS; use rlnav.core.libm.dot2)")
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult):
-            found.append(f"{where(node)}: @ (BLAS; use rlnav.libm.apply_2x2)")
+            found.append(f"{where(node)}: @ (BLAS; use rlnav.core.libm.apply_2x2)")
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
             literal = isinstance(node.left, ast.Constant) and isinstance(node.right, ast.Constant)
             square = isinstance(node.right, ast.Constant) and node.right.value == 2
@@ -172,7 +173,8 @@ def _violations(path: Path) -> list[str]:
 
 
 def test_no_code_calls_a_cpu_dispatched_numpy_function_or_blas(tmp_path: Path) -> None:
-    """rlnav's code (all of it but rlnav/libm.py, which wraps the C library) calls none of numpy's
+    """rlnav's code (all of it but rlnav/core/libm.py, which wraps the C library) calls none of
+numpy's
     CPU-dispatched transcendental functions, no BLAS and no ``**`` but squares: the AVX-512
     loops that changed worlds on an Intel machine cannot run on an AVX2 one, so this is what
     keeps them out where a test run here cannot see them. A square (``x ** 2``) is numpy's
@@ -228,7 +230,7 @@ GUARDED = """
 import ctypes
 import numpy as np
 ctypes.CDLL(None).rlnav_arm_blas_guard()
-from rlnav import goldens
+from rlnav.repro import goldens
 print(goldens.compute({layers!r}))
 print("products after:", {arm!r})
 if {arm!r}:
@@ -319,7 +321,8 @@ def test_digests_equal_the_committed_ones_under_restricted_dispatch() -> None:
     for name, disabled in RESTRICTED.items():
         found = json.loads(
             _run(
-                ["-m", "rlnav.goldens", "--layers", ",".join(NUMPY_LAYERS), "--json"], disabled
+                ["-m", "rlnav.repro.goldens", "--layers", ",".join(NUMPY_LAYERS), "--json"],
+                disabled,
             ).stdout
         )
         assert found == {k: golden[k] for k in NUMPY_LAYERS}, name
@@ -367,28 +370,45 @@ def test_doctor_reproduces_and_names_a_differing_layer(tmp_path: Path) -> None:
     assert "Traceback" not in user.stderr
 
 
-def test_content_hash_sees_one_pixel_the_file_sizes_do_not(tmp_path: Path) -> None:
+def test_content_hash_sees_one_pixel_the_file_sizes_do_not(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from rich.console import Console
 
-    from rlnav.algos.supervised.train import dataset_hash
     from rlnav.data.collect import CollectConfig, collect
-    from rlnav.data.format import FrameDataset
+    from rlnav.data.format import DatasetError, FrameDataset
 
     root = tmp_path / "ds"
     collect(CollectConfig("corridor", "train", 8, 0, frames_per_shard=4), root,
             console=Console(quiet=True))  # fmt: skip
     before = FrameDataset.open(root)
-    content, cheap = before.content_hash(), dataset_hash(before)
+    assert before.verify() == 2  # both shards carry the digest written with them
+    content, recorded = before.content_hash(), before.digest()
     rgb = root / "shard-00001" / "rgb.npy"
     arr = np.load(rgb)
     arr[0, 0, 0, 0] ^= 1
     np.save(rgb, arr)
     after = FrameDataset.open(root)
-    assert dataset_hash(after) == cheap  # the old identity cannot tell
     assert after.content_hash() != content
+    assert after.digest() == recorded  # the recorded identity, cheap: verify says it is stale
+    with pytest.raises(DatasetError, match=r"shard-00001: its arrays differ from the digest"):
+        after.verify()
+    from rlnav.cli import main
+
+    assert main(["data", "verify", str(root)]) == 2
+    assert "shard-00001: its arrays differ" in capsys.readouterr().err
     arr[0, 0, 0, 0] ^= 1
     np.save(rgb, arr)
     assert FrameDataset.open(root).content_hash() == content
+    assert FrameDataset.open(root).verify() == 2
+    assert main(["data", "verify", str(root)]) == 0
+    said = " ".join(capsys.readouterr().out.split())  # rich wraps at the terminal's width
+    assert "2 of 2 shards hold what was written at collection" in said
+    # a dataset written before digests: nothing to compare, its identity digested from content
+    for shard in ("shard-00000", "shard-00001"):
+        (root / shard / "sha256").unlink()
+    old = FrameDataset.open(root)
+    assert old.verify() == 0 and old.digest() == recorded
 
 
 def test_portable_math_replaces_every_mkl_vector_math_slot_and_restores_them() -> None:
@@ -398,7 +418,7 @@ def test_portable_math_replaces_every_mkl_vector_math_slot_and_restores_them() -
     back at MKL (nested blocks too)."""
     import ctypes
 
-    from rlnav import portable_math as pm
+    from rlnav.core import portable_math as pm
 
     path = pm.libtorch_cpu_path()
     slots = pm.jump_slots(path)
@@ -430,8 +450,8 @@ def test_portable_math_gives_ieee_roots_and_the_c_librarys_functions(dtype: str)
 
     import torch
 
-    from rlnav.portable_math import portable_math
-    from rlnav.torch_setup import torch_settings
+    from rlnav.core.portable_math import portable_math
+    from rlnav.core.torch_setup import torch_settings
 
     torch.set_num_threads(2)
     g = torch.Generator().manual_seed(0)
@@ -490,7 +510,7 @@ def test_resume_refuses_a_run_trained_with_the_other_vector_math(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A reproducible run trained with MKL's vector math (or recorded before the flag existed)
-    is not continued by a process that uses rlnav.portable_math, nor the other way round: its
+    is not continued by a process that uses rlnav.core.portable_math, nor the other way round: its
     weights would mix the two; with the same math it is "already finished"."""
     from rlnav.runs.schema import RunError, base_record, finished_before
 

@@ -6,10 +6,10 @@ from rich.console import Console
 
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import FIELDS, DatasetError, FrameDataset, complete_shards
+from rlnav.data.labels import CostParams, Intrinsics, Labeller
 from rlnav.data.stats import NYU_DISTRIBUTION, advice, dataset_stats, plot_stats
 from rlnav.data.truth import primitive_safety
-from rlnav.labels import CostParams, Intrinsics, Labeller
-from rlnav.primitives import DEFAULT_PRIMITIVES, Primitive
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES, Primitive
 from rlnav.world import generate_world, load_family
 from rlnav.world.world import box
 
@@ -64,7 +64,7 @@ def test_window_steps_follow_the_physics(dataset) -> None:
 def test_stored_actions_fly_each_window_frame_to_the_next(dataset) -> None:
     """A window is a real flight: from a frame's stored pose, its stored action, flown as the
     collector flies it, lands on the next frame's pose; a window's last frame has none (-1)."""
-    from rlnav.sim import Simulator
+    from rlnav.sim.physics import Simulator
 
     ds = FrameDataset.open(dataset)
     pose, step, action = ds.field("pose"), ds.field("step"), ds.field("action")

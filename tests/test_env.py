@@ -7,8 +7,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from rlnav.agents import PRIVILEGED_KEY, RouteFollower
-from rlnav.env import InvalidActionError, NavEnv
-from rlnav.primitives import Primitive
+from rlnav.sim.env import InvalidActionError, NavEnv
+from rlnav.sim.primitives import Primitive
 from rlnav.world import ConfigError
 
 from .conftest import ENV_IDS

@@ -1,4 +1,4 @@
-"""Atomic writes and the sweep of temporaries killed writers leave (rlnav.files)."""
+"""Atomic writes and the sweep of temporaries killed writers leave (rlnav.core.files)."""
 
 from pathlib import Path
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rlnav.cli import main
-from rlnav.files import atomic_write, is_temporary, sweep_temporaries
+from rlnav.core.files import atomic_write, is_temporary, sweep_temporaries
 from tests.reliability import tally
 
 

@@ -111,7 +111,7 @@ def test_unknown_fusion_and_wrong_window_length_are_clear_errors() -> None:
 
 
 def test_bench_fusion_times_every_fusion_against_the_single_frame() -> None:
-    from rlnav.bench import bench_fusion
+    from rlnav.bench.stages import bench_fusion
 
     threads = torch.get_num_threads()  # the bench sets the process's; give them back
     try:

@@ -8,7 +8,7 @@ from rich.console import Console
 from rlnav.algos.bc.config import load_config
 from rlnav.algos.bc.policy import LeRobotPolicy, lerobot_batch
 from rlnav.algos.bc.train import FrameCache, train_bc
-from rlnav.demos import REPO_ID, DemoSpec, demo_env, record_demos
+from rlnav.demos.record import REPO_ID, DemoSpec, demo_env, record_demos
 from rlnav.runs import load_policy, read_record
 
 pytestmark = pytest.mark.expensive  # every test here records demos or trains

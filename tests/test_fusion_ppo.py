@@ -11,8 +11,8 @@ from rlnav.algos.ppo.policy import SB3Policy
 from rlnav.algos.ppo.train import train_ppo
 from rlnav.data.batch import obs_to_tensors
 from rlnav.data.window import frame_history
-from rlnav.env import NavEnv
 from rlnav.runs import RunError, load_policy, read_record
+from rlnav.sim.env import NavEnv
 from tests.test_ppo import QUIET, SIZE, TINY  # the tiny PPO budget of the single-frame tests
 
 ACTIONS = (2, 1, 3, 2, 0, 2, 4)

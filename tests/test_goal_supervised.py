@@ -13,10 +13,10 @@ from rlnav.algos.supervised.train import train_supervised
 from rlnav.data.batch import to_batch
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.data.labels import goal_labels
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for
 from rlnav.eval.offline import evaluate_run, predict_logits
 from rlnav.eval.run import resolve
-from rlnav.labels import goal_labels
 from rlnav.runs import load_policy
 from rlnav.world import generate_world, load_family
 from rlnav.world.geometry import point_segment_distance
@@ -89,8 +89,8 @@ def test_datasets_made_before_the_goal_open_and_goal_training_names_what_is_miss
 ) -> None:
     old = tmp_path / "old"
     shutil.copytree(goal_data["train"], old)
-    for f in old.glob("shard-*/goal.npy"):
-        f.unlink()
+    for f in [*old.glob("shard-*/goal.npy"), *old.glob("shard-*/sha256")]:
+        f.unlink()  # as written before the goal field (and the digests) existed
     ds = FrameDataset.open(old)
     assert not ds.has("goal") and len(ds) == 48
     cfg = _cfg(goal_data, train_data=str(old), goal=True, goal_weight=1.0)

@@ -16,8 +16,8 @@ from hypothesis.extra import numpy as hnp
 from rlnav.algos.ppo.config import PPOConfig
 from rlnav.algos.ppo.config import load_config as ppo_config
 from rlnav.cli import main
-from rlnav.config import load_recipe
 from rlnav.runs import RunError
+from rlnav.runs.recipe import load_recipe
 from rlnav.world.config import ConfigError, read_yaml
 from tests.reliability import tally
 
@@ -266,7 +266,7 @@ numbers = st.integers(-(10**7), 10**7) | st.floats(
 def test_env_constructor_serves_every_setting_in_range_or_says_which_is_not(
     moving, size, fov, max_steps, penalty, primitives
 ) -> None:
-    from rlnav.env import NavEnv
+    from rlnav.sim.env import NavEnv
 
     kw = dict(
         moving_obstacles=moving,
@@ -299,7 +299,7 @@ def test_results_are_strict_json_whatever_they_hold(value) -> None:
     """eval_test.json held NaN and Infinity (not JSON); finite_json writes null for them."""
     import json
 
-    from rlnav.viz import finite_json
+    from rlnav.sim.viz import finite_json
 
     def refuse(name):
         raise AssertionError(f"{name} in the output")
@@ -327,8 +327,8 @@ def test_results_are_strict_json_whatever_they_hold(value) -> None:
 def test_the_labeller_gives_finite_costs_and_a_valid_label_for_any_depth(depth) -> None:
     """Unknown pixels (NaN, inf, <= 0, beyond range) give no point; any depth image, however
     hostile, is labelled with finite costs and a label that names a primitive."""
-    from rlnav.camera import CameraSpec
-    from rlnav.labels import CostParams, Intrinsics, Labeller
+    from rlnav.data.labels import CostParams, Intrinsics, Labeller
+    from rlnav.sim.camera import CameraSpec
 
     tally("inputs", "depth images to the labeller (NaN, inf, negative)", "tried")
     h, w = depth.shape[1:]

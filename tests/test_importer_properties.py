@@ -15,8 +15,8 @@ from rich.console import Console
 
 from rlnav.cli import main
 from rlnav.data.format import FrameDataset
+from rlnav.data.labels import Intrinsics
 from rlnav.data.rgbd import RGBDImportError, import_rgbd
-from rlnav.labels import Intrinsics
 from tests.reliability import tally
 
 QUIET = Console(quiet=True)

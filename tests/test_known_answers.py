@@ -9,14 +9,14 @@ import pytest
 import torch
 from rich.console import Console
 
-from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.data.collect import CollectConfig, collect
 from rlnav.data.format import DatasetError, FrameDataset
 from rlnav.data.truth import primitive_safety
-from rlnav.env import NavEnv
 from rlnav.eval.offline import classification_metrics
 from rlnav.perception.losses import scale_invariant_depth_loss
-from rlnav.primitives import DEFAULT_PRIMITIVES, Primitive, max_dispersion_set
+from rlnav.sim.camera import Camera, CameraSpec, Scene
+from rlnav.sim.env import NavEnv
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES, Primitive, max_dispersion_set
 from rlnav.world import ConfigError, generate_world, load_family
 from rlnav.world.world import regular_polygon
 

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.data.label_check import COMPARISONS, label_agreement
-from rlnav.labels import CostParams, Intrinsics, Labeller
-from rlnav.primitives import Primitive
+from rlnav.data.labels import CostParams, Intrinsics, Labeller
+from rlnav.sim.camera import Camera, CameraSpec, Scene
+from rlnav.sim.primitives import Primitive
 from rlnav.world import generate_world, load_family
 
 from .conftest import free_poses

@@ -330,7 +330,7 @@ def test_frozen_and_finetune_start_from_another_run(tiny_data, tmp_path) -> None
 
 
 def test_configure_torch_flushes_denormals() -> None:
-    from rlnav.torch_setup import configure_torch
+    from rlnav.core.torch_setup import configure_torch
 
     tiny = torch.tensor([1e-39], dtype=torch.float32)  # a float32 denormal
     configure_torch(torch.get_num_threads())
@@ -341,7 +341,7 @@ def test_configure_torch_flushes_denormals() -> None:
 def test_paper_table_means_intervals_and_geometry(tmp_path) -> None:
     from scipy import stats
 
-    from rlnav.paper_table import build_table
+    from rlnav.eval.paper_table import build_table
 
     def write(variant: str, seed: int, acc: float, geometry: bool) -> None:
         run = tmp_path / f"{variant}-seed{seed}"

@@ -9,9 +9,9 @@ from rlnav.algos.ppo.config import load_config
 from rlnav.algos.ppo.policy import SB3Policy
 from rlnav.algos.ppo.train import train_ppo
 from rlnav.cli import main
-from rlnav.env import NavEnv
 from rlnav.runs import RunError, load_policy, read_record
 from rlnav.runs.schema import load_weights
+from rlnav.sim.env import NavEnv
 
 QUIET = Console(quiet=True)
 SIZE = [32, 40]
@@ -146,7 +146,7 @@ def test_corrupt_ppo_checkpoint_is_a_one_line_error(tmp_path) -> None:
 
 
 def test_zero_cost_env_has_rlnavs_spaces() -> None:
-    from rlnav.bench_learn import ZeroCostEnv
+    from rlnav.bench.learn import ZeroCostEnv
 
     kwargs = {"family": "corridor", "obs_keys": ["rgb"], "goal": True, "size": SIZE}
     zero, nav = ZeroCostEnv(**kwargs), NavEnv(**kwargs)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rlnav.primitives import (
+from rlnav.sim.primitives import (
     DEFAULT_PRIMITIVES,
     POINTS_PER_PATH,
     Primitive,

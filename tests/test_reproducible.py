@@ -67,7 +67,7 @@ def test_reproducible_mode_is_immune_to_the_cpu_dispatch(data, tmp_path) -> None
 
 
 def test_torch_settings_are_scoped() -> None:
-    from rlnav.torch_setup import torch_settings
+    from rlnav.core.torch_setup import torch_settings
 
     before = (
         torch.get_num_threads(),

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.data.format import FrameDataset
+from rlnav.data.labels import Intrinsics, Labeller
 from rlnav.data.rgbd import (
     NYU_INTRINSICS,
     RGBDImportError,
@@ -18,7 +18,7 @@ from rlnav.data.rgbd import (
     read_nyu_mat,
     read_rgbd_folder,
 )
-from rlnav.labels import Intrinsics, Labeller
+from rlnav.sim.camera import Camera, CameraSpec, Scene
 from rlnav.world import generate_world, load_family
 
 from .conftest import free_poses

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.data.format import FrameDataset
+from rlnav.data.labels import Intrinsics
 from rlnav.data.rgbd import (
     RGBDImportError,
     check_depth,
@@ -23,7 +23,7 @@ from rlnav.data.rgbd import (
     read_7scenes,
     read_rgbd_folder,
 )
-from rlnav.labels import Intrinsics
+from rlnav.sim.camera import Camera, CameraSpec, Scene
 from rlnav.world import generate_world, load_family
 from tests.reliability import tally
 

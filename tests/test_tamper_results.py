@@ -63,7 +63,7 @@ def test_paper_table_of_tampered_results(seeds_folder, tmp_path, capsys) -> None
 def test_doctor_against_a_tampered_machine_record(tmp_path) -> None:
     """``rlnav doctor --against FILE``: a record nested deep was a RecursionError, a ``cpu``
     that is not an object an AttributeError."""
-    from rlnav import goldens
+    from rlnav.repro import goldens
 
     pristine = tmp_path / "record.json"
     pristine.write_text(json.dumps({"digests": goldens.committed(), "made": "here",

@@ -14,8 +14,8 @@ import pytest
 from rich.console import Console
 
 from rlnav.data.format import DatasetError
-from rlnav.env import NavEnv
 from rlnav.runs import load_policy
+from rlnav.sim.env import NavEnv
 from tests.reliability import tally
 from tests.tamper import (
     TENSOR_MUTATIONS,
@@ -182,7 +182,7 @@ def test_ppo_run_files_tampered(ppo_run, tmp_path, observations, capsys) -> None
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> Path:
     """Two expert episodes in corridor worlds at 32x40."""
-    from rlnav.demos import DemoSpec, record_demos
+    from rlnav.demos.record import DemoSpec, record_demos
 
     out = tmp_path_factory.mktemp("demos") / "corridor"
     return record_demos(DemoSpec("corridor", episodes=2, seed=3, size=SIZE), out, console=QUIET)
@@ -238,7 +238,7 @@ RECORD = Command("data demos", lambda folder, out: [
 
 
 def test_demo_files_tampered(demos, tmp_path, capsys) -> None:
-    from rlnav.demos_schema import check_demos
+    from rlnav.demos.schema import check_demos
 
     verdict = Verdict()
     for rel, depth, vary in (("meta/rlnav_demos.json", 2, False), ("meta/info.json", 3, True)):
@@ -482,8 +482,8 @@ def test_demos_in_a_family_file_read_their_own_copy_of_it(tmp_path, capsys) -> N
     outside the dataset read because one inside names it): the recording keeps a copy in
     meta/, and only the copy is read."""
     from rlnav.cli import main
-    from rlnav.demos import DemoSpec, record_demos
-    from rlnav.demos_schema import FAMILY_FILE, check_demos
+    from rlnav.demos.record import DemoSpec, record_demos
+    from rlnav.demos.schema import FAMILY_FILE, check_demos
     from rlnav.world.config import envs_dir
 
     mine = tmp_path / "my-corridor.yaml"
@@ -514,7 +514,7 @@ def test_an_interrupted_recordings_own_files_tampered(demos, tmp_path, capsys) -
     """A rerun of ``rlnav data demos`` reads what the interrupted one left beside --out: the
     spec it was recording (a traceback on a file not UTF-8 or nested deep) and each finished
     chunk's marker (a KeyError without "frames"). Every catalogue mutation: one line, exit 2."""
-    from rlnav.demos import SPEC_FILE
+    from rlnav.demos.record import SPEC_FILE
 
     out = tmp_path / "demos"
     staging = tmp_path / "demos.partial"

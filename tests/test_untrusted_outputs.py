@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from rlnav.files import read_json
+from rlnav.core.files import read_json
 from rlnav.lerobot_policy.trusted_files import check_pretrained_folder, check_processor_file
 from rlnav.runs.schema import RunError
 from tests.reliability import tally
@@ -131,7 +131,7 @@ def test_a_fifo_at_the_output_path_is_refused_and_kept(tmp_path: Path) -> None:
     import os
     import stat
 
-    from rlnav.files import atomic_write
+    from rlnav.core.files import atomic_write
 
     fifo = tmp_path / "summary.json"
     os.mkfifo(fifo)
@@ -151,7 +151,7 @@ def test_one_writer_per_output(tmp_path: Path, capsys: pytest.CaptureFixture[str
     import sys
 
     from rlnav.cli import main
-    from rlnav.files import OutputBusy, hold_output
+    from rlnav.core.files import OutputBusy, hold_output
 
     out = tmp_path / "ev"
     with hold_output(out), pytest.raises(OutputBusy), hold_output(out):
@@ -159,7 +159,7 @@ def test_one_writer_per_output(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert list(tmp_path.iterdir()) == []  # the lock file went with its holder
     holder = subprocess.Popen(
         [sys.executable, "-c",
-         "import sys, time; from pathlib import Path; from rlnav.files import hold_output\n"
+         "import sys, time; from pathlib import Path; from rlnav.core.files import hold_output\n"
          f"with hold_output(Path({str(out)!r})):\n    print('held', flush=True); time.sleep(60)"],
         stdout=subprocess.PIPE, text=True,
     )
@@ -192,7 +192,7 @@ PARENT = """
 import sys, time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
-from rlnav.process_env import die_with_parent
+from rlnav.core.process_env import die_with_parent
 pool = ProcessPoolExecutor(2, get_context("spawn"), initializer=die_with_parent)
 for f in [pool.submit(time.sleep, 0.1) for _ in range(4)]:
     f.result()  # both workers have run their initializer

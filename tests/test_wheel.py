@@ -28,7 +28,7 @@ def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
     names = zipfile.ZipFile(wheel).namelist()
     for folder in ("envs", "policies", "baselines"):
         assert any(n.startswith(f"rlnav/_data/{folder}/") for n in names), folder
-    assert "rlnav/goldens.json" in names  # what `rlnav doctor` compares with
+    assert "rlnav/repro/goldens.json" in names  # what `rlnav doctor` compares with
 
     # A fresh venv with the wheel; its dependencies come from this environment's site-packages
     # through a .pth file (whose own .pth files, this checkout's editable rlnav among them, are
@@ -66,7 +66,7 @@ def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
     ).stdout
     assert str(venv) in where
     golden = subprocess.run(
-        [str(python), "-m", "rlnav.goldens", "--layers", "worlds,labels"],
+        [str(python), "-m", "rlnav.repro.goldens", "--layers", "worlds,labels"],
         cwd=work,
         capture_output=True,
         text=True,
@@ -98,7 +98,7 @@ def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
         [
             str(python),
             "-c",
-            "from rlnav.algos.supervised import load_config; from rlnav.config import "
+            "from rlnav.algos.supervised import load_config; from rlnav.runs.recipe import "
             "recipes_dir; print(recipes_dir('policies')); print(load_config().epochs)",
         ],
         cwd=work,

@@ -12,7 +12,7 @@ from rlnav.data.window import (
     frame_history,
     window_rows,
 )
-from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 
 QUIET = Console(quiet=True)
 K = 3
@@ -73,7 +73,7 @@ def test_one_recorded_episode_gives_the_same_windows_in_all_three_paths(tmp_path
     as supervised windows: every window identical, padded at each episode's start alike."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from rlnav.demos import REPO_ID, DemoSpec, demo_env, fps, record_demos
+    from rlnav.demos.record import REPO_ID, DemoSpec, demo_env, fps, record_demos
 
     spec = DemoSpec(family="corridor", episodes=2, seed=5, size=(16, 20))
     root = record_demos(spec, tmp_path / "demos", console=QUIET)

@@ -8,7 +8,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from rlnav.env import NavEnv
+from rlnav.sim.env import NavEnv
 from rlnav.world import generate_world, load_family
 from rlnav.world.route import Route
 

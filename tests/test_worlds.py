@@ -193,7 +193,7 @@ def test_world_fuzz_finds_no_start_in_an_obstacle_nor_an_impassable_route(capsys
 def test_the_start_check_sees_a_disc_overlapping_or_inside_an_obstacle() -> None:
     import numpy as np
 
-    from rlnav.world.fuzz import start_clearance
+    from rlnav.sim.fuzz import start_clearance
     from rlnav.world.world import ROBOT_RADIUS_M
 
     world = generate_world(load_family("corridor"), 3)

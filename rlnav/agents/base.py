@@ -2,7 +2,7 @@
 
 A policy maps an observation (the env's, as a dict of arrays) and the step's ``info`` to a
 primitive index. Privileged policies (the expert, the route follower) find the map and the route
-in ``info["privileged"]`` (:class:`rlnav.env.PrivilegedView`), which only the evaluator adds and
+in ``info["privileged"]`` (:class:`rlnav.sim.env.PrivilegedView`), which only the evaluator adds and
 only for them; a camera policy never sees it.
 """
 

@@ -18,11 +18,11 @@ import cv2
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from rlnav import libm
 from rlnav.agents.base import PRIVILEGED_KEY
-from rlnav.env import PrivilegedView
-from rlnav.primitives import PrimitiveSet
-from rlnav.sim import SPEED_M_S
+from rlnav.core import libm
+from rlnav.sim.env import PrivilegedView
+from rlnav.sim.physics import SPEED_M_S
+from rlnav.sim.primitives import PrimitiveSet
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
 GRID_M = 0.04  # distance-field resolution

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from rlnav.agents.base import PRIVILEGED_KEY
-from rlnav.env import PrivilegedView
+from rlnav.sim.env import PrivilegedView
 
 FOLLOW_AHEAD_M = 1.0  # how far along the route the follower aims
 

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
 
 GOAL_SCALE = (2.0, math.pi)  # goal distance (m) and bearing (rad) are divided by these
 

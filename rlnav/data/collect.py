@@ -27,7 +27,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from rlnav.camera import Camera, CameraSpec, Scene
+from rlnav.core.files import is_temporary
 from rlnav.data.format import (
     FIELDS,
     FORMAT,
@@ -39,11 +39,11 @@ from rlnav.data.format import (
     write_meta,
     write_shard,
 )
+from rlnav.data.labels import CostParams, Intrinsics, Labeller
 from rlnav.data.truth import primitive_safety
-from rlnav.files import is_temporary
-from rlnav.labels import CostParams, Intrinsics, Labeller
-from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.sim import Simulator
+from rlnav.sim.camera import Camera, CameraSpec, Scene
+from rlnav.sim.physics import Simulator
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.config import (
     MAX_SEED,
     SPLITS,

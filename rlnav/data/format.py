@@ -21,6 +21,8 @@
                          it, and real frames, have none
         action.npy       (n,) int64, optional: the primitive flown from this frame to the next
                          of its window (-1 at a window's last frame): windows are real flights
+        sha256           the shard's content digest, written with it (:func:`shard_digest`);
+                         datasets written before it have none
       shard-00001/ ...
 
 A shard is written into a temporary folder and renamed into place, so an interrupted writer
@@ -40,13 +42,15 @@ from typing import Any
 
 import numpy as np
 
+from rlnav.core.files import TMP, atomic_write, read_json, replacing
 from rlnav.data.schema import check_meta, check_shard
-from rlnav.files import TMP, atomic_write, read_json, replacing
 
 FORMAT = "rlnav-frames"
 VERSION = 1
 META = "meta.json"
 SHARD_RE = re.compile(r"^shard-(\d{5})$")
+DIGEST = "sha256"  # in each shard folder: its content digest, hex, written once with the shard
+DIGEST_RE = re.compile(r"^[0-9a-f]{64}\n?$")
 FIELDS = (
     "rgb",
     "depth",
@@ -97,8 +101,20 @@ def read_meta(root: Path) -> dict[str, Any]:
     return meta
 
 
+def shard_digest(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 (hex) of a shard's content: every field in name order (name, dtype, shape, bytes).
+    A single pixel changes it; file sizes do not see that."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
 def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> Path:
-    """Write one shard atomically (temporary folder, then rename); returns its folder."""
+    """Write one shard atomically (temporary folder, then rename), its content digest
+    (:data:`DIGEST`) beside its arrays; returns its folder."""
     missing = [f for f in FIELDS if f not in arrays]
     if missing:
         raise ValueError(f"write_shard: fields missing: {', '.join(missing)}")
@@ -106,9 +122,11 @@ def write_shard(root: Path, index: int, arrays: dict[str, np.ndarray]) -> Path:
     if len(n) != 1:
         raise ValueError(f"write_shard: fields have different lengths {sorted(n)}")
     final = root / shard_name(index)
+    names = FIELDS + tuple(f for f in OPTIONAL_FIELDS if f in arrays)
     with replacing(final, folder=True) as tmp:
-        for name in FIELDS + tuple(f for f in OPTIONAL_FIELDS if f in arrays):
+        for name in names:
             np.save(tmp / f"{name}.npy", np.ascontiguousarray(arrays[name]), allow_pickle=False)
+        (tmp / DIGEST).write_text(shard_digest({n: arrays[n] for n in names}) + "\n")
     return final
 
 
@@ -184,6 +202,7 @@ class FrameDataset:
     meta: dict[str, Any]
     shards: list[dict[str, np.ndarray]]
     offsets: np.ndarray
+    indices: list[int]
 
     @staticmethod
     def open(root: str | Path) -> FrameDataset:
@@ -211,7 +230,7 @@ class FrameDataset:
             raise DatasetError(f"{root}: no complete shards")
         _check_complete(root, meta, indices, shards)
         sizes = [len(s["label"]) for s in shards]
-        return FrameDataset(root, meta, shards, np.concatenate([[0], np.cumsum(sizes)]))
+        return FrameDataset(root, meta, shards, np.concatenate([[0], np.cumsum(sizes)]), indices)
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
@@ -280,6 +299,53 @@ class FrameDataset:
     def families(self) -> list[str]:
         """Family name per index of the ``family`` field."""
         return list(self.meta.get("families", []))
+
+    def recorded_digests(self) -> list[str | None]:
+        """Each shard's digest as written with it (None for a shard written before digests)."""
+        out: list[str | None] = []
+        for index in self.indices:
+            path = self.root / shard_name(index) / DIGEST
+            if not path.is_file() or path.is_symlink():
+                out.append(None)
+                continue
+            text = path.read_bytes()[:80].decode("ascii", "replace")
+            if not DIGEST_RE.match(text):
+                raise DatasetError(f"{path}: not a SHA-256 digest (64 hex digits)")
+            out.append(text.strip())
+        return out
+
+    def verify(self) -> int:
+        """Recompute every shard's digest and compare it with the one written at collection:
+        a DatasetError names the first shard whose arrays changed since. Returns how many shards
+        had a digest to compare (datasets written before digests have none)."""
+        checked = 0
+        for index, arrays, recorded in zip(
+            self.indices, self.shards, self.recorded_digests(), strict=True
+        ):
+            if recorded is None:
+                continue
+            folder = self.root / shard_name(index)
+            extra = {  # an optional field that only some shards hold is not read, but digested
+                f: np.load(folder / f"{f}.npy", mmap_mode="r", allow_pickle=False)
+                for f in OPTIONAL_FIELDS
+                if f not in arrays and (folder / f"{f}.npy").is_file()
+            }
+            if shard_digest({**arrays, **extra}) != recorded:
+                raise DatasetError(
+                    f"{self.root / shard_name(index)}: its arrays differ from the digest written "
+                    f"with them ({DIGEST}): changed since collection"
+                )
+            checked += 1
+        return checked
+
+    def digest(self) -> str:
+        """Short identity (16 hex) of the dataset from ``meta.json`` and the shards' recorded
+        digests, without reading an array (a shard without one is digested now). Call
+        :meth:`verify` first where the content must be what the digests say."""
+        h = hashlib.sha256(json.dumps(self.meta, sort_keys=True, separators=(",", ":")).encode())
+        for arrays, recorded in zip(self.shards, self.recorded_digests(), strict=True):
+            h.update((recorded or shard_digest(arrays)).encode())
+        return h.hexdigest()[:16]
 
     def content_hash(self) -> str:
         """SHA-256 (hex) of what the dataset holds: ``meta.json`` as canonical JSON, then every

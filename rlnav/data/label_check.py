@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.data.collect import random_valid_pose
+from rlnav.data.labels import CostParams, Intrinsics, Labeller
 from rlnav.data.truth import visible_cloud, world_cloud
-from rlnav.labels import CostParams, Intrinsics, Labeller
-from rlnav.sim import Simulator
+from rlnav.sim.camera import Camera, CameraSpec, Scene
+from rlnav.sim.physics import Simulator
 from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
 

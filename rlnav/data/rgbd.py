@@ -4,7 +4,8 @@ Sources: NYUv2's labelled ``nyu_depth_v2_labeled.mat`` (HDF5 / MATLAB v7.3: ``im
 ``depths``, stored with MATLAB's axes reversed, so h5py reads (N, 3, W, H) and (N, W, H)), and a
 folder of colour / depth image pairs (TUM RGB-D style: 16-bit depth PNGs, metres = value /
 depth scale). Each frame is centre-cropped to the dataset's aspect ratio and resized, labelled by
-the same :class:`rlnav.labels.Labeller` as rendered frames, given normals by local least-squares
+the same :class:`rlnav.data.labels.Labeller` as rendered frames, given normals by local
+least-squares
 plane fits to its point cloud (as the paper did, after Silberman et al.), and ``safe`` flags judged
 from its own point cloud (``meta["safe_source"] == "point_cloud"``). The dataset is written to a
 temporary folder and renamed into place only when every frame converted: a failed import leaves
@@ -29,6 +30,7 @@ import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+from rlnav.core.files import TMP, disk_full, temporary_beside
 from rlnav.data.format import (
     FIELDS,
     FORMAT,
@@ -38,9 +40,8 @@ from rlnav.data.format import (
     write_meta,
     write_shard,
 )
-from rlnav.files import TMP, disk_full, temporary_beside
-from rlnav.labels import CostParams, Intrinsics, Labeller
-from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.data.labels import CostParams, Intrinsics, Labeller
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.world import ROBOT_RADIUS_M
 
 # NYUv2's Kinect RGB camera (the labelled frames are registered to it), 640 x 480.

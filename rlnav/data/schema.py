@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from rlnav.json_values import is_finite, is_whole
+from rlnav.core.json_values import is_finite, is_whole
 
 MAX_SHARDS = 100_000
 MAX_FRAMES = 1_000_000_000

@@ -9,8 +9,8 @@ from rich.console import Console
 from rich.table import Table
 
 from rlnav.data.format import FrameDataset
-from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.viz import save_figure
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
+from rlnav.sim.viz import save_figure
 
 # The authors' NYUv2 labels (1,449 frames), the paper's table, in primitive order (%).
 NYU_DISTRIBUTION = {

@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 
-from rlnav.camera import CameraSpec
-from rlnav.libm import apply_2x2, norm2
-from rlnav.primitives import PrimitiveSet
-from rlnav.sim import Simulator
+from rlnav.core.libm import apply_2x2, norm2
+from rlnav.sim.camera import CameraSpec
+from rlnav.sim.physics import Simulator
+from rlnav.sim.primitives import PrimitiveSet
 from rlnav.world.geometry import point_in_polygon, point_segment_distance
 from rlnav.world.world import ROBOT_RADIUS_M, World
 

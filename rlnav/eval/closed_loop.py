@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
-from rlnav.env import NavEnv
+from rlnav.sim.env import NavEnv
 
 
 @dataclass(frozen=True)

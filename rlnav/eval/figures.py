@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
+from rlnav.core.files import replacing
 from rlnav.eval.closed_loop import EpisodeRecord
-from rlnav.files import replacing
-from rlnav.viz import save_figure
+from rlnav.sim.viz import save_figure
 from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
 
@@ -169,8 +169,8 @@ MAX_EVALUATIONS_BYTES = 64 << 20
 def _curve_record(run: Path) -> tuple[dict[str, Any], Any]:
     """A PPO or BC run's record and its recipe, checked as ``rlnav eval`` checks them (types
     and ranges; a backbone that is registered or names ``package.module:Class``)."""
-    from rlnav.config import recipe_of_record
     from rlnav.perception.registry import known_backbones
+    from rlnav.runs.recipe import recipe_of_record
     from rlnav.runs.schema import RunError, read_record
 
     record = read_record(run, finished=False)

@@ -52,8 +52,8 @@ def recipe_hash(record: dict[str, Any], depth: int = 0) -> str:
 def checkpoint_identity(folder: Path) -> tuple[int, str]:
     """(training seed, recipe hash) of a LeRobot ``rlnav_bc`` checkpoint folder: the seed of
     its ``train_config.json`` (-1 when it has none) and a hash of its policy config."""
-    from rlnav.files import read_json
-    from rlnav.json_values import is_whole
+    from rlnav.core.files import read_json
+    from rlnav.core.json_values import is_whole
     from rlnav.runs.schema import RunError
 
     config = read_json(folder / "config.json", RunError)

@@ -17,13 +17,13 @@ import cv2
 import numpy as np
 import torch
 
-from rlnav import libm
-from rlnav.bootstrap import bootstrap_interval, ratio_of
+from rlnav.core import libm
+from rlnav.core.files import atomic_write
 from rlnav.data.format import FrameDataset
-from rlnav.files import atomic_write
-from rlnav.labels import goal_term
-from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.viz import depth_image, finite_json, normal_image, save_figure, save_png
+from rlnav.data.labels import goal_term
+from rlnav.eval.bootstrap import bootstrap_interval, ratio_of
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
+from rlnav.sim.viz import depth_image, finite_json, normal_image, save_figure, save_png
 
 EXAMPLES = 6  # frames in the examples figure
 

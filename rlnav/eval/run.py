@@ -24,6 +24,9 @@ from rich.progress import (
 from rich.table import Table
 
 from rlnav.agents import REFERENCE_NAMES, Policy, reference_policy
+from rlnav.core.files import atomic_write
+from rlnav.core.process_env import die_with_parent
+from rlnav.core.torch_setup import torch_settings
 from rlnav.eval.closed_loop import (
     EpisodeRecord,
     EvalSpec,
@@ -36,10 +39,7 @@ from rlnav.eval.closed_loop import (
 from rlnav.eval.figures import interval_plot, trajectories_figure, write_mp4
 from rlnav.eval.identity import keyed, recipe_hash
 from rlnav.eval.summary import cell, markdown_table, summarise
-from rlnav.files import atomic_write
-from rlnav.process_env import die_with_parent
-from rlnav.torch_setup import torch_settings
-from rlnav.viz import finite_json
+from rlnav.sim.viz import finite_json
 
 
 def resolve(target: str) -> tuple[PolicyKey, Policy]:

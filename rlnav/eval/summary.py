@@ -1,6 +1,6 @@
 """Aggregates of closed-loop episodes with 95% bootstrap intervals, and their tables.
 
-Intervals come from :func:`rlnav.bootstrap.bootstrap_intervals`: a two-way resampling over test
+Intervals come from :func:`rlnav.eval.bootstrap.bootstrap_intervals`: a two-way resampling over test
 worlds and, when a policy has several training seeds, over those seeds.
 """
 
@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from rlnav.bootstrap import (
+from rlnav.eval.bootstrap import (
     Statistic,
     bootstrap_intervals,
     intervals_overlap,

@@ -40,6 +40,9 @@ class RlnavBCConfig(PreTrainedConfig):
         are joined (``none``, ``stack``, ``late``, ``gru``; rlnav.perception.fusion).
         gru_hidden: the GRU's state size. n_primitives: number of actions. use_goal: read
         ``observation.goal`` when the dataset has it. label_smoothing: cross-entropy's.
+        flip_augmentation: mirror each training sample left to right with probability 1/2
+        (images, normals' x, goal bearing, primitive k -> 4 - k), as ``rlnav train --algo bc``
+        does with ``flip: true``, so that ``lerobot-train`` trains the same recipe.
         optimizer_*: the AdamW preset; scheduler_*: the cosine schedule (warm-up, decay steps and
         final rate).
 
@@ -65,6 +68,7 @@ class RlnavBCConfig(PreTrainedConfig):
     n_primitives: int = 5
     use_goal: bool = True
     label_smoothing: float = 0.0
+    flip_augmentation: bool = True
     optimizer_lr: float = 1e-3
     optimizer_weight_decay: float = 1e-4
     optimizer_grad_clip_norm: float = 10.0

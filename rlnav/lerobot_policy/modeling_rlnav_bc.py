@@ -27,11 +27,48 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor, nn
 
 from rlnav.data.batch import scaled_goal
-from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF, GOAL_KEY, RlnavBCConfig
+from rlnav.lerobot_policy.configuration_rlnav_bc import (
+    FEATURE_OF,
+    GOAL_KEY,
+    IMAGE_KEY,
+    RlnavBCConfig,
+)
 from rlnav.perception.fusion import FeatureWindow, GRUWindow, fuse, head_inputs
 from rlnav.perception.registry import Backbone, get_backbone
 
 FEATURES_KEY = "observation.features"  # a frozen backbone's features, when precomputed
+
+
+def mirrored(batch: dict[str, Tensor], flip: Tensor, n_primitives: int) -> dict[str, Tensor]:
+    """A LeRobot training batch with the samples where ``flip`` (B,) is True mirrored left to
+    right, the flip augmentation of every rlnav algo: images (and windows of them) reversed along
+    their width, the normals' x negated, the goal's bearing negated and primitive k replaced by
+    ``n_primitives - 1 - k`` (rlnav's primitive sets are mirror-symmetric, leftmost first). The
+    other samples, and the input tensors, are unchanged. ``action`` holds one primitive a sample
+    in any layout ((B,), (B, 1), or (1, B) after LeRobot's processor)."""
+    if not bool(flip.any()):
+        return batch
+    out = dict(batch)
+    if IMAGE_KEY in out:  # (B, [K,] 3, H, W)
+        rgb = out[IMAGE_KEY].clone()
+        rgb[flip] = rgb[flip].flip(-1)
+        out[IMAGE_KEY] = rgb
+    for name in ("depth", "normal"):  # (B, [K,] H, W, C)
+        key = FEATURE_OF[name]
+        if key in out:
+            v = out[key].clone()
+            v[flip] = v[flip].flip(-2)
+            if name == "normal":
+                v[flip, ..., 0] *= -1.0
+            out[key] = v
+    if GOAL_KEY in out:
+        goal = out[GOAL_KEY].clone()
+        goal[flip, ..., 1] *= -1.0
+        out[GOAL_KEY] = goal
+    action = out["action"].reshape(-1).clone()  # one primitive a sample: (B,), (B, 1) or (1, B)
+    action[flip] = n_primitives - 1 - action[flip]
+    out["action"] = action.reshape(out["action"].shape)
+    return out
 
 
 def image_hw(config: RlnavBCConfig) -> tuple[int, int]:
@@ -59,6 +96,9 @@ class RlnavBCPolicy(PreTrainedPolicy):
         )
         self.use_goal = bool(config.use_goal and GOAL_KEY in (config.input_features or {}))
         self.frames, self.fusion = config.n_obs_steps, config.fusion
+        # lerobot-train mirrors in forward; rlnav's own trainer mirrors its batches before
+        # (seeded per step, a frozen backbone's features precomputed for both) and turns it off
+        self.mirror_in_forward = config.flip_augmentation
         self.gru = (
             nn.GRU(config.features_dim, config.gru_hidden, batch_first=True)
             if self.fusion == "gru"
@@ -153,6 +193,13 @@ class RlnavBCPolicy(PreTrainedPolicy):
         return self._fuse(window, batch.get(GOAL_KEY))
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Any]]:
+        """Cross-entropy of a training batch; in training mode with ``flip_augmentation`` each
+        sample is mirrored with probability 1/2 first (:func:`mirrored`; torch's global generator,
+        which ``lerobot-train`` seeds and saves in its training state)."""
+        if self.training and self.mirror_in_forward and FEATURES_KEY not in batch:
+            action = batch["action"]  # one primitive a sample, whatever its layout
+            flip = torch.rand(action.numel(), device=action.device) < 0.5
+            batch = mirrored(batch, flip, self.config.n_primitives)
         logits = self.logits(batch)
         target = batch["action"].reshape(-1).long()
         loss = F.cross_entropy(logits, target, label_smoothing=self.config.label_smoothing)
@@ -187,7 +234,7 @@ def backbone_weights(config: RlnavBCConfig) -> dict[str, Tensor]:
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
-    from rlnav.files import read_json
+    from rlnav.core.files import read_json
 
     run = Path(config.init_from)
     try:

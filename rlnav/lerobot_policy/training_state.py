@@ -16,8 +16,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rlnav.files import read_json
-from rlnav.json_values import is_whole
+from rlnav.core.files import read_json
+from rlnav.core.json_values import is_whole
 from rlnav.runs.optimizer_state import same_structure
 from rlnav.runs.schema import RunError
 

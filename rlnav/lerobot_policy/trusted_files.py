@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from rlnav.files import read_json
+from rlnav.core.files import read_json
 from rlnav.runs.schema import RunError
 
 PROCESSOR_FILES = ("policy_preprocessor.json", "policy_postprocessor.json")

@@ -6,7 +6,7 @@ Every run folder holds ``config.json`` with at least::
     fusion    "none" (multi-frame fusions later) frames    observations per decision (1)
     seed      training seed                     recipe    the algo's settings, as used
     datasets  {role: {path, hash, frames}}      versions  python, torch, rlnav, ...
-    git_commit  the checkout's commit or null   machine   rlnav.torch_setup.machine_provenance()
+    git_commit  the checkout's commit or null   machine   core.torch_setup.machine_provenance()
     env       the NavEnv settings the policy acts in (image size, obs keys, task, goal)
     command   how to run it again               finished  true once the weights are final
 
@@ -22,9 +22,9 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-from rlnav.files import read_json
-from rlnav.json_values import is_finite
-from rlnav.process_env import portable_math_requested
+from rlnav.core.files import read_json
+from rlnav.core.json_values import is_finite
+from rlnav.core.process_env import portable_math_requested
 
 REQUIRED = ("algo", "backbone", "seed", "recipe")
 
@@ -210,12 +210,16 @@ def finished_before(
         changed = sorted(k for k, v in recipe.items() if old["recipe"].get(k) != v)
         raise RunError(f"{out}: --resume with other settings ({', '.join(changed)})")
     if recipe.get("reproducible"):
-        # Runs recorded before rlnav.portable_math existed carry no flag: MKL's vector math.
+        # Runs recorded before rlnav.core.portable_math existed carry no flag: MKL's vector math.
         was = bool((old.get("machine") or {}).get("portable_math", False))
         if was != portable_math_requested():
             raise RunError(
                 f"{out}: trained with "
-                + ("rlnav.portable_math" if was else "MKL's vector math (RLNAV_PORTABLE_MATH=0)")
+                + (
+                    "rlnav.core.portable_math"
+                    if was
+                    else "MKL's vector math (RLNAV_PORTABLE_MATH=0)"
+                )
                 + ", this process uses the other; --resume would mix them: use another --out or "
                 + ("unset RLNAV_PORTABLE_MATH" if was else "set RLNAV_PORTABLE_MATH=0")
             )

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rlnav import libm
+from rlnav.core import libm
 
 TEXTURE_SIZE = 32  # texels along each side of a square, tiling texture
 TEXTURE_KINDS = ("noise", "stripes", "checker", "bricks")

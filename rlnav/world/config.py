@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from rlnav.files import nesting_depth
+from rlnav.core.files import nesting_depth
 
 SPLITS = ("train", "val", "test")
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlnav.libm import norm2
+from rlnav.core.libm import norm2
 from rlnav.world.appearance import FURNITURE_MATERIAL, WALL_MATERIAL, random_appearance
 from rlnav.world.config import (
     ClutterParams,

@@ -7,7 +7,7 @@ import math
 import numba
 import numpy as np
 
-from rlnav.libm import dot2, norm2
+from rlnav.core.libm import dot2, norm2
 
 
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

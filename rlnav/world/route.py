@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rlnav.libm import apply_2x2
+from rlnav.core.libm import apply_2x2
 
 GOAL_AHEAD_M = 2.0  # the goal points at the route this far ahead of the robot's projection
 GOAL_MAX_M = 20.0  # upper bound of the goal distance

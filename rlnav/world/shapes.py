@@ -4,7 +4,8 @@ A box used to be ``local @ rotation + centre`` in numpy. The matrix product goes
 whose kernel is chosen per CPU at run time: on the Haswell kernel each vertex coordinate is
 ``fma(y, r1, x * r0)`` (one fused multiply-add), the SkylakeX kernel and a CPU without FMA round
 otherwise, so a world could move by the last bit from one machine to another. These kernels write
-that fused form out with LLVM's ``fma`` (``rlnav.libm.fma``: exact on every CPU; in software where
+that fused form out with LLVM's ``fma`` (``rlnav.core.libm.fma``: exact on every CPU; in software
+where
 the CPU lacks it) and use libm's ``cos`` and ``sin``, so every box is the one the numpy form gave
 on the machines the results were made on, and the same everywhere. ``tests/test_world_digest.py``
 holds worlds to those floats.
@@ -17,7 +18,7 @@ import math
 import numba
 import numpy as np
 
-from rlnav.libm import fma
+from rlnav.core.libm import fma
 
 
 @numba.njit(cache=True, nogil=True)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from rlnav.libm import apply_2x2, norm2
+from rlnav.core.libm import apply_2x2, norm2
 from rlnav.world.appearance import Appearance
 from rlnav.world.route import Route
 from rlnav.world.shapes import box_into, is_counter_clockwise, regular_polygon_into, wall_into

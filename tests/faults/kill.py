@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rlnav.files import is_temporary
+from rlnav.core.files import is_temporary
 from tests.reliability import tally
 
 
@@ -70,7 +70,7 @@ def whole_files(root: Path) -> list[str]:
 
 
 def temporaries(root: Path) -> list[Path]:
-    """Temporaries (rlnav.files) left anywhere under ``root``."""
+    """Temporaries (rlnav.core.files) left anywhere under ``root``."""
     return [p for p in Path(root).rglob(".*") if is_temporary(p)]
 
 

@@ -33,8 +33,11 @@ def test_collect_killed_at_random_moments_resumes_to_the_same_frames(tmp_path) -
         kill_and_check("SIGKILL of rlnav data collect", args, out, after)
     assert rlnav(*base, "--out", str(out), "--resume").returncode == 0
     for shard in sorted((tmp_path / "whole").glob("shard-*")):
-        for f in shard.iterdir():
+        assert {f.name for f in shard.iterdir()} == {f.name for f in (out / shard.name).iterdir()}
+        for f in shard.glob("*.npy"):
             assert np.array_equal(np.load(f), np.load(out / shard.name / f.name)), f
+        digest = (shard / "sha256").read_text()  # written with the shard, the same after kills
+        assert digest == (out / shard.name / "sha256").read_text()
     assert temporaries(out) == []
 
 

@@ -20,7 +20,7 @@ def _sets(**settings) -> tuple[str, ...]:
 
 
 def test_bc_training_killed_at_random_moments_resumes_to_the_same_weights(tmp_path) -> None:
-    from rlnav.demos import DemoSpec, record_demos
+    from rlnav.demos.record import DemoSpec, record_demos
 
     spec = DemoSpec(family="corridor", episodes=4, seed=3, size=(32, 40))
     demos = record_demos(spec, tmp_path / "demos", console=QUIET)

@@ -7,8 +7,8 @@ import cv2
 import numpy as np
 import pytest
 
-from rlnav.camera import Camera, CameraSpec, Scene
 from rlnav.data.format import FrameDataset
+from rlnav.sim.camera import Camera, CameraSpec, Scene
 from rlnav.world import generate_world, load_family
 from tests.conftest import free_poses
 

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.window import MAX_FRAMES
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES
+from rlnav.runs.recipe import load_recipe, recipes_dir, setting
 
 
 @dataclass(frozen=True)

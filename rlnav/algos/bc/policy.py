@@ -15,8 +15,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from rlnav.core.files import read_json
 from rlnav.eval.closed_loop import PolicyKey
-from rlnav.files import read_json
 from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF
 from rlnav.runs.schema import RunError
 
@@ -134,7 +134,7 @@ def load_bc_run(run: Path, record: dict[str, Any]) -> LeRobotPolicy:
     """A finished ``rlnav train --algo bc`` run's policy (its ``pretrained_model/``, the best
     checkpoint), checked against the run's record."""
     from rlnav.algos.bc.config import BCConfig
-    from rlnav.config import recipe_of_record
+    from rlnav.runs.recipe import recipe_of_record
     from rlnav.runs.schema import RunError
 
     recipe_of_record(BCConfig, record, run / "config.json")  # types and ranges

@@ -43,9 +43,18 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from rlnav.algos.bc.config import BCConfig
+from rlnav.algos.bc.select import validation_spec
+from rlnav.core.files import (
+    atomic_write,
+    read_json,
+    replacing,
+    sweep_temporaries,
+    temporary_beside,
+)
+from rlnav.core.torch_setup import torch_settings
 from rlnav.data.format import DatasetError
 from rlnav.data.window import delta_indices, window_rows
-from rlnav.demos import (
+from rlnav.demos.record import (
     REPO_ID,
     SPEC_FILE,
     DemoSpec,
@@ -55,20 +64,12 @@ from rlnav.demos import (
     read_spec,
     write_episodes,
 )
-from rlnav.demos_schema import check_spec, demos_content_hash
-from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
-from rlnav.files import (
-    atomic_write,
-    read_json,
-    replacing,
-    sweep_temporaries,
-    temporary_beside,
-)
-from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY
+from rlnav.demos.schema import check_spec, demos_content_hash
+from rlnav.eval.closed_loop import PolicyKey, env_for, evaluate_policy
+from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY, mirrored
 from rlnav.perception.registry import get_backbone
-from rlnav.primitives import DEFAULT_PRIMITIVES
 from rlnav.runs.schema import RunError, base_record, check_row, finished_before
-from rlnav.torch_setup import torch_settings
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 
 BEST = "pretrained_model"
 
@@ -159,18 +160,12 @@ class FrameCache:
         action = self.data["action"][idx].clone()
         out: dict[str, torch.Tensor] = {}
         extra = {k: self.data[k][rows].clone() for k in ("depth", "normal") if k in self.data}
-        if flip is not None and bool(flip.any()):
-            rgb[flip] = rgb[flip].flip(-1)  # (B, [K,] 3, H, W): mirror the width
-            for key, v in extra.items():  # (B, [K,] H, W, C)
-                v[flip] = v[flip].flip(-2)
-                if key == "normal":
-                    v[flip, ..., 0] *= -1.0
-            goal[flip, ..., 1] *= -1.0
-            action[flip] = torch.as_tensor(DEFAULT_PRIMITIVES.flip_index(action[flip].numpy()))
         out["observation.images.rgb"] = rgb
         for key, v in extra.items():
             out[f"observation.{key}"] = v
         out["observation.goal"], out["action"] = goal, action
+        if flip is not None:  # the augmentation lerobot-train applies in the policy's forward
+            out = mirrored(out, flip, len(DEFAULT_PRIMITIVES))
         if pad is not None:
             for name in [n for n in out if n.startswith("observation.")]:
                 out[f"{name}_is_pad"] = pad
@@ -234,6 +229,7 @@ class BCTrainer:
                 head_hidden=cfg.head_hidden,
                 use_goal=cfg.use_goal,
                 label_smoothing=cfg.label_smoothing,
+                flip_augmentation=cfg.flip,
                 n_obs_steps=cfg.frames,
                 fusion=cfg.fusion,
                 optimizer_lr=cfg.lr,
@@ -249,6 +245,7 @@ class BCTrainer:
         meta = self.demos_ds.meta
         try:
             self.policy = make_policy(self.policy_cfg, ds_meta=meta)
+            self.policy.mirror_in_forward = False  # sample() mirrors, seeded per step
         except ValueError as exc:
             msg = str(exc)
             raise RunError(msg if msg.startswith("init_from") else f"{self.demos}: {msg}") from None
@@ -368,9 +365,7 @@ class BCTrainer:
         )
 
         policy = self.live_policy()
-        spec = EvalSpec(
-            self.spec.family, self.spec.task, "val", self.cfg.eval_episodes, seed=10_000
-        )
+        spec = validation_spec(self.spec.family, self.spec.task, self.cfg.eval_episodes)
         records = evaluate_policy(
             policy, PolicyKey("bc", self.backbone), spec, env=env_for(policy, spec)
         )
@@ -494,7 +489,7 @@ class BCTrainer:
         become ``dagger/round-r`` (written once; a resumed run reads it back) and join the
         training frames."""
         from rlnav.agents.expert import Expert
-        from rlnav.demos import demo_env
+        from rlnav.demos.record import demo_env
 
         root = self.out / "dagger" / f"round-{r}"
         if not root.is_dir():

@@ -9,10 +9,10 @@ from typing import Any
 from rlnav.algos.ppo.model import (
     policy_kwargs,
 )
-from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.window import MAX_FRAMES
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
+from rlnav.runs.recipe import load_recipe, recipes_dir, setting
 from rlnav.runs.schema import (
     RunError,
 )

@@ -27,8 +27,8 @@ from torch import Tensor, nn
 
 from rlnav.data.batch import obs_to_tensors, scaled_goal
 from rlnav.data.window import frame_history
-from rlnav.env import NavEnv
 from rlnav.perception.registry import Backbone, get_backbone
+from rlnav.sim.env import NavEnv
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 #: PPO fusions over a frame window; ``gru`` is recurrent instead (sb3-contrib's RecurrentPPO).

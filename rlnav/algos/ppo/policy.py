@@ -141,8 +141,8 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     the SB3 zip beside it is for SB3 users and is never read here)."""
     from rlnav.algos.ppo.config import PPOConfig
     from rlnav.algos.ppo.model import build_policy
-    from rlnav.config import recipe_of_record
     from rlnav.runs.load import check_parameters
+    from rlnav.runs.recipe import recipe_of_record
     from rlnav.runs.schema import load_weights
 
     source = Path(run) / "config.json"

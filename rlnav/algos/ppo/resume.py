@@ -33,8 +33,8 @@ from safetensors.torch import load_file, save_file
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
 
-from rlnav.files import atomic_write, read_json, replacing
-from rlnav.json_values import is_finite, is_whole
+from rlnav.core.files import atomic_write, read_json, replacing
+from rlnav.core.json_values import is_finite, is_whole
 from rlnav.runs.schema import RunError
 
 TENSORS = "rollout.safetensors"

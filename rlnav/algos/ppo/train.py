@@ -62,11 +62,11 @@ from rlnav.algos.ppo.model import (
 from rlnav.algos.ppo.policy import SB3Policy, prefixed
 from rlnav.algos.ppo.resume import EpisodeReplay, restore_rollout_state, save_rollout_state
 from rlnav.algos.supervised.policy import load_classifier
+from rlnav.core.files import atomic_write, read_json, replacing, sweep_temporaries
+from rlnav.core.json_values import is_finite
+from rlnav.core.torch_setup import torch_settings
 from rlnav.data.window import frame_history
-from rlnav.env import NavEnv, in_one_thread
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
-from rlnav.files import atomic_write, read_json, replacing, sweep_temporaries
-from rlnav.json_values import is_finite
 from rlnav.perception.registry import Backbone, get_backbone
 from rlnav.runs.optimizer_state import check_optimizer_state
 from rlnav.runs.schema import (
@@ -76,7 +76,7 @@ from rlnav.runs.schema import (
     finished_before,
     load_checkpoint,
 )
-from rlnav.torch_setup import torch_settings
+from rlnav.sim.env import NavEnv, in_one_thread
 
 PREFETCH_WORLDS = 32  # per training worker: about a rollout's resets with an untrained policy
 

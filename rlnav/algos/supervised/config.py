@@ -6,10 +6,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rlnav.config import load_recipe, recipes_dir, setting
 from rlnav.data.window import MAX_FRAMES
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES
+from rlnav.runs.recipe import load_recipe, recipes_dir, setting
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ class SupervisedConfig:
     # collected with windows at least that long) fused by `fusion` (rlnav.perception.fusion).
     frames: int = setting(1, 1, MAX_FRAMES)
     fusion: str = setting("none", choices=FUSIONS)
-    # Weights that do not depend on the CPU (rlnav.torch_setup); about 2x slower to train.
+    # Weights that do not depend on the CPU (rlnav.core.torch_setup); about 2x slower to train.
     reproducible: bool = True
 
 

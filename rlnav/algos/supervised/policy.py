@@ -78,7 +78,7 @@ def load_classifier(run: Path) -> tuple[Classifier, dict]:
 
 def _load_classifier(run: Path) -> tuple[Classifier, dict]:
     from rlnav.algos.supervised.config import SupervisedConfig
-    from rlnav.config import recipe_of_record
+    from rlnav.runs.recipe import recipe_of_record
 
     record = read_record(run)
     if record["algo"] != "supervised":

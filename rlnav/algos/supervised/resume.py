@@ -20,8 +20,8 @@ from typing import Any
 
 import torch
 
-from rlnav.files import MAX_JSON_DEPTH, nesting_depth
-from rlnav.json_values import is_finite, is_whole
+from rlnav.core.files import MAX_JSON_DEPTH, nesting_depth
+from rlnav.core.json_values import is_finite, is_whole
 from rlnav.runs.optimizer_state import check_optimizer_state
 from rlnav.runs.schema import RunError, check_finite, check_row, load_checkpoint
 

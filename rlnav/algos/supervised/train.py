@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import hashlib
 import json
 import time
 from collections.abc import Iterator
@@ -38,24 +37,16 @@ from rlnav.algos.supervised.config import SupervisedConfig
 from rlnav.algos.supervised.model import Classifier, build_model
 from rlnav.algos.supervised.policy import load_classifier
 from rlnav.algos.supervised.resume import read_checkpoint
+from rlnav.core.files import atomic_write, replacing, sweep_temporaries
+from rlnav.core.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.data.batch import BATCH_FIELDS, IMAGE_FIELDS, to_batch
 from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.data.labels import goal_labels
 from rlnav.data.window import require_windows, take_windows
-from rlnav.files import atomic_write, replacing, sweep_temporaries
-from rlnav.labels import goal_labels
 from rlnav.perception.fusion import FusedClassifier
 from rlnav.perception.registry import TwoStageBackbone, get_backbone
 from rlnav.runs.schema import base_record, finished_before
-from rlnav.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.world.config import ConfigError
-
-
-def dataset_hash(ds: FrameDataset) -> str:
-    """Short hash of a dataset's meta.json and shard sizes (its identity, cheaply; the same for
-    two datasets whose pixels differ: ``FrameDataset.content_hash`` covers the content)."""
-    h = hashlib.sha256((ds.root / "meta.json").read_bytes())
-    h.update(np.asarray(ds.offsets).tobytes())
-    return h.hexdigest()[:16]
 
 
 def ensure_dataset(
@@ -195,6 +186,8 @@ def train_supervised(
     val = ensure_dataset(
         cfg.val_data, cfg.family, "val", cfg.val_frames, cfg.data_seed + 1, console, cfg.frames
     )
+    for ds in (train, val):  # the shards are what was collected, before they are recorded
+        ds.verify()
     train.require_split("train", "train_data")
     val.require_split("val", "val_data")
     require_windows(train, cfg.frames, "train_data")
@@ -258,13 +251,13 @@ def _train(
         datasets={
             "train": {
                 "path": str(cfg.train_data),
-                "hash": dataset_hash(train),
+                "hash": train.digest(),
                 "content_sha256": train.content_hash(),
                 "frames": len(train),
             },
             "val": {
                 "path": str(cfg.val_data),
-                "hash": dataset_hash(val),
+                "hash": val.digest(),
                 "content_sha256": val.content_hash(),
                 "frames": len(val),
             },

@@ -18,7 +18,7 @@ from typing import Any
 from rich.console import Console
 
 from rlnav.agents.base import Policy
-from rlnav.config import load_recipe, recipe_of_record, setting
+from rlnav.runs.recipe import load_recipe, recipe_of_record, setting
 
 RECIPE = Path(__file__).resolve().parent.parent / "a2c.yaml"
 NET_ARCH = {"net_arch": {"pi": [16], "vf": [16]}}
@@ -69,7 +69,7 @@ def _actor_critic(record: dict[str, Any]) -> tuple[Any, tuple[str, ...]]:
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
     from rlnav.algos.ppo.model import policy_kwargs, sb3_space
-    from rlnav.env import NavEnv
+    from rlnav.sim.env import NavEnv
 
     env = NavEnv(**record["env"])
     space = env.observation_space
@@ -90,10 +90,10 @@ def train_run(
     from stable_baselines3.common.env_util import make_vec_env
 
     from rlnav.algos.ppo.model import policy_kwargs
-    from rlnav.env import NavEnv
-    from rlnav.files import atomic_write
+    from rlnav.core.files import atomic_write
+    from rlnav.core.torch_setup import machine_provenance, torch_settings
     from rlnav.runs.schema import base_record, finished_before
-    from rlnav.torch_setup import machine_provenance, torch_settings
+    from rlnav.sim.env import NavEnv
 
     if finished_before(out, "a2c", backbone, seed, asdict(cfg), resume):
         return

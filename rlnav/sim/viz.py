@@ -10,10 +10,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from rlnav.camera import Camera, CameraSpec, Frame, Scene
-from rlnav.files import atomic_write, replacing
-from rlnav.primitives import DEFAULT_PRIMITIVES
-from rlnav.topdown import draw_topdown
+from rlnav.core.files import atomic_write, replacing
+from rlnav.sim.camera import Camera, CameraSpec, Frame, Scene
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
+from rlnav.sim.topdown import draw_topdown
 from rlnav.world.world import World
 
 

@@ -1,6 +1,6 @@
 """A fuzz of world generation as the env uses it: many resets, each checked independently.
 
-For each reset of a :class:`rlnav.env.NavEnv` (a world drawn from the train split, the start
+For each reset of a :class:`rlnav.sim.env.NavEnv` (a world drawn from the train split, the start
 pose with its random jitter) it checks, by code other than the generator's:
 
 - the robot's disc at the start pose is clear of every obstacle: the pose is outside every
@@ -57,7 +57,7 @@ def fuzz_worlds(
 ) -> FuzzReport:
     """Reset a train-split NavEnv of ``family`` ``worlds`` times (seeded) and check each
     world (see the module doc)."""
-    from rlnav.env import NavEnv
+    from rlnav.sim.env import NavEnv
 
     env = NavEnv(family, split="train", size=(8, 10))  # the checks need no pixels
     report = FuzzReport(family)

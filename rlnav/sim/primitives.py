@@ -14,7 +14,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from rlnav import libm
+from rlnav.core import libm
 
 PATH_LENGTH_M = 2.44  # length of every default primitive
 POINTS_PER_PATH = 28  # samples a path, as in the authors' path_five.txt

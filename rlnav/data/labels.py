@@ -37,8 +37,8 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
-from rlnav import libm
-from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
+from rlnav.core import libm
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
 
 COLLISION_COST = 10.0  # authors: a normalised obstacle cost for a colliding primitive
 # Authors' smoothness after the affine fit (see module doc): straight and sharp-turn values / 0.6.

@@ -72,7 +72,7 @@ def bench_one(
             "backbone_mode": mode,
         }
         if mode != "scratch":
-            from rlnav.demos import read_spec
+            from rlnav.demos.record import read_spec
 
             size = (read_spec(demos) or {}).get("size", [64, 80])
             overrides["init_from"] = _frozen_start(backbone, 256, size, Path(tmp))
@@ -88,7 +88,7 @@ def bench_one(
             if way == "rlnav":
                 batches = (trainer.pre(trainer.sample(i)) for i in range(steps + WARMUP))
             else:
-                from rlnav.demos import open_demos
+                from rlnav.demos.record import open_demos
 
                 loader = torch.utils.data.DataLoader(
                     open_demos(demos),

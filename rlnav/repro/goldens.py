@@ -15,9 +15,9 @@ Each layer is computed from seeds alone and hashed (SHA-256 over the arrays' byt
 | ``logits`` | the trained two-stage classifier's logits on fixed frames |
 | ``policy-gradient`` | the two-stage net after 4 steps of PPO's clipped loss with entropy |
 
-The torch layers need the reproducible mode (``rlnav.process_env``), set
+The torch layers need the reproducible mode (``rlnav.core.process_env``), set
 before torch is imported. The committed values are in ``goldens.json`` beside this module, with
-where they were made. ``rlnav doctor`` checks them; ``python -m rlnav.goldens --json`` prints
+where they were made. ``rlnav doctor`` checks them; ``python -m rlnav.repro.goldens --json`` prints
 this machine's. docs/reproducibility.md says what is promised.
 """
 
@@ -99,7 +99,7 @@ def _frames() -> dict[str, str]:
 
 
 def _flights() -> str:
-    from rlnav.env import NavEnv
+    from rlnav.sim.env import NavEnv
 
     h = _Hash()
     for i, family in enumerate(FAMILIES):
@@ -127,7 +127,7 @@ def _agents() -> str:
     from rlnav.agents.base import PRIVILEGED_KEY
     from rlnav.agents.expert import Expert
     from rlnav.agents.reference import RouteFollower
-    from rlnav.env import NavEnv
+    from rlnav.sim.env import NavEnv
 
     h = _Hash()
     expert, follower = Expert(), RouteFollower()
@@ -160,12 +160,12 @@ def _dataset() -> str:
 
 
 def _torch_layers() -> dict[str, str]:
-    from rlnav.torch_setup import process_is_reproducible
+    from rlnav.core.torch_setup import process_is_reproducible
 
     if not process_is_reproducible():
         raise RuntimeError(
             "the training goldens need the reproducible mode, set before torch is imported "
-            "(rlnav.process_env.apply_reproducible_env; the rlnav command does it)"
+            "(rlnav.core.process_env.apply_reproducible_env; the rlnav command does it)"
         )
     out: dict[str, str] = {}
     out["training"], out["logits"] = _train_probe()
@@ -178,7 +178,7 @@ def _train_probe() -> tuple[str, str]:
     import torch
 
     from rlnav.algos.supervised.model import build_model
-    from rlnav.torch_setup import torch_settings
+    from rlnav.core.torch_setup import torch_settings
 
     trained = {}
     with torch_settings(2, reproducible=True):
@@ -215,7 +215,7 @@ def _policy_gradient_probe() -> str:
     import torch
 
     from rlnav.algos.supervised.model import build_model
-    from rlnav.torch_setup import torch_settings
+    from rlnav.core.torch_setup import torch_settings
 
     with torch_settings(2, reproducible=True):
         torch.manual_seed(0)
@@ -292,7 +292,7 @@ def read_goldens(path: Path = GOLDENS_FILE) -> tuple[dict[str, str], str]:
     Raises:
         ValueError: the file is not such a record (the message names the file and the key).
     """
-    from rlnav.files import read_json
+    from rlnav.core.files import read_json
 
     record = read_json(Path(path), ValueError)
     digests = record.get("digests") if isinstance(record, dict) else None
@@ -321,17 +321,17 @@ def differing(found: dict[str, str], golden: dict[str, str] | None = None) -> li
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m rlnav.goldens [--layers a,b] [--json] [--write]``: this machine's digests;
+    """``python -m rlnav.repro.goldens [--layers a,b] [--json] [--write]``: this machine's digests;
     ``--write`` replaces the committed ones (run it only on the reference machine)."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m rlnav.goldens", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m rlnav.repro.goldens", description=__doc__)
     parser.add_argument("--layers", default=",".join(LAYERS))
     parser.add_argument("--json", action="store_true", help="print the digests as JSON")
     parser.add_argument("--write", metavar="WHERE", help="write goldens.json, saying where made")
     args = parser.parse_args(argv)
     if any(layer in TORCH_LAYERS for layer in args.layers.split(",")):
-        from rlnav.process_env import apply_reproducible_env
+        from rlnav.core.process_env import apply_reproducible_env
 
         if "torch" not in sys.modules:
             apply_reproducible_env()

@@ -18,7 +18,7 @@ from rlnav.world.config import ConfigError, read_yaml, shown, unknown_key_error
 
 def recipes_dir(folder: str) -> Path:
     """A top-level data folder (``policies``, ``baselines``) of the checkout or the install."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     if (root / "pyproject.toml").is_file() and (root / folder).is_dir():
         return root / folder
     return Path(str(importlib.resources.files("rlnav") / "_data" / folder))

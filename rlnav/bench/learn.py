@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 from rich.console import Console
 
-from rlnav.env import NavEnv
+from rlnav.sim.env import NavEnv
 
 EPISODE_STEPS = 8  # about a random policy's episode length in rlnav's worlds
 
@@ -61,7 +61,7 @@ def ppo_rate(backbone: str, mode: str, zero_cost: bool, updates: int = 2) -> flo
     """Env steps per second of PPO iterations (collect + train) for one configuration."""
     from rlnav.algos.ppo.config import load_config
     from rlnav.algos.ppo.train import PPOTrainer
-    from rlnav.torch_setup import torch_settings
+    from rlnav.core.torch_setup import torch_settings
 
     cfg = load_config(overrides={"backbone_mode": mode, "eval_freq": 0, "reproducible": False})
     with torch_settings(cfg.threads, deterministic=False, reproducible=False), \

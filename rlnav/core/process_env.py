@@ -1,8 +1,8 @@
 """The process settings of rlnav's reproducible mode, without importing torch.
 
 The libraries under torch read these environment variables once, when torch first uses them,
-so the ``rlnav`` command sets them before anything imports torch (``rlnav.torch_setup`` explains
-each setting and re-exports these names).
+so the ``rlnav`` command sets them before anything imports torch (``rlnav.core.torch_setup``
+explains each setting and re-exports these names).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ SETTINGS_ENV = (
 
 
 def portable_math_requested() -> bool:
-    """Whether the reproducible mode replaces MKL's vector math (``rlnav.portable_math``): yes,
+    """Whether the reproducible mode replaces MKL's vector math (``rlnav.core.portable_math``): yes,
     unless ``RLNAV_PORTABLE_MATH=0`` (the math of results trained before it was the default)."""
     return os.environ.get("RLNAV_PORTABLE_MATH", "1") != "0"
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 
-from rlnav.env import NavEnv, in_one_thread
+from rlnav.sim.env import NavEnv, in_one_thread
 
 WARMUP_SHARE = 0.1  # the first 10% of the steps fill caches and are not counted as growth
 
@@ -105,7 +105,7 @@ def plot_soak(result: SoakResult, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rlnav.viz import save_figure
+    from rlnav.sim.viz import save_figure
 
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.plot(result.steps, result.rss_mib, marker=".", lw=1)

@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
+from rlnav.core.files import read_json
+from rlnav.core.json_values import is_whole
 from rlnav.data.format import DatasetError
-from rlnav.env import MAX_IMAGE_PX
-from rlnav.files import read_json
-from rlnav.json_values import is_whole
-from rlnav.primitives import DEFAULT_PRIMITIVES
+from rlnav.sim.env import MAX_IMAGE_PX
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 from rlnav.world.config import ConfigError, resolve_family_path
 
 MAX_EPISODES = 10_000_000
@@ -44,7 +44,7 @@ FINITE_COLUMNS = (
 def check_spec(path: Path, raw: Any) -> dict[str, Any]:
     """``raw`` (the parsed ``rlnav_demos.json`` at ``path``) as :class:`DemoSpec` keyword
     arguments (tuples for lists), or a DatasetError naming the file and the key."""
-    from rlnav.demos import DEMO_IMAGES, TASK_PROMPTS, DemoSpec
+    from rlnav.demos.record import DEMO_IMAGES, TASK_PROMPTS, DemoSpec
 
     if not isinstance(raw, dict):
         raise DatasetError(
@@ -139,7 +139,7 @@ def _check_features(info_path: Path, info: dict[str, Any], spec: Any) -> None:
     and LeRobot's own), each of its dtype and shape."""
     from lerobot.utils.constants import DEFAULT_FEATURES
 
-    from rlnav.demos import features as recorded
+    from rlnav.demos.record import features as recorded
 
     features = info.get("features")
     if not isinstance(features, dict):
@@ -369,7 +369,7 @@ def _check_order(path: Path, info: dict[str, Any], first: int, v: dict[str, np.n
 def check_demos(root: Path) -> Any:
     """The :class:`DemoSpec` a demo dataset at ``root`` was recorded with, after checking its
     spec, ``meta/info.json`` and every data file against each other (see module doc)."""
-    from rlnav.demos import SPEC_FILE, DemoSpec
+    from rlnav.demos.record import SPEC_FILE, DemoSpec
 
     root = Path(root)
     spec_path = root / "meta" / SPEC_FILE

@@ -15,7 +15,7 @@ function compiled here by numba that computes the same thing on every CPU:
 - ``sqrt``: IEEE's correctly rounded root (one instruction);
 - ``exp``, ``log``, ``tanh``, ``sin``, ``cos``, ``tan``, ``acos``, ``asin``, ``atan``,
   ``erf``, ``erfc``, ``log2``, ``log10``: the C library's double-precision function (float32
-  arguments widened, the result rounded once to float32), as ``rlnav.libm`` does for worlds;
+  arguments widened, the result rounded once to float32), as ``rlnav.core.libm`` does for worlds;
 - ``trunc``: exact everywhere, computed here too so that every slot is covered.
 - ``erfinv`` has no C-library form; its slots stay MKL's (``UNREPLACED``; rlnav's networks and
   LeRobot's policy here never call it).
@@ -376,7 +376,7 @@ def _swap_in() -> None:
     missing = set(slots) - set(table) - UNREPLACED
     if missing:
         raise RuntimeError(
-            f"{path} calls MKL vector-math functions rlnav.portable_math does not replace: "
+            f"{path} calls MKL vector-math functions rlnav.core.portable_math does not replace: "
             f"{sorted(missing)}"
         )
     for name, offset in slots.items():

@@ -2,7 +2,8 @@
 
 It prints what decides the last bits here (the CPU and its vector extensions, numpy's SIMD
 dispatch, OpenBLAS's kernel, the C library, torch's kernels and the reproducible settings in
-force), then recomputes every layer of :mod:`rlnav.goldens` (worlds, frames, labels, flights, a
+force), then recomputes every layer of :mod:`rlnav.repro.goldens` (worlds, frames, labels,
+flights, a
 dataset, a few training steps, logits) and compares each with the committed digest, naming the
 layers that differ. The first layer that differs is where this machine parts from the others.
 """
@@ -20,8 +21,8 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from rlnav import goldens
-from rlnav.cpuinfo import cpu_info
+from rlnav.core.cpuinfo import cpu_info
+from rlnav.repro import goldens
 
 
 def _cpu_info() -> dict[str, Any]:
@@ -65,7 +66,7 @@ def _openblas_core() -> str:
 
 def machine_record() -> dict[str, Any]:
     """What decides the numbers on this machine (everything but torch's, which
-    ``rlnav.torch_setup.machine_provenance`` gives)."""
+    ``rlnav.core.torch_setup.machine_provenance`` gives)."""
     import numba
 
     return {
@@ -111,7 +112,7 @@ def _print_record(record: dict[str, Any], console: Console) -> None:
         table.add_row("reproducible mode", "yes" if torch["reproducible_mode"] else "NO")
         kept = torch["mkl_vector_math_kept"]
         table.add_row(
-            "MKL vector math (rlnav.portable_math)",
+            "MKL vector math (rlnav.core.portable_math)",
             f"{len(torch['mkl_vector_math_replaced'])} functions replaced"
             + (f"; kept: {' '.join(kept)}" if kept else ""),
         )
@@ -137,8 +138,8 @@ def run_doctor(
     if any(layer in goldens.TORCH_LAYERS for layer in layers):
         import torch
 
-        from rlnav.portable_math import replaced_slots
-        from rlnav.torch_setup import torch_settings
+        from rlnav.core.portable_math import replaced_slots
+        from rlnav.core.torch_setup import torch_settings
 
         with torch_settings(2, reproducible=True) as prov:
             slots = replaced_slots()
@@ -172,7 +173,7 @@ def run_doctor(
     console.print(table)
     took = time.perf_counter() - started
     if record_out is not None:
-        from rlnav.files import atomic_write
+        from rlnav.core.files import atomic_write
 
         record["digests"] = found
         record["differ"] = bad

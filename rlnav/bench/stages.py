@@ -21,8 +21,8 @@ import numpy as np
 import torch
 
 from rlnav.agents.base import Policy
-from rlnav.camera import Camera, CameraSpec, Scene
-from rlnav.env import NavEnv
+from rlnav.sim.camera import Camera, CameraSpec, Scene
+from rlnav.sim.env import NavEnv
 from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
 
@@ -212,7 +212,7 @@ def one_core() -> Iterator[None]:
 
 def label_rate(seconds: float = 1.0, batch: int = 64) -> Callable[[], float]:
     """A pass labelling batches of rendered 64x80 depth images (the default cost)."""
-    from rlnav.labels import Intrinsics, Labeller
+    from rlnav.data.labels import Intrinsics, Labeller
 
     spec = CameraSpec()
     cam = Camera(spec)
@@ -315,8 +315,8 @@ def import_rate(folder: Path, out: Path, size: tuple[int, int], frames: int) -> 
 
     from rich.console import Console
 
+    from rlnav.data.labels import Intrinsics
     from rlnav.data.rgbd import import_rgbd, pair_by_name, read_rgbd_pairs
-    from rlnav.labels import Intrinsics
 
     files = pair_by_name(
         sorted((folder / "rgb").iterdir()), sorted((folder / "depth").iterdir()), folder
@@ -383,15 +383,15 @@ def bench_perception(
     training throughput with the share of time spent waiting for data, with and without the
     reproducible mode's oneDNN and NNPACK switch (the same process: its MKL branch and ATen
     capability are the ones it started with), and in reproducible mode with MKL's own vector math
-    (``RLNAV_PORTABLE_MATH=0``) to price ``rlnav.portable_math``."""
+    (``RLNAV_PORTABLE_MATH=0``) to price ``rlnav.core.portable_math``."""
     import tempfile
 
     from rich.console import Console
 
     from rlnav.algos.supervised.config import load_config
     from rlnav.algos.supervised.train import train_supervised
+    from rlnav.core.torch_setup import configure_torch
     from rlnav.perception.registry import PrimitiveClassifier, get_backbone
-    from rlnav.torch_setup import configure_torch
 
     configure_torch(threads)
     chain = PrimitiveClassifier(get_backbone("two-stage")()).eval()
@@ -462,7 +462,7 @@ def bench_perception(
                 training[f"{phase} training samples/s (fast)"]
                 / training[f"{phase} training samples/s (reproducible)"]
             )
-            training[f"{phase} portable-math cost (MKL's math / rlnav.portable_math)"] = (
+            training[f"{phase} portable-math cost (MKL's math / rlnav.core.portable_math)"] = (
                 training[f"{phase} training samples/s (reproducible, MKL vector math)"]
                 / training[f"{phase} training samples/s (reproducible)"]
             )
@@ -530,8 +530,8 @@ def bench_fusion(
     policy, and each fusion over windows of ``frames`` frames, as the algo's policy class flies
     a run (a new 64x80 observation and goal per decision, the backbone once per frame, the
     window of features kept; PPO's gru is recurrent, one frame a step)."""
+    from rlnav.core.torch_setup import configure_torch
     from rlnav.perception.fusion import FUSIONS
-    from rlnav.torch_setup import configure_torch
 
     configure_torch(threads)
     rng = np.random.default_rng(0)

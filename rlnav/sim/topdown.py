@@ -7,8 +7,8 @@ import math
 import cv2
 import numpy as np
 
-from rlnav.libm import apply_2x2
-from rlnav.primitives import PrimitiveSet
+from rlnav.core.libm import apply_2x2
+from rlnav.sim.primitives import PrimitiveSet
 from rlnav.world.world import World
 
 BACKGROUND = (236, 236, 232)

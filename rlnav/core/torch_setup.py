@@ -15,7 +15,7 @@ Two layers, because torch reads some settings once per process and others at any
   blocking from the CPU they run on; oneDNN promises bit-identical results only on one
   platform), so convolutions run as im2col + MKL GEMM, and MKL's vector math (``sqrt``,
   ``exp``, ``log``, ``tanh`` ..., which ``MKL_CBWR`` does not pin) replaced by
-  ``rlnav.portable_math``; restored on exit so that a caller's process is unchanged.
+  ``rlnav.core.portable_math``; restored on exit so that a caller's process is unchanged.
 
 Measured on this project's machine (AMD EPYC, AVX2), with 15 Adam steps of the two-stage and
 direct-RGB classifiers: each of the ATen capability, MKL's branch, oneDNN's ISA and the thread
@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from rlnav.cpuinfo import cpu_info
-from rlnav.process_env import (
+from rlnav.core.cpuinfo import cpu_info
+from rlnav.core.process_env import (
     REPRODUCIBLE_ENV,
     SETTINGS_ENV,
     apply_reproducible_env,
@@ -80,7 +80,7 @@ def torch_settings(
 
     With ``portable_math`` (default: yes, unless ``RLNAV_PORTABLE_MATH=0``), reproducible mode
     also computes what libtorch sends to MKL's vector math (``sqrt``, ``exp``, ``log``, ``tanh``
-    ...) by one code path on every CPU (``rlnav.portable_math``; process-wide while the block
+    ...) by one code path on every CPU (``rlnav.core.portable_math``; process-wide while the block
     runs).
 
     Yields the provenance of the settings in force (``machine_provenance``). Without the flush,
@@ -103,7 +103,7 @@ def torch_settings(
         portable_math = portable_math_requested()
     portable: contextlib.AbstractContextManager = contextlib.nullcontext()
     if reproducible and portable_math:
-        from rlnav.portable_math import portable_math as replace_vector_math
+        from rlnav.core.portable_math import portable_math as replace_vector_math
 
         portable = replace_vector_math()
     try:

@@ -15,11 +15,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rlnav.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Frame, Scene
-from rlnav.prefetch import WorldPrefetcher
-from rlnav.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
-from rlnav.sim import Simulator
-from rlnav.topdown import draw_topdown
+from rlnav.sim.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Frame, Scene
+from rlnav.sim.physics import Simulator
+from rlnav.sim.prefetch import WorldPrefetcher
+from rlnav.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
+from rlnav.sim.topdown import draw_topdown
 from rlnav.world.config import (
     SPLITS,
     ConfigError,
@@ -110,7 +110,7 @@ class NavEnv(gym.Env):
 
     ## Action Space
     ``Discrete(n)`` (n = 5 by default), ordered leftmost first: see
-    :class:`rlnav.primitives.Primitive`.
+    :class:`rlnav.sim.primitives.Primitive`.
 
     ## Observation Space
     ``rgb`` (H, W, 3) uint8 by default; with several ``obs_keys`` a ``Dict`` of any of

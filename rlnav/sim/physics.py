@@ -16,8 +16,8 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk import lib as chipmunk  # the C functions pymunk's properties wrap
 
-from rlnav import libm
-from rlnav.primitives import PrimitiveSet
+from rlnav.core import libm
+from rlnav.sim.primitives import PrimitiveSet
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
 PHYSICS_HZ = 40.0  # tracker / physics ticks per second

@@ -15,9 +15,9 @@ import numpy as np
 import yaml
 from scipy import stats
 
-from rlnav.config import recipes_dir
-from rlnav.files import atomic_write, read_json
-from rlnav.viz import save_figure
+from rlnav.core.files import atomic_write, read_json
+from rlnav.runs.recipe import recipes_dir
+from rlnav.sim.viz import save_figure
 
 COLUMNS = ("accuracy", "top2_accuracy", "safe", "safe2m")
 ORDER = ("two-stage", "two-stage-depth", "direct-rgb", "random", "oracle")
@@ -35,7 +35,7 @@ def read_eval_result(path: Path) -> dict[str, Any]:
     """One ``eval_<split>.json`` (written by ``rlnav eval-offline``), checked: a variant name, a
     whole seed and frame count, each column a rate in [0, 1], geometry metrics finite numbers;
     a :class:`~rlnav.runs.schema.RunError` names the file and the key."""
-    from rlnav.json_values import is_finite, is_whole
+    from rlnav.core.json_values import is_finite, is_whole
     from rlnav.runs.schema import RunError
 
     result = read_json(path, RunError)

@@ -35,11 +35,11 @@ import numpy as np
 
 import rlnav.lerobot_policy  # noqa: F401  (offline, quiet LeRobot)
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
+from rlnav.core.files import atomic_write, read_json, temporary_beside
 from rlnav.data.format import DatasetError
-from rlnav.demos_schema import demos_content_hash, store_family
-from rlnav.env import NavEnv
-from rlnav.files import atomic_write, read_json, temporary_beside
-from rlnav.sim import SPEED_M_S
+from rlnav.demos.schema import demos_content_hash, store_family
+from rlnav.sim.env import NavEnv
+from rlnav.sim.physics import SPEED_M_S
 
 REPO_ID = "rlnav/demos"
 SPEC_FILE = "rlnav_demos.json"  # in meta/: how the dataset was made
@@ -314,7 +314,7 @@ def record_demos(spec: DemoSpec, out: Path, console: Any = None) -> Path:
 
 def _chunk_frames(marker: Path) -> int:
     """The frame count an interrupted recording's chunk marker holds, checked."""
-    from rlnav.json_values import is_whole
+    from rlnav.core.json_values import is_whole
 
     value = read_json(marker, DatasetError)
     frames = value.get("frames") if isinstance(value, dict) else None
@@ -328,8 +328,8 @@ def _chunk_frames(marker: Path) -> int:
 
 def read_spec(root: Path) -> dict[str, Any] | None:
     """The :class:`DemoSpec` (as JSON) a dataset was recorded with, checked
-    (:func:`rlnav.demos_schema.check_spec`), or None when the dataset has none."""
-    from rlnav.demos_schema import check_spec
+    (:func:`rlnav.demos.schema.check_spec`), or None when the dataset has none."""
+    from rlnav.demos.schema import check_spec
 
     path = Path(root) / "meta" / SPEC_FILE
     if not path.exists():
@@ -341,11 +341,11 @@ def read_spec(root: Path) -> dict[str, Any] | None:
 
 def open_demos(root: Path, **kwargs: Any) -> Any:
     """LeRobot's ``LeRobotDataset`` for a local demo root, checked first
-    (:func:`rlnav.demos_schema.check_demos`): a missing, incomplete, corrupt or inconsistent
+    (:func:`rlnav.demos.schema.check_demos`): a missing, incomplete, corrupt or inconsistent
     dataset is a one-line :class:`DatasetError` naming the file."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from rlnav.demos_schema import check_demos
+    from rlnav.demos.schema import check_demos
 
     root = Path(root)
     info = root / "meta" / "info.json"

@@ -1,0 +1,2 @@
+"""Expert demonstrations and DAgger episodes as LeRobot datasets: ``record`` writes them,
+``schema`` checks what is read."""

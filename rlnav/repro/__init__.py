@@ -1,0 +1,1 @@
+"""Reproducibility across machines: golden digests of every layer and ``rlnav doctor``."""
