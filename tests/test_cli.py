@@ -142,8 +142,63 @@ def test_data_collect_and_stats(tmp_path, capsys) -> None:
 
 
 def test_set_values_are_read_as_yaml_numbers_included() -> None:
-    from rlnav.cli import _yaml_value
+    from rlnav.cli.common import yaml_value
 
-    assert _yaml_value("1e-3") == pytest.approx(1e-3)  # YAML 1.1 alone reads this as text
-    assert _yaml_value("3") == 3 and _yaml_value("true") is True
-    assert _yaml_value("two-stage") == "two-stage"
+    assert yaml_value("1e-3") == pytest.approx(1e-3)  # YAML 1.1 alone reads this as text
+    assert yaml_value("3") == 3 and yaml_value("true") is True
+    assert yaml_value("two-stage") == "two-stage"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train", "--algo", "ppo", "--backbone", "direct-rgb", "--set", "learning_rate=0.001",
+         "--set", "image_size=[32, 40]", "--fast"],
+        ["eval", "random", "straight", "--family", "corridor", "--family", "mixed",
+         "--episodes", "3", "--out", "out dir"],
+        ["bench", "env", "--seconds", "0.5", "--out", "b.json"],
+        ["data", "collect", "--family", "corridor", "--split", "val", "--frames", "8",
+         "--size", "32x40", "--out", "d"],
+        ["select-checkpoint", "outputs/bc", "--episodes", "4"],
+    ],
+)
+def test_a_recorded_command_parses_back_to_the_same_arguments(argv) -> None:
+    import shlex
+
+    from rlnav.cli.common import command_line
+    from rlnav.cli.main import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    line = command_line(args)
+    words = shlex.split(line)
+    assert words[0] == "rlnav"
+    again = parser.parse_args(words[1:])
+    assert {k: v for k, v in vars(again).items() if k != "_parser"} == {
+        k: v for k, v in vars(args).items() if k != "_parser"
+    }, line
+    # a value the command worked out replaces the parsed one (e.g. a defaulted --out)
+    resolved = command_line(parser.parse_args(["eval", "random"]), family=["corridor"])
+    assert resolved == "rlnav eval random --family corridor"
+
+
+def test_a_run_records_the_command_that_trains_it_again(tmp_path) -> None:
+    """The command in config.json carries every setting that differs from the packaged recipe
+    (before: only algo, backbone, seed and out, so a run trained with --set did not come back)."""
+    import shlex
+
+    from rlnav.algos.ppo.config import PPOConfig, load_config
+    from rlnav.cli.main import build_parser
+    from rlnav.cli.train import train_overrides
+    from rlnav.runs.recipe import train_command
+
+    cfg = load_config(overrides={"learning_rate": 1e-3, "image_size": [32, 40], "goal": False,
+                                 "policy_kwargs": {"net_arch": {"pi": [8], "vf": [8]}},
+                                 "family": "my family.yaml", "reproducible": False})
+    line = train_command("ppo", "direct-rgb", 4, tmp_path / "run", cfg, load_config())
+    args = build_parser().parse_args(shlex.split(line)[1:])
+    assert (args.algo, args.backbone, args.seed, args.out) == (
+        "ppo", "direct-rgb", 4, str(tmp_path / "run"))
+    assert load_config(overrides=train_overrides(args)) == cfg
+    assert isinstance(cfg, PPOConfig) and "--set" not in train_command(
+        "ppo", "direct-rgb", 0, tmp_path, load_config(), load_config())

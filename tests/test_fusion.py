@@ -125,5 +125,6 @@ def test_bench_fusion_times_every_fusion_against_the_single_frame() -> None:
         "supervised direct-rgb, late, 2 frames",
         "supervised direct-rgb, gru, 2 frames",
     ]
-    assert "bc two-stage, gru, 2 frames" in names and "ppo direct-rgb, gru, recurrent" in names
+    assert "bc two-stage, gru, 2 frames" in names and "ppo direct-rgb, lstm, recurrent" in names
+    assert not any(n.startswith("ppo") and ", gru," in n for n in names)  # one name, one model
     assert len(names) == 30

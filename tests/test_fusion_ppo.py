@@ -1,5 +1,8 @@
 """PPO with multi-frame fusion: windows in the env's observation space (none, stack, late) or
-a recurrent state across steps (gru, sb3-contrib's RecurrentPPO)."""
+a recurrent state across steps (recurrent: lstm, sb3-contrib's RecurrentPPO)."""
+
+import json
+import shutil
 
 import numpy as np
 import pytest
@@ -64,11 +67,24 @@ def test_windowed_checkpoint_acts_in_closed_loop_as_on_the_wrappers_windows(
 
 
 @pytest.mark.expensive
-def test_gru_carries_its_state_across_steps_and_resets_it_at_episode_start(tmp_path) -> None:
-    cfg = load_config(overrides={**TINY, "fusion": "gru"})
-    out = train_ppo("direct-rgb", 0, tmp_path / "gru", cfg, console=QUIET)
+def test_lstm_carries_its_state_across_steps_and_resets_it_at_episode_start(tmp_path) -> None:
+    cfg = load_config(overrides={**TINY, "recurrent": "lstm"})
+    out = train_ppo("direct-rgb", 0, tmp_path / "lstm", cfg, console=QUIET)
     policy = load_policy(out)
     assert isinstance(policy, SB3Policy) and policy.recurrent
+    from rlnav.eval.run import run_key
+
+    record = read_record(out)
+    assert run_key(record).label == "ppo direct-rgb +lstm"  # not the window GRU's name
+    # a run recorded before `recurrent` existed called it fusion gru: it flies as the same model
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    legacy = {**record, "fusion": "gru", "recipe": {**record["recipe"], "fusion": "gru"}}
+    del legacy["recipe"]["recurrent"]
+    (old / "config.json").write_text(json.dumps(legacy))
+    assert run_key(read_record(old)).label == "ppo direct-rgb +lstm"
+    again = load_policy(old)
+    assert isinstance(again, SB3Policy) and again.recurrent
     singles, _ = _episode(1)
     zeros = torch.zeros(policy.policy.lstm_hidden_state_shape)
     state, expected = (zeros, zeros), []
@@ -81,18 +97,23 @@ def test_gru_carries_its_state_across_steps_and_resets_it_at_episode_start(tmp_p
     for _ in range(2):  # reset forgets the state: the second episode acts as the first
         policy.reset()
         assert [policy.act(o, {}) for o in singles] == expected
+    again.reset()
+    assert [again.act(o, {}) for o in singles] == expected
 
 
-def test_ppo_gru_with_a_window_is_refused_in_one_line(tmp_path, capsys) -> None:
+def test_ppo_names_its_recurrence_lstm_and_refuses_gru_in_one_line(tmp_path, capsys) -> None:
     from rlnav.cli import main
 
-    with pytest.raises(RunError, match=r"frames.*gru.*must be 1"):
-        load_config(overrides={"fusion": "gru", "frames": 3})
+    with pytest.raises(RunError, match=r"key 'fusion' = 'gru': PPO has no GRU over a window; "
+                       r"its recurrent policy is 'recurrent: lstm'"):
+        load_config(overrides={"fusion": "gru"})
+    with pytest.raises(RunError, match=r"'recurrent' = 'lstm' with frames 3.*must be 1"):
+        load_config(overrides={"recurrent": "lstm", "frames": 3, "fusion": "stack"})
     # --frames and --fusion are --set's shortcuts
     args = ["train", "--algo", "ppo", "--backbone", "direct-rgb", "--out", str(tmp_path / "r")]
     assert main([*args, "--fusion", "gru", "--frames", "3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "must be 1" in err[0]
+    assert len(err) == 1 and "recurrent: lstm" in err[0]
     assert not (tmp_path / "r").exists()
 
 
@@ -151,14 +172,14 @@ def test_frozen_feature_windows_equal_the_backbone_on_the_wrappers_windows() -> 
 
 
 @pytest.mark.expensive
-@pytest.mark.parametrize("fusion", ["stack", "gru"])
+@pytest.mark.parametrize("fusion", ["stack", "lstm"])
 def test_frozen_fused_runs_load_and_act_on_their_features(fusion, direct_rgb_run, tmp_path) -> None:
-    frames = 1 if fusion == "gru" else 3
+    frames = 1 if fusion == "lstm" else 3
     cfg = load_config(
         overrides={
             **TINY,
             "frames": frames,
-            "fusion": fusion,
+            **({"recurrent": "lstm"} if fusion == "lstm" else {"fusion": fusion}),
             "backbone_mode": "frozen",
             "init_from": str(direct_rgb_run),
         }
@@ -166,7 +187,7 @@ def test_frozen_fused_runs_load_and_act_on_their_features(fusion, direct_rgb_run
     policy = load_policy(train_ppo("direct-rgb", 0, tmp_path / fusion, cfg, console=QUIET))
     assert isinstance(policy, SB3Policy) and policy.frozen is not None
     singles, windows = _episode(frames)
-    if fusion == "gru":
+    if fusion == "lstm":
         policy.reset()
         first = [policy.act(o, {}) for o in singles]
         policy.reset()

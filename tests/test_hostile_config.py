@@ -191,9 +191,9 @@ def test_set_errors_name_set_and_read_exponents_as_numbers(tmp_path, capsys) -> 
     err = capsys.readouterr().err.strip()
     assert err.startswith("rlnav: error: --set: key 'learning_rate'") and "ppo.yaml" not in err
     assert ppo_config(overrides={"learning_rate": 1e-3}).learning_rate == 1e-3
-    from rlnav.cli import _yaml_value
+    from rlnav.cli.common import yaml_value
 
-    assert _yaml_value("1e-3") == 1e-3  # YAML 1.1 reads it as text
+    assert yaml_value("1e-3") == 1e-3  # YAML 1.1 reads it as text
 
 
 FAMILY_KEYS = st.sampled_from(["family", "splits", "params"]) | st.text(max_size=6)

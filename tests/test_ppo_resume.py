@@ -55,10 +55,10 @@ def _last(run):
     [
         {},
         {"frames": 3, "fusion": "stack"},
-        {"fusion": "gru"},
+        {"recurrent": "lstm"},
         {"frames": 3, "fusion": "late", "backbone_mode": "frozen"},
     ],
-    ids=["plain", "stack", "gru", "frozen-late"],
+    ids=["plain", "stack", "lstm", "frozen-late"],
 )
 def test_resume_after_an_evaluation_ends_with_the_uninterrupted_weights(
     settings, direct_rgb_run, tmp_path, monkeypatch

@@ -20,8 +20,8 @@
 # four fusions see the same per-frame features and differ in the history they are given alone.
 # Stage 1 (seed 0): all four fusions of every algo and backbone. Stage 2 (seeds 1 and 2): `none`
 # and the fusion that scored best on seed 0's *validation* (best_fusion.py; test episodes are
-# never used to choose). PPO's gru is RecurrentPPO (an LSTM state over the episode, one frame a
-# step); every other fusion reads windows of K. Every step is seeded; finished runs are skipped.
+# never used to choose). PPO's slot for gru is RecurrentPPO, `recurrent: lstm` (an LSTM state
+# over the episode, one frame a step); every other fusion reads windows of K. Every step is seeded; finished runs are skipped.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source results/mkl-math.sh  # MKL's vector math, as these results were trained
@@ -68,8 +68,10 @@ for seed in $SEEDS; do
               --out $out --set dataset=data/demos/$FAMILY --set steps=1500 --set eval_freq=500 \
               "${frozen[@]}" ;;
           ppo)
-            pk=$([ $f = gru ] && echo 1 || echo $K)
-            rlnav train --algo ppo --backbone $b --seed $seed --frames $pk --fusion $f --resume \
+            # PPO has no window GRU: its slot is RecurrentPPO, `recurrent: lstm` (called fusion
+            # gru when these results were made; such runs load and are labelled lstm)
+            if [ $f = gru ]; then shape=(--set recurrent=lstm); else shape=(--frames $K --fusion $f); fi
+            rlnav train --algo ppo --backbone $b --seed $seed "${shape[@]}" --resume \
               --out $out --set family=$FAMILY --set total_timesteps=15000 --set eval_freq=5000 \
               "${frozen[@]}" ;;
         esac

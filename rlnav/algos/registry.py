@@ -25,7 +25,12 @@ An algorithm package provides::
     load_run(run: Path, record: dict) -> Policy                    (a finished run's policy)
     row_algo(record: dict) -> str                                  (its label in tables)
 
-and optionally, for folders that are not rlnav run folders (a ``lerobot-train`` checkpoint)::
+and optionally::
+
+    row_fusion(record: dict) -> str        (the row's fusion label, when not the record's
+                                            fusion/frames: PPO's recurrent runs are "lstm")
+
+and, for folders that are not rlnav run folders (a ``lerobot-train`` checkpoint)::
 
     is_checkpoint(path: Path) -> bool
     load_checkpoint(path: Path) -> Policy

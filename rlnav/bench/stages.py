@@ -513,10 +513,16 @@ def _fusion_policy(algo: str, backbone: str, fusion: str, frames: int) -> Policy
     window = frames if windowed(fusion, frames) else 1
     space = frame_history(env, window).observation_space if window > 1 else None
     space = space or sb3_space(env.observation_space)  # type: ignore[arg-type]
-    kwargs = policy_kwargs({"net_arch": {"pi": [64], "vf": [64]}}, backbone, 256, fusion, frames)
-    net = policy_class(fusion, window)(space, gym.spaces.Discrete(5), lambda _: 0.0, **kwargs)
+    recurrent = fusion == "lstm"  # PPO's RecurrentPPO, one frame a step
+    fusion = "none" if recurrent else fusion
+    kwargs = policy_kwargs(
+        {"net_arch": {"pi": [64], "vf": [64]}}, backbone, 256, fusion, frames, recurrent
+    )
+    net = policy_class(fusion, window, recurrent)(
+        space, gym.spaces.Discrete(5), lambda _: 0.0, **kwargs
+    )
     net.set_training_mode(False)
-    return SB3Policy(net, ("rgb", "goal"), None, (64, 80), frames=window, recurrent=fusion == "gru")
+    return SB3Policy(net, ("rgb", "goal"), None, (64, 80), frames=window, recurrent=recurrent)
 
 
 def bench_fusion(
@@ -529,7 +535,8 @@ def bench_fusion(
     """Closed-loop decision latency (ms) per algo, backbone and fusion: the single-frame
     policy, and each fusion over windows of ``frames`` frames, as the algo's policy class flies
     a run (a new 64x80 observation and goal per decision, the backbone once per frame, the
-    window of features kept; PPO's gru is recurrent, one frame a step)."""
+    window of features kept). PPO has no window GRU: its row is ``lstm``, RecurrentPPO, one
+    frame a step."""
     from rlnav.core.torch_setup import configure_torch
     from rlnav.perception.fusion import FUSIONS
 
@@ -543,8 +550,9 @@ def bench_fusion(
     for algo in algos:
         for backbone in FUSION_BACKBONES:
             variants = [("none", 1)] + [(f, frames) for f in FUSIONS]
+            if algo == "ppo":  # the same names mean the same models; PPO's recurrence is lstm
+                variants = [("lstm", 1) if f == "gru" else (f, k) for f, k in variants]
             for fusion, k in variants:
-                k = 1 if algo == "ppo" and fusion == "gru" else k
                 torch.manual_seed(0)
                 policy = _fusion_policy(algo, backbone, fusion, k)
                 policy.reset(0)
@@ -555,8 +563,8 @@ def bench_fusion(
                     return p.act(observations[st["i"]], {})
 
                 name = f"{algo} {backbone}, {fusion}, {k} frame{'s' if k > 1 else ''}"
-                if algo == "ppo" and fusion == "gru":
-                    name = f"{algo} {backbone}, gru, recurrent"
+                if fusion == "lstm":
+                    name = f"{algo} {backbone}, lstm, recurrent"
                 passes[name] = functools.partial(latency_ms, decide, 1, seconds)
     results = {name: Measurement(name, "ms/decision", []) for name in passes}
     for _ in range(repeats):

@@ -63,9 +63,12 @@ def run_key(record: dict) -> PolicyKey:
 
     mode = record["recipe"].get("backbone_mode", "scratch")
     backbone = record["backbone"] + (f"/{mode}" if mode != "scratch" else "")
-    algo = get_algo(record["algo"]).row_algo(record)
+    plugin = get_algo(record["algo"])
+    algo = plugin.row_algo(record)
     fusion, frames = str(record.get("fusion", "none")), int(record.get("frames", 1))
     fusion += f"/{frames}" if frames > 1 else ""  # keyed by fusion and window length
+    if hasattr(plugin, "row_fusion"):  # an algo whose model over time is not a window fusion
+        fusion = plugin.row_fusion(record)
     return PolicyKey(algo, backbone, fusion, int(record["seed"]), recipe_hash(record))
 
 

@@ -130,3 +130,22 @@ def setting(
     if isinstance(default, dict | list):
         return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
     return dataclasses.field(default=default, metadata=metadata)
+
+
+def train_command(algo: str, backbone: str, seed: int, out: Path, cfg: Any, defaults: Any) -> str:
+    """The ``rlnav train`` command that trains a run again, as its ``config.json`` records it:
+    ``--set KEY=VALUE`` for every setting of ``cfg`` (a recipe dataclass) that differs from
+    ``defaults`` (the packaged recipe's), each value as YAML flow text, which ``--set`` reads
+    back to the same value."""
+    import shlex
+
+    import yaml
+
+    words = ["rlnav", "train", "--algo", algo, "--backbone", backbone, "--seed", str(seed)]
+    words += ["--out", str(out)]
+    ours, base = dataclasses.asdict(cfg), dataclasses.asdict(defaults)
+    for key, value in ours.items():
+        if value != base.get(key):
+            text = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
+            words += ["--set", f"{key}={text.removesuffix('...').strip()}"]
+    return shlex.join(words)

@@ -42,7 +42,7 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from rlnav.algos.bc.config import BCConfig
+from rlnav.algos.bc.config import BCConfig, load_config
 from rlnav.algos.bc.select import validation_spec
 from rlnav.core.files import (
     atomic_write,
@@ -68,6 +68,7 @@ from rlnav.demos.schema import check_spec, demos_content_hash
 from rlnav.eval.closed_loop import PolicyKey, env_for, evaluate_policy
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY, mirrored
 from rlnav.perception.registry import get_backbone
+from rlnav.runs.recipe import train_command
 from rlnav.runs.schema import RunError, base_record, check_row, finished_before
 from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 
@@ -615,7 +616,7 @@ def train_bc(
             seed,
             asdict(cfg),
             machine,
-            f"rlnav train --algo bc --backbone {backbone} --seed {seed} --out {out}",
+            train_command("bc", backbone, seed, out, cfg, load_config()),
             env={
                 "family": trainer.spec.family,
                 "task": trainer.spec.task,

@@ -54,3 +54,15 @@ def load_run(run: Path, record: dict[str, Any]) -> Policy:
 
 def row_algo(record: dict[str, Any]) -> str:
     return "ppo"
+
+
+def row_fusion(record: dict[str, Any]) -> str:
+    """``lstm`` for a recurrent run (RecurrentPPO over the episode; runs recorded before the
+    ``recurrent`` key called it ``gru``, which names the window GRU everywhere else)."""
+    from rlnav.algos.ppo.config import current_recipe
+
+    recipe = current_recipe(record["recipe"])
+    if recipe.get("recurrent") == "lstm":
+        return "lstm"
+    frames = int(recipe.get("frames", 1))
+    return str(recipe.get("fusion", "none")) + (f"/{frames}" if frames > 1 else "")

@@ -6,16 +6,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rlnav.algos.ppo.model import (
-    policy_kwargs,
-)
+from rlnav.algos.ppo.model import policy_kwargs
 from rlnav.data.window import MAX_FRAMES
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
 from rlnav.runs.recipe import load_recipe, recipes_dir, setting
-from rlnav.runs.schema import (
-    RunError,
-)
+from rlnav.runs.schema import RunError
+
+RECURRENT = ("none", "lstm")  # lstm: sb3-contrib's RecurrentPPO over the whole episode
 
 
 @dataclass(frozen=True)
@@ -50,10 +48,12 @@ class PPOConfig:
     eval_freq: int = setting(10_000, 0, 10**9)  # env steps between evaluations; 0: at the end
     eval_episodes: int = setting(10, 1, 100000)
     # Multi-frame fusion (rlnav.algos.ppo.model.NavExtractor): windows of `frames` observations
-    # (rlnav.data.window.frame_history) fused by none|stack|late, or `gru`: sb3-contrib's
-    # RecurrentPPO, one observation a step and a recurrent state over the episode (frames 1).
+    # (rlnav.data.window.frame_history) fused by none|stack|late, as supervised and BC fuse
+    # them. `recurrent: lstm` is another model: sb3-contrib's RecurrentPPO, one observation a
+    # step and an LSTM state over the whole episode (frames 1, fusion none).
     frames: int = setting(1, 1, MAX_FRAMES)
     fusion: str = setting("none", choices=FUSIONS)
+    recurrent: str = setting("none", choices=RECURRENT)
     threads: int = setting(1, 1, 256)
     reproducible: bool = True
 
@@ -68,12 +68,27 @@ def load_config(path: Path | None = None, overrides: dict[str, Any] | None = Non
         policy_kwargs(cfg.policy_kwargs, "", cfg.features_dim)
     except ValueError as exc:
         raise RunError(f"{source}: {exc}") from None
-    if cfg.fusion == "gru" and cfg.frames != 1:
+    if cfg.fusion == "gru":
         raise RunError(
-            f"{source}: key 'frames' = {cfg.frames} with fusion gru; PPO's gru is recurrent "
-            "(RecurrentPPO: one frame a step, the state spans the episode), so frames must be 1"
+            f"{source}: key 'fusion' = 'gru': PPO has no GRU over a window; its recurrent policy "
+            "is 'recurrent: lstm' (sb3-contrib's RecurrentPPO, an LSTM over the whole episode, "
+            "one frame a step)"
+        )
+    if cfg.recurrent == "lstm" and (cfg.frames != 1 or cfg.fusion != "none"):
+        raise RunError(
+            f"{source}: key 'recurrent' = 'lstm' with frames {cfg.frames}, fusion "
+            f"{cfg.fusion}: the LSTM reads one frame a step and spans the episode, so frames "
+            "must be 1 and fusion none"
         )
     return cfg
+
+
+def current_recipe(recipe: dict[str, Any]) -> dict[str, Any]:
+    """A PPO run's recipe as this version names it: runs recorded before ``recurrent``
+    existed called RecurrentPPO ``fusion: gru``; that is ``recurrent: lstm``, fusion none."""
+    if recipe.get("fusion") == "gru":
+        return {**recipe, "fusion": "none", "recurrent": "lstm"}
+    return recipe
 
 
 def env_kwargs(cfg: PPOConfig, backbone: str, split: str = "train") -> dict[str, Any]:

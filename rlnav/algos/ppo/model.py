@@ -31,7 +31,7 @@ from rlnav.perception.registry import Backbone, get_backbone
 from rlnav.sim.env import NavEnv
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
-#: PPO fusions over a frame window; ``gru`` is recurrent instead (sb3-contrib's RecurrentPPO).
+#: PPO fusions over a frame window (``recurrent: lstm`` is sb3-contrib's RecurrentPPO instead).
 PPO_WINDOW_FUSIONS = ("none", "stack", "late")
 LSTM_HIDDEN = 128  # the recurrent fusion's state size (FusedClassifier's GRU has 128 too)
 POLICY_KWARGS = ("net_arch", "activation_fn", "ortho_init", "share_features_extractor")
@@ -219,7 +219,12 @@ def sb3_space(space: gym.spaces.Dict) -> gym.spaces.Dict:
 
 
 def policy_kwargs(
-    raw: dict[str, Any], backbone: str, features_dim: int, fusion: str = "none", frames: int = 1
+    raw: dict[str, Any],
+    backbone: str,
+    features_dim: int,
+    fusion: str = "none",
+    frames: int = 1,
+    recurrent: bool = False,
 ) -> dict[str, Any]:
     """A recipe's ``policy_kwargs`` (names only, no classes) -> SB3's, with the extractor and
     the fusion of ``frames`` frames (see :func:`policy_class`)."""
@@ -247,7 +252,7 @@ def policy_kwargs(
     }
     if fusion == "late" and window > 1:
         out["frames"] = window
-    if fusion == "gru":
+    if recurrent:
         out["lstm_hidden_size"] = LSTM_HIDDEN
     return out
 
@@ -280,16 +285,16 @@ def _check_policy_kwargs(raw: dict[str, Any]) -> None:
 
 
 def windowed(fusion: str, frames: int) -> bool:
-    """Whether a PPO run observes windows of ``frames`` frames (``gru`` observes one frame and
-    remembers the episode in its recurrent state instead)."""
-    return frames > 1 and fusion != "gru"
+    """Whether a PPO run observes windows of ``frames`` frames (a recurrent one observes one
+    frame and remembers the episode in its state instead: frames is 1)."""
+    return frames > 1
 
 
-def policy_class(fusion: str, frames: int) -> type[ActorCriticPolicy]:
-    """The SB3 policy of a fusion: ``gru`` sb3-contrib's recurrent actor-critic (an LSTM over
-    the per-step features, its state carried across steps and reset at episode starts: sb3-
-    contrib has no GRU cell), ``late`` over a window :class:`LateFusionPolicy`, else SB3's."""
-    if fusion == "gru":
+def policy_class(fusion: str, frames: int, recurrent: bool = False) -> type[ActorCriticPolicy]:
+    """The SB3 policy: with ``recurrent`` sb3-contrib's recurrent actor-critic (an LSTM over
+    the per-step features, its state carried across steps and reset at episode starts), for
+    ``late`` over a window :class:`LateFusionPolicy`, else SB3's."""
+    if recurrent:
         from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 
         return RecurrentActorCriticPolicy
@@ -373,8 +378,11 @@ def build_policy(
 ) -> tuple[ActorCriticPolicy, Backbone | None, tuple[str, ...]]:
     """A PPO run's actor-critic (and frozen backbone) with fresh weights, from its config:
     (policy, frozen backbone or None, the env observation keys it reads)."""
-    recipe, backbone = record["recipe"], record["backbone"]
+    from rlnav.algos.ppo.config import current_recipe
+
+    recipe, backbone = current_recipe(record["recipe"]), record["backbone"]
     fusion, frames = str(recipe.get("fusion", "none")), int(recipe.get("frames", 1))
+    recurrent = recipe.get("recurrent", "none") == "lstm"
     window = frames if windowed(fusion, frames) else 1
     if not isinstance(record.get("env"), dict):
         raise ValueError("key 'env' must be a JSON object of NavEnv settings")
@@ -392,9 +400,9 @@ def build_policy(
         policy_space = sb3_space(space)
     env.close()
     kwargs = policy_kwargs(
-        recipe["policy_kwargs"], backbone, recipe["features_dim"], fusion, frames
+        recipe["policy_kwargs"], backbone, recipe["features_dim"], fusion, frames, recurrent
     )
-    policy = policy_class(fusion, window)(
+    policy = policy_class(fusion, window, recurrent)(
         policy_space, gym.spaces.Discrete(5), lambda _: 0.0, **kwargs
     )
     return policy, frozen, tuple(space.spaces)

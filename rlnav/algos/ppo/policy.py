@@ -139,7 +139,7 @@ def prefixed(tensors: dict[str, Any], prefix: str) -> dict[str, Any]:
 def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     """A finished PPO run's policy from ``model.safetensors`` and ``config.json`` (no pickle:
     the SB3 zip beside it is for SB3 users and is never read here)."""
-    from rlnav.algos.ppo.config import PPOConfig
+    from rlnav.algos.ppo.config import PPOConfig, current_recipe
     from rlnav.algos.ppo.model import build_policy
     from rlnav.runs.load import check_parameters
     from rlnav.runs.recipe import recipe_of_record
@@ -173,7 +173,8 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
     policy.set_training_mode(False)
     size = tuple(record["env"]["size"])
     name = f"ppo {record['backbone']}"
-    fusion, frames = str(record["recipe"].get("fusion", "none")), int(record.get("frames", 1))
+    recipe = current_recipe(record["recipe"])
+    fusion, frames = str(recipe.get("fusion", "none")), int(recipe.get("frames", 1))
     return SB3Policy(
         policy,
         obs_keys,
@@ -181,5 +182,5 @@ def load_ppo_policy(run: Path, record: dict[str, Any]) -> SB3Policy:
         (int(size[0]), int(size[1])),
         name,
         frames=frames if windowed(fusion, frames) else 1,
-        recurrent=fusion == "gru",
+        recurrent=recipe.get("recurrent") == "lstm",
     )

@@ -50,7 +50,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from rlnav.algos.ppo.config import PPOConfig, env_kwargs
+from rlnav.algos.ppo.config import PPOConfig, env_kwargs, load_config
 from rlnav.algos.ppo.model import (
     FrozenFeatures,
     NavExtractor,
@@ -69,6 +69,7 @@ from rlnav.data.window import frame_history
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.perception.registry import Backbone, get_backbone
 from rlnav.runs.optimizer_state import check_optimizer_state
+from rlnav.runs.recipe import train_command
 from rlnav.runs.schema import (
     RunError,
     base_record,
@@ -216,12 +217,12 @@ class PPOTrainer:
             venv = FrozenFeatures(venv, self.frozen, self.window)
         self.venv = venv
         algo: type[PPO] = PPO
-        if cfg.fusion == "gru":
+        if cfg.recurrent == "lstm":
             from sb3_contrib import RecurrentPPO
 
             algo = RecurrentPPO  # type: ignore[assignment]
         self.model = algo(
-            policy_class(cfg.fusion, self.window),
+            policy_class(cfg.fusion, self.window, cfg.recurrent == "lstm"),
             venv,
             learning_rate=cfg.learning_rate,
             n_steps=cfg.n_steps,
@@ -234,7 +235,12 @@ class PPOTrainer:
             vf_coef=cfg.vf_coef,
             max_grad_norm=cfg.max_grad_norm,
             policy_kwargs=policy_kwargs(
-                cfg.policy_kwargs, self.backbone, cfg.features_dim, cfg.fusion, cfg.frames
+                cfg.policy_kwargs,
+                self.backbone,
+                cfg.features_dim,
+                cfg.fusion,
+                cfg.frames,
+                cfg.recurrent == "lstm",
             ),
             tensorboard_log=str(self.out / "tb"),
             seed=self.seed,
@@ -260,7 +266,7 @@ class PPOTrainer:
             size,
             f"ppo {self.backbone}",
             frames=self.window,
-            recurrent=self.cfg.fusion == "gru",
+            recurrent=self.cfg.recurrent == "lstm",
         )
 
     def evaluate(self, timesteps: int) -> dict[str, Any]:
@@ -470,7 +476,7 @@ def train_ppo(
             seed,
             asdict(cfg),
             machine,
-            f"rlnav train --algo ppo --backbone {backbone} --seed {seed} --out {out}",
+            train_command("ppo", backbone, seed, out, cfg, load_config()),
             env=trainer.train_env_kwargs,
             datasets={"init_from": cfg.init_from} if cfg.init_from else {},
             fusion=cfg.fusion,

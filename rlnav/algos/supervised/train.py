@@ -33,7 +33,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from safetensors.torch import save as save_tensors
 from torch import Tensor, nn
 
-from rlnav.algos.supervised.config import SupervisedConfig
+from rlnav.algos.supervised.config import SupervisedConfig, load_config
 from rlnav.algos.supervised.model import Classifier, build_model
 from rlnav.algos.supervised.policy import load_classifier
 from rlnav.algos.supervised.resume import read_checkpoint
@@ -45,6 +45,7 @@ from rlnav.data.labels import goal_labels
 from rlnav.data.window import require_windows, take_windows
 from rlnav.perception.fusion import FusedClassifier
 from rlnav.perception.registry import TwoStageBackbone, get_backbone
+from rlnav.runs.recipe import train_command
 from rlnav.runs.schema import base_record, finished_before
 from rlnav.world.config import ConfigError
 
@@ -237,12 +238,7 @@ def _train(
         seed,
         asdict(cfg),
         machine,
-        f"rlnav train --algo supervised --backbone {backbone} --seed {seed} --out {out}"
-        + (
-            f" --set frames={cfg.frames} --set fusion={cfg.fusion}"
-            if cfg.frames > 1 or cfg.fusion != "none"
-            else ""
-        ),
+        train_command("supervised", backbone, seed, out, cfg, load_config()),
         env={
             "size": [int(h), int(w)],
             "obs_keys": list(model.backbone.obs_keys),

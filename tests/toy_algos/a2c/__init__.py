@@ -18,7 +18,7 @@ from typing import Any
 from rich.console import Console
 
 from rlnav.agents.base import Policy
-from rlnav.runs.recipe import load_recipe, recipe_of_record, setting
+from rlnav.runs.recipe import load_recipe, recipe_of_record, setting, train_command
 
 RECIPE = Path(__file__).resolve().parent.parent / "a2c.yaml"
 NET_ARCH = {"net_arch": {"pi": [16], "vf": [16]}}
@@ -115,7 +115,7 @@ def train_run(
     state = model.policy.state_dict()  # shared extractors: one copy of each tensor per name
     tensors = {f"policy.{k}": v.detach().clone().contiguous() for k, v in state.items()}
     save_file(tensors, str(out / "model.safetensors"))
-    command = f"rlnav train --algo a2c --backbone {backbone} --seed {seed} --out {out}"
+    command = train_command("a2c", backbone, seed, out, cfg, load_config())
     record = base_record(
         "a2c", backbone, seed, asdict(cfg), machine_provenance(), command, env=env
     )
