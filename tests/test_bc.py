@@ -275,6 +275,43 @@ def test_frozen_bc_leaves_the_backbone_unchanged_and_finetune_changes_it(demos, 
     out = train_bc("two-stage", 0, tmp_path / "bc-finetune", cfg, console=QUIET)
     saved = load_file(str(out / "pretrained_model" / "model.safetensors"))
     assert any(not torch.equal(saved[f"backbone.{k}"], v) for k, v in start.items())
+    # one check of the run every algo starts from (issue 24: three checks, three exception
+    # types; BC's read the tensors without the finite check and took NaN weights)
+    from safetensors.torch import save_file
+
+    from rlnav.algos.ppo.config import load_config as ppo_config
+    from rlnav.algos.ppo.train import train_ppo
+
+    nan = tmp_path / "nan"
+    shutil.copytree(sup, nan)
+    weights = load_file(str(nan / "model.safetensors"))
+    first = next(k for k in weights if k.startswith("backbone."))
+    weights[first] = torch.full_like(weights[first], float("nan"))
+    save_file(weights, str(nan / "model.safetensors"))
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(sup, unfinished)
+    record = json.loads((unfinished / "config.json").read_text())
+    (unfinished / "config.json").write_text(json.dumps({**record, "finished": False}))
+    sup_data = {"train_data": str(tmp_path / "train"), "val_data": str(tmp_path / "val"),
+                "epochs": 1, "stage1_epochs": 1, "batch_size": 16, "features_dim": 16,
+                "reproducible": False}
+    trainers = {
+        "supervised": lambda start, out: train_supervised("two-stage", 0, out, sup_config(
+            overrides={**sup_data, "backbone_mode": "frozen", "init_from": str(start)}), QUIET),
+        "bc": lambda start, out: train_bc("two-stage", 0, out, load_config(overrides={
+            **TINY, "dataset": str(demos), "backbone_mode": "frozen",
+            "init_from": str(start)}), console=QUIET),
+        "ppo": lambda start, out: train_ppo("two-stage", 0, out, ppo_config(overrides={
+            "image_size": list(SIZE), "features_dim": 16, "backbone_mode": "frozen",
+            "init_from": str(start), "total_timesteps": 8, "n_steps": 8, "batch_size": 8,
+            "n_envs": 1, "vec_env": "dummy", "reproducible": False}), console=QUIET),
+    }
+    for start, said in ((nan, "holds NaN or inf"), (unfinished, "has not finished")):
+        for algo, train in trainers.items():
+            with pytest.raises(RunError, match=rf"init_from=|{start}") as exc:
+                train(start, tmp_path / f"{algo}-{start.name}")
+            assert said in str(exc.value), (algo, str(exc.value))
+            assert not (tmp_path / f"{algo}-{start.name}" / "model.safetensors").exists()
 
 
 def test_one_dagger_round_adds_expert_labelled_episodes(demos, tmp_path):

@@ -14,12 +14,13 @@ from rlnav.algos.supervised.config import load_config
 from rlnav.algos.supervised.policy import load_classifier as load_run
 from rlnav.algos.supervised.train import train_supervised
 from rlnav.data.batch import to_batch
-from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.data.format import FrameDataset
 from rlnav.eval.offline import evaluate_run, predict_logits
 from rlnav.perception import get_backbone, known_backbones
 from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
 from rlnav.perception.registry import Backbone, PrimitiveClassifier
 from rlnav.perception.registry import build_classifier as build_model
+from rlnav.runs import RunError
 
 QUIET = Console(quiet=True)
 BUILTIN = ["direct-rgb", "nature-cnn", "oracle", "two-stage", "two-stage-depth"]
@@ -321,9 +322,9 @@ def test_frozen_and_finetune_start_from_another_run(tiny_data, tmp_path) -> None
     ]
     assert changed  # the backbone trained on from the base weights
 
-    with pytest.raises(DatasetError, match="trained backbone 'direct-rgb', not 'oracle'"):
+    with pytest.raises(RunError, match="trained backbone 'direct-rgb', not 'oracle'"):
         train_supervised("oracle", 0, tmp_path / "x", frozen_cfg, QUIET)
-    with pytest.raises(DatasetError, match="needs init_from"):
+    with pytest.raises(RunError, match="needs init_from"):
         train_supervised(
             "oracle", 0, tmp_path / "y", _cfg(tiny_data, backbone_mode="frozen"), QUIET
         )

@@ -228,31 +228,10 @@ class RlnavBCPolicy(PreTrainedPolicy):
 
 
 def backbone_weights(config: RlnavBCConfig) -> dict[str, Tensor]:
-    """The backbone weights of ``config.init_from``, a finished rlnav supervised run folder
-    (its ``config.json`` and the ``backbone.*`` tensors of its ``model.safetensors``), checked
-    against the config's backbone and feature size; a ValueError names what does not fit."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
+    """The backbone weights of ``config.init_from``, a finished rlnav supervised run folder,
+    checked against the config's backbone, feature size and image size
+    (:func:`rlnav.runs.load.start_weights`, which every algo starts from; its RunError is a
+    ValueError, as LeRobot's factories expect)."""
+    from rlnav.runs.load import start_weights
 
-    from rlnav.core.files import read_json
-
-    run = Path(config.init_from)
-    try:
-        record = read_json(run / "config.json", ValueError)
-        tensors = load_file(str(run / "model.safetensors"))
-    except (OSError, ValueError, SafetensorError) as exc:
-        raise ValueError(f"init_from={run}: not a readable rlnav run ({exc})") from None
-    if not isinstance(record, dict):
-        raise ValueError(f"init_from={run}: config.json is not a JSON object")
-    if record.get("algo") != "supervised" or record.get("finished") is not True:
-        raise ValueError(f"init_from={run}: not a finished supervised run")
-    if record.get("backbone") != config.backbone:
-        raise ValueError(
-            f"init_from={run}: it trained backbone {record.get('backbone')!r}, "
-            f"not {config.backbone!r}"
-        )
-    recipe = record.get("recipe")
-    dim = recipe.get("features_dim") if isinstance(recipe, dict) else None
-    if dim != config.features_dim:
-        raise ValueError(f"init_from={run}: features_dim {dim}; set features_dim={dim}")
-    return {k.removeprefix("backbone."): v for k, v in tensors.items() if k.startswith("backbone.")}
+    return start_weights(config.init_from, config.backbone, config.features_dim, image_hw(config))

@@ -13,7 +13,7 @@ from rlnav.perception.registry import (
     UntrustedBackboneError,
     names_from_files,
 )
-from rlnav.runs.schema import RunError, read_record
+from rlnav.runs.schema import RunError, load_weights, read_record
 
 MAX_PARAMETERS = 400_000_000  # 1.6 GB of float32: far above any network rlnav trains
 
@@ -76,3 +76,42 @@ def _load_policy(run: Path) -> Policy:
         return bare.load_checkpoint(run)
     record = read_record(run)  # its algo is a registered one
     return get_algo(record["algo"]).load_run(run, record)
+
+
+def start_weights(
+    init_from: str,
+    backbone: str,
+    features_dim: int,
+    image_size: tuple[int, int] | list[int] | None,
+) -> dict[str, torch.Tensor]:
+    """The backbone weights a run starts from (``init_from``, for ``finetune`` and ``frozen``):
+    the ``backbone.*`` tensors of a finished supervised run's ``model.safetensors`` (finite,
+    no pickles), after the run schema's checks and these: the same backbone, feature size and
+    image size (``None``: not checked). Supervised, PPO and BC runs, and the ``rlnav_bc``
+    LeRobot policy that ``lerobot-train`` builds, all start this way; a :class:`RunError`
+    (a ValueError, as LeRobot's factories expect) says ``init_from=RUN: what does not fit``."""
+    run = Path(init_from)
+    try:
+        record = read_record(run)
+    except RunError as exc:
+        raise RunError(f"init_from={run}: {exc}") from None
+    if record["algo"] != "supervised":
+        raise RunError(f"init_from={run}: a {record['algo']} run, not a finished supervised one")
+    if record["backbone"] != backbone:
+        raise RunError(
+            f"init_from={run}: it trained backbone {record['backbone']!r}, not {backbone!r}"
+        )
+    dim = record["recipe"].get("features_dim")
+    if dim != features_dim:
+        raise RunError(f"init_from={run}: features_dim {dim}; set features_dim={dim}")
+    size = record.get("image_size")
+    if image_size is not None and (not isinstance(size, list) or size != list(image_size)):
+        raise RunError(
+            f"init_from={run}: image_size {size}, the new run's images are "
+            f"{list(image_size)}"
+        )
+    tensors = load_weights(run)
+    state = {k.removeprefix("backbone."): v for k, v in tensors.items() if k[:9] == "backbone."}
+    if not state:
+        raise RunError(f"{run / 'model.safetensors'}: no backbone.* tensors to start from")
+    return state

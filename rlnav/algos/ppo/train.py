@@ -61,13 +61,13 @@ from rlnav.algos.ppo.model import (
 )
 from rlnav.algos.ppo.policy import SB3Policy, prefixed
 from rlnav.algos.ppo.resume import EpisodeReplay, restore_rollout_state, save_rollout_state
-from rlnav.algos.supervised.policy import load_classifier
 from rlnav.core.files import atomic_write, read_json, replacing, sweep_temporaries
 from rlnav.core.json_values import is_finite
 from rlnav.core.torch_setup import torch_settings
 from rlnav.data.window import frame_history
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.perception.registry import Backbone, get_backbone
+from rlnav.runs.load import start_weights
 from rlnav.runs.optimizer_state import check_optimizer_state
 from rlnav.runs.recipe import train_command
 from rlnav.runs.schema import (
@@ -98,23 +98,7 @@ def _start_backbone(backbone: str, cfg: PPOConfig) -> dict[str, torch.Tensor] | 
         raise RunError(
             f"backbone_mode={cfg.backbone_mode} needs init_from=RUN (a finished supervised run)"
         )
-    model, record = load_classifier(Path(cfg.init_from))
-    if record["backbone"] != backbone:
-        raise RunError(
-            f"init_from={cfg.init_from}: it trained backbone {record['backbone']!r}, "
-            f"not {backbone!r}"
-        )
-    if model.backbone.features_dim != cfg.features_dim:
-        raise RunError(
-            f"init_from={cfg.init_from}: features_dim {model.backbone.features_dim}; "
-            f"set features_dim={model.backbone.features_dim}"
-        )
-    if list(record["image_size"]) != list(cfg.image_size):
-        raise RunError(
-            f"init_from={cfg.init_from}: image_size {record['image_size']}, "
-            f"the recipe has {cfg.image_size}"
-        )
-    return model.backbone.state_dict()
+    return start_weights(cfg.init_from, backbone, cfg.features_dim, cfg.image_size)
 
 
 def weights(model: PPO, frozen: Backbone | None) -> dict[str, torch.Tensor]:

@@ -35,18 +35,18 @@ from torch import Tensor, nn
 
 from rlnav.algos.supervised.config import SupervisedConfig, load_config
 from rlnav.algos.supervised.model import Classifier, build_model
-from rlnav.algos.supervised.policy import load_classifier
 from rlnav.algos.supervised.resume import read_checkpoint
 from rlnav.core.files import atomic_write, replacing, sweep_temporaries
 from rlnav.core.torch_setup import REPRODUCIBLE_ENV, torch_settings
 from rlnav.data.batch import BATCH_FIELDS, IMAGE_FIELDS, to_batch
-from rlnav.data.format import DatasetError, FrameDataset
+from rlnav.data.format import FrameDataset
 from rlnav.data.labels import goal_labels
 from rlnav.data.window import require_windows, take_windows
 from rlnav.perception.fusion import FusedClassifier
 from rlnav.perception.registry import TwoStageBackbone, get_backbone
+from rlnav.runs.load import start_weights
 from rlnav.runs.recipe import train_command
-from rlnav.runs.schema import base_record, finished_before
+from rlnav.runs.schema import RunError, base_record, finished_before
 from rlnav.world.config import ConfigError
 
 
@@ -228,7 +228,7 @@ def _train(
     torch.manual_seed(seed)
     model = build_model(backbone, cfg.features_dim, h, w, cfg.goal, cfg.fusion, cfg.frames)
     if cfg.backbone_mode != "scratch":
-        _init_backbone(model, backbone, cfg)
+        _init_backbone(model, backbone, cfg, (int(h), int(w)))
     phases = _phases(model, cfg)
     out.mkdir(parents=True, exist_ok=True)
     sweep_temporaries(out)  # what a killed earlier run left
@@ -328,24 +328,16 @@ def _train(
     return out
 
 
-def _init_backbone(model: Classifier, backbone: str, cfg: SupervisedConfig) -> None:
+def _init_backbone(
+    model: Classifier, backbone: str, cfg: SupervisedConfig, size: tuple[int, int]
+) -> None:
     """Load ``cfg.init_from``'s backbone weights in ``cfg.backbone_mode``."""
     if not cfg.init_from:
-        raise DatasetError(
+        raise RunError(
             f"backbone_mode={cfg.backbone_mode} needs init_from=RUN (a finished run to start from)"
         )
-    source, source_cfg = load_classifier(Path(cfg.init_from))
-    if source_cfg["backbone"] != backbone:
-        raise DatasetError(
-            f"init_from={cfg.init_from}: it trained backbone {source_cfg['backbone']!r}, "
-            f"not {backbone!r}"
-        )
-    if source.backbone.features_dim != model.backbone.features_dim:
-        raise DatasetError(
-            f"init_from={cfg.init_from}: features_dim {source.backbone.features_dim}, "
-            f"expected {model.backbone.features_dim}"
-        )
-    model.backbone.set_mode(cfg.backbone_mode, source.backbone.state_dict())
+    state = start_weights(cfg.init_from, backbone, model.backbone.features_dim, size)
+    model.backbone.set_mode(cfg.backbone_mode, state)
 
 
 def _best_epochs(history: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
