@@ -423,6 +423,28 @@ def test_the_policy_mirrors_in_forward_as_rlnav_mirrors_its_batches(demos, tmp_p
     assert torch.equal(loss(plain, True), loss(plain, False))  # not outside training
 
 
+def test_the_policy_config_is_derived_from_the_recipe_and_lerobot_train_defaults_are_its():
+    """rlnav_bc's config comes from the BC recipe through one table (POLICY_FIELDS), and the
+    defaults lerobot-train gets are those of the packaged recipe, so that the unmodified
+    lerobot-train trains rlnav's recipe."""
+    import dataclasses
+
+    from rlnav.algos.bc.config import POLICY_FIELDS, policy_config
+    from rlnav.lerobot_policy import RlnavBCConfig
+
+    recipe = load_config()
+    lerobot_defaults = {f.name: f.default for f in dataclasses.fields(RlnavBCConfig)}
+    for key, field in POLICY_FIELDS.items():
+        assert getattr(recipe, key) == lerobot_defaults[field], (key, field)
+    custom = load_config(overrides={"features_dim": 32, "flip": False, "lr": 3e-3,
+                                    "frames": 3, "fusion": "gru", "head_hidden": 0})
+    made = policy_config(custom, "direct-rgb", 700)
+    assert (made.features_dim, made.flip_augmentation, made.optimizer_lr, made.n_obs_steps,
+            made.fusion, made.head_hidden) == (32, False, 3e-3, 3, "gru", 0)
+    assert (made.backbone, made.scheduler_decay_steps, made.push_to_hub) == (
+        "direct-rgb", 700, False)
+
+
 def test_lerobot_train_trains_the_same_policy_and_rlnav_flies_it(demos, tmp_path):
     """The unmodified ``lerobot-train`` with rlnav installed; the checkpoint goes through
     ``load_policy`` and ``rlnav eval``."""

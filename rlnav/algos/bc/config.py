@@ -45,3 +45,36 @@ class BCConfig:
 def load_config(path: Path | None = None, overrides: dict[str, Any] | None = None) -> BCConfig:
     """The recipe from ``path`` (default ``policies/bc.yaml``)."""
     return load_recipe(BCConfig, path or recipes_dir("policies") / "bc.yaml", overrides)
+
+
+#: The recipe's settings that are the rlnav_bc LeRobot policy's (recipe key -> policy config
+#: field): the policy config of a run is derived from the recipe through this table alone.
+POLICY_FIELDS = {
+    "features_dim": "features_dim",
+    "backbone_mode": "backbone_mode",
+    "init_from": "init_from",
+    "head_hidden": "head_hidden",
+    "use_goal": "use_goal",
+    "label_smoothing": "label_smoothing",
+    "flip": "flip_augmentation",
+    "frames": "n_obs_steps",
+    "fusion": "fusion",
+    "lr": "optimizer_lr",
+    "weight_decay": "optimizer_weight_decay",
+    "warmup_steps": "scheduler_warmup_steps",
+}
+
+
+def policy_config(cfg: BCConfig, backbone: str, total_steps: int) -> Any:
+    """The ``RlnavBCConfig`` a BC run trains (the recipe's :data:`POLICY_FIELDS`, the backbone,
+    the cosine schedule over the run's ``total_steps``, on the CPU, never pushed); a bad value
+    is a ValueError from the config's own checks."""
+    from rlnav.lerobot_policy import RlnavBCConfig
+
+    return RlnavBCConfig(
+        backbone=backbone,
+        scheduler_decay_steps=total_steps,
+        device="cpu",
+        push_to_hub=False,
+        **{field: getattr(cfg, key) for key, field in POLICY_FIELDS.items()},
+    )

@@ -42,7 +42,7 @@ import torch
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from rlnav.algos.bc.config import BCConfig, load_config
+from rlnav.algos.bc.config import BCConfig, load_config, policy_config
 from rlnav.algos.bc.select import validation_spec
 from rlnav.core.files import (
     atomic_write,
@@ -218,28 +218,9 @@ class BCTrainer:
         from lerobot.optim.factory import make_optimizer_and_scheduler
         from lerobot.policies.factory import make_policy, make_pre_post_processors
 
-        from rlnav.lerobot_policy import RlnavBCConfig
-
         cfg = self.cfg
         try:
-            self.policy_cfg = RlnavBCConfig(
-                backbone=self.backbone,
-                features_dim=cfg.features_dim,
-                backbone_mode=cfg.backbone_mode,
-                init_from=cfg.init_from,
-                head_hidden=cfg.head_hidden,
-                use_goal=cfg.use_goal,
-                label_smoothing=cfg.label_smoothing,
-                flip_augmentation=cfg.flip,
-                n_obs_steps=cfg.frames,
-                fusion=cfg.fusion,
-                optimizer_lr=cfg.lr,
-                optimizer_weight_decay=cfg.weight_decay,
-                scheduler_warmup_steps=cfg.warmup_steps,
-                scheduler_decay_steps=self.total_steps,
-                device="cpu",
-                push_to_hub=False,
-            )
+            self.policy_cfg = policy_config(cfg, self.backbone, self.total_steps)
         except ValueError as exc:
             raise RunError(f"bc recipe: {exc}") from None
         self.demos_ds = open_demos(self.demos)
