@@ -202,3 +202,21 @@ def test_a_run_records_the_command_that_trains_it_again(tmp_path) -> None:
     assert load_config(overrides=train_overrides(args)) == cfg
     assert isinstance(cfg, PPOConfig) and "--set" not in train_command(
         "ppo", "direct-rgb", 0, tmp_path, load_config(), load_config())
+
+
+def test_rlnav_zoo_needs_rl_zoo3_and_says_so_in_one_line() -> None:
+    """``python -m rlnav.zoo`` runs rl-zoo3's scripts with rlnav's envs (results/zoo/run.sh runs
+    it in the zoo's own venv); where rl_zoo3 is not installed, as in rlnav's, it says where the
+    list is instead of a traceback."""
+    import importlib.util
+
+    if importlib.util.find_spec("rl_zoo3") is not None:
+        pytest.skip("rl_zoo3 is installed here; results/zoo/run.sh covers the zoo")
+    for args in (["record_video", "--algo", "ppo"], []):
+        done = subprocess.run([sys.executable, "-m", "rlnav.zoo", *args], capture_output=True,
+                              text=True, timeout=120)
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 2 and len(lines) == 1 and "Traceback" not in done.stderr
+    assert "policies/rl-zoo3/requirements.txt" in subprocess.run(
+        [sys.executable, "-m", "rlnav.zoo", "record_video"], capture_output=True, text=True,
+        timeout=120).stderr
