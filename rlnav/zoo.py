@@ -57,7 +57,7 @@ def keep_backbone_when_optimizing() -> None:
             samplers[self.algo] = sample
 
     keeping.keeps_backbone = True  # type: ignore[attr-defined]
-    exp_manager.ExperimentManager.objective = keeping  # type: ignore[method-assign]
+    exp_manager.ExperimentManager.objective = keeping
 
 
 def main(argv: list[str] | None = None) -> int:
