@@ -43,9 +43,12 @@ def _frozen_start(backbone: str, features_dim: int, size: list[int], out: Path) 
         "algo": "supervised",
         "finished": True,
         "backbone": backbone,
+        "seed": 0,
         "recipe": {"features_dim": features_dim},
+        "image_size": list(size),
+        "machine": {},
     }
-    (out / "config.json").write_text(json.dumps(record))
+    (out / "config.json").write_text(json.dumps(record))  # what start_weights reads
     return str(out)
 
 
