@@ -404,6 +404,12 @@ def test_content_hash_sees_one_pixel_the_file_sizes_do_not(
     assert main(["data", "verify", str(root)]) == 0
     said = " ".join(capsys.readouterr().out.split())  # rich wraps at the terminal's width
     assert "2 of 2 shards hold what was written at collection" in said
+    elsewhere = tmp_path / "sha256"  # a digest that points elsewhere is refused, not skipped
+    elsewhere.write_text((root / "shard-00000" / "sha256").read_text())
+    (root / "shard-00000" / "sha256").unlink()
+    (root / "shard-00000" / "sha256").symlink_to(elsewhere)
+    with pytest.raises(DatasetError, match=r"shard-00000/sha256: a symbolic link"):
+        FrameDataset.open(root).verify()
     # a dataset written before digests: nothing to compare, its identity digested from content
     for shard in ("shard-00000", "shard-00001"):
         (root / shard / "sha256").unlink()

@@ -39,6 +39,7 @@ and, for folders that are not rlnav run folders (a ``lerobot-train`` checkpoint)
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.metadata
 from pathlib import Path
@@ -69,7 +70,10 @@ def register_algo(name: str, module: str) -> None:
     _ADDED[name] = module
 
 
+@functools.cache
 def _entry_points() -> dict[str, str]:
+    # read once a process: every run record's check asks, and scanning the installed
+    # distributions costs about 10 ms
     return {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 

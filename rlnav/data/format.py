@@ -305,8 +305,10 @@ class FrameDataset:
         out: list[str | None] = []
         for index in self.indices:
             path = self.root / shard_name(index) / DIGEST
-            if not path.is_file() or path.is_symlink():
-                out.append(None)
+            if path.is_symlink():
+                raise DatasetError(f"{path}: a symbolic link; a shard's digest is its own file")
+            if not path.is_file():
+                out.append(None)  # written before digests
                 continue
             text = path.read_bytes()[:80].decode("ascii", "replace")
             if not DIGEST_RE.match(text):

@@ -56,9 +56,20 @@ def row_algo(record: dict[str, Any]) -> str:
 
 
 def is_checkpoint(path: Path) -> bool:
-    from rlnav.algos.bc.policy import is_lerobot_checkpoint
+    """Whether ``path`` is a LeRobot ``pretrained_model`` folder of rlnav's ``rlnav_bc`` policy
+    (from ``rlnav train --algo bc`` or the unmodified ``lerobot-train``). It reads one small
+    JSON file and imports neither torch nor LeRobot: every run a command loads is asked."""
+    from rlnav.core.files import read_json
+    from rlnav.runs.schema import RunError
 
-    return is_lerobot_checkpoint(path)
+    config = Path(path) / "config.json"
+    if not config.is_file():
+        return False
+    try:
+        record = read_json(config, RunError, max_bytes=1 << 20)
+    except RunError:
+        return False  # read_record says what is wrong with it
+    return isinstance(record, dict) and record.get("type") == "rlnav_bc"
 
 
 def load_checkpoint(path: Path) -> Policy:

@@ -15,7 +15,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rlnav.core.files import read_json
 from rlnav.eval.closed_loop import PolicyKey
 from rlnav.lerobot_policy.configuration_rlnav_bc import FEATURE_OF
 from rlnav.runs.schema import RunError
@@ -115,19 +114,6 @@ def load_lerobot_policy(path: Path, name: str = "") -> LeRobotPolicy:
         raise refused(exc, path) from None
     check_finite(path / "model.safetensors", policy.state_dict().items())
     return LeRobotPolicy(policy, pre, name or f"bc {policy.config.backbone}")
-
-
-def is_lerobot_checkpoint(path: Path) -> bool:
-    """Whether ``path`` is a LeRobot ``pretrained_model`` folder of rlnav's ``rlnav_bc`` policy
-    (from ``rlnav train --algo bc`` or the unmodified ``lerobot-train``)."""
-    config = Path(path) / "config.json"
-    if not config.is_file():
-        return False
-    try:
-        record = read_json(config, RunError, max_bytes=1 << 20)
-    except RunError:
-        return False  # read_record says what is wrong with it
-    return isinstance(record, dict) and record.get("type") == "rlnav_bc"
 
 
 def load_bc_run(run: Path, record: dict[str, Any]) -> LeRobotPolicy:
