@@ -633,3 +633,81 @@ def test_a_bc_run_records_its_demos_content_hash(demos, tmp_path) -> None:
     cfg = load_config(overrides={**TINY, "dataset": str(demos), "steps": 1, "eval_freq": 0})
     run = train_bc("direct-rgb", 0, tmp_path / "run", cfg, console=QUIET)
     assert read_record(run)["datasets"]["demos"]["content_sha256"] == demos_content_hash(demos)
+
+
+def _edit_dataset(*args: str) -> None:
+    """LeRobot's own ``lerobot-edit-dataset``, unmodified, in a subprocess."""
+    exe = shutil.which("lerobot-edit-dataset", path=os.path.dirname(sys.executable))
+    assert exe is not None
+    done = subprocess.run([exe, *args], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_lerobot_edit_dataset_copies_keep_the_spec_and_train(demos, tmp_path) -> None:
+    """Issue 25: LeRobot's tools drop ``meta/rlnav_demos.json``; the spec rides in the
+    ``action`` feature's ``info``, which they keep, so their copies train and a changed copy
+    of either is refused."""
+    from dataclasses import replace
+
+    from rlnav.data.format import DatasetError
+    from rlnav.demos.schema import load_demo_spec
+
+    kept = tmp_path / "kept"
+    _edit_dataset(f"--repo_id={REPO_ID}", f"--root={demos}", "--new_repo_id=rlnav/kept",
+                  f"--new_root={kept}", "--operation.type=delete_episodes",
+                  "--operation.episode_indices=[0, 2]")
+    assert not (kept / "meta" / "rlnav_demos.json").exists()
+    assert load_demo_spec(kept) == replace(SPEC, episodes=SPEC.episodes - 2)
+    _, cols = _frames(kept)
+    _, original = _frames(demos)
+    assert set(cols["world_seed"].ravel()) == set(original["world_seed"].ravel()) - {
+        int(original["world_seed"][original["episode_index"] == e][0]) for e in (0, 2)}
+    cfg = load_config(overrides={**TINY, "dataset": str(kept), "steps": 2, "eval_freq": 0})
+    run = train_bc("direct-rgb", 0, tmp_path / "run", cfg, console=QUIET)
+    assert read_record(run)["datasets"]["demos"]["episodes"] == SPEC.episodes - 2
+    # the split's parts merged back by LeRobot hold every episode again
+    parts = tmp_path / "parts"
+    _edit_dataset(f"--repo_id={REPO_ID}", f"--root={demos}", f"--new_root={parts}",
+                  "--operation.type=split", '--operation.splits={"a": [0, 1, 2], "b": [3, 4, 5]}')
+    merged = tmp_path / "merged"
+    _edit_dataset("--new_repo_id=rlnav/merged", f"--new_root={merged}", "--operation.type=merge",
+                  "--operation.repo_ids=['rlnav/a', 'rlnav/b']",
+                  f"--operation.roots=['{parts / 'a'}', '{parts / 'b'}']")
+    assert load_demo_spec(merged) == SPEC
+    # the two copies of the spec must agree where both are present
+    info = demos / "meta" / "info.json"
+    changed = tmp_path / "changed"
+    shutil.copytree(demos, changed)
+    record = json.loads(info.read_text())
+    record["features"]["action"]["info"]["rlnav_demos"]["task"] = "roam"
+    (changed / "meta" / "info.json").write_text(json.dumps(record))
+    with pytest.raises(DatasetError, match=r"info.json: its carried spec says task = 'roam'"):
+        load_demo_spec(changed)
+
+
+def test_a_family_file_comes_back_from_the_carried_spec(tmp_path) -> None:
+    """Demos recorded in a family file of one's own: LeRobot's copy lacks ``meta/family.yaml``;
+    rlnav writes it back, byte for byte, from the text ``info.json`` carries."""
+    import yaml
+
+    from rlnav.demos.schema import FAMILY_FILE, load_demo_spec
+    from rlnav.world.config import envs_dir
+
+    family = tmp_path / "wide.yaml"
+    spec = yaml.safe_load((envs_dir() / "corridor.yaml").read_text())
+    spec["params"]["width_m"] = [2.4, 2.6]
+    family.write_text(yaml.safe_dump(spec))
+    root = record_demos(DemoSpec(family=str(family), episodes=2, size=SIZE), tmp_path / "d",
+                        console=QUIET)
+    copy = tmp_path / "copy"
+    _edit_dataset(f"--repo_id={REPO_ID}", f"--root={root}", "--new_repo_id=rlnav/copy",
+                  f"--new_root={copy}", "--operation.type=delete_episodes",
+                  "--operation.episode_indices=[0]")
+    assert not (copy / "meta" / FAMILY_FILE).exists()
+    got = load_demo_spec(copy)
+    assert got.family == str(copy / "meta" / FAMILY_FILE) and got.episodes == 1
+    assert (copy / "meta" / FAMILY_FILE).read_bytes() == family.read_bytes()
+    (copy / "meta" / FAMILY_FILE).write_text(family.read_text() + "\n# changed\n")
+    with pytest.raises(Exception, match="not the family file"):
+        load_demo_spec(copy)

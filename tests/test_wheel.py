@@ -117,3 +117,27 @@ def test_wheel_installs_and_reads_its_recipes(tmp_path) -> None:
     )
     assert listing.returncode == 0 and "corridor" in listing.stdout
     shutil.rmtree(venv)
+
+
+def test_the_build_names_a_wrong_python_before_anything_else() -> None:
+    """Issue 25: under Python 3.11 pip stopped at "No matching distribution found for lerobot";
+    the build backend (the first of rlnav's code pip runs, under the target interpreter) now
+    says that rlnav needs 3.12, in one line."""
+    import importlib.util
+    import tomllib
+
+    build = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]
+    assert build["build-backend"] == "rlnav_build" and build["backend-path"] == ["build_backend"]
+    assert "check_python()" in (ROOT / "build_backend" / "rlnav_build.py").read_text()
+    path = ROOT / "build_backend" / "rlnav_python_check.py"
+    spec = importlib.util.spec_from_file_location("rlnav_python_check", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.check_python((3, 12, 1))  # the Python rlnav is locked to passes
+    for wrong in ((3, 11, 7), (3, 13, 0)):
+        with pytest.raises(SystemExit) as caught:
+            module.check_python(wrong)
+        said = str(caught.value)
+        assert said.startswith("rlnav needs Python 3.12") and ".".join(map(str, wrong)) in said
+        assert "\n" not in said

@@ -37,7 +37,7 @@ import rlnav.lerobot_policy  # noqa: F401  (offline, quiet LeRobot)
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
 from rlnav.core.files import atomic_write, read_json, temporary_beside
 from rlnav.data.format import DatasetError
-from rlnav.demos.schema import demos_content_hash, store_family
+from rlnav.demos.schema import CARRIER_KEY, carried_spec, demos_content_hash, store_family
 from rlnav.sim.env import NavEnv
 from rlnav.sim.physics import SPEED_M_S
 
@@ -125,7 +125,8 @@ def fps(env: NavEnv) -> int:
 
 
 def features(spec: DemoSpec) -> dict[str, dict[str, Any]]:
-    """The LeRobot feature spec of a demo dataset."""
+    """The LeRobot feature spec of a demo dataset; the ``action`` feature's ``info`` carries
+    the spec (:func:`rlnav.demos.schema.carried_spec`) so that LeRobot's tools keep it."""
     h, w = spec.size
     out: dict[str, dict[str, Any]] = {
         "observation.images.rgb": {"dtype": "image", "shape": (h, w, 3), "names": IMAGE_NAMES}
@@ -141,7 +142,12 @@ def features(spec: DemoSpec) -> dict[str, dict[str, Any]]:
             "shape": (2,),
             "names": ["distance_m", "bearing_rad"],
         },
-        "action": {"dtype": "int64", "shape": (1,), "names": ["primitive"]},
+        "action": {
+            "dtype": "int64",
+            "shape": (1,),
+            "names": ["primitive"],
+            "info": {CARRIER_KEY: carried_spec(spec)},
+        },
         "flown_action": {"dtype": "int64", **scalar},
         "next.reward": {"dtype": "float32", **scalar},
         "next.done": {"dtype": "bool", **scalar},

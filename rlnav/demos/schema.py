@@ -2,13 +2,19 @@
 reads it.
 
 A demo dataset is a LeRobot v3 folder plus ``meta/rlnav_demos.json`` (the :class:`DemoSpec` it
-was recorded with). LeRobot trusts its files: a count in ``meta/info.json`` that the parquet
-files do not hold, an action outside the five primitives (a torch ``IndexError`` deep in the
-loss), an image that is not a PNG or is 10,000 pixels square (decoded whole, once per frame: the
-machine runs out of memory) all reach it. Here every key rlnav reads has its type and range, the
-spec, ``info.json`` and the parquet files agree, and each image's PNG header (not its pixels) is
-read for its size, so a decompression bomb is refused before anything is decoded. Each failure
-is one :class:`~rlnav.data.format.DatasetError` naming the file, the key or column and what was
+was recorded with). The spec is also carried inside LeRobot's own metadata, in ``meta/info.json``
+as the ``action`` feature's ``info.rlnav_demos`` (less the episode count and offset, which an
+edit changes), because LeRobot's tools keep a feature's ``info`` and drop files they do not
+know: a copy made by ``lerobot-edit-dataset`` (episodes deleted, a split, a merge of recordings
+with the same spec) is read from it (:func:`load_demo_spec`).
+
+LeRobot trusts its files: a count in ``meta/info.json`` that the parquet files do not hold, an
+action outside the five primitives (a torch ``IndexError`` deep in the loss), an image that is
+not a PNG or is 10,000 pixels square (decoded whole, once per frame: the machine runs out of
+memory) all reach it. Here every key rlnav reads has its type and range, the spec, ``info.json``
+and the parquet files agree, and each image's PNG header (not its pixels) is read for its size,
+so a decompression bomb is refused before anything is decoded. Each failure is one
+:class:`~rlnav.data.format.DatasetError` naming the file, the key or column and what was
 expected.
 """
 
@@ -41,9 +47,10 @@ FINITE_COLUMNS = (
 
 
 
-def check_spec(path: Path, raw: Any) -> dict[str, Any]:
+def check_spec(path: Path, raw: Any, meta: Path | None = None) -> dict[str, Any]:
     """``raw`` (the parsed ``rlnav_demos.json`` at ``path``) as :class:`DemoSpec` keyword
-    arguments (tuples for lists), or a DatasetError naming the file and the key."""
+    arguments (tuples for lists), or a DatasetError naming ``path`` and the key. ``meta`` is
+    the dataset's ``meta/`` folder (default ``path``'s folder), where a family file's copy is."""
     from rlnav.demos.record import DEMO_IMAGES, TASK_PROMPTS, DemoSpec
 
     if not isinstance(raw, dict):
@@ -102,7 +109,7 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
     if is_family_file(raw["family"]):
         # a family file was recorded as the dataset's own copy: that is what is read, never a
         # file elsewhere that the spec names
-        own = Path(path).parent / FAMILY_FILE
+        own = Path(meta or Path(path).parent) / FAMILY_FILE
         if own.is_symlink() or not own.is_file():
             raise DatasetError(
                 f"{path}: key 'family' = {raw['family']!r} names a family file, and the dataset "
@@ -118,6 +125,122 @@ def check_spec(path: Path, raw: Any) -> dict[str, Any]:
 
 
 FAMILY_FILE = "family.yaml"  # in meta/: the family file demos were recorded in, copied
+CARRIER_FEATURE, CARRIER_KEY = "action", "rlnav_demos"  # info.json: features.action.info.<key>
+CARRIED = ("family", "seed", "task", "split", "images", "size", "expert", "extra")
+FAMILY_TEXT = "family_yaml"  # the carrier's copy of a family file's text
+
+
+def carried_spec(spec: Any) -> dict[str, Any]:
+    """What ``meta/info.json`` carries of a :class:`DemoSpec` (the ``action`` feature's
+    ``info.rlnav_demos``): every setting but the episode count and offset, which
+    ``lerobot-edit-dataset`` changes and LeRobot's merge must not see differ, and a family
+    file's text, since the tools drop ``meta/family.yaml`` too."""
+    out = {k: v for k, v in spec.to_json().items() if k in CARRIED}
+    if is_family_file(spec.family):
+        out[FAMILY_TEXT] = Path(spec.family).read_text(encoding="utf-8")
+    return out
+
+
+def _carrier(info_path: Path) -> dict[str, Any] | None:
+    """The spec ``info_path`` carries (checked for its keys, not their values), or None."""
+    if not info_path.is_file():
+        return None
+    info = read_json(info_path, DatasetError, max_bytes=16 << 20)
+    features = info.get("features") if isinstance(info, dict) else None
+    feature = features.get(CARRIER_FEATURE) if isinstance(features, dict) else None
+    extra = feature.get("info") if isinstance(feature, dict) else None
+    key = f"features.{CARRIER_FEATURE}.info"
+    if extra is None:
+        return None
+    if not isinstance(extra, dict):
+        raise DatasetError(f"{info_path}: key {key!r} = {extra!r}; expected a JSON object")
+    carried = extra.get(CARRIER_KEY)
+    if carried is None:
+        return None
+    key += f".{CARRIER_KEY}"
+    if not isinstance(carried, dict):
+        raise DatasetError(
+            f"{info_path}: key {key!r} = {str(carried)[:60]}; expected a JSON object (the spec)"
+        )
+    allowed = set(CARRIED) | {FAMILY_TEXT}
+    unknown = sorted(set(carried) - allowed)
+    if unknown:
+        raise DatasetError(
+            f"{info_path}: key {key}.{unknown[0]!r} is not a carried demo setting; expected "
+            f"{', '.join(sorted(allowed))}"
+        )
+    text = carried.get(FAMILY_TEXT)
+    if text is not None and not (isinstance(text, str) and len(text) <= 1 << 20):
+        raise DatasetError(
+            f"{info_path}: key {key}.{FAMILY_TEXT!r}; expected a family file's text (at most 1 MiB)"
+        )
+    return carried
+
+
+def missing_spec(root: Path) -> str:
+    """The one-line error for a folder that holds no demo spec."""
+    return (
+        f"{Path(root) / 'meta' / 'rlnav_demos.json'}: no such file, and {Path(root) / 'meta'}"
+        f"/info.json carries no spec; record demos with `rlnav data demos`"
+    )
+
+
+def load_demo_spec(root: Path) -> Any:
+    """The :class:`DemoSpec` a demo dataset at ``root`` was recorded with, checked, or None
+    where the folder has no spec. ``meta/rlnav_demos.json`` is read where it exists (its
+    carried copy in ``meta/info.json`` must agree with it); otherwise the copy LeRobot's tools
+    kept, with the episode count from ``info.json`` and, for a family file, ``meta/family.yaml``
+    written back from the carried text."""
+    from rlnav.core.files import atomic_write
+    from rlnav.demos.record import SPEC_FILE, DemoSpec
+
+    meta = Path(root) / "meta"
+    spec_path, info_path = meta / SPEC_FILE, meta / "info.json"
+    carried = _carrier(info_path)
+    own = meta / FAMILY_FILE
+    if spec_path.exists():
+        raw = read_json(spec_path, DatasetError)
+        spec = DemoSpec(**check_spec(spec_path, raw))
+        if carried is not None:
+            for key in CARRIED:
+                if carried.get(key) != raw.get(key, carried.get(key)):
+                    raise DatasetError(
+                        f"{info_path}: its carried spec says {key} = {carried.get(key)!r}, "
+                        f"{spec_path} says {raw.get(key)!r}; one of them was changed"
+                    )
+            text = carried.get(FAMILY_TEXT)
+            if text is not None and own.is_file() and own.read_text(encoding="utf-8") != text:
+                raise DatasetError(
+                    f"{own}: not the family file {info_path} carries; one of them was changed"
+                )
+        return spec
+    if carried is None:
+        return None
+    info = read_json(info_path, DatasetError, max_bytes=16 << 20)
+    episodes = info.get("total_episodes")
+    if not is_whole(episodes, 1, MAX_EPISODES):
+        raise DatasetError(
+            f"{info_path}: key 'total_episodes' = {episodes!r}; expected a whole number in "
+            f"[1, {MAX_EPISODES}]"
+        )
+    raw = {k: v for k, v in carried.items() if k != FAMILY_TEXT}
+    raw |= {"episodes": episodes, "offset": 0}
+    text = carried.get(FAMILY_TEXT)
+    if isinstance(raw.get("family"), str) and is_family_file(raw["family"]):
+        if text is None:
+            raise DatasetError(
+                f"{info_path}: its carried spec names a family file and holds no copy of it"
+            )
+        if own.is_symlink() or (own.is_file() and own.read_text(encoding="utf-8") != text):
+            raise DatasetError(f"{own}: not the family file {info_path} carries")
+        if not own.exists():
+            try:
+                atomic_write(own, text.encode("utf-8"))  # a LeRobot tool dropped the copy
+            except OSError as exc:
+                raise DatasetError(
+                    f"{own}: cannot write back the family file {info_path} carries ({exc})"
+                ) from None
+    return DemoSpec(**check_spec(Path(f"{info_path} ({CARRIER_FEATURE}.info)"), raw, meta))
 
 
 def is_family_file(family: str) -> bool:
@@ -145,7 +268,7 @@ def _check_features(info_path: Path, info: dict[str, Any], spec: Any) -> None:
     if not isinstance(features, dict):
         raise DatasetError(f"{info_path}: key 'features' missing or not an object")
     expected = {**recorded(spec), **DEFAULT_FEATURES}
-    names = f"rlnav_demos.json says size {spec.size[0]}x{spec.size[1]}, images {list(spec.images)}"
+    names = f"the demo spec says size {spec.size[0]}x{spec.size[1]}, images {list(spec.images)}"
     for key in sorted(set(expected) | set(features)):
         if key not in features:
             raise DatasetError(f"{info_path}: feature {key!r} missing ({names})")
@@ -369,13 +492,10 @@ def _check_order(path: Path, info: dict[str, Any], first: int, v: dict[str, np.n
 def check_demos(root: Path) -> Any:
     """The :class:`DemoSpec` a demo dataset at ``root`` was recorded with, after checking its
     spec, ``meta/info.json`` and every data file against each other (see module doc)."""
-    from rlnav.demos.record import SPEC_FILE, DemoSpec
-
     root = Path(root)
-    spec_path = root / "meta" / SPEC_FILE
-    if not spec_path.is_file():
-        raise DatasetError(f"{spec_path}: no such file; record demos with `rlnav data demos`")
-    spec = DemoSpec(**check_spec(spec_path, read_json(spec_path, DatasetError)))
+    spec = load_demo_spec(root)
+    if spec is None:
+        raise DatasetError(missing_spec(root))
     info_path = root / "meta" / "info.json"
     info = _check_info(info_path, read_json(info_path, DatasetError, max_bytes=16 << 20), spec)
     for needed in ("tasks.parquet", "episodes"):

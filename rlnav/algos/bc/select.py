@@ -22,6 +22,7 @@ import numpy as np
 from rich.console import Console
 
 from rlnav.core.files import atomic_write, read_json
+from rlnav.data.format import DatasetError
 from rlnav.eval.closed_loop import EvalSpec, PolicyKey, env_for, evaluate_policy
 from rlnav.runs.schema import RunError
 
@@ -53,19 +54,20 @@ def checkpoints(output_dir: Path) -> list[tuple[int, Path]]:
 
 def _demos_spec(pretrained: Path) -> tuple[str, str]:
     """(family, task) of the demos a checkpoint was trained on (its train_config.json's
-    ``dataset.root``, whose ``meta/rlnav_demos.json`` says how they were recorded)."""
-    from rlnav.demos.record import SPEC_FILE, DemoSpec, read_spec
-    from rlnav.demos.schema import check_spec
+    ``dataset.root``, whose spec says how they were recorded)."""
+    from rlnav.demos.schema import load_demo_spec, missing_spec
 
     path = pretrained / "train_config.json"
     config = read_json(path, RunError)
     root = config.get("dataset", {}).get("root") if isinstance(config, dict) else None
     if not isinstance(root, str) or not root:
         raise RunError(f"{path}: key 'dataset.root' missing; the demos' folder is needed")
-    spec = read_spec(Path(root))
-    if spec is None:
-        raise RunError(f"{root}/meta/{SPEC_FILE}: no such file; not demos from rlnav data demos")
-    demo = DemoSpec(**check_spec(Path(root) / "meta" / SPEC_FILE, spec))
+    try:
+        demo = load_demo_spec(Path(root))
+    except DatasetError as exc:
+        raise RunError(str(exc)) from None
+    if demo is None:
+        raise RunError(missing_spec(Path(root)))
     return demo.family, demo.task
 
 

@@ -56,15 +56,13 @@ from rlnav.data.format import DatasetError
 from rlnav.data.window import delta_indices, window_rows
 from rlnav.demos.record import (
     REPO_ID,
-    SPEC_FILE,
     DemoSpec,
     fly_labelled,
     merge_datasets,
     open_demos,
-    read_spec,
     write_episodes,
 )
-from rlnav.demos.schema import check_spec, demos_content_hash
+from rlnav.demos.schema import demos_content_hash, load_demo_spec, missing_spec
 from rlnav.eval.closed_loop import PolicyKey, env_for, evaluate_policy
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY, mirrored
 from rlnav.perception.registry import get_backbone
@@ -187,13 +185,10 @@ class BCTrainer:
             console,
         )
         self.demos = Path(cfg.dataset)
-        spec = read_spec(self.demos)
+        spec = load_demo_spec(self.demos)
         if spec is None:
-            raise DatasetError(
-                f"{self.demos}/meta/rlnav_demos.json: no such file; "
-                "record demos with `rlnav data demos`"
-            )
-        self.spec = DemoSpec(**check_spec(self.demos / "meta" / SPEC_FILE, spec))
+            raise DatasetError(missing_spec(self.demos))
+        self.spec = spec
         self.keys = tuple(get_backbone(backbone).obs_keys)
         self.history: list[dict[str, Any]] = []
         self.best: tuple[float, float] | None = None
