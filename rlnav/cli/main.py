@@ -15,6 +15,8 @@
     rlnav select-checkpoint LEROBOT_OUTPUT_DIR   rlnav's BC model selection for lerobot-train
     rlnav data import-rgbd nyu FILE.mat --out DIR | folder DIR --fx .. --out DIR
     rlnav doctor                           does this machine reproduce the committed numbers?
+    rlnav suite SUITE.yaml [--executor local|ray] [--workers N] [--dry-run]
+    rlnav leaderboard RESULTS [--family F] [--metric M]
 
 User errors (bad names, files, keys, values) print one line and exit with status 2.
 """
@@ -29,7 +31,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from rlnav.cli import bench, data, env, evaluate, train
+from rlnav.cli import bench, data, env, evaluate, suite, train
 from rlnav.cli.common import EXIT_INTERRUPTED, EXIT_USER_ERROR, FAST_HELP, mark_subcommands
 from rlnav.world.config import ConfigError
 
@@ -76,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rlnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    for group in (train, evaluate, env, bench, data):
+    for group in (train, evaluate, env, bench, data, suite):
         group.add_parsers(sub)
     compare = sub.add_parser("compare", help="the main job: gallery + closed-loop comparison")
     compare.add_argument("--out", default="results/quickstart", help="output folder")

@@ -1,0 +1,104 @@
+"""``rlnav suite`` and ``rlnav leaderboard``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rich.console import Console
+from rich.table import Table
+
+if TYPE_CHECKING:
+    from rlnav.suite.plan import Plan
+
+
+def _results_of(args: argparse.Namespace) -> Path:
+    return Path(args.out) if args.out else Path(args.suite).parent
+
+
+def _cmd_suite(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.suite.execute import default_workers, run_suite
+    from rlnav.suite.plan import resolve
+    from rlnav.suite.spec import load_suite, replace_protocol
+
+    spec = load_suite(Path(args.suite))
+    if args.episodes is not None:
+        spec = replace_protocol(spec, episodes=args.episodes)
+    work = Path(args.work) if args.work else Path("runs/suites") / spec.name
+    plan = resolve(spec, work)
+    if args.dry_run:
+        print_plan(plan, args.workers or default_workers(spec.threads), console)
+        return 0
+    run_suite(plan, _results_of(args), args.executor, args.workers, args.address, console)
+    return 0
+
+
+def print_plan(plan: Plan, workers: int, console: Console) -> None:
+    """The units, whether each is finished, and a rough estimate of the time left."""
+    from rlnav.suite.estimate import estimate_s
+
+    table = Table(title=f"suite {plan.spec.name}: {len(plan.units)} units")
+    for col in ("kind", "unit", "folder", "state", "estimate"):
+        table.add_column(col)
+    left = 0.0
+    for unit in plan.units:
+        done = unit.finished()
+        cost = 0.0 if done else estimate_s(unit)
+        left += cost
+        table.add_row(
+            unit.kind,
+            unit.label,
+            str(unit.folder),
+            "finished" if done else "to run",
+            "-" if done else f"{cost / 60:.1f} min",
+        )
+    console.print(table)
+    p = plan.spec.protocol
+    n_policies = len(plan.spec.references) + len(plan.runs)
+    console.print(
+        f"evaluation: {n_policies} policies x {len(p.families)} families x {p.episodes} "
+        f"{p.split} episodes ({p.task}); units left about {left / 60 / max(1, workers):.0f} min "
+        f"with {workers} worker(s) (a rough model of this 2-core machine's speeds)"
+    )
+
+
+def _cmd_leaderboard(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.suite.leaderboard import print_leaderboard, read_plan, write_leaderboard
+    from rlnav.suite.store import EpisodeStore
+
+    results = Path(args.results)
+    record = read_plan(results)
+    rows = write_leaderboard(
+        results, record, EpisodeStore(results / "episodes"), args.metric, args.family, args.task
+    )
+    print_leaderboard(rows, console)
+    console.print(f"wrote {results}/leaderboard.md, .csv, .json")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``suite`` and ``leaderboard``."""
+    su = sub.add_parser("suite", help="build, train and evaluate a suite; skips what is done")
+    su.add_argument("suite", help="the suite file (results/<suite>/suite.yaml)")
+    su.add_argument("--executor", choices=("local", "ray"), default="local")
+    su.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="units at once (default: cores // the suite's threads)",
+    )
+    su.add_argument("--address", default=None, help="Ray's address (default: a local instance)")
+    su.add_argument("--work", default=None, help="where units go (default runs/suites/NAME)")
+    su.add_argument("--out", default=None, help="results folder (default: the suite file's)")
+    su.add_argument(
+        "--episodes", type=int, default=None, help="test episodes per family instead of the suite's"
+    )
+    su.add_argument("--dry-run", action="store_true", help="print the plan and an estimate")
+    su.set_defaults(func=_cmd_suite)
+    lb = sub.add_parser("leaderboard", help="a suite's ranked policies from its episode store")
+    lb.add_argument("results", help="a suite's results folder")
+    lb.add_argument("--family", default=None)
+    lb.add_argument("--task", default=None)
+    lb.add_argument("--metric", default="success")
+    lb.set_defaults(func=_cmd_leaderboard)

@@ -1,0 +1,47 @@
+"""A rough time model of a suite's units on a 2-core machine, for ``rlnav suite --dry-run``.
+
+The rates are this machine's (AMD EPYC, 2 cores, reproducible mode), measured on the main job
+and the committed studies; they say "minutes or hours", not seconds.
+"""
+
+from __future__ import annotations
+
+from rlnav.suite.plan import Unit
+
+COLLECT_FRAMES_S = 40.0  # labelled frames per second (rlnav data collect)
+DEMO_EPISODES_S = 1.3  # expert demo episodes per second, LeRobot's writing included
+SUPERVISED_FRAME_EPOCHS_S = 180.0  # training frames x epochs per second, two-stage
+PPO_STEPS_S = 90.0  # env steps per second, a small CNN
+BC_STEPS_S = 3.0  # optimiser steps of 64 per second
+START_S = 8.0  # a process's start (torch and LeRobot imports)
+
+
+def _setting(unit: Unit, key: str, default: float) -> float:
+    args = list(unit.argv)
+    for i, a in enumerate(args[:-1]):
+        if a == "--set" and args[i + 1].startswith(f"{key}="):
+            try:
+                return float(args[i + 1].split("=", 1)[1])
+            except ValueError:
+                return default
+    return default
+
+
+def estimate_s(unit: Unit) -> float:
+    """Seconds a unit may take from scratch (see module doc)."""
+    args = list(unit.argv)
+    if unit.kind == "data":
+        return START_S + float(args[args.index("--frames") + 1]) / COLLECT_FRAMES_S
+    if unit.kind == "demos":
+        return START_S + float(args[args.index("--episodes") + 1]) / DEMO_EPISODES_S
+    if unit.algo == "supervised":
+        frames = _setting(unit, "train_frames", 6000) * _setting(unit, "epochs", 12)
+        stage1 = _setting(unit, "train_frames", 6000) * _setting(unit, "stage1_epochs", 12)
+        return START_S + (frames + (stage1 if unit.backbone == "two-stage" else 0)) / (
+            SUPERVISED_FRAME_EPOCHS_S
+        )
+    if unit.algo == "ppo":
+        return START_S + _setting(unit, "total_timesteps", 100_000) / PPO_STEPS_S
+    if unit.algo == "bc":
+        return START_S + _setting(unit, "steps", 1500) / BC_STEPS_S
+    return START_S + 60.0

@@ -1,0 +1,326 @@
+"""``rlnav suite``: build, train and evaluate a suite's units, skipping what is finished.
+
+Units run as their own processes (:mod:`rlnav.cli.child`), each one ``rlnav`` command with
+``--resume``, so a suite killed at any moment and started again continues every unfinished
+unit where it stopped and never repeats a finished one. Two executors run the same commands:
+
+- ``local``: ``workers`` at once on this machine (default: CPU cores // the suite's
+  ``threads``; more than the cores hold oversubscribes them and runs several times slower);
+- ``ray``: each unit a Ray task with ``num_cpus`` = its threads, on the instance
+  ``ray.init(address=...)`` reaches (a local one when no address is given). On a cluster the
+  work folder and the results folder must be on storage every node sees at the same path
+  (NFS, a mounted bucket): units read the folders of the units before them.
+
+Then every policy (the finished runs and the reference policies) flies the protocol's
+episodes that the episode store (:mod:`rlnav.suite.store`) lacks, and the leaderboard is
+written from the store.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+
+from rlnav.core.files import atomic_write
+from rlnav.eval.closed_loop import EvalSpec
+from rlnav.suite.plan import Plan, Unit
+from rlnav.suite.store import EpisodeStore, missing_runs, policy_id, spec_id
+from rlnav.world.config import ConfigError
+
+EVAL_CHUNK = 10  # episodes per store file (and per task handed to an evaluation worker)
+PLAN_FILE = "plan.json"  # in the results folder: the policies and specs the leaderboard reads
+
+
+class SuiteError(RuntimeError):
+    """A unit failed; the message names it and its log."""
+
+
+def unit_log(plan: Plan, unit: Unit) -> Path:
+    """Where a unit's output goes (beside the work folder's units)."""
+    return plan.work / "logs" / f"{unit.folder.name}.log"
+
+
+def run_unit(argv: Sequence[str], log: str, threads: int) -> int:
+    """One unit's command as a child process (output appended to ``log``); its exit status."""
+    env = {
+        **os.environ,
+        "HF_HUB_OFFLINE": "1",
+        "OMP_NUM_THREADS": str(threads),
+        "MKL_NUM_THREADS": str(threads),
+    }
+    Path(log).parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "ab") as out:
+        out.write(f"$ rlnav {' '.join(argv)}\n".encode())
+        out.flush()
+        done = subprocess.run(
+            [sys.executable, "-m", "rlnav.cli.child", *argv],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+            check=False,
+        )
+    return done.returncode
+
+
+class LocalExecutor:
+    """``workers`` units at once, each its own process (threads only wait on them)."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.pool = ThreadPoolExecutor(workers)
+
+    def submit(self, argv: Sequence[str], log: Path, threads: int) -> Future[int]:
+        return self.pool.submit(run_unit, list(argv), str(log), threads)
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True)
+
+
+class RayExecutor:
+    """Each unit a Ray task (``num_cpus`` its torch threads) on the instance at ``address``
+    (a new local one when None, with ``workers`` x threads CPUs)."""
+
+    def __init__(self, workers: int, threads: int, address: str | None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("--executor ray: Ray is not installed (pip install ray)") from None
+        self.ray = ray
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False)
+        self.remote = ray.remote(run_unit)
+        self.workers = workers
+
+    def submit(self, argv: Sequence[str], log: Path, threads: int) -> Future[int]:
+        ref = self.remote.options(num_cpus=threads).remote(list(argv), str(log), threads)
+        return ref.future()
+
+    def close(self) -> None:
+        pass  # the instance is the caller's (a local one ends with the process)
+
+
+def default_workers(threads: int) -> int:
+    """Units at once so that workers x threads fits the machine's cores."""
+    return max(1, (os.cpu_count() or 1) // max(1, threads))
+
+
+def build_units(plan: Plan, executor: Any, threads: int, console: Console) -> None:
+    """Run every unfinished unit once the units it reads are finished (see module doc)."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    todo = [u for u in plan.units if not u.finished()]
+    finished = {u.folder for u in plan.units if u not in todo}
+    if not todo:
+        console.print(f"{len(plan.units)} units: all finished")
+        return
+    console.print(f"{len(plan.units)} units: {len(finished)} finished, {len(todo)} to run")
+    running: dict[Future[int], tuple[Unit, float]] = {}
+    failed: list[str] = []
+    columns = (
+        TextColumn("[bold]units"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[running]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console) as bar:
+        task = bar.add_task("units", total=len(todo), running="")
+        while todo or running:
+            blocked = {u.folder for u in todo} | {u.folder for u, _ in running.values()}
+            ready = [u for u in todo if not any(n in blocked or n not in finished for n in u.needs)]
+            for unit in ready[: max(0, executor.workers - len(running))]:
+                todo.remove(unit)
+                running[executor.submit(unit.argv, unit_log(plan, unit), threads)] = (
+                    unit,
+                    time.monotonic(),
+                )
+            if not running:  # what is left waits on a unit that failed
+                failed += [f"{u.label}: not run (a unit it reads failed)" for u in todo]
+                break
+            bar.update(task, running="running: " + ", ".join(u.label for u, _ in running.values()))
+            done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for future in done:
+                unit, t0 = running.pop(future)
+                code = future.result()
+                took = time.monotonic() - t0
+                if code == 0 and unit.finished():
+                    finished.add(unit.folder)
+                    bar.console.print(f"done {unit.label} ({took / 60:.1f} min) -> {unit.folder}")
+                else:
+                    failed.append(f"{unit.label}: exit {code}, see {unit_log(plan, unit)}")
+                bar.advance(task)
+    if failed:
+        raise SuiteError(f"{len(failed)} unit(s) failed: " + "; ".join(failed))
+
+
+def protocol_specs(plan: Plan) -> list[EvalSpec]:
+    """The protocol's episodes, one spec per family."""
+    p = plan.spec.protocol
+    return [EvalSpec(f, p.task, p.split, p.episodes, p.seed) for f in p.families]
+
+
+def targets(plan: Plan) -> list[str]:
+    """What the suite evaluates: its reference policies, then its runs' folders."""
+    return [*plan.spec.references, *(str(u.folder) for u in plan.runs)]
+
+
+def evaluate_missing(
+    plan: Plan, store: EpisodeStore, workers: int, console: Console
+) -> tuple[int, int, dict[str, Any]]:
+    """Fly every episode of the protocol that the store lacks, for every policy; returns
+    (episodes flown, episodes already stored, the plan record the leaderboard reads)."""
+    from rlnav.eval.identity import keyed
+    from rlnav.eval.run import progress_bar, resolve
+
+    names = targets(plan)
+    recipes = {str(u.folder): u.recipe for u in plan.runs}
+    # a run's rows pool seeds by the suite's recipe identity, which (unlike the run record's
+    # recipe hash) does not hold the work folder's path
+    loaded = [resolve(t) for t in names]
+    keys = keyed(
+        names,
+        [replace(k, recipe=recipes.get(t, "-")) for t, (k, _) in zip(names, loaded, strict=True)],
+    )
+    resolved = [(k, p) for k, (_, p) in zip(keys, loaded, strict=True)]
+    specs = protocol_specs(plan)
+    sids = {s.family: spec_id(s) for s in specs}
+    policies, jobs = [], []
+    stored = 0
+    for i, (target, key) in enumerate(zip(names, keys, strict=True)):
+        run = None if target in plan.spec.references else Path(target)
+        pid = policy_id(key, run)
+        policies.append(
+            {"target": target, "policy_id": pid, "label": key.label, "key": asdict(key)}
+        )
+        for s in specs:
+            have = store.flown(pid, sids[s.family])
+            stored += len(have & set(range(s.episodes)))
+            for block in missing_runs(have, s.episodes):
+                jobs += [
+                    (i, s, pid, block[j : j + EVAL_CHUNK]) for j in range(0, len(block), EVAL_CHUNK)
+                ]
+    record = {
+        "suite": plan.spec.name,
+        "protocol": asdict(plan.spec.protocol),
+        "specs": sids,
+        "policies": policies,
+    }
+    total = sum(len(j[3]) for j in jobs)
+    if not jobs:
+        return 0, stored, record
+    console.print(f"closed loop: {total} episodes to fly, {stored} already in the store")
+    with progress_bar(console) as bar:
+        task = bar.add_task("closed loop", total=total, rate="")
+        for i, spec, pid, records in _fly(names, resolved, jobs, workers):
+            label, recipe = keys[i].label, keys[i].recipe
+            store.add(
+                pid, sids[spec.family], [replace(r, policy=label, recipe=recipe) for r in records]
+            )
+            bar.advance(task, len(records))
+            speed = bar.tasks[0].speed
+            bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+    return total, stored, record
+
+
+def _fly(names: list[str], resolved: list[Any], jobs: list[Any], workers: int) -> Any:
+    """(policy index, spec, policy id, records) per job, in one process or ``workers``."""
+    from rlnav.core.torch_setup import torch_settings
+    from rlnav.eval.closed_loop import env_for, evaluate_episodes
+
+    if workers <= 1:
+        envs: dict[Any, Any] = {}
+        with torch_settings(1, deterministic=True, reproducible=True):
+            for i, spec, pid, episodes in jobs:
+                key, policy = resolved[i]
+                env = envs.get((i, spec))
+                if env is None:
+                    env = envs[(i, spec)] = env_for(policy, spec)
+                yield i, spec, pid, evaluate_episodes(policy, key, spec, episodes, env)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from rlnav.eval.run import _init_worker, _run_chunk
+
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(
+        workers, context, initializer=_init_worker, initargs=(names, True)
+    ) as pool:
+        futures = {
+            pool.submit(_run_chunk, i, spec, episodes): (i, spec, pid)
+            for i, spec, pid, episodes in jobs
+        }
+        for future in as_completed(futures):
+            i, spec, pid = futures[future]
+            yield i, spec, pid, future.result()
+
+
+def run_suite(
+    plan: Plan,
+    results: Path,
+    executor: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    console: Console | None = None,
+    write: Callable[[Path, dict[str, Any], EpisodeStore], Any] | None = None,
+) -> dict[str, Any]:
+    """Build every unit, evaluate what the store lacks, write the plan record and the
+    leaderboard into ``results``; returns counts and times."""
+    from rlnav.suite.leaderboard import write_leaderboard
+
+    console = console or Console()
+    threads = plan.spec.threads
+    workers = workers or default_workers(threads)
+    if workers * threads > (os.cpu_count() or 1):
+        console.print(
+            f"[yellow]{workers} workers x {threads} threads > "
+            f"{os.cpu_count()} cores: the units will take turns and run slower"
+        )
+    t0 = time.monotonic()
+    ex: Any = (
+        RayExecutor(workers, threads, address) if executor == "ray" else LocalExecutor(workers)
+    )
+    try:
+        build_units(plan, ex, threads, console)
+    finally:
+        ex.close()
+    t_build = time.monotonic() - t0
+    store = EpisodeStore(results / "episodes")
+    flown, stored, record = evaluate_missing(plan, store, workers, console)
+    t_eval = time.monotonic() - t0 - t_build
+    record["command"] = f"rlnav suite {plan.spec.path}"
+    atomic_write(results / PLAN_FILE, json.dumps(record, indent=2).encode())
+    (write or write_leaderboard)(results, record, store)
+    summary = {
+        "units": len(plan.units),
+        "episodes_flown": flown,
+        "episodes_stored": stored,
+        "build_s": round(t_build, 1),
+        "evaluate_s": round(t_eval, 1),
+    }
+    console.print(
+        f"flew {flown} episodes ({stored} already in the store); units "
+        f"{t_build:.0f} s, closed loop {t_eval:.0f} s; results in {results}/"
+    )
+    return summary

@@ -1,0 +1,193 @@
+"""``rlnav leaderboard RESULTS``: a suite's policies ranked, a query over its episode store.
+
+One row per policy (algo, backbone and mode, fusion and frames, recipe), training seeds pooled,
+per family and task: success and the other closed-loop metrics, each an estimate with its 95%
+bootstrap interval over test worlds and training seeds (:func:`rlnav.eval.summary.summarise`),
+ranked by ``--metric`` (fewer collisions rank higher). Written as ``leaderboard.md``,
+``leaderboard.csv`` and ``leaderboard.json`` beside the store.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rlnav.core.files import atomic_write, read_json
+from rlnav.eval.summary import LABELS, cell, separated_pairs, summarise
+from rlnav.suite.store import EpisodeStore
+from rlnav.world.config import ConfigError
+
+LOWER_IS_BETTER = frozenset({"collisions_per_100m", "distance_m"})
+MD_METRICS = ("success", "route_progress", "spl", "collisions_per_100m", "mean_clearance_m")
+
+
+def read_plan(results: Path) -> dict[str, Any]:
+    """The plan record ``rlnav suite`` wrote into ``results`` (its policies and specs)."""
+    from rlnav.suite.execute import PLAN_FILE
+
+    path = Path(results) / PLAN_FILE
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such file; run `rlnav suite SUITE.yaml` first")
+    record = read_json(path, ConfigError)
+    for key in ("protocol", "specs", "policies"):
+        if not isinstance(record, dict) or key not in record:
+            raise ConfigError(f"{path}: key {key!r} missing; not a suite's plan record")
+    return record
+
+
+def leaderboard_rows(
+    record: dict[str, Any],
+    store: EpisodeStore,
+    metric: str = "success",
+    family: str | None = None,
+    task: str | None = None,
+    n_boot: int = 2000,
+) -> list[dict[str, Any]]:
+    """The ranked rows (see module doc) of the plan ``record``'s policies on its protocol's
+    episodes, as the store holds them."""
+    if metric not in LABELS:
+        raise ConfigError(f"--metric {metric}: expected one of {', '.join(LABELS)}")
+    protocol = record["protocol"]
+    if family is not None and family not in record["specs"]:
+        raise ConfigError(f"--family {family}: the suite flew {', '.join(record['specs'])}")
+    if task is not None and task != protocol["task"]:
+        raise ConfigError(f"--task {task}: the suite flew the {protocol['task']} task")
+    wanted = [
+        (p["policy_id"], sid, int(protocol["episodes"]))
+        for p in record["policies"]
+        for fam, sid in record["specs"].items()
+        if family in (None, fam)
+    ]
+    episodes = store.records(wanted)
+    expected = len(wanted) * int(protocol["episodes"])
+    if len(episodes) != expected:
+        raise ConfigError(
+            f"{store.root}: holds {len(episodes)} of the {expected} episodes the "
+            "plan names; run `rlnav suite` again to fly the rest"
+        )
+    rows = summarise(episodes, n_boot=n_boot)
+    sign = 1.0 if metric in LOWER_IS_BETTER else -1.0
+    rows.sort(
+        key=lambda r: (
+            r["family"],
+            r["task"],
+            sign * r[metric][0],
+            -r["route_progress"][0],
+            r["policy"],
+        )
+    )
+    rank, last = 0, None
+    for r in rows:
+        rank = rank + 1 if (r["family"], r["task"]) == last else 1
+        last = (r["family"], r["task"])
+        r["rank"] = rank
+    return rows
+
+
+def markdown(rows: Sequence[dict[str, Any]], record: dict[str, Any], metric: str) -> str:
+    """The leaderboard as Markdown: one table per family and task, then the separated pairs."""
+    p = record["protocol"]
+    lines = [
+        f"Leaderboard of suite `{record.get('suite', '?')}` (`{record.get('command', '')}`):"
+        f" {p['episodes']} {p['split']} episodes per family from seed {p['seed']}, ranked "
+        f"by {LABELS[metric][0]}; each cell: estimate [95% bootstrap interval over test "
+        "worlds and training seeds].",
+        "",
+    ]
+    for family, task in dict.fromkeys((r["family"], r["task"]) for r in rows):
+        head = ["rank", "policy", "seeds", "episodes", *(LABELS[m][0] for m in MD_METRICS)]
+        lines += [
+            f"**{family}** ({task})",
+            "",
+            "| " + " | ".join(head) + " |",
+            "|" + "---|" * len(head),
+        ]
+        for r in rows:
+            if (r["family"], r["task"]) != (family, task):
+                continue
+            cells = [
+                str(r["rank"]),
+                r["policy"],
+                str(len(r["train_seeds"]) or "-"),
+                str(r["episodes"]),
+                *(cell(r[m], LABELS[m][1]) for m in MD_METRICS),
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    pairs = separated_pairs(rows)
+    lines += ["Differences outside the intervals (the two 95% intervals do not overlap):", ""]
+    lines += [f"- {t}" for t in pairs] or ["- none"]
+    lines += ["", "Every other difference lies inside the intervals and is not a finding."]
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(rows: Sequence[dict[str, Any]]) -> str:
+    """One line per row: identity, then each metric's estimate, low and high."""
+    buf = io.StringIO()
+    head = [
+        "family",
+        "task",
+        "rank",
+        "policy",
+        "algo",
+        "backbone",
+        "fusion",
+        "recipe",
+        "train_seeds",
+        "episodes",
+    ]
+    metrics = list(LABELS)
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(head + [f"{m}{s}" for m in metrics for s in ("", "_low", "_high")])
+    for r in rows:
+        ident = [r[k] if k != "train_seeds" else " ".join(map(str, r[k])) for k in head]
+        writer.writerow(ident + [f"{v:.6g}" for m in metrics for v in r[m]])
+    return buf.getvalue()
+
+
+def write_leaderboard(
+    results: Path,
+    record: dict[str, Any],
+    store: EpisodeStore,
+    metric: str = "success",
+    family: str | None = None,
+    task: str | None = None,
+) -> list[dict[str, Any]]:
+    """``leaderboard.{md,csv,json}`` in ``results``; returns the rows."""
+    from rlnav.sim.viz import finite_json
+
+    rows = leaderboard_rows(record, store, metric, family, task)
+    results = Path(results)
+    atomic_write(results / "leaderboard.md", markdown(rows, record, metric).encode())
+    atomic_write(results / "leaderboard.csv", csv_text(rows).encode())
+    out = {
+        "suite": record.get("suite"),
+        "metric": metric,
+        "protocol": record["protocol"],
+        "rows": rows,
+    }
+    atomic_write(results / "leaderboard.json", finite_json(out, indent=2))
+    return rows
+
+
+def print_leaderboard(rows: Sequence[dict[str, Any]], console: Any) -> None:
+    """The leaderboard's main columns as a rich table."""
+    from rich.table import Table
+
+    table = Table(title="leaderboard (95% intervals over worlds and training seeds)")
+    for col in ("family", "rank", "policy", "n", "success", "progress", "coll/100m"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            r["family"],
+            str(r["rank"]),
+            r["policy"],
+            str(r["episodes"]),
+            cell(r["success"], 2),
+            cell(r["route_progress"], 2),
+            cell(r["collisions_per_100m"], 1),
+        )
+    console.print(table)

@@ -1,0 +1,282 @@
+"""A suite resolved into units of work, each with a content-addressed folder.
+
+A unit is one ``rlnav`` command: a dataset collection (``rlnav data collect``), a demo
+recording (``rlnav data demos``) or a training run (``rlnav train ... --resume``). Its folder
+is named by a hash of everything that decides what it makes: the algo, backbone, seed and the
+resolved recipe (the packaged recipe under the suite's ``set``), the hashes of the units it
+reads (its datasets, demos and the run it starts from) and rlnav's version. The same settings
+give the same folder in every suite and every session, so a finished unit is found, not
+redone; other settings give another folder, never a mix.
+
+Units that others read come first (:attr:`Unit.needs`); a unit is finished when its folder
+says so (:meth:`Unit.finished`): a run's ``config.json`` has ``finished: true``, a dataset has
+every shard, a demo folder exists (recordings rename into place once complete).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rlnav.suite.spec import RunGrid, SuiteSpec
+from rlnav.world.config import ConfigError
+
+HASH_CHARS = 10
+# recipe keys the plan sets itself to the folders of other units (their hashes stand in)
+PATH_KEYS = frozenset({"train_data", "val_data", "dataset", "init_from"})
+
+
+def code_version() -> str:
+    """The version of rlnav that makes a unit (part of every folder's hash)."""
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("rlnav")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def digest(value: Any) -> str:
+    """A short SHA-256 of ``value`` as sorted JSON."""
+    text = json.dumps(value, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:HASH_CHARS]
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One command of a suite: its kind (``data``, ``demos``, ``train``), a label for the
+    progress display, its folder, the ``rlnav`` arguments that make it (``--out`` its folder),
+    the folders it reads (made first) and, for runs, the algo, backbone and seed."""
+
+    kind: str
+    label: str
+    folder: Path
+    argv: tuple[str, ...]
+    needs: tuple[Path, ...] = ()
+    algo: str = ""
+    backbone: str = ""
+    seed: int = -1
+    recipe: str = "-"  # a run's recipe identity less its seed (its table rows pool seeds by it)
+
+    def finished(self) -> bool:
+        """Whether the folder already holds what the unit makes."""
+        if self.kind == "train":
+            config = self.folder / "config.json"
+            if not config.is_file():
+                return False
+            try:
+                return bool(json.loads(config.read_text()).get("finished"))
+            except (OSError, ValueError):
+                return False
+        if self.kind == "data":
+            from rlnav.data.format import complete_shards
+
+            meta = self.folder / "meta.json"
+            if not meta.is_file():
+                return False
+            try:
+                shards = int(json.loads(meta.read_text()).get("shards", -1))
+            except (OSError, ValueError):
+                return False
+            return complete_shards(self.folder) == list(range(shards))
+        return (self.folder / "meta" / "info.json").is_file()  # demos
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A suite's units in an order where every unit comes after those it reads."""
+
+    spec: SuiteSpec
+    work: Path
+    units: tuple[Unit, ...]
+
+    @property
+    def runs(self) -> tuple[Unit, ...]:
+        """The training units (the policies the suite evaluates, with the references)."""
+        return tuple(u for u in self.units if u.kind == "train")
+
+
+def _yaml_flow(value: Any) -> str:
+    import yaml
+
+    return (
+        yaml.safe_dump(value, default_flow_style=True, width=10**6)
+        .strip()
+        .removesuffix("...")
+        .strip()
+    )
+
+
+def _data_unit(work: Path, family: str, split: str, frames: int, seed: int, window: int) -> Unit:
+    settings = {
+        "family": family,
+        "split": split,
+        "frames": frames,
+        "seed": seed,
+        "window": window,
+        "version": code_version(),
+    }
+    stem = Path(family).stem
+    folder = work / "data" / f"{stem}-{split}-{frames}-{digest(settings)}"
+    argv = (
+        "data",
+        "collect",
+        "--family",
+        family,
+        "--split",
+        split,
+        "--frames",
+        str(frames),
+        "--seed",
+        str(seed),
+        "--window",
+        str(window),
+        "--out",
+        str(folder),
+        "--resume",
+    )
+    return Unit("data", f"data {stem} {split} {frames}", folder, argv)
+
+
+def _demos_unit(work: Path, demos: dict[str, Any]) -> Unit:
+    settings = {**demos, "version": code_version()}
+    stem = Path(str(demos["family"])).stem
+    folder = work / "demos" / f"{stem}-{demos['episodes']}-{digest(settings)}"
+    argv = [
+        "data",
+        "demos",
+        "--family",
+        str(demos["family"]),
+        "--episodes",
+        str(demos["episodes"]),
+        "--out",
+        str(folder),
+    ]
+    for key in ("seed", "task", "images"):
+        if key in demos:
+            value = demos[key]
+            argv += [f"--{key}", ",".join(value) if isinstance(value, list) else str(value)]
+    if "size" in demos:
+        h, w = demos["size"]
+        argv += ["--size", f"{h}x{w}"]
+    return Unit("demos", f"demos {stem} {demos['episodes']}", folder, tuple(argv))
+
+
+def resolve(spec: SuiteSpec, work: Path) -> Plan:
+    """Every unit of ``spec`` with its folder under ``work`` (see module doc)."""
+    from rlnav.algos.registry import get_algo
+    from rlnav.suite.spec import check_settings
+
+    work = Path(work)
+    units: dict[Path, Unit] = {}
+    trained: dict[tuple[str, str, int], list[Unit]] = {}
+
+    def add(unit: Unit) -> Unit:
+        units.setdefault(unit.folder, unit)
+        return unit
+
+    # algos others start from come first, so their folders (and hashes) are known
+    order = sorted(spec.grids, key=lambda g: 1 if g.init_from else 0)
+    for grid in order:
+        plugin = get_algo(grid.algo)
+        where = grid.where.split(": ")[-1]
+        cfg = check_settings(plugin, spec.path, where, grid.settings)
+        recipe = dataclasses.asdict(cfg)
+        for backbone in grid.backbones:
+            for seed in grid.seeds:
+                sets, needs, inputs = {"threads": spec.threads, **grid.settings}, [], {}
+                for setting_unit in _inputs(work, grid, recipe):
+                    add(setting_unit[1])
+                    sets[setting_unit[0]] = str(setting_unit[1].folder)
+                    needs.append(setting_unit[1].folder)
+                    inputs[setting_unit[0]] = setting_unit[1].folder.name
+                if grid.init_from:
+                    parents = trained.get((grid.init_from, backbone, seed), [])
+                    if len(parents) != 1:
+                        raise ConfigError(
+                            f"{grid.where}.init_from = {grid.init_from!r}: "
+                            + ("no" if not parents else f"{len(parents)}")
+                            + f" {grid.init_from} runs of backbone {backbone} seed {seed} here"
+                        )
+                    sets["init_from"] = str(parents[0].folder)
+                    needs.append(parents[0].folder)
+                    inputs["init_from"] = parents[0].folder.name
+                identity = {
+                    "algo": grid.algo,
+                    "backbone": backbone,
+                    "seed": seed,
+                    "recipe": {k: v for k, v in recipe.items() if k not in PATH_KEYS}
+                    | {"threads": sets["threads"]},
+                    "inputs": inputs,
+                    "version": code_version(),
+                }
+                folder = work / "runs" / f"{grid.algo}-{backbone}-seed{seed}-{digest(identity)}"
+                recipe_id = digest({k: v for k, v in identity.items() if k != "seed"})[:8]
+                argv = [
+                    "train",
+                    "--algo",
+                    grid.algo,
+                    "--backbone",
+                    backbone,
+                    "--seed",
+                    str(seed),
+                    "--out",
+                    str(folder),
+                    "--resume",
+                ]
+                for key, value in sets.items():
+                    argv += ["--set", f"{key}={_yaml_flow(value)}"]
+                unit = add(
+                    Unit(
+                        "train",
+                        f"{grid.algo} {backbone} seed {seed}",
+                        folder,
+                        tuple(argv),
+                        tuple(needs),
+                        grid.algo,
+                        backbone,
+                        seed,
+                        recipe_id,
+                    )
+                )
+                trained.setdefault((grid.algo, backbone, seed), []).append(unit)
+    runs = [u for u in units.values() if u.kind == "train"]
+    made = [u for u in units.values() if u.kind != "train"]
+    return Plan(spec, work, tuple(made + _ordered(runs)))
+
+
+def _inputs(work: Path, grid: RunGrid, recipe: dict[str, Any]) -> list[tuple[str, Unit]]:
+    """The (setting, unit) pairs a run of ``grid`` reads that the suite builds: supervised
+    datasets (unless the suite names its own) and BC demos."""
+    out = []
+    if grid.algo == "supervised":
+        window = int(recipe.get("frames", 1))
+        for key, split, frames, seed in (
+            ("train_data", "train", recipe["train_frames"], recipe["data_seed"]),
+            ("val_data", "val", recipe["val_frames"], recipe["data_seed"] + 1),
+        ):
+            if key not in grid.settings:
+                out.append((key, _data_unit(work, recipe["family"], split, frames, seed, window)))
+    if grid.demos is not None:
+        out.append(("dataset", _demos_unit(work, grid.demos)))
+    return out
+
+
+def _ordered(runs: list[Unit]) -> list[Unit]:
+    """Runs with every run after the runs it starts from."""
+    done: set[Path] = set()
+    out: list[Unit] = []
+    pending = list(runs)
+    while pending:
+        ready = [u for u in pending if all(n in done or not n.match("runs/*") for n in u.needs)]
+        if not ready:
+            raise ConfigError("the suite's init_from entries form a cycle")
+        for u in ready:
+            out.append(u)
+            done.add(u.folder)
+            pending.remove(u)
+    return out

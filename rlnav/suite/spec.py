@@ -1,0 +1,272 @@
+"""A suite file (``results/<suite>/suite.yaml``): the grid of runs and how they are evaluated.
+
+::
+
+    name: smoke                      # the suite's name (runs go to runs/suites/<name>/)
+    threads: 1                       # torch threads of every run (part of what it learns:
+                                     # reproducible mode gives the same weights for the
+                                     # same thread count, not across counts)
+    include: [../other/suite.yaml]   # optional: other suites whose runs and references join
+    references: [random, straight]   # reference policies flown beside the runs
+    runs:                            # each entry: one algo x backbones x seeds, one recipe
+      - algo: supervised
+        backbones: [two-stage, direct-rgb]
+        seeds: [0, 1, 2]
+        set: {epochs: 6, train_frames: 1500, family: corridor}   # recipe settings (--set)
+      - algo: bc
+        backbones: [direct-rgb]
+        seeds: [0]
+        demos: {family: corridor, episodes: 50}                  # recorded once, shared
+      - algo: ppo
+        backbones: [two-stage]
+        seeds: [0]
+        set: {backbone_mode: frozen, total_timesteps: 20000}
+        init_from: supervised        # each seed starts from the suite's supervised run of
+                                     # the same backbone and seed
+    evaluate:                        # the protocol: the same episodes for every policy
+      families: [corridor, office]
+      task: route
+      split: test
+      episodes: 200                  # test episodes per family
+      seed: 0                        # episode i starts from seed + i in world first + i
+
+Every key is typed and checked like a recipe: a misspelt key, a wrong type, an unknown algo,
+backbone or family, or a ``set`` value the algo's recipe refuses is one
+:class:`~rlnav.world.config.ConfigError` naming the file and the key (``runs[1].set.epochs``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rlnav.world.config import ConfigError, read_yaml, shown, unknown_key_error
+
+MAX_INCLUDE_DEPTH = 8
+TOP_KEYS = ("name", "include", "threads", "references", "runs", "evaluate")
+RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from")
+EVAL_KEYS = ("families", "task", "split", "episodes", "seed")
+DEMO_KEYS = ("family", "episodes", "seed", "task", "images", "size")
+
+
+@dataclass(frozen=True)
+class RunGrid:
+    """One entry of ``runs``: ``algo`` on each backbone and seed with one recipe."""
+
+    algo: str
+    backbones: tuple[str, ...]
+    seeds: tuple[int, ...]
+    settings: dict[str, Any] = field(default_factory=dict)  # the recipe's ``--set`` values
+    demos: dict[str, Any] | None = None  # BC: the demos to record (DemoSpec keywords)
+    init_from: str = ""  # an algo of this suite whose run of the same backbone and seed starts it
+    where: str = ""  # "FILE: runs[i]" for messages
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How every policy is evaluated: families, task, split, episodes per family, first seed."""
+
+    families: tuple[str, ...] = ("corridor",)
+    task: str = "route"
+    split: str = "test"
+    episodes: int = 20
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """A suite: its name, the runs' grids, the reference policies and the protocol."""
+
+    name: str
+    path: Path
+    grids: tuple[RunGrid, ...]
+    references: tuple[str, ...]
+    protocol: Protocol
+    threads: int = 1
+
+
+def _expect(ok: bool, path: Path, key: str, value: Any, what: str) -> None:
+    if not ok:
+        raise ConfigError(f"{path}: key '{key}' = {shown(value)} is not valid; expected {what}")
+
+
+def _whole(value: Any, low: int, high: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+
+
+def _names(path: Path, key: str, value: Any) -> tuple[str, ...]:
+    _expect(
+        isinstance(value, list) and all(isinstance(v, str) and v for v in value),
+        path,
+        key,
+        value,
+        "a list of names",
+    )
+    return tuple(value)
+
+
+def _check_keys(path: Path, where: str, raw: Any, allowed: tuple[str, ...], what: str) -> None:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: key '{where}' = {shown(raw)} is not valid; expected a mapping")
+    for key in raw:
+        if key not in allowed:
+            name = f"{where}.{key}" if where else str(key)
+            raise unknown_key_error(path, name, what, list(allowed))
+
+
+def _grid(path: Path, i: int, raw: Any) -> RunGrid:
+    from rlnav.algos.registry import AlgoError, get_algo, known_algos
+    from rlnav.perception.registry import known_backbones
+
+    where = f"runs[{i}]"
+    _check_keys(path, where, raw, RUN_KEYS, "a key of a suite's run entry")
+    for key in ("algo", "backbones", "seeds"):
+        if key not in raw:
+            raise ConfigError(f"{path}: key '{where}.{key}' missing")
+    algo = raw["algo"]
+    _expect(
+        algo in known_algos(), path, f"{where}.algo", algo, "one of " + ", ".join(known_algos())
+    )
+    backbones = _names(path, f"{where}.backbones", raw["backbones"])
+    for b in backbones:
+        _expect(
+            b in known_backbones(),
+            path,
+            f"{where}.backbones",
+            b,
+            "backbones among " + ", ".join(known_backbones()),
+        )
+    seeds = raw["seeds"]
+    _expect(
+        isinstance(seeds, list)
+        and bool(seeds)
+        and all(_whole(s, 0, 2**31 - 1) for s in seeds)
+        and len(set(seeds)) == len(seeds),
+        path,
+        f"{where}.seeds",
+        seeds,
+        "a list of distinct seeds >= 0",
+    )
+    settings = raw.get("set", {}) or {}
+    _expect(isinstance(settings, dict), path, f"{where}.set", settings, "a mapping of settings")
+    demos = raw.get("demos")
+    if demos is not None:
+        _check_keys(path, f"{where}.demos", demos, DEMO_KEYS, "a demo setting")
+        if "family" not in demos or "episodes" not in demos:
+            raise ConfigError(f"{path}: key '{where}.demos' needs family and episodes")
+        if algo != "bc":
+            raise ConfigError(f"{path}: key '{where}.demos': only bc runs train on demos")
+        if "dataset" in settings:
+            raise ConfigError(
+                f"{path}: key '{where}.set.dataset': give demos or a dataset, not both"
+            )
+    init_from = raw.get("init_from", "")
+    _expect(isinstance(init_from, str), path, f"{where}.init_from", init_from, "an algo's name")
+    if init_from and "init_from" in settings:
+        raise ConfigError(f"{path}: key '{where}.set.init_from': give init_from once")
+    grid = RunGrid(
+        algo, backbones, tuple(seeds), dict(settings), demos, init_from, f"{path}: {where}"
+    )
+    plugin = get_algo(algo)
+    try:  # the recipe's own checks, each error named by the suite's key
+        check_settings(plugin, path, where, grid.settings)
+    except AlgoError as exc:
+        raise ConfigError(f"{path}: key '{where}.algo': {exc}") from None
+    return grid
+
+
+def check_settings(plugin: Any, path: Path, where: str, settings: dict[str, Any]) -> Any:
+    """The algo's recipe with ``settings`` over its packaged file, each refusal re-worded to
+    name the suite file and ``runs[i].set.KEY``."""
+    try:
+        return plugin.load_config(overrides=settings)
+    except ConfigError as exc:
+        text = str(exc)
+        if text.startswith("--set: "):
+            text = text.removeprefix("--set: ").replace("key '", f"key '{where}.set.", 1)
+            raise ConfigError(f"{path}: {text}") from None
+        raise
+
+
+def _protocol(path: Path, raw: Any) -> Protocol:
+    from rlnav.world.config import known_families, resolve_family_path
+
+    _check_keys(path, "evaluate", raw, EVAL_KEYS, "a key of a suite's evaluation protocol")
+    families = _names(path, "evaluate.families", raw.get("families", ["corridor"]))
+    for f in families:
+        if f not in known_families():
+            try:
+                resolve_family_path(f)
+            except ConfigError as exc:
+                raise ConfigError(f"{path}: key 'evaluate.families': {exc}") from None
+    task, split = raw.get("task", "route"), raw.get("split", "test")
+    _expect(task in ("route", "roam"), path, "evaluate.task", task, "route or roam")
+    _expect(split in ("train", "val", "test"), path, "evaluate.split", split, "train, val or test")
+    episodes, seed = raw.get("episodes", 20), raw.get("seed", 0)
+    _expect(
+        _whole(episodes, 1, 1_000_000),
+        path,
+        "evaluate.episodes",
+        episodes,
+        "a whole number in [1, 1000000]",
+    )
+    _expect(_whole(seed, 0, 2**31 - 1), path, "evaluate.seed", seed, "a seed >= 0")
+    return Protocol(families, task, split, episodes, seed)
+
+
+def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
+    """The suite file at ``path``, checked (see module doc); included suites' runs and
+    references join its own (the including file's protocol and name hold)."""
+    from rlnav.agents import REFERENCE_NAMES
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such suite file")
+    raw = read_yaml(path)
+    _check_keys(path, "", raw, TOP_KEYS, "a key of a suite file")
+    name = raw.get("name", path.parent.name)
+    _expect(
+        isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(),
+        path,
+        "name",
+        name,
+        "a name of letters, digits, - and _",
+    )
+    grids: list[RunGrid] = []
+    references: list[str] = []
+    include = raw.get("include", []) or []
+    for other in _names(path, "include", include):
+        if _depth >= MAX_INCLUDE_DEPTH:
+            raise ConfigError(f"{path}: key 'include': included more than {MAX_INCLUDE_DEPTH} deep")
+        inner = load_suite((path.parent / other), _depth + 1)
+        grids += inner.grids
+        references += inner.references
+    for ref in _names(path, "references", raw.get("references", []) or []):
+        _expect(
+            ref in REFERENCE_NAMES,
+            path,
+            "references",
+            ref,
+            "reference policies among " + ", ".join(REFERENCE_NAMES),
+        )
+        references.append(ref)
+    runs = raw.get("runs", []) or []
+    _expect(isinstance(runs, list), path, "runs", runs, "a list of run entries")
+    grids += [_grid(path, i, entry) for i, entry in enumerate(runs)]
+    if not grids and not references:
+        raise ConfigError(f"{path}: no runs and no references; nothing to evaluate")
+    protocol = _protocol(path, raw.get("evaluate", {}) or {})
+    threads = raw.get("threads", 1)
+    _expect(_whole(threads, 1, 64), path, "threads", threads, "a whole number in [1, 64]")
+    algos = {g.algo for g in grids}
+    for g in grids:
+        if g.init_from and g.init_from not in algos:
+            raise ConfigError(f"{g.where}.init_from = {g.init_from!r}: no such algo's runs here")
+    return SuiteSpec(name, path, tuple(grids), tuple(dict.fromkeys(references)), protocol, threads)
+
+
+def replace_protocol(spec: SuiteSpec, **changes: Any) -> SuiteSpec:
+    """``spec`` with protocol fields changed (tests, ``--episodes``)."""
+    return dataclasses.replace(spec, protocol=dataclasses.replace(spec.protocol, **changes))
