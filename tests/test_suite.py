@@ -1,0 +1,230 @@
+"""``rlnav suite`` and ``rlnav leaderboard`` (issue 26): the suite file's checks, content-addressed
+units, the local and Ray executors, a SIGKILL and a restart, the episode store."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from rich.console import Console
+
+from rlnav.cli import main
+from rlnav.eval.closed_loop import EpisodeRecord
+from rlnav.suite.execute import run_suite
+from rlnav.suite.plan import resolve
+from rlnav.suite.spec import load_suite
+from rlnav.suite.store import EpisodeStore, StoreError
+
+QUIET = Console(quiet=True)
+TINY_SET = ("{epochs: 1, stage1_epochs: 0, batch_size: 16, features_dim: 16, family: corridor, "
+            "train_frames: 32, val_frames: 16}")
+
+
+def suite_file(folder: Path, seeds: str = "[0]", episodes: int = 4, set_: str = TINY_SET,
+               references: str = "[random, straight]") -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "suite.yaml"
+    path.write_text(f"""name: tiny
+references: {references}
+runs:
+  - algo: supervised
+    backbones: [direct-rgb]
+    seeds: {seeds}
+    set: {set_}
+evaluate: {{families: [corridor], episodes: {episodes}}}
+""")
+    return path
+
+
+def run(path: Path, work: Path, **kwargs) -> dict:
+    return run_suite(resolve(load_suite(path), work), path.parent, console=QUIET, **kwargs)
+
+
+def rows(results: Path) -> list[dict]:
+    """The leaderboard's rows less the measured latencies (the only numbers that may differ)."""
+    out = json.loads((results / "leaderboard.json").read_text())["rows"]
+    return [{k: v for k, v in r.items() if not k.startswith("latency")} for r in out]
+
+
+@pytest.fixture(scope="module")
+def local_suite(tmp_path_factory):
+    """The tiny suite (two references, one supervised run) run by the local executor."""
+    root = tmp_path_factory.mktemp("suite")
+    path = suite_file(root / "results")
+    summary = run(path, root / "work", workers=1)
+    return path, root / "work", summary
+
+
+@pytest.mark.parametrize(("text", "said"), [
+    ("name: x\nrunz: []\n", "key 'runz' is not a key of a suite file (did you mean 'runs'?)"),
+    ("runs:\n  - {algo: supervised, backbones: [direct-rgb], seeds: [0], set: {epochs: -1}}\n",
+     "key 'runs[0].set.epochs' = -1 is out of range"),
+    ("runs:\n  - {algo: supervised, backbones: [nope], seeds: [0]}\n",
+     "key 'runs[0].backbones' = 'nope' is not valid"),
+    ("runs:\n  - {algo: sarsa, backbones: [direct-rgb], seeds: [0]}\n",
+     "key 'runs[0].algo' = 'sarsa' is not valid"),
+    ("runs:\n  - {algo: ppo, backbones: [direct-rgb], seeds: [0], init_from: supervised}\n",
+     "runs[0].init_from = 'supervised': no such algo's runs here"),
+    ("references: [random]\nevaluate: {episodes: 0}\n", "key 'evaluate.episodes' = 0"),
+    ("references: [random]\nthreads: 0\n", "key 'threads' = 0"),
+])
+def test_a_bad_suite_file_is_one_line_naming_the_file_and_key(tmp_path, capsys, text, said):
+    path = tmp_path / "suite.yaml"
+    path.write_text(text)
+    assert main(["suite", str(path), "--dry-run", "--work", str(tmp_path / "w")]) == 2
+    err = capsys.readouterr().err
+    assert said in err and str(path) in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_folders_are_named_by_content_and_the_dry_run_lists_them(tmp_path, capsys) -> None:
+    path = suite_file(tmp_path / "a")
+    first = resolve(load_suite(path), tmp_path / "w1")
+    again = resolve(load_suite(path), tmp_path / "w2")
+    assert [u.folder.name for u in first.units] == [u.folder.name for u in again.units]
+    assert [u.kind for u in first.units] == ["data", "data", "train"]
+    other = resolve(load_suite(suite_file(tmp_path / "b", set_=TINY_SET.replace(
+        "epochs: 1,", "epochs: 2,"))), tmp_path / "w1")
+    # another recipe: another run folder, the same datasets
+    assert other.units[2].folder != first.units[2].folder
+    assert [u.folder for u in other.units[:2]] == [u.folder for u in first.units[:2]]
+    assert first.units[2].needs == (first.units[0].folder, first.units[1].folder)
+    assert main(["suite", str(path), "--dry-run", "--work", str(tmp_path / "w1")]) == 0
+    said = " ".join(capsys.readouterr().out.split())
+    assert "3 units" in said and "to run" in said and "3 policies x 1 families x 4" in said
+
+
+def test_the_local_suite_writes_a_leaderboard_from_its_store(local_suite) -> None:
+    path, work, summary = local_suite
+    results = path.parent
+    assert summary["episodes_flown"] == 3 * 4 and summary["episodes_stored"] == 0
+    table = rows(results)
+    assert [r["rank"] for r in table] == [1, 2, 3]
+    assert {r["policy"] for r in table} == {"random", "straight", "supervised direct-rgb"}
+    assert all(r["episodes"] == 4 for r in table)
+    success = [r["success"][0] for r in table]
+    assert success == sorted(success, reverse=True)  # ranked by success, best first
+    csv_lines = (results / "leaderboard.csv").read_text().splitlines()
+    assert len(csv_lines) == 4 and csv_lines[0].startswith("family,task,rank,policy")
+    assert "| rank | policy |" in (results / "leaderboard.md").read_text()
+    assert EpisodeStore(results / "episodes").count() == 12
+    (run_folder,) = (work / "runs").iterdir()
+    assert json.loads((run_folder / "config.json").read_text())["finished"] is True
+
+
+def test_a_finished_suite_flies_nothing_and_a_new_seed_only_its_episodes(local_suite,
+                                                                        tmp_path) -> None:
+    path, work, _ = local_suite
+    assert run(path, work, workers=1)["episodes_flown"] == 0
+    more = suite_file(tmp_path / "results", seeds="[0, 1]")
+    for name in ("episodes", "plan.json"):  # the first suite's store, copied
+        src = path.parent / name
+        subprocess.run(["cp", "-r", str(src), str(more.parent / name)], check=True)
+    summary = run(more, work, workers=1)
+    assert summary["episodes_flown"] == 4 and summary["episodes_stored"] == 12
+    (row,) = [r for r in rows(more.parent) if r["policy"] == "supervised direct-rgb"]
+    assert row["train_seeds"] == [0, 1] and row["episodes"] == 8
+    longer = suite_file(tmp_path / "results", seeds="[0, 1]", episodes=6)
+    summary = run(longer, work, workers=1)
+    assert summary["episodes_flown"] == 4 * 2 and summary["episodes_stored"] == 16
+
+
+def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) -> None:
+    """A real local Ray instance, two workers of one thread, a fresh work folder: every unit
+    trained again, the same weights (policy ids) and the same rows."""
+    import ray
+
+    path, _, _ = local_suite
+    other = suite_file(tmp_path / "results")
+    try:
+        summary = run(other, tmp_path / "work", executor="ray", workers=2)
+    finally:
+        ray.shutdown()
+    assert summary["episodes_flown"] == 12
+    assert rows(other.parent) == rows(path.parent)
+    ids = [json.loads((p / "plan.json").read_text())["policies"] for p in (path.parent,
+                                                                             other.parent)]
+    assert [p["policy_id"] for p in ids[0]] == [p["policy_id"] for p in ids[1]]
+
+
+def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_path) -> None:
+    path = suite_file(tmp_path / "results", references="[straight]", set_=TINY_SET.replace(
+        "epochs: 1,", "epochs: 30,").replace("train_frames: 32", "train_frames: 64"))
+    work = tmp_path / "work"
+    cmd = [sys.executable, "-m", "rlnav.cli.child", "suite", str(path), "--work", str(work)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    deadline = time.monotonic() + 240
+    config = None
+    while time.monotonic() < deadline and config is None:
+        found = list((work / "runs").glob("*/config.json")) if (work / "runs").exists() else []
+        config = found[0] if found else None
+        time.sleep(0.2)
+    assert config is not None, "the training never started"
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert json.loads(config.read_text())["finished"] is False  # killed mid-training
+    time.sleep(1.0)  # the training child follows its parent (PR_SET_PDEATHSIG)
+    left = subprocess.run(["pgrep", "-f", str(config.parent)], capture_output=True, text=True)
+    assert left.stdout.strip() == "", "a training outlived the suite"
+    assert main(["suite", str(path), "--work", str(work)]) == 0
+    assert json.loads(config.read_text())["finished"] is True
+    assert [p.name for p in (work / "runs").iterdir()] == [config.parent.name]
+    store = EpisodeStore(path.parent / "episodes")
+    records = store.records()  # raises on an episode stored twice
+    assert len(records) == store.count() == 2 * 4
+    assert main(["suite", str(path), "--work", str(work)]) == 0
+    assert store.count() == 8
+
+
+def _record(policy: str, episode: int, success: bool, progress: float) -> EpisodeRecord:
+    return EpisodeRecord(
+        family="corridor", task="route", split="test", algo=policy, backbone="-",
+        fusion="none", train_seed=-1, policy=policy, episode=episode, world_seed=100 + episode,
+        start_seed=episode, success=success, collided=not success, route_progress=progress,
+        spl=1.0 if success else 0.0, distance_m=10.0, steps=20, mean_clearance_m=0.5,
+        min_clearance_m=0.2, latency_ms_median=1.0, latency_ms_p95=2.0, latencies_ms=[1.0],
+        trajectory=[[0.0, 0.0], [1.0, 0.0]])
+
+
+def test_the_leaderboard_is_the_mean_with_its_bootstrap_interval_on_fixed_numbers(
+        tmp_path) -> None:
+    import numpy as np
+
+    from rlnav.eval.bootstrap import bootstrap_intervals
+    from rlnav.eval.summary import METRICS
+    from rlnav.suite.leaderboard import leaderboard_rows
+
+    store = EpisodeStore(tmp_path / "episodes")
+    wins = {"a": [1, 1, 1, 0, 1, 1, 0, 1], "b": [0, 1, 0, 0, 1, 0, 0, 0]}
+    for pid, seq in wins.items():
+        store.add(pid, "s", [_record(pid, i, bool(w), 0.5 + 0.5 * w) for i, w in enumerate(seq)])
+    record = {"protocol": {"episodes": 8, "task": "route", "split": "test", "seed": 0},
+              "specs": {"corridor": "s"},
+              "policies": [{"policy_id": "b"}, {"policy_id": "a"}]}
+    table = leaderboard_rows(record, store)
+    assert [r["policy"] for r in table] == ["a", "b"] and [r["rank"] for r in table] == [1, 2]
+    for r in table:
+        seq = np.array(wins[r["policy"]], float)
+        assert r["success"][0] == pytest.approx(seq.mean())
+        cells = {k: np.full((1, 8), 0.0) for k in ("success", "collided", "route_progress", "spl",
+                                                    "distance_m", "mean_clearance_m",
+                                                    "min_clearance_m")}
+        cells["success"][0], cells["collided"][0] = seq, 1 - seq
+        cells["route_progress"][0], cells["spl"][0] = 0.5 + 0.5 * seq, seq
+        cells["distance_m"][0], cells["mean_clearance_m"][0] = 10.0, 0.5
+        cells["min_clearance_m"][0] = 0.2
+        direct = bootstrap_intervals(cells, METRICS, n_boot=2000)
+        assert r["success"] == pytest.approx(list(direct["success"]))
+    with pytest.raises(StoreError, match="episode 3 is stored already"):
+        store.add("a", "s", [_record("a", 3, True, 1.0)])
+    record["protocol"]["episodes"] = 9
+    with pytest.raises(Exception, match="holds 16 of the 18 episodes"):
+        leaderboard_rows(record, store)
