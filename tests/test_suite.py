@@ -228,3 +228,46 @@ def test_the_leaderboard_is_the_mean_with_its_bootstrap_interval_on_fixed_number
     record["protocol"]["episodes"] = 9
     with pytest.raises(Exception, match="holds 16 of the 18 episodes"):
         leaderboard_rows(record, store)
+
+
+def test_iqm_and_probability_of_improvement_match_rliable() -> None:
+    """rliable's own functions (a development dependency) on fixed score matrices."""
+    import numpy as np
+    from rliable import library as rly
+    from rliable import metrics
+
+    from rlnav.eval.aggregates import iqm, probability_of_improvement, stratified_iqm
+
+    rng = np.random.default_rng(7)
+    x, y = rng.random((5, 3)), rng.random((4, 3))
+    x[0, 0] = y[0, 0]  # a tie counts a half
+    assert iqm(x) == pytest.approx(metrics.aggregate_iqm(x))
+    assert probability_of_improvement(x, y) == pytest.approx(
+        metrics.probability_of_improvement(x, y))
+    assert iqm(np.array([[0.0, 1.0, 2.0, 3.0]])) == pytest.approx(1.5)  # 25% cut each end
+    est, low, high = stratified_iqm(x, n_boot=2000)
+    theirs = rly.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]),
+                                        reps=2000)[1]["x"][:, 0]
+    assert low <= est <= high and low == pytest.approx(theirs[0], abs=0.05)
+    assert high == pytest.approx(theirs[1], abs=0.05)
+
+
+def test_a_paired_difference_is_narrower_than_two_separate_intervals() -> None:
+    """Two policies that differ by one episode in eight: paired, the difference's interval is
+    [0, 0.25] or so and never negative; the two separate success intervals overlap widely."""
+    import numpy as np
+
+    from rlnav.eval.aggregates import paired_difference
+    from rlnav.eval.bootstrap import bootstrap_interval, mean_of
+
+    hard = [1, 0, 1, 0, 1, 0, 1, 1]
+    better = [1, 1, 1, 0, 1, 0, 1, 1]  # one more success, on episode 1
+    a = [_record("a", i, bool(w), 0.5) for i, w in enumerate(better)]
+    b = [_record("b", i, bool(w), 0.5) for i, w in enumerate(hard)]
+    est, low, high = paired_difference(a, b, "success")
+    assert est == pytest.approx(1 / 8) and low >= 0.0 and high <= 0.5
+    sep_a = bootstrap_interval({"success": np.array([better], float)}, mean_of("success"))
+    sep_b = bootstrap_interval({"success": np.array([hard], float)}, mean_of("success"))
+    assert sep_a[1] < sep_b[2]  # the separate intervals overlap: "no finding" without pairing
+    with pytest.raises(ValueError, match="same episodes"):
+        paired_difference(a[:-1], b, "success")

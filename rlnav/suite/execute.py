@@ -225,6 +225,7 @@ def evaluate_missing(
         "protocol": asdict(plan.spec.protocol),
         "specs": sids,
         "policies": policies,
+        "compare": [{"name": n, "a": a, "b": b} for n, a, b in plan.spec.comparisons],
     }
     total = sum(len(j[3]) for j in jobs)
     if not jobs:

@@ -3,8 +3,12 @@
 One row per policy (algo, backbone and mode, fusion and frames, recipe), training seeds pooled,
 per family and task: success and the other closed-loop metrics, each an estimate with its 95%
 bootstrap interval over test worlds and training seeds (:func:`rlnav.eval.summary.summarise`),
-ranked by ``--metric`` (fewer collisions rank higher). Written as ``leaderboard.md``,
-``leaderboard.csv`` and ``leaderboard.json`` beside the store.
+ranked by ``--metric`` (fewer collisions rank higher). Beside the rows: each policy's
+interquartile mean of success over (training seed, family) scores with rliable's stratified
+bootstrap interval, and the suite's ``compare`` questions answered on the same episodes (a
+paired bootstrap of the difference, and rliable's probability of improvement over seeds and
+families; :mod:`rlnav.eval.aggregates`). Written as ``leaderboard.md``, ``leaderboard.csv``
+and ``leaderboard.json`` beside the store.
 """
 
 from __future__ import annotations
@@ -15,12 +19,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rlnav.core.files import atomic_write, read_json
+from rlnav.eval.aggregates import paired_difference, probability_of_improvement, stratified_iqm
+from rlnav.eval.closed_loop import EpisodeRecord
 from rlnav.eval.summary import LABELS, cell, separated_pairs, summarise
 from rlnav.suite.store import EpisodeStore
 from rlnav.world.config import ConfigError
 
 LOWER_IS_BETTER = frozenset({"collisions_per_100m", "distance_m"})
+PAIRED_METRICS = ("success", "route_progress")
 MD_METRICS = ("success", "route_progress", "spl", "collisions_per_100m", "mean_clearance_m")
 
 
@@ -87,7 +96,82 @@ def leaderboard_rows(
     return rows
 
 
-def markdown(rows: Sequence[dict[str, Any]], record: dict[str, Any], metric: str) -> str:
+def score_matrix(
+    episodes: Sequence[EpisodeRecord], policy: str, families: Sequence[str], metric: str = "success"
+) -> np.ndarray:
+    """A policy's (training seeds, families) matrix of its mean ``metric`` per seed and family."""
+    sel = [e for e in episodes if e.policy == policy]
+    seeds = sorted({e.train_seed for e in sel})
+    out = np.zeros((len(seeds), len(families)))
+    for i, seed in enumerate(seeds):
+        for j, family in enumerate(families):
+            values = [
+                float(getattr(e, metric))
+                for e in sel
+                if e.train_seed == seed and e.family == family
+            ]
+            out[i, j] = np.mean(values) if values else np.nan
+    return out
+
+
+def aggregates(
+    episodes: Sequence[EpisodeRecord], families: Sequence[str], n_boot: int = 2000
+) -> list[dict[str, Any]]:
+    """Per policy: the IQM of its (seed, family) success rates with the stratified bootstrap
+    interval, and their plain mean; best IQM first."""
+    out = []
+    for policy in sorted({e.policy for e in episodes}):
+        scores = score_matrix(episodes, policy, families)
+        out.append(
+            {
+                "policy": policy,
+                "runs": int(scores.shape[0]),
+                "iqm_success": list(stratified_iqm(scores, n_boot)),
+                "mean_success": float(np.mean(scores)),
+            }
+        )
+    return sorted(out, key=lambda r: (-r["iqm_success"][0], r["policy"]))
+
+
+def comparisons(
+    episodes: Sequence[EpisodeRecord], record: dict[str, Any], n_boot: int = 2000
+) -> list[dict[str, Any]]:
+    """The suite's ``compare`` questions: per family, A - B in success and route progress on
+    the same episodes (paired bootstrap), and P(A > B) over seeds and families."""
+    labels = {e.policy for e in episodes}
+    families = list(record["specs"])
+    out = []
+    for question in record.get("compare", []):
+        a, b = question["a"], question["b"]
+        for side in (a, b):
+            if side not in labels:
+                raise ConfigError(
+                    f"compare {question['name']!r}: no policy labelled {side!r} "
+                    f"in the leaderboard ({', '.join(sorted(labels))})"
+                )
+        entry: dict[str, Any] = {"name": question["name"], "a": a, "b": b, "families": {}}
+        for family in families:
+            ra = [e for e in episodes if e.policy == a and e.family == family]
+            rb = [e for e in episodes if e.policy == b and e.family == family]
+            if not ra or not rb:
+                continue
+            entry["families"][family] = {
+                m: list(paired_difference(ra, rb, m, n_boot)) for m in PAIRED_METRICS
+            }
+        entry["p_improvement_success"] = probability_of_improvement(
+            score_matrix(episodes, a, families), score_matrix(episodes, b, families)
+        )
+        out.append(entry)
+    return out
+
+
+def markdown(
+    rows: Sequence[dict[str, Any]],
+    record: dict[str, Any],
+    metric: str,
+    aggregate: Sequence[dict[str, Any]] = (),
+    compared: Sequence[dict[str, Any]] = (),
+) -> str:
     """The leaderboard as Markdown: one table per family and task, then the separated pairs."""
     p = record["protocol"]
     lines = [
@@ -116,6 +200,39 @@ def markdown(rows: Sequence[dict[str, Any]], record: dict[str, Any], metric: str
                 *(cell(r[m], LABELS[m][1]) for m in MD_METRICS),
             ]
             lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    if aggregate:
+        lines += [
+            "**Across families**: interquartile mean (IQM) of success over (training seed, "
+            "family) scores [95% stratified bootstrap interval], as rliable defines it",
+            "",
+            "| policy | runs | IQM success | mean success |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['policy']} | {r['runs']} | {cell(r['iqm_success'], 2)} | "
+            f"{r['mean_success']:.2f} |"
+            for r in aggregate
+        ]
+        lines.append("")
+    for c in compared:
+        lines += [
+            f"**{c['name']}**: {c['a']} minus {c['b']} on the same episodes [95% paired "
+            f"bootstrap interval]; P({c['a']} > {c['b']}) over seeds and families "
+            f"{c['p_improvement_success']:.2f}",
+            "",
+        ]
+        for family, diffs in c["families"].items():
+            said = "; ".join(
+                f"{LABELS[m][0]} {cell(v, 2)}"
+                + (
+                    " (excludes 0: a difference)"
+                    if v[1] > 0 or v[2] < 0
+                    else " (0 inside: not a finding)"
+                )
+                for m, v in diffs.items()
+            )
+            lines.append(f"- {family}: {said}")
         lines.append("")
     pairs = separated_pairs(rows)
     lines += ["Differences outside the intervals (the two 95% intervals do not overlap):", ""]
@@ -160,14 +277,24 @@ def write_leaderboard(
     from rlnav.sim.viz import finite_json
 
     rows = leaderboard_rows(record, store, metric, family, task)
+    families = [f for f in record["specs"] if family in (None, f)]
+    n = int(record["protocol"]["episodes"])
+    episodes = store.records(
+        [(p["policy_id"], record["specs"][f], n) for p in record["policies"] for f in families]
+    )
+    aggregate = aggregates(episodes, families)
+    compared = comparisons(episodes, {**record, "specs": {f: record["specs"][f] for f in families}})
     results = Path(results)
-    atomic_write(results / "leaderboard.md", markdown(rows, record, metric).encode())
+    text = markdown(rows, record, metric, aggregate, compared)
+    atomic_write(results / "leaderboard.md", text.encode())
     atomic_write(results / "leaderboard.csv", csv_text(rows).encode())
     out = {
         "suite": record.get("suite"),
         "metric": metric,
         "protocol": record["protocol"],
         "rows": rows,
+        "aggregates": aggregate,
+        "comparisons": compared,
     }
     atomic_write(results / "leaderboard.json", finite_json(out, indent=2))
     return rows

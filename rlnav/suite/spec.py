@@ -29,6 +29,8 @@
       split: test
       episodes: 200                  # test episodes per family
       seed: 0                        # episode i starts from seed + i in world first + i
+    compare:                         # questions answered on the same episodes (paired)
+      - {name: two-stage vs direct-rgb, a: supervised two-stage, b: supervised direct-rgb}
 
 Every key is typed and checked like a recipe: a misspelt key, a wrong type, an unknown algo,
 backbone or family, or a ``set`` value the algo's recipe refuses is one
@@ -45,7 +47,8 @@ from typing import Any
 from rlnav.world.config import ConfigError, read_yaml, shown, unknown_key_error
 
 MAX_INCLUDE_DEPTH = 8
-TOP_KEYS = ("name", "include", "threads", "references", "runs", "evaluate")
+TOP_KEYS = ("name", "include", "threads", "references", "runs", "evaluate", "compare")
+COMPARE_KEYS = ("name", "a", "b")
 RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from")
 EVAL_KEYS = ("families", "task", "split", "episodes", "seed")
 DEMO_KEYS = ("family", "episodes", "seed", "task", "images", "size")
@@ -85,6 +88,7 @@ class SuiteSpec:
     references: tuple[str, ...]
     protocol: Protocol
     threads: int = 1
+    comparisons: tuple[tuple[str, str, str], ...] = ()  # (name, label a, label b)
 
 
 def _expect(ok: bool, path: Path, key: str, value: Any, what: str) -> None:
@@ -264,7 +268,30 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
     for g in grids:
         if g.init_from and g.init_from not in algos:
             raise ConfigError(f"{g.where}.init_from = {g.init_from!r}: no such algo's runs here")
-    return SuiteSpec(name, path, tuple(grids), tuple(dict.fromkeys(references)), protocol, threads)
+    comparisons = []
+    entries = raw.get("compare", []) or []
+    _expect(isinstance(entries, list), path, "compare", entries, "a list of {name, a, b}")
+    for i, entry in enumerate(entries):
+        _check_keys(path, f"compare[{i}]", entry, COMPARE_KEYS, "a key of a comparison")
+        for key in COMPARE_KEYS:
+            value = entry.get(key)
+            _expect(
+                isinstance(value, str) and bool(value),
+                path,
+                f"compare[{i}].{key}",
+                value,
+                "a name (a and b: policies' labels in the leaderboard)",
+            )
+        comparisons.append((entry["name"], entry["a"], entry["b"]))
+    return SuiteSpec(
+        name,
+        path,
+        tuple(grids),
+        tuple(dict.fromkeys(references)),
+        protocol,
+        threads,
+        tuple(comparisons),
+    )
 
 
 def replace_protocol(spec: SuiteSpec, **changes: Any) -> SuiteSpec:
