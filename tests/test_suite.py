@@ -271,3 +271,29 @@ def test_a_paired_difference_is_narrower_than_two_separate_intervals() -> None:
     assert sep_a[1] < sep_b[2]  # the separate intervals overlap: "no finding" without pairing
     with pytest.raises(ValueError, match="same episodes"):
         paired_difference(a[:-1], b, "success")
+
+
+def test_the_report_opens_in_headless_chromium_with_its_images_and_no_console_errors(
+        local_suite) -> None:
+    """``rlnav suite`` wrote ``report.html``; Chromium (Debian's, which .ci/run installs) loads
+    it offline: the leaderboard is there, every image decodes, the console stays silent."""
+    import shutil
+
+    path, _, _ = local_suite
+    report = path.parent / "report.html"
+    assert report.is_file() and "http" not in report.read_text().replace(
+        "http-equiv", "")  # nothing fetched: images are data URIs
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed (.ci/run installs it)")
+    done = subprocess.run(
+        [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr",
+         "--v=0", "--virtual-time-budget=5000", "--dump-dom", report.as_uri()],
+        capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-1000:]
+    dom = done.stdout
+    assert "<h2>Leaderboard</h2>" in dom and "supervised direct-rgb" in dom
+    images = dom.count("<img ")
+    assert images >= 3 and f'data-images="ok {images}"' in dom
+    assert ":CONSOLE" not in done.stderr, [ln for ln in done.stderr.splitlines() if "CONSOLE" in ln]
+    assert main(["report", str(path.parent)]) == 0

@@ -17,6 +17,7 @@
     rlnav doctor                           does this machine reproduce the committed numbers?
     rlnav suite SUITE.yaml [--executor local|ray] [--workers N] [--dry-run]
     rlnav leaderboard RESULTS [--family F] [--metric M]
+    rlnav report RESULTS                   one self-contained HTML file of a suite
 
 User errors (bad names, files, keys, values) print one line and exit with status 2.
 """

@@ -1,4 +1,4 @@
-"""``rlnav suite`` and ``rlnav leaderboard``."""
+"""``rlnav suite``, ``rlnav leaderboard`` and ``rlnav report``."""
 
 from __future__ import annotations
 
@@ -77,6 +77,13 @@ def _cmd_leaderboard(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.suite.report import write_report
+
+    console.print(f"wrote {write_report(Path(args.results))}")
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``suite`` and ``leaderboard``."""
     su = sub.add_parser("suite", help="build, train and evaluate a suite; skips what is done")
@@ -102,3 +109,6 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     lb.add_argument("--task", default=None)
     lb.add_argument("--metric", default="success")
     lb.set_defaults(func=_cmd_leaderboard)
+    rp = sub.add_parser("report", help="a suite's results as one self-contained HTML file")
+    rp.add_argument("results", help="a suite's results folder")
+    rp.set_defaults(func=_cmd_report)

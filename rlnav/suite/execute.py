@@ -164,6 +164,7 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console) -> No
                 unit, t0 = running.pop(future)
                 code = future.result()
                 took = time.monotonic() - t0
+                record_time(plan, unit, took, code)
                 if code == 0 and unit.finished():
                     finished.add(unit.folder)
                     bar.console.print(f"done {unit.label} ({took / 60:.1f} min) -> {unit.folder}")
@@ -172,6 +173,26 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console) -> No
                 bar.advance(task)
     if failed:
         raise SuiteError(f"{len(failed)} unit(s) failed: " + "; ".join(failed))
+
+
+UNITS_FILE = "units.json"  # in the results folder: each unit's wall time, summed over attempts
+
+
+def record_time(plan: Plan, unit: Unit, seconds: float, code: int) -> None:
+    """Add one attempt's wall time to the unit's entry in ``units.json`` (beside plan.json)."""
+    results = plan.spec.path.parent
+    path = results / UNITS_FILE
+    try:
+        units = json.loads(path.read_text()) if path.is_file() else {}
+    except ValueError:
+        units = {}
+    entry = units.setdefault(
+        unit.folder.name, {"label": unit.label, "kind": unit.kind, "seconds": 0.0, "attempts": 0}
+    )
+    entry["seconds"] = round(float(entry.get("seconds", 0.0)) + seconds, 1)
+    entry["attempts"] = int(entry.get("attempts", 0)) + 1
+    entry["exit"] = code
+    atomic_write(path, json.dumps(units, indent=2, sort_keys=True).encode())
 
 
 def protocol_specs(plan: Plan) -> list[EvalSpec]:
@@ -277,6 +298,17 @@ def _fly(names: list[str], resolved: list[Any], jobs: list[Any], workers: int) -
             yield i, spec, pid, future.result()
 
 
+def _more_versions() -> dict[str, str]:
+    import contextlib
+    import importlib.metadata as md
+
+    out = {}
+    for dist in ("lerobot", "sb3-contrib", "ray", "scipy", "pyarrow", "opencv-python-headless"):
+        with contextlib.suppress(md.PackageNotFoundError):
+            out[dist] = md.version(dist)
+    return out
+
+
 def run_suite(
     plan: Plan,
     results: Path,
@@ -310,9 +342,16 @@ def run_suite(
     store = EpisodeStore(results / "episodes")
     flown, stored, record = evaluate_missing(plan, store, workers, console)
     t_eval = time.monotonic() - t0 - t_build
+    from rlnav.runs.schema import git_commit, versions
+
     record["command"] = f"rlnav suite {plan.spec.path}"
+    record["git_commit"] = git_commit()
+    record["versions"] = versions() | _more_versions()
     atomic_write(results / PLAN_FILE, json.dumps(record, indent=2).encode())
     (write or write_leaderboard)(results, record, store)
+    from rlnav.suite.report import write_report
+
+    report = write_report(results)
     summary = {
         "units": len(plan.units),
         "episodes_flown": flown,
@@ -322,6 +361,6 @@ def run_suite(
     }
     console.print(
         f"flew {flown} episodes ({stored} already in the store); units "
-        f"{t_build:.0f} s, closed loop {t_eval:.0f} s; results in {results}/"
+        f"{t_build:.0f} s, closed loop {t_eval:.0f} s; leaderboard and {report} in {results}/"
     )
     return summary

@@ -1,0 +1,308 @@
+"""``rlnav report RESULTS``: one self-contained HTML file of a suite (``RESULTS/report.html``).
+
+Images are embedded (PNG data URIs), nothing is fetched: the file opens offline and can be
+mailed or published as it is. It reads result files only, no training code and no datasets:
+``plan.json``, ``leaderboard.json``, ``units.json`` and the episode store under ``RESULTS``,
+and the run folders' ``config.json``, ``metrics.csv`` / ``evaluations.csv`` that ``plan.json``
+names. Sections: the leaderboard (and its IQM and paired comparisons), success with intervals,
+learning curves, top-down trajectories of successes and failures with where collisions happen,
+and the provenance (every run's resolved settings, seed, versions, git commit, dataset hashes,
+machine and wall time; the command that rebuilds the suite). What it does not show yet:
+confusion matrices and example frames with predicted depth and normals (both need the
+models run on data, which ``rlnav eval-offline`` and ``rlnav env show`` do).
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rlnav.core.files import atomic_write, read_json
+from rlnav.eval.summary import LABELS, cell
+from rlnav.suite.leaderboard import read_plan
+from rlnav.suite.store import EpisodeStore
+from rlnav.world.config import ConfigError
+
+STYLE = """
+body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:13px}
+td,th{border:1px solid #ccc;padding:3px 7px;text-align:left}th{background:#f2f2f2}
+code,pre{background:#f6f6f6;font-size:12px}pre{padding:.5em;overflow-x:auto}
+img{max-width:100%;border:1px solid #eee}details{margin:.3em 0}
+"""
+# the page checks its own images: the test (and a reader's console) sees a broken one
+CHECK = """
+window.addEventListener('load', function () {
+  var imgs = document.images, bad = 0;
+  for (var i = 0; i < imgs.length; i++) {
+    if (!imgs[i].complete || imgs[i].naturalWidth === 0) { bad++; }
+  }
+  document.body.setAttribute('data-images', bad === 0 ? 'ok ' + imgs.length : 'broken ' + bad);
+});
+"""
+
+
+def _png(fig: Any) -> str:
+    """A matplotlib figure as an ``<img>`` with a PNG data URI (the figure is closed)."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return _img("figure", buf.getvalue())
+
+
+def _file_png(path: Path) -> str:
+    return _img(path.name, path.read_bytes())
+
+
+def _img(alt: str, png: bytes) -> str:
+    data = base64.b64encode(png).decode()
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+def _table(head: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    out = ["<table><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in head) + "</tr>"]
+    out += ["<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows]
+    return "\n".join(out) + "</table>"
+
+
+def _leaderboard(board: dict[str, Any]) -> str:
+    metrics = ("success", "route_progress", "spl", "collisions_per_100m", "mean_clearance_m")
+    parts = []
+    for family, task in dict.fromkeys((r["family"], r["task"]) for r in board["rows"]):
+        rows = [r for r in board["rows"] if (r["family"], r["task"]) == (family, task)]
+        parts.append(f"<h3>{html.escape(family)} ({html.escape(task)})</h3>")
+        parts.append(
+            _table(
+                ["rank", "policy", "seeds", "episodes", *(LABELS[m][0] for m in metrics)],
+                [
+                    [
+                        r["rank"],
+                        r["policy"],
+                        len(r["train_seeds"]) or "-",
+                        r["episodes"],
+                        *(cell(r[m], LABELS[m][1]) for m in metrics),
+                    ]
+                    for r in rows
+                ],
+            )
+        )
+    if board.get("aggregates"):
+        parts.append("<h3>Across families: IQM of success (rliable)</h3>")
+        parts.append(
+            _table(
+                ["policy", "runs", "IQM success [95%]", "mean success"],
+                [
+                    [a["policy"], a["runs"], cell(a["iqm_success"], 2), f"{a['mean_success']:.2f}"]
+                    for a in board["aggregates"]
+                ],
+            )
+        )
+    for c in board.get("comparisons", []):
+        parts.append(
+            f"<h3>{html.escape(c['name'])}: {html.escape(c['a'])} minus "
+            f"{html.escape(c['b'])}, paired on the same episodes</h3>"
+        )
+        rows = [
+            [f, *(cell(d[m], 2) for m in ("success", "route_progress"))]
+            for f, d in c["families"].items()
+        ]
+        parts.append(
+            _table(["family", "success difference [95%]", "progress difference [95%]"], rows)
+        )
+        parts.append(
+            f"<p>P({html.escape(c['a'])} &gt; {html.escape(c['b'])}) over seeds and "
+            f"families: {c['p_improvement_success']:.2f}</p>"
+        )
+    return "\n".join(parts)
+
+
+def _success_figure(board: dict[str, Any]) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = board["rows"]
+    families = list(dict.fromkeys(r["family"] for r in rows))
+    fig, axes = plt.subplots(
+        1,
+        len(families),
+        figsize=(
+            4.5 * len(families),
+            0.45 * max(len([r for r in rows if r["family"] == f]) for f in families) + 1.2,
+        ),
+        squeeze=False,
+    )
+    for ax, family in zip(axes[0], families, strict=True):
+        sel = [r for r in rows if r["family"] == family][::-1]
+        for i, r in enumerate(sel):
+            est, lo, hi = r["success"]
+            ax.plot([lo, hi], [i, i], color="tab:blue")
+            ax.plot([est], [i], "o", color="tab:blue")
+        ax.set_yticks(range(len(sel)), [r["policy"] for r in sel], fontsize=8)
+        ax.set_xlim(-0.02, 1.02)
+        ax.set_xlabel("success (95% interval)")
+        ax.set_title(family)
+    return _png(fig)
+
+
+def _curves(plan: dict[str, Any]) -> str:
+    """Learning curves: validation score per epoch (supervised, ``metrics.csv``) or success
+    per step (PPO and BC, ``evaluations.csv``), one line per run, by policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels: dict[str, list[tuple[str, list[float], list[float]]]] = {}
+    for p in plan["policies"]:
+        run = Path(p["target"])
+        for name, xkey, ykey in (
+            ("evaluations.csv", "timesteps", "success"),
+            ("evaluations.csv", "step", "success"),
+            ("metrics.csv", "epoch", "val_score"),
+        ):
+            path = run / name
+            if not path.is_file():
+                continue
+            with path.open() as f:
+                rows = list(csv.DictReader(f))
+            if not rows or xkey not in rows[0] or ykey not in rows[0]:
+                continue
+            xs = [float(r[xkey]) for r in rows]
+            ys = [float(r[ykey]) for r in rows]
+            panels.setdefault(f"{p['label']} ({ykey} / {xkey})", []).append(
+                (f"seed {p['key']['seed']}", xs, ys)
+            )
+            break
+    if not panels:
+        return "<p>No learning curves: the suite has no trained runs.</p>"
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3), squeeze=False)
+    for ax, (title, lines) in zip(axes[0], sorted(panels.items()), strict=True):
+        for label, xs, ys in lines:
+            ax.plot(xs, ys, marker=".", label=label)
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7)
+    return _png(fig)
+
+
+def _trajectories(results: Path, episodes: Sequence[Any]) -> str:
+    """Top-down trajectories of the first episodes (rlnav eval's figure), and the places where
+    every collision of every policy happened."""
+    import tempfile
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rlnav.eval.figures import trajectories_figure
+
+    parts = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = trajectories_figure(list(episodes), Path(tmp) / "trajectories.png")
+        parts.append(_file_png(path))
+    crashes = [e for e in episodes if e.collided and e.trajectory]
+    if crashes:
+        fig, axes = plt.subplots(1, len({e.family for e in crashes}), figsize=(9, 3), squeeze=False)
+        for ax, family in zip(axes[0], sorted({e.family for e in crashes}), strict=True):
+            for policy in sorted({e.policy for e in crashes}):
+                pts = [
+                    e.trajectory[-1] for e in crashes if e.family == family and e.policy == policy
+                ]
+                ax.scatter([p[0] for p in pts], [p[1] for p in pts], s=12, label=policy)
+            ax.set_title(f"{family}: where collisions happen (every world, metres)", fontsize=9)
+            ax.set_aspect("equal")
+            ax.legend(fontsize=7)
+        parts.append(_png(fig))
+    return "\n".join(parts)
+
+
+def _provenance(plan: dict[str, Any], units: dict[str, Any]) -> str:
+    rows, details = [], []
+    for p in plan["policies"]:
+        run = Path(p["target"])
+        config = run / "config.json"
+        if not config.is_file():
+            rows.append([p["label"], "reference", "-", "-", "-", "-"])
+            continue
+        record = read_json(config, ConfigError)
+        unit = units.get(run.name, {})
+        datasets = record.get("datasets") or {}
+        digests = ", ".join(
+            f"{k}: {str(v.get('content_sha256', v.get('hash', '-')))[:12]}"
+            for k, v in datasets.items()
+            if isinstance(v, dict)
+        )
+        machine = record.get("machine") or {}
+        rows.append(
+            [
+                p["label"],
+                f"seed {record.get('seed')}",
+                str(record.get("git_commit", "-"))[:10],
+                digests or "-",
+                f"{machine.get('cpu_model', '?')}, {machine.get('torch_threads', '?')} threads",
+                f"{unit.get('seconds', 0) / 60:.1f} min" if unit else "-",
+            ]
+        )
+        details.append(
+            f"<details><summary>{html.escape(p['label'])} seed {record.get('seed')}: "
+            f"settings</summary><pre>{html.escape(json.dumps(record.get('recipe'), indent=1))}"
+            f"</pre><p><code>{html.escape(str(record.get('command', '')))}</code></p></details>"
+        )
+    versions = plan.get("versions", {})
+    out = [_table(["policy", "seed", "git commit", "data (sha256)", "machine", "wall time"], rows)]
+    out += details
+    out.append("<h3>Package versions</h3>")
+    out.append(_table(["package", "version"], sorted(versions.items())))
+    return "\n".join(out)
+
+
+def write_report(results: Path) -> Path:
+    """``RESULTS/report.html`` (see module doc)."""
+    results = Path(results)
+    plan = read_plan(results)
+    board_path = results / "leaderboard.json"
+    if not board_path.is_file():
+        raise ConfigError(f"{board_path}: no such file; run `rlnav suite` or `rlnav leaderboard`")
+    board = read_json(board_path, ConfigError, max_bytes=64 << 20)
+    units_path = results / "units.json"
+    units = read_json(units_path, ConfigError) if units_path.is_file() else {}
+    n = int(plan["protocol"]["episodes"])
+    episodes = EpisodeStore(results / "episodes").records(
+        [(p["policy_id"], sid, n) for p in plan["policies"] for sid in plan["specs"].values()]
+    )
+    p = plan["protocol"]
+    body = [
+        f"<h1>Suite {html.escape(str(plan.get('suite')))}</h1>",
+        f"<p>{n} {html.escape(p['split'])} episodes per family ({', '.join(plan['specs'])}), "
+        f"task {html.escape(p['task'])}, from seed {p['seed']}; every cell an estimate with its "
+        "95% bootstrap interval over test worlds and training seeds. Rebuilt by "
+        f"<code>{html.escape(str(plan.get('command', '')))}</code> from a clean checkout of "
+        f"commit <code>{html.escape(str(plan.get('git_commit', '?')))}</code>.</p>",
+        "<h2>Leaderboard</h2>",
+        _leaderboard(board),
+        _success_figure(board),
+        "<h2>Learning curves</h2>",
+        _curves(plan),
+        "<h2>Trajectories</h2>",
+        _trajectories(results, episodes),
+        "<h2>Provenance</h2>",
+        _provenance(plan, units),
+    ]
+    page = (
+        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>rlnav suite '
+        f"{html.escape(str(plan.get('suite')))}</title><style>{STYLE}</style>"
+        f"<script>{CHECK}</script></head><body>{''.join(body)}</body></html>\n"
+    )
+    out = results / "report.html"
+    atomic_write(out, page.encode())
+    return out
