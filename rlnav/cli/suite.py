@@ -25,12 +25,16 @@ def _cmd_suite(args: argparse.Namespace, console: Console) -> int:
     spec = load_suite(Path(args.suite))
     if args.episodes is not None:
         spec = replace_protocol(spec, episodes=args.episodes)
-    work = Path(args.work) if args.work else Path("runs/suites") / spec.name
+    work = Path(args.work) if args.work else Path("runs/suites")  # shared: a unit is one folder
     plan = resolve(spec, work)
     if args.dry_run:
         print_plan(plan, args.workers or default_workers(spec.threads), console)
         return 0
-    run_suite(plan, _results_of(args), args.executor, args.workers, args.address, console)
+    from rlnav.core.files import hold_output
+
+    results = _results_of(args)
+    with hold_output(results / "episodes"):  # one suite writes a results folder at a time
+        run_suite(plan, results, args.executor, args.workers, args.address, console)
     return 0
 
 
@@ -96,7 +100,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         help="units at once (default: cores // the suite's threads)",
     )
     su.add_argument("--address", default=None, help="Ray's address (default: a local instance)")
-    su.add_argument("--work", default=None, help="where units go (default runs/suites/NAME)")
+    su.add_argument("--work", default=None, help="where units go (default runs/suites, shared)")
     su.add_argument("--out", default=None, help="results folder (default: the suite file's)")
     su.add_argument(
         "--episodes", type=int, default=None, help="test episodes per family instead of the suite's"

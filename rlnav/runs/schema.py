@@ -45,12 +45,12 @@ def git_commit(cwd: Path | None = None) -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
-def versions() -> dict[str, str]:
-    """Versions of Python and the libraries a result depends on."""
+def versions(more: tuple[str, ...] = ()) -> dict[str, str]:
+    """Versions of Python and the libraries a result depends on (and of ``more``)."""
     import importlib.metadata as md
 
     out = {"python": platform.python_version()}
-    for dist in ("rlnav", "torch", "numpy", "gymnasium", "stable-baselines3", "pymunk"):
+    for dist in ("rlnav", "torch", "numpy", "gymnasium", "stable-baselines3", "pymunk", *more):
         with contextlib.suppress(md.PackageNotFoundError):
             out[dist] = md.version(dist)
     return out

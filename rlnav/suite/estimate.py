@@ -8,9 +8,12 @@ from __future__ import annotations
 
 from rlnav.suite.plan import Unit
 
-COLLECT_FRAMES_S = 40.0  # labelled frames per second (rlnav data collect)
-DEMO_EPISODES_S = 1.3  # expert demo episodes per second, LeRobot's writing included
-SUPERVISED_FRAME_EPOCHS_S = 180.0  # training frames x epochs per second, two-stage
+COLLECT_FRAMES_S = 150.0  # labelled frames per second (rlnav data collect)
+DEMO_EPISODES_S = 4.0  # expert demo episodes per second, LeRobot's writing included
+# training frames x epochs per second on one torch thread (the main suite, 2026-12-22)
+STAGE1_FRAME_EPOCHS_S = 70.0  # two-stage's stage 1 (RGB -> depth and normals)
+STAGE2_FRAME_EPOCHS_S = 115.0  # two-stage's classifier on its perception
+CLASSIFIER_FRAME_EPOCHS_S = 200.0  # a one-network backbone (direct-rgb, nature-cnn)
 PPO_STEPS_S = 90.0  # env steps per second, a small CNN
 BC_STEPS_S = 3.0  # optimiser steps of 64 per second
 START_S = 8.0  # a process's start (torch and LeRobot imports)
@@ -35,11 +38,13 @@ def estimate_s(unit: Unit) -> float:
     if unit.kind == "demos":
         return START_S + float(args[args.index("--episodes") + 1]) / DEMO_EPISODES_S
     if unit.algo == "supervised":
-        frames = _setting(unit, "train_frames", 6000) * _setting(unit, "epochs", 12)
-        stage1 = _setting(unit, "train_frames", 6000) * _setting(unit, "stage1_epochs", 12)
-        return START_S + (frames + (stage1 if unit.backbone == "two-stage" else 0)) / (
-            SUPERVISED_FRAME_EPOCHS_S
-        )
+        frames = _setting(unit, "train_frames", 6000)
+        epochs, stage1 = _setting(unit, "epochs", 12), _setting(unit, "stage1_epochs", 12)
+        if unit.backbone.startswith("two-stage"):
+            return START_S + frames * (
+                stage1 / STAGE1_FRAME_EPOCHS_S + epochs / STAGE2_FRAME_EPOCHS_S
+            )
+        return START_S + frames * epochs / CLASSIFIER_FRAME_EPOCHS_S
     if unit.algo == "ppo":
         return START_S + _setting(unit, "total_timesteps", 100_000) / PPO_STEPS_S
     if unit.algo == "bc":

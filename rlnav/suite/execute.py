@@ -175,6 +175,7 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console) -> No
         raise SuiteError(f"{len(failed)} unit(s) failed: " + "; ".join(failed))
 
 
+SUITE_PACKAGES = ("lerobot", "sb3-contrib", "ray", "scipy", "pyarrow", "opencv-python-headless")
 UNITS_FILE = "units.json"  # in the results folder: each unit's wall time, summed over attempts
 
 
@@ -298,17 +299,6 @@ def _fly(names: list[str], resolved: list[Any], jobs: list[Any], workers: int) -
             yield i, spec, pid, future.result()
 
 
-def _more_versions() -> dict[str, str]:
-    import contextlib
-    import importlib.metadata as md
-
-    out = {}
-    for dist in ("lerobot", "sb3-contrib", "ray", "scipy", "pyarrow", "opencv-python-headless"):
-        with contextlib.suppress(md.PackageNotFoundError):
-            out[dist] = md.version(dist)
-    return out
-
-
 def run_suite(
     plan: Plan,
     results: Path,
@@ -346,7 +336,7 @@ def run_suite(
 
     record["command"] = f"rlnav suite {plan.spec.path}"
     record["git_commit"] = git_commit()
-    record["versions"] = versions() | _more_versions()
+    record["versions"] = versions(SUITE_PACKAGES)
     atomic_write(results / PLAN_FILE, json.dumps(record, indent=2).encode())
     (write or write_leaderboard)(results, record, store)
     from rlnav.suite.report import write_report

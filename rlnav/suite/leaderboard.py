@@ -234,8 +234,14 @@ def markdown(
             )
             lines.append(f"- {family}: {said}")
         lines.append("")
-    pairs = separated_pairs(rows)
-    lines += ["Differences outside the intervals (the two 95% intervals do not overlap):", ""]
+    learned = [r for r in rows if r["train_seeds"]]  # the reference policies' pairs left out
+    pairs = separated_pairs(learned)
+    lines += [
+        "Differences between trained policies outside the intervals (the two separate 95% "
+        "intervals do not overlap; `leaderboard.json` lists every pair, references "
+        "included):",
+        "",
+    ]
     lines += [f"- {t}" for t in pairs] or ["- none"]
     lines += ["", "Every other difference lies inside the intervals and is not a finding."]
     return "\n".join(lines) + "\n"
@@ -274,6 +280,7 @@ def write_leaderboard(
     task: str | None = None,
 ) -> list[dict[str, Any]]:
     """``leaderboard.{md,csv,json}`` in ``results``; returns the rows."""
+    from rlnav.eval.figures import interval_plot
     from rlnav.sim.viz import finite_json
 
     rows = leaderboard_rows(record, store, metric, family, task)
@@ -295,8 +302,10 @@ def write_leaderboard(
         "rows": rows,
         "aggregates": aggregate,
         "comparisons": compared,
+        "separated_pairs": separated_pairs(rows),
     }
     atomic_write(results / "leaderboard.json", finite_json(out, indent=2))
+    interval_plot(rows, results / "success.png")
     return rows
 
 

@@ -2,7 +2,7 @@
 
 ::
 
-    name: smoke                      # the suite's name (runs go to runs/suites/<name>/)
+    name: smoke                      # the suite's name (its plan and report say it)
     threads: 1                       # torch threads of every run (part of what it learns:
                                      # reproducible mode gives the same weights for the
                                      # same thread count, not across counts)
