@@ -1,6 +1,5 @@
 site_name: rlnav
 site_description: From a single camera, which way of learning obstacle avoidance works best?
-repo_url: https://github.com/rlnav/rlnav
 docs_dir: docs
 use_directory_urls: false
 theme:

@@ -100,6 +100,7 @@ def test_folders_are_named_by_content_and_the_dry_run_lists_them(tmp_path, capsy
     assert "3 units" in said and "to run" in said and "3 policies x 1 families x 4" in said
 
 
+@pytest.mark.expensive  # trains and spawns processes
 def test_the_local_suite_writes_a_leaderboard_from_its_store(local_suite) -> None:
     path, work, summary = local_suite
     results = path.parent
@@ -118,6 +119,7 @@ def test_the_local_suite_writes_a_leaderboard_from_its_store(local_suite) -> Non
     assert json.loads((run_folder / "config.json").read_text())["finished"] is True
 
 
+@pytest.mark.expensive  # trains and spawns processes
 def test_a_finished_suite_flies_nothing_and_a_new_seed_only_its_episodes(local_suite,
                                                                         tmp_path) -> None:
     path, work, _ = local_suite
@@ -135,6 +137,7 @@ def test_a_finished_suite_flies_nothing_and_a_new_seed_only_its_episodes(local_s
     assert summary["episodes_flown"] == 4 * 2 and summary["episodes_stored"] == 16
 
 
+@pytest.mark.expensive  # trains and spawns processes
 def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) -> None:
     """A real local Ray instance, two workers of one thread, a fresh work folder: every unit
     trained again, the same weights (policy ids) and the same rows."""
@@ -153,6 +156,7 @@ def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) 
     assert [p["policy_id"] for p in ids[0]] == [p["policy_id"] for p in ids[1]]
 
 
+@pytest.mark.expensive  # trains and spawns processes
 def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_path) -> None:
     path = suite_file(tmp_path / "results", references="[straight]", set_=TINY_SET.replace(
         "epochs: 1,", "epochs: 30,").replace("train_frames: 32", "train_frames: 64"))
@@ -273,6 +277,7 @@ def test_a_paired_difference_is_narrower_than_two_separate_intervals() -> None:
         paired_difference(a[:-1], b, "success")
 
 
+@pytest.mark.expensive  # trains and spawns processes
 def test_the_report_opens_in_headless_chromium_with_its_images_and_no_console_errors(
         local_suite) -> None:
     """``rlnav suite`` wrote ``report.html``; Chromium (Debian's, which .ci/run installs) loads

@@ -104,7 +104,8 @@ def interval_plot(
     families = sorted({r["family"] for r in rows})
     n_pol = max(len([r for r in rows if r["family"] == f]) for f in families)
     fig, axes = plt.subplots(
-        len(families), len(metrics), figsize=(4.2 * len(metrics), 0.28 * n_pol + 1.2),
+        len(families), len(metrics),
+        figsize=(4.2 * len(metrics), (0.28 * n_pol + 0.9) * len(families) + 0.3),
         dpi=120, squeeze=False,
     )
     for i, family in enumerate(families):

@@ -117,7 +117,7 @@ def default_workers(threads: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(1, threads))
 
 
-def build_units(plan: Plan, executor: Any, threads: int, console: Console) -> None:
+def build_units(plan: Plan, executor: Any, threads: int, console: Console, results: Path) -> None:
     """Run every unfinished unit once the units it reads are finished (see module doc)."""
     from rich.progress import (
         BarColumn,
@@ -164,7 +164,7 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console) -> No
                 unit, t0 = running.pop(future)
                 code = future.result()
                 took = time.monotonic() - t0
-                record_time(plan, unit, took, code)
+                record_time(results, unit, took, code)
                 if code == 0 and unit.finished():
                     finished.add(unit.folder)
                     bar.console.print(f"done {unit.label} ({took / 60:.1f} min) -> {unit.folder}")
@@ -179,9 +179,8 @@ SUITE_PACKAGES = ("lerobot", "sb3-contrib", "ray", "scipy", "pyarrow", "opencv-p
 UNITS_FILE = "units.json"  # in the results folder: each unit's wall time, summed over attempts
 
 
-def record_time(plan: Plan, unit: Unit, seconds: float, code: int) -> None:
+def record_time(results: Path, unit: Unit, seconds: float, code: int) -> None:
     """Add one attempt's wall time to the unit's entry in ``units.json`` (beside plan.json)."""
-    results = plan.spec.path.parent
     path = results / UNITS_FILE
     try:
         units = json.loads(path.read_text()) if path.is_file() else {}
@@ -325,7 +324,7 @@ def run_suite(
         RayExecutor(workers, threads, address) if executor == "ray" else LocalExecutor(workers)
     )
     try:
-        build_units(plan, ex, threads, console)
+        build_units(plan, ex, threads, console, results)
     finally:
         ex.close()
     t_build = time.monotonic() - t0
