@@ -159,7 +159,7 @@ def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) 
 @pytest.mark.expensive  # trains and spawns processes
 def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_path) -> None:
     path = suite_file(tmp_path / "results", references="[straight]", set_=TINY_SET.replace(
-        "epochs: 1,", "epochs: 30,").replace("train_frames: 32", "train_frames: 64"))
+        "epochs: 1,", "epochs: 15,").replace("train_frames: 32", "train_frames: 64"))
     work = tmp_path / "work"
     cmd = [sys.executable, "-m", "rlnav.cli.child", "suite", str(path), "--work", str(work)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -40,7 +40,7 @@ def _cmd_suite(args: argparse.Namespace, console: Console) -> int:
 
 def print_plan(plan: Plan, workers: int, console: Console) -> None:
     """The units, whether each is finished, and a rough estimate of the time left."""
-    from rlnav.suite.estimate import estimate_s
+    from rlnav.suite.estimate import EPISODE_S, estimate_s
 
     table = Table(title=f"suite {plan.spec.name}: {len(plan.units)} units")
     for col in ("kind", "unit", "folder", "state", "estimate"):
@@ -60,10 +60,13 @@ def print_plan(plan: Plan, workers: int, console: Console) -> None:
     console.print(table)
     p = plan.spec.protocol
     n_policies = len(plan.spec.references) + len(plan.runs)
+    episodes = n_policies * len(p.families) * p.episodes
     console.print(
         f"evaluation: {n_policies} policies x {len(p.families)} families x {p.episodes} "
-        f"{p.split} episodes ({p.task}); units left about {left / 60 / max(1, workers):.0f} min "
-        f"with {workers} worker(s) (a rough model of this 2-core machine's speeds)"
+        f"{p.split} episodes ({p.task}); with {workers} worker(s) the units left take about "
+        f"{left / 60 / max(1, workers):.0f} min and {episodes:,} episodes about "
+        f"{episodes * EPISODE_S / 60 / max(1, workers):.0f} min, less what the store holds (a "
+        "rough model of this 2-core machine's speeds)"
     )
 
 

@@ -17,6 +17,7 @@ CLASSIFIER_FRAME_EPOCHS_S = 200.0  # a one-network backbone (direct-rgb, nature-
 PPO_STEPS_S = 90.0  # env steps per second, a small CNN
 BC_STEPS_S = 3.0  # optimiser steps of 64 per second
 START_S = 8.0  # a process's start (torch and LeRobot imports)
+EPISODE_S = 0.28  # one closed-loop test episode in one worker (1,000 took 138 s on 2 workers)
 
 
 def _setting(unit: Unit, key: str, default: float) -> float:
