@@ -141,11 +141,9 @@ def carried_spec(spec: Any) -> dict[str, Any]:
     return out
 
 
-def _carrier(info_path: Path) -> dict[str, Any] | None:
-    """The spec ``info_path`` carries (checked for its keys, not their values), or None."""
-    if not info_path.is_file():
-        return None
-    info = read_json(info_path, DatasetError, max_bytes=16 << 20)
+def _carrier(info_path: Path, info: Any) -> dict[str, Any] | None:
+    """The spec ``info`` (the parsed ``info_path``) carries (checked for its keys, not their
+    values), or None."""
     features = info.get("features") if isinstance(info, dict) else None
     feature = features.get(CARRIER_FEATURE) if isinstance(features, dict) else None
     extra = feature.get("info") if isinstance(feature, dict) else None
@@ -196,7 +194,8 @@ def load_demo_spec(root: Path) -> Any:
 
     meta = Path(root) / "meta"
     spec_path, info_path = meta / SPEC_FILE, meta / "info.json"
-    carried = _carrier(info_path)
+    info = read_json(info_path, DatasetError, max_bytes=16 << 20) if info_path.is_file() else None
+    carried = _carrier(info_path, info) if info is not None else None
     own = meta / FAMILY_FILE
     if spec_path.exists():
         raw = read_json(spec_path, DatasetError)
@@ -214,9 +213,8 @@ def load_demo_spec(root: Path) -> Any:
                     f"{own}: not the family file {info_path} carries; one of them was changed"
                 )
         return spec
-    if carried is None:
+    if carried is None or not isinstance(info, dict):
         return None
-    info = read_json(info_path, DatasetError, max_bytes=16 << 20)
     episodes = info.get("total_episodes")
     if not is_whole(episodes, 1, MAX_EPISODES):
         raise DatasetError(

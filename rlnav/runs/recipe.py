@@ -139,13 +139,18 @@ def train_command(algo: str, backbone: str, seed: int, out: Path, cfg: Any, defa
     back to the same value."""
     import shlex
 
-    import yaml
-
     words = ["rlnav", "train", "--algo", algo, "--backbone", backbone, "--seed", str(seed)]
     words += ["--out", str(out)]
     ours, base = dataclasses.asdict(cfg), dataclasses.asdict(defaults)
     for key, value in ours.items():
         if value != base.get(key):
-            text = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
-            words += ["--set", f"{key}={text.removesuffix('...').strip()}"]
+            words += ["--set", f"{key}={set_text(value)}"]
     return shlex.join(words)
+
+
+def set_text(value: Any) -> str:
+    """``value`` as one line of YAML flow text, which ``--set KEY=TEXT`` reads back to it."""
+    import yaml
+
+    text = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
+    return text.removesuffix("...").strip()

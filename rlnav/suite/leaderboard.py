@@ -47,16 +47,16 @@ def read_plan(results: Path) -> dict[str, Any]:
     return record
 
 
-def leaderboard_rows(
+def suite_episodes(
     record: dict[str, Any],
     store: EpisodeStore,
     metric: str = "success",
     family: str | None = None,
     task: str | None = None,
-    n_boot: int = 2000,
-) -> list[dict[str, Any]]:
-    """The ranked rows (see module doc) of the plan ``record``'s policies on its protocol's
-    episodes, as the store holds them."""
+) -> list[EpisodeRecord]:
+    """Every episode of the plan ``record``'s policies on its protocol (of ``family`` only when
+    given), as the store holds them; a ConfigError if the store lacks any or an option names
+    what the suite did not fly."""
     if metric not in LABELS:
         raise ConfigError(f"--metric {metric}: expected one of {', '.join(LABELS)}")
     protocol = record["protocol"]
@@ -77,6 +77,26 @@ def leaderboard_rows(
             f"{store.root}: holds {len(episodes)} of the {expected} episodes the "
             "plan names; run `rlnav suite` again to fly the rest"
         )
+    return episodes
+
+
+def leaderboard_rows(
+    record: dict[str, Any],
+    store: EpisodeStore,
+    metric: str = "success",
+    family: str | None = None,
+    task: str | None = None,
+    n_boot: int = 2000,
+) -> list[dict[str, Any]]:
+    """The ranked rows (see module doc) of the plan ``record``'s policies on its protocol's
+    episodes, as the store holds them."""
+    return ranked(suite_episodes(record, store, metric, family, task), metric, n_boot)
+
+
+def ranked(
+    episodes: Sequence[EpisodeRecord], metric: str = "success", n_boot: int = 2000
+) -> list[dict[str, Any]]:
+    """:func:`rlnav.eval.summary.summarise` of ``episodes``, ranked per family and task."""
     rows = summarise(episodes, n_boot=n_boot)
     sign = 1.0 if metric in LOWER_IS_BETTER else -1.0
     rows.sort(
@@ -283,12 +303,9 @@ def write_leaderboard(
     from rlnav.eval.figures import interval_plot
     from rlnav.sim.viz import finite_json
 
-    rows = leaderboard_rows(record, store, metric, family, task)
+    episodes = suite_episodes(record, store, metric, family, task)
+    rows = ranked(episodes, metric)
     families = [f for f in record["specs"] if family in (None, f)]
-    n = int(record["protocol"]["episodes"])
-    episodes = store.records(
-        [(p["policy_id"], record["specs"][f], n) for p in record["policies"] for f in families]
-    )
     aggregate = aggregates(episodes, families)
     compared = comparisons(episodes, {**record, "specs": {f: record["specs"][f] for f in families}})
     results = Path(results)

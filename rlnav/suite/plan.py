@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rlnav.runs.recipe import set_text
 from rlnav.suite.spec import RunGrid, SuiteSpec
 from rlnav.world.config import ConfigError
 
@@ -73,15 +74,12 @@ class Unit:
             except (OSError, ValueError):
                 return False
         if self.kind == "data":
-            from rlnav.data.format import complete_shards
+            from rlnav.data.format import DatasetError, complete_shards, read_meta
 
-            meta = self.folder / "meta.json"
-            if not meta.is_file():
-                return False
             try:
-                shards = int(json.loads(meta.read_text()).get("shards", -1))
-            except (OSError, ValueError):
-                return False
+                shards = int(read_meta(self.folder).get("shards", -1))
+            except (DatasetError, ValueError, TypeError):
+                return False  # absent, or not finished: the collection's --resume sees to it
             return complete_shards(self.folder) == list(range(shards))
         return (self.folder / "meta" / "info.json").is_file()  # demos
 
@@ -98,17 +96,6 @@ class Plan:
     def runs(self) -> tuple[Unit, ...]:
         """The training units (the policies the suite evaluates, with the references)."""
         return tuple(u for u in self.units if u.kind == "train")
-
-
-def _yaml_flow(value: Any) -> str:
-    import yaml
-
-    return (
-        yaml.safe_dump(value, default_flow_style=True, width=10**6)
-        .strip()
-        .removesuffix("...")
-        .strip()
-    )
 
 
 def _data_unit(work: Path, family: str, split: str, frames: int, seed: int, window: int) -> Unit:
@@ -229,7 +216,7 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                     "--resume",
                 ]
                 for key, value in sets.items():
-                    argv += ["--set", f"{key}={_yaml_flow(value)}"]
+                    argv += ["--set", f"{key}={set_text(value)}"]
                 unit = add(
                     Unit(
                         "train",

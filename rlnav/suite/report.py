@@ -25,7 +25,7 @@ from typing import Any
 
 from rlnav.core.files import atomic_write, read_json
 from rlnav.eval.summary import LABELS, cell
-from rlnav.suite.leaderboard import read_plan
+from rlnav.suite.leaderboard import read_plan, suite_episodes
 from rlnav.suite.store import EpisodeStore
 from rlnav.world.config import ConfigError
 
@@ -125,33 +125,13 @@ def _leaderboard(board: dict[str, Any]) -> str:
 
 
 def _success_figure(board: dict[str, Any]) -> str:
-    import matplotlib
+    """rlnav eval's interval figure (success and route progress) of the leaderboard's rows."""
+    import tempfile
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from rlnav.eval.figures import interval_plot
 
-    rows = board["rows"]
-    families = list(dict.fromkeys(r["family"] for r in rows))
-    fig, axes = plt.subplots(
-        1,
-        len(families),
-        figsize=(
-            4.5 * len(families),
-            0.45 * max(len([r for r in rows if r["family"] == f]) for f in families) + 1.2,
-        ),
-        squeeze=False,
-    )
-    for ax, family in zip(axes[0], families, strict=True):
-        sel = [r for r in rows if r["family"] == family][::-1]
-        for i, r in enumerate(sel):
-            est, lo, hi = r["success"]
-            ax.plot([lo, hi], [i, i], color="tab:blue")
-            ax.plot([est], [i], "o", color="tab:blue")
-        ax.set_yticks(range(len(sel)), [r["policy"] for r in sel], fontsize=8)
-        ax.set_xlim(-0.02, 1.02)
-        ax.set_xlabel("success (95% interval)")
-        ax.set_title(family)
-    return _png(fig)
+    with tempfile.TemporaryDirectory() as tmp:
+        return _file_png(interval_plot(board["rows"], Path(tmp) / "success.png"))
 
 
 def _curves(plan: dict[str, Any]) -> str:
@@ -277,9 +257,7 @@ def write_report(results: Path) -> Path:
     units_path = results / "units.json"
     units = read_json(units_path, ConfigError) if units_path.is_file() else {}
     n = int(plan["protocol"]["episodes"])
-    episodes = EpisodeStore(results / "episodes").records(
-        [(p["policy_id"], sid, n) for p in plan["policies"] for sid in plan["specs"].values()]
-    )
+    episodes = suite_episodes(plan, EpisodeStore(results / "episodes"))
     p = plan["protocol"]
     body = [
         f"<h1>Suite {html.escape(str(plan.get('suite')))}</h1>",

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rlnav.core.json_values import is_whole
 from rlnav.world.config import ConfigError, read_yaml, shown, unknown_key_error
 
 MAX_INCLUDE_DEPTH = 8
@@ -96,10 +97,6 @@ def _expect(ok: bool, path: Path, key: str, value: Any, what: str) -> None:
         raise ConfigError(f"{path}: key '{key}' = {shown(value)} is not valid; expected {what}")
 
 
-def _whole(value: Any, low: int, high: int) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
-
-
 def _names(path: Path, key: str, value: Any) -> tuple[str, ...]:
     _expect(
         isinstance(value, list) and all(isinstance(v, str) and v for v in value),
@@ -146,7 +143,7 @@ def _grid(path: Path, i: int, raw: Any) -> RunGrid:
     _expect(
         isinstance(seeds, list)
         and bool(seeds)
-        and all(_whole(s, 0, 2**31 - 1) for s in seeds)
+        and all(is_whole(s, 0, 2**31 - 1) for s in seeds)
         and len(set(seeds)) == len(seeds),
         path,
         f"{where}.seeds",
@@ -210,13 +207,13 @@ def _protocol(path: Path, raw: Any) -> Protocol:
     _expect(split in ("train", "val", "test"), path, "evaluate.split", split, "train, val or test")
     episodes, seed = raw.get("episodes", 20), raw.get("seed", 0)
     _expect(
-        _whole(episodes, 1, 1_000_000),
+        is_whole(episodes, 1, 1_000_000),
         path,
         "evaluate.episodes",
         episodes,
         "a whole number in [1, 1000000]",
     )
-    _expect(_whole(seed, 0, 2**31 - 1), path, "evaluate.seed", seed, "a seed >= 0")
+    _expect(is_whole(seed, 0, 2**31 - 1), path, "evaluate.seed", seed, "a seed >= 0")
     return Protocol(families, task, split, episodes, seed)
 
 
@@ -263,7 +260,7 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
         raise ConfigError(f"{path}: no runs and no references; nothing to evaluate")
     protocol = _protocol(path, raw.get("evaluate", {}) or {})
     threads = raw.get("threads", 1)
-    _expect(_whole(threads, 1, 64), path, "threads", threads, "a whole number in [1, 64]")
+    _expect(is_whole(threads, 1, 64), path, "threads", threads, "a whole number in [1, 64]")
     algos = {g.algo for g in grids}
     for g in grids:
         if g.init_from and g.init_from not in algos:

@@ -25,7 +25,6 @@ import hashlib
 from collections.abc import Iterable, Sequence
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
 
 from rlnav.eval.closed_loop import EpisodeRecord, EvalSpec, PolicyKey
 from rlnav.suite.plan import code_version, digest
@@ -186,8 +185,3 @@ def missing_runs(flown: set[int], episodes: int) -> list[list[int]]:
         else:
             out.append([i])
     return out
-
-
-def as_rows(records: Sequence[EpisodeRecord]) -> list[dict[str, Any]]:
-    """Records as plain dicts (for a CSV or a DataFrame)."""
-    return [r.to_json() for r in records]
