@@ -5,10 +5,20 @@ from __future__ import annotations
 import argparse
 import functools
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 
 from rlnav.cli.common import command_line, print_measurements, write_bench, write_json
+
+
+def _write_if_asked(
+    args: argparse.Namespace, results: Any, extra: dict[str, Any], console: Console
+) -> None:
+    """With ``--out``: the measurements, ``extra`` and the command line as its JSON file."""
+    if args.out:
+        write_bench(Path(args.out), command_line(args), results, extra)
+        console.print(f"wrote {args.out}")
 
 
 def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
@@ -29,14 +39,7 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
         console.print(
             f"ratio rlnav 120x160 render / ViZDoom 160x120 rgb+depth: {ratio:.2f} (target >= 1.0)"
         )
-    if args.out:
-        write_bench(
-            Path(args.out),
-            command_line(args),
-            results,
-            {"ratio_render_120x160_vs_vizdoom": ratio},
-        )
-        console.print(f"wrote {args.out}")
+    _write_if_asked(args, results, {"ratio_render_120x160_vs_vizdoom": ratio}, console)
     return 0
 
 
@@ -70,14 +73,7 @@ def _cmd_bench_learn(args: argparse.Namespace, console: Console) -> int:
         console.print(
             f"{key.replace('_', ' ')}: {ratios[key]:.2f} (target >= 0.8: the env costs <= 20%)"
         )
-    if args.out:
-        write_bench(
-            Path(args.out),
-            command_line(args),
-            results,
-            ratios,
-        )
-        console.print(f"wrote {args.out}")
+    _write_if_asked(args, results, ratios, console)
     return 0
 
 
@@ -115,14 +111,7 @@ def _cmd_bench_bc(args: argparse.Namespace, console: Console) -> int:
     }
     for k, v in ratios.items():
         console.print(f"{k}: {v:.2f}")
-    if args.out:
-        write_bench(
-            Path(args.out),
-            command_line(args),
-            results,
-            ratios,
-        )
-        console.print(f"wrote {args.out}")
+    _write_if_asked(args, results, ratios, console)
     return 0
 
 
@@ -140,14 +129,7 @@ def _cmd_bench_labels(args: argparse.Namespace, console: Console) -> int:
     for size, target in (("64x80", 100), ("480x640", 10)):
         got = results[f"import-rgbd 640x480 PNG pairs -> {size}"].median
         console.print(f"import-rgbd to {size}: {got:,.1f} frames/s vs target {target}")
-    if args.out:
-        write_bench(
-            Path(args.out),
-            command_line(args),
-            results,
-            {},
-        )
-        console.print(f"wrote {args.out}")
+    _write_if_asked(args, results, {}, console)
     return 0
 
 
@@ -171,14 +153,7 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
     for k, v in training.items():
         text = f"{v:.1%}" if "share" in k else (f"{v:.2f}x" if "cost" in k else f"{v:,.0f}")
         console.print(f"{k}: {text}")
-    if args.out:
-        write_bench(
-            Path(args.out),
-            command_line(args),
-            results,
-            {"training": training},
-        )
-        console.print(f"wrote {args.out}")
+    _write_if_asked(args, results, {"training": training}, console)
     return 0
 
 
@@ -281,14 +256,7 @@ def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
                 console.print(
                     f"{name}: {growth[name]:+.0%} against the single frame (target: under +20%)"
                 )
-    if args.out:
-        write_bench(
-            Path(args.out),
-            command_line(args),
-            results,
-            {"growth_vs_one_frame": growth},
-        )
-        console.print(f"wrote {args.out}")
+    _write_if_asked(args, results, {"growth_vs_one_frame": growth}, console)
     return 0
 
 
