@@ -59,19 +59,22 @@ def test_closed_loop_runs_the_backbone_once_a_frame_and_equals_the_window(fusion
     frames, starts = _frames(7), [0, 4]  # episodes: frames 0-3, then 4-6
     calls = []
     model.backbone.register_forward_hook(lambda m, i, o: calls.append(len(o)))
-    cache, online = FeatureWindow(K), []
+    cache, step, online, stepped = FeatureWindow(K), model.window_fusion.stepper(), [], []
     with torch.no_grad():
         for t in range(len(frames)):
             if t in starts:
                 cache.reset()
-            window = cache.push(model.backbone({"rgb": frames[t : t + 1]}))
-            online.append(model.fuse(window))
+                step.reset()
+            features = model.backbone({"rgb": frames[t : t + 1]})
+            online.append(model.fuse(cache.push(features)))
+            stepped.append(step.logits(model.head, features))  # what every algo's policy steps
         assert calls == [1] * len(frames)
         start_of = np.array([max(s for s in starts if s <= t) for t in range(len(frames))])
         rows, pad = window_rows(np.arange(len(frames)), start_of, K)
         offline = model({"rgb": frames[torch.from_numpy(rows)]})
     assert pad[0].tolist() == [True, True, False] and pad[4].tolist() == [True, True, False]
     torch.testing.assert_close(torch.cat(online), offline, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(torch.cat(stepped), offline, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("frames", [1, K, 5])
@@ -82,17 +85,21 @@ def test_gru_window_steps_one_cell_a_frame_and_equals_the_gru_over_the_window(fr
     backbone = get_backbone("direct-rgb")(None, 16, H, W)
     model = FusedClassifier(backbone, "gru", frames).eval()
     frames_, starts = _frames(9), [0, 6]
-    recurrent, online = GRUWindow(model.gru, frames), []
+    recurrent, step = GRUWindow(model.gru, frames), model.window_fusion.stepper()
+    online, stepped = [], []
     with torch.no_grad():
         for t in range(len(frames_)):
             if t in starts:
                 recurrent.reset()
-            state = recurrent.push(model.backbone({"rgb": frames_[t : t + 1]}))
-            online.append(model.head_on_state(state))
+                step.reset()
+            features = model.backbone({"rgb": frames_[t : t + 1]})
+            online.append(model.head(recurrent.push(features)))
+            stepped.append(step.logits(model.head, features))
         start_of = np.array([max(s for s in starts if s <= t) for t in range(len(frames_))])
         rows, _ = window_rows(np.arange(len(frames_)), start_of, frames)
         offline = model({"rgb": frames_[torch.from_numpy(rows)]})
     torch.testing.assert_close(torch.cat(online), offline, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(torch.cat(stepped), offline, rtol=1e-5, atol=1e-6)
 
 
 def test_gru_depends_on_the_order_of_frames() -> None:
@@ -125,6 +132,6 @@ def test_bench_fusion_times_every_fusion_against_the_single_frame() -> None:
         "supervised direct-rgb, late, 2 frames",
         "supervised direct-rgb, gru, 2 frames",
     ]
-    assert "bc two-stage, gru, 2 frames" in names and "ppo direct-rgb, lstm, recurrent" in names
-    assert not any(n.startswith("ppo") and ", gru," in n for n in names)  # one name, one model
-    assert len(names) == 30
+    assert "bc two-stage, gru, 2 frames" in names and "ppo direct-rgb, gru, 2 frames" in names
+    assert "ppo direct-rgb, lstm, recurrent" in names  # PPO's recurrence has its own name
+    assert len(names) == 32

@@ -1,5 +1,6 @@
-"""PPO with multi-frame fusion: windows in the env's observation space (none, stack, late) or
-a recurrent state across steps (recurrent: lstm, sb3-contrib's RecurrentPPO)."""
+"""PPO with multi-frame fusion: windows in the env's observation space (none, stack, late, gru:
+the fusion module supervised and BC use) or a recurrent state across steps (recurrent: lstm,
+sb3-contrib's RecurrentPPO)."""
 
 import json
 import shutil
@@ -44,7 +45,7 @@ def _logits(policy, obs, state=None, start=True):
 
 
 @pytest.mark.expensive
-@pytest.mark.parametrize("fusion", ["none", "stack", "late"])
+@pytest.mark.parametrize("fusion", ["none", "stack", "late", "gru"])
 def test_windowed_checkpoint_acts_in_closed_loop_as_on_the_wrappers_windows(
     fusion, tmp_path
 ) -> None:
@@ -101,19 +102,29 @@ def test_lstm_carries_its_state_across_steps_and_resets_it_at_episode_start(tmp_
     assert [again.act(o, {}) for o in singles] == expected
 
 
-def test_ppo_names_its_recurrence_lstm_and_refuses_gru_in_one_line(tmp_path, capsys) -> None:
+def test_ppo_fusion_names_mean_the_models_of_the_other_algos(tmp_path, capsys) -> None:
+    """PPO's ``gru`` is the window GRU supervised and BC have (the same WindowFusion); its
+    recurrent policy over the episode is ``recurrent: lstm``, which reads one frame a step."""
+    from rlnav.algos.ppo.model import NavExtractor, build_policy
     from rlnav.cli import main
+    from rlnav.perception.fusion import GRU_HIDDEN, WindowFusion
 
-    with pytest.raises(RunError, match=r"key 'fusion' = 'gru': PPO has no GRU over a window; "
-                       r"its recurrent policy is 'recurrent: lstm'"):
-        load_config(overrides={"fusion": "gru"})
+    cfg = load_config(overrides={"fusion": "gru", "frames": 3})
+    assert (cfg.fusion, cfg.frames, cfg.recurrent) == ("gru", 3, "none")
+    env = {"family": "corridor", "obs_keys": ["rgb"], "goal": True, "size": list(SIZE)}
+    record = {"backbone": "direct-rgb", "env": env, "recipe": {**cfg.__dict__}}
+    policy, _, _ = build_policy(record)
+    extractor = policy.pi_features_extractor
+    assert isinstance(extractor, NavExtractor) and isinstance(extractor.window_fusion, WindowFusion)
+    assert extractor.gru is not None and extractor.gru.hidden_size == GRU_HIDDEN
+    assert extractor.features_dim == GRU_HIDDEN + 2
     with pytest.raises(RunError, match=r"'recurrent' = 'lstm' with frames 3.*must be 1"):
         load_config(overrides={"recurrent": "lstm", "frames": 3, "fusion": "stack"})
     # --frames and --fusion are --set's shortcuts
     args = ["train", "--algo", "ppo", "--backbone", "direct-rgb", "--out", str(tmp_path / "r")]
-    assert main([*args, "--fusion", "gru", "--frames", "3"]) == 2
+    assert main([*args, "--set", "recurrent=lstm", "--fusion", "gru", "--frames", "3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "recurrent: lstm" in err[0]
+    assert len(err) == 1 and "'recurrent' = 'lstm'" in err[0]
     assert not (tmp_path / "r").exists()
 
 

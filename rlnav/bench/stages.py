@@ -535,8 +535,8 @@ def bench_fusion(
     """Closed-loop decision latency (ms) per algo, backbone and fusion: the single-frame
     policy, and each fusion over windows of ``frames`` frames, as the algo's policy class flies
     a run (a new 64x80 observation and goal per decision, the backbone once per frame, the
-    window of features kept). PPO has no window GRU: its row is ``lstm``, RecurrentPPO, one
-    frame a step."""
+    window of features kept). PPO has one more row, ``lstm``: RecurrentPPO, one frame a
+    step."""
     from rlnav.core.torch_setup import configure_torch
     from rlnav.perception.fusion import FUSIONS
 
@@ -550,8 +550,8 @@ def bench_fusion(
     for algo in algos:
         for backbone in FUSION_BACKBONES:
             variants = [("none", 1)] + [(f, frames) for f in FUSIONS]
-            if algo == "ppo":  # the same names mean the same models; PPO's recurrence is lstm
-                variants = [("lstm", 1) if f == "gru" else (f, k) for f, k in variants]
+            if algo == "ppo":  # PPO's recurrent policy over the episode has its own name
+                variants.append(("lstm", 1))
             for fusion, k in variants:
                 torch.manual_seed(0)
                 policy = _fusion_policy(algo, backbone, fusion, k)

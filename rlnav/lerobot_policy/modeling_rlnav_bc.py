@@ -33,7 +33,7 @@ from rlnav.lerobot_policy.configuration_rlnav_bc import (
     IMAGE_KEY,
     RlnavBCConfig,
 )
-from rlnav.perception.fusion import FeatureWindow, GRUWindow, fuse, head_inputs
+from rlnav.perception.fusion import WindowFusion, head_inputs, make_gru
 from rlnav.perception.registry import Backbone, get_backbone
 
 FEATURES_KEY = "observation.features"  # a frozen backbone's features, when precomputed
@@ -99,11 +99,8 @@ class RlnavBCPolicy(PreTrainedPolicy):
         # lerobot-train mirrors in forward; rlnav's own trainer mirrors its batches before
         # (seeded per step, a frozen backbone's features precomputed for both) and turns it off
         self.mirror_in_forward = config.flip_augmentation
-        self.gru = (
-            nn.GRU(config.features_dim, config.gru_hidden, batch_first=True)
-            if self.fusion == "gru"
-            else None
-        )
+        self.gru = make_gru(self.fusion, config.features_dim, config.gru_hidden)
+        self.window_fusion = WindowFusion(self.fusion, self.frames, self.gru)
         dim = head_inputs(
             self.fusion,
             self.frames,
@@ -111,9 +108,7 @@ class RlnavBCPolicy(PreTrainedPolicy):
             2 if self.use_goal else 0,
             config.gru_hidden,
         )
-        self._window = (
-            GRUWindow(self.gru, self.frames) if self.gru is not None else FeatureWindow(self.frames)
-        )
+        self._step = self.window_fusion.stepper()
         if config.head_hidden:
             self.head: nn.Module = nn.Sequential(
                 nn.Linear(dim, config.head_hidden),
@@ -134,7 +129,7 @@ class RlnavBCPolicy(PreTrainedPolicy):
 
     def reset(self) -> None:
         """Forget the episode's frames (call at every episode start)."""
-        self._window.reset()
+        self._step.reset()
 
     def rlnav_obs(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         """The backbone's inputs from a LeRobot batch (rlnav key -> tensor)."""
@@ -163,11 +158,7 @@ class RlnavBCPolicy(PreTrainedPolicy):
         if FEATURES_KEY in batch and self.backbone.mode == "frozen":
             return batch[FEATURES_KEY]
         keys = [FEATURE_OF[k] for k in self.backbone.obs_keys]
-        # ``none`` reads the newest frame only (B, 1, F): the backbone sees it alone
-        window = {key: batch[key][:, -1:] if self.fusion == "none" else batch[key] for key in keys}
-        b, k = window[keys[0]].shape[:2]
-        flat = {key: window[key].reshape(b * k, *window[key].shape[2:]) for key in keys}
-        return self.features(flat).reshape(b, k, -1)
+        return self.window_fusion.frame_features(self.features, batch, keys)
 
     def _extra(self, goal: Tensor | None) -> list[Tensor]:
         if not self.use_goal:
@@ -175,22 +166,17 @@ class RlnavBCPolicy(PreTrainedPolicy):
         assert goal is not None
         return [scaled_goal((goal[:, -1] if goal.dim() == 3 else goal).float())]
 
-    def _fuse(self, features: Tensor, goal: Tensor | None) -> Tensor:
-        return fuse(self.fusion, self.head, self.gru, features, self._extra(goal))
-
     def logits(self, batch: dict[str, Tensor]) -> Tensor:
         """Logits (B, n_primitives) of a training batch (windows when n_obs_steps > 1)."""
-        return self._fuse(self.window_features(batch), batch.get(GOAL_KEY))
+        extra = self._extra(batch.get(GOAL_KEY))
+        return self.window_fusion.logits(self.head, self.window_features(batch), extra)
 
     def step_logits(self, batch: dict[str, Tensor]) -> Tensor:
         """Logits (1, n_primitives) in closed loop: one new frame (1, ...), the kept
         features of the episode's earlier frames (the backbone runs on the new frame only)."""
         if self.frames == 1:
             return self.logits(batch)
-        window = self._window.push(self.features(batch))
-        if isinstance(self._window, GRUWindow):  # the GRU's state over the window
-            return self.head(torch.cat([window, *self._extra(batch.get(GOAL_KEY))], dim=1))
-        return self._fuse(window, batch.get(GOAL_KEY))
+        return self._step.logits(self.head, self.features(batch), self._extra(batch.get(GOAL_KEY)))
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Any]]:
         """Cross-entropy of a training batch; in training mode with ``flip_augmentation`` each

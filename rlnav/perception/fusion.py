@@ -1,24 +1,30 @@
-"""Multi-frame fusion over any backbone: a window of K frames -> five logits.
+"""Multi-frame fusion over any backbone: a window of K frames -> one head input, for every algo.
 
 The backbone turns each frame of a window (see ``rlnav.data.window``) into features; a fusion
-turns the K feature vectors (oldest first) into logits:
+turns the K feature vectors (oldest first) and the newest goal into what the head reads:
 
 - ``none``: the newest frame's features alone (the backbone runs on the newest frame only);
-- ``stack``: the K feature vectors concatenated, one linear head;
-- ``late``: the linear head on each frame's features, the K logits averaged (the paper's
-  suggestion of integrating several frames' predictions);
-- ``gru``: a GRU cell run over the K feature vectors, the head on its last state.
+- ``stack``: the K feature vectors concatenated, one head;
+- ``late``: the head on each frame's features, its K outputs averaged (the paper's suggestion
+  of integrating several frames' predictions);
+- ``gru``: a GRU (:data:`GRU_HIDDEN` units) run over the K feature vectors, the head on its
+  last state.
 
-The ``goal`` observation, when read, is the newest frame's and joins the head's input. In closed
-loop, :class:`FeatureWindow` keeps the features of the last K frames, so that the backbone runs
-once per new frame (the window is padded at an episode's start with the first frame's features,
-as the window itself is with the first frame). :class:`GRUWindow` does the same for ``gru``
-with one GRU cell step per frame instead of a pass over the whole window.
+:class:`WindowFusion` is the one implementation: its training forward over a window
+(:meth:`WindowFusion.join`, :meth:`WindowFusion.pool`) and its closed-loop step
+(:meth:`WindowFusion.stepper`, one backbone call per new frame, the same numbers as the window)
+are what the supervised classifier (:class:`FusedClassifier`), the ``rlnav_bc`` LeRobot policy
+and PPO's features extractor (``rlnav.algos.ppo.model.NavExtractor``) all call, so a fusion's
+name is one model in every algo. The head is each algo's own: a linear layer (supervised), the
+config's MLP (BC), SB3's actor-critic networks (PPO, which runs them per frame for ``late``).
+In closed loop the window is padded at an episode's start with the first frame's features, as
+the window itself is with the first frame.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -27,9 +33,12 @@ from rlnav.data.batch import scaled_goal
 from rlnav.perception.registry import Backbone
 
 FUSIONS = ("none", "stack", "late", "gru")
+GRU_HIDDEN = 128  # the ``gru`` fusion's state size in every algo
 
 
-def head_inputs(fusion: str, frames: int, features_dim: int, extra: int, gru_hidden: int) -> int:
+def head_inputs(
+    fusion: str, frames: int, features_dim: int, extra: int, gru_hidden: int = GRU_HIDDEN
+) -> int:
     """The input size of the head after ``fusion`` of ``frames`` feature vectors of
     ``features_dim`` with ``extra`` more inputs (the scaled goal); per frame for ``late``."""
     if fusion not in FUSIONS:
@@ -39,32 +48,121 @@ def head_inputs(fusion: str, frames: int, features_dim: int, extra: int, gru_hid
     return (gru_hidden if fusion == "gru" else features_dim) + extra
 
 
-def fuse(
-    fusion: str, head: nn.Module, gru: nn.GRU | None, features: Tensor, extra: list[Tensor]
-) -> Tensor:
-    """Logits (B, P) of ``head`` after ``fusion`` of per-frame features (B, K, F), oldest
-    first, with ``extra`` tensors (B, E) (the newest goal) joining the head's input."""
-    if fusion == "none":
-        return head(torch.cat([features[:, -1], *extra], dim=1))
-    if fusion == "stack":
-        return head(torch.cat([features.flatten(1), *extra], dim=1))
-    if fusion == "gru":
-        assert gru is not None
-        _, last = gru(features)
-        return head(torch.cat([last[-1], *extra], dim=1))
-    # late: the head on every frame at once (B, K, P), the logits averaged
-    k = features.shape[1]
-    each = [e[:, None].expand(-1, k, -1) for e in extra]
-    return head(torch.cat([features, *each], dim=2)).mean(dim=1)
+def make_gru(fusion: str, features_dim: int, hidden: int = GRU_HIDDEN) -> nn.GRU | None:
+    """The GRU a ``gru`` fusion runs over the window (None for the other fusions). The network
+    that fuses owns it as its ``gru`` attribute, so its weights are ``gru.*`` in a checkpoint."""
+    return nn.GRU(features_dim, hidden, batch_first=True) if fusion == "gru" else None
+
+
+class WindowFusion:
+    """One fusion of ``frames`` frames: how per-frame features (B, K, F), oldest first, and the
+    head's extra inputs (the scaled newest goal) become the head's input, over a window in
+    training and one frame a step in closed loop.
+
+    It holds no parameters of its own: ``gru`` (from :func:`make_gru`) belongs to the network
+    using the fusion, which keeps checkpoints' tensor names as they were.
+    """
+
+    def __init__(self, name: str, frames: int, gru: nn.GRU | None = None) -> None:
+        if name not in FUSIONS:
+            raise ValueError(f"fusion {name!r} not known; choose from {', '.join(FUSIONS)}")
+        if frames < 1:
+            raise ValueError(f"frames must be >= 1, got {frames}")
+        if (name == "gru") != (gru is not None):
+            raise ValueError("a gru fusion needs its GRU, and only a gru fusion has one")
+        self.name, self.frames, self.gru = name, frames, gru
+
+    def frame_features(
+        self,
+        encode: Callable[[dict[str, Tensor]], Tensor],
+        window: dict[str, Tensor],
+        keys: Sequence[str],
+    ) -> Tensor:
+        """Per-frame features (B, K, F) of the windows (B, K, ...) under ``keys``: ``encode``
+        (a backbone) on all B x K frames at once; ``none`` reads the newest frame only, so
+        the backbone sees it alone and the result is (B, 1, F)."""
+        if self.name == "none":
+            window = {key: window[key][:, -1:] for key in keys}
+        b, k = window[keys[0]].shape[:2]
+        flat = {key: window[key].reshape(b * k, *window[key].shape[2:]) for key in keys}
+        return encode(flat).reshape(b, k, -1)
+
+    def join(self, features: Tensor, extra: Sequence[Tensor] = ()) -> Tensor:
+        """The head's input from per-frame features (B, K, F) (``none``: or the newest alone,
+        (B, 1, F)) and ``extra`` tensors (B, E): (B, D), or (B, K, D) for ``late``, whose
+        head runs on each frame (then :meth:`pool`)."""
+        k = features.shape[1]
+        if k != self.frames and not (self.name == "none" and k == 1):
+            raise ValueError(f"expected {self.frames} frames, got {k}")
+        if self.name == "none":
+            return torch.cat([features[:, -1], *extra], dim=1)
+        if self.name == "stack":
+            return torch.cat([features.flatten(1), *extra], dim=1)
+        if self.name == "gru":
+            assert self.gru is not None
+            _, last = self.gru(features)
+            return torch.cat([last[-1], *extra], dim=1)
+        each = [e[:, None].expand(-1, k, -1) for e in extra]
+        return torch.cat([features, *each], dim=2)
+
+    def pool(self, outputs: Tensor) -> Tensor:
+        """The head's outputs on :meth:`join`'s input -> one per sample: ``late``'s (B, K, P)
+        averaged over the frames, the others' (B, P) as they are."""
+        return outputs.mean(dim=1) if self.name == "late" else outputs
+
+    def logits(
+        self, head: Callable[[Tensor], Tensor], features: Tensor, extra: Sequence[Tensor] = ()
+    ) -> Tensor:
+        """``head``'s outputs (B, P) after this fusion of per-frame features (B, K, F)."""
+        return self.pool(head(self.join(features, extra)))
+
+    def stepper(self) -> FusionStep:
+        """A closed-loop step of this fusion for one episode at a time (:class:`FusionStep`)."""
+        return FusionStep(self)
+
+
+class FusionStep:
+    """Closed loop of a :class:`WindowFusion`: :meth:`push` the newest frame's features (1, F)
+    and get what :meth:`WindowFusion.join` gives on the episode's padded window, while the
+    backbone runs once per frame (the features of the last K frames are kept,
+    :class:`FeatureWindow`; ``gru`` keeps running states instead, :class:`GRUWindow`; ``none``
+    the newest alone). :meth:`reset` at every episode start."""
+
+    def __init__(self, fusion: WindowFusion) -> None:
+        self.fusion = fusion
+        self._window: FeatureWindow | GRUWindow
+        if fusion.gru is not None:
+            self._window = GRUWindow(fusion.gru, fusion.frames)
+        else:
+            self._window = FeatureWindow(1 if fusion.name == "none" else fusion.frames)
+
+    def reset(self) -> None:
+        """Forget the last episode's frames."""
+        self._window.reset()
+
+    def push(self, features: Tensor, extra: Sequence[Tensor] = ()) -> Tensor:
+        """The newest frame's features (1, F) and extra inputs (1, E) -> the head's input."""
+        kept = self._window.push(features)
+        if isinstance(self._window, GRUWindow):  # the GRU's state over the window
+            return torch.cat([kept, *extra], dim=1)
+        return self.fusion.join(kept, extra)
+
+    def logits(
+        self, head: Callable[[Tensor], Tensor], features: Tensor, extra: Sequence[Tensor] = ()
+    ) -> Tensor:
+        """``head``'s outputs (1, P) for the newest frame's features (1, F)."""
+        return self.fusion.pool(head(self.push(features, extra)))
 
 
 class FusedClassifier(nn.Module):
-    """A backbone, a fusion of ``frames`` frames and a linear head over the primitives.
+    """A backbone, a :class:`WindowFusion` of ``frames`` frames and a linear head over the
+    primitives.
 
     ``forward`` takes a window: each image key (B, K, ...) (channels last or first per frame, as
     the backbone takes single frames) and ``goal`` (B, 2) or (B, K, 2) (the newest is used);
     it returns logits (B, n_primitives). ``fuse`` does the same from per-frame features
-    (B, K, features_dim), which is what closed loop calls with :class:`FeatureWindow`.
+    (B, K, features_dim); closed loop steps ``window_fusion.stepper()`` with ``head`` and
+    :meth:`extra`.
     """
 
     def __init__(
@@ -74,17 +172,14 @@ class FusedClassifier(nn.Module):
         frames: int = 1,
         n_primitives: int = 5,
         goal: bool = False,
-        hidden: int = 128,
+        hidden: int = GRU_HIDDEN,
     ) -> None:
         super().__init__()
-        if fusion not in FUSIONS:
-            raise ValueError(f"fusion {fusion!r} not known; choose from {', '.join(FUSIONS)}")
-        if frames < 1:
-            raise ValueError(f"frames must be >= 1, got {frames}")
         self.backbone, self.fusion, self.goal = backbone, fusion, goal
         self.frames: int = frames
         f = backbone.features_dim
-        self.gru = nn.GRU(f, hidden, batch_first=True) if fusion == "gru" else None
+        self.gru = make_gru(fusion, f, hidden)
+        self.window_fusion = WindowFusion(fusion, frames, self.gru)
         self.head = nn.Linear(
             head_inputs(fusion, frames, f, 2 if goal else 0, hidden), n_primitives
         )
@@ -97,32 +192,22 @@ class FusedClassifier(nn.Module):
         return tuple(self.backbone.obs_keys) + (("goal",) if self.goal else ())
 
     def features(self, window: dict[str, Tensor]) -> Tensor:
-        """Per-frame features (B, K, features_dim) of a window (the backbone on B x K frames)."""
+        """Per-frame features (B, K, features_dim) of a window (the backbone on B x K frames;
+        ``none``: the newest frame's alone, (B, 1, features_dim))."""
         keys = [k for k in self.backbone.obs_keys if k in window]
-        b, k = window[keys[0]].shape[:2]
-        flat = {key: window[key].reshape(b * k, *window[key].shape[2:]) for key in keys}
-        return self.backbone(flat).reshape(b, k, -1)
+        return self.window_fusion.frame_features(self.backbone, window, keys)
 
     def fuse(self, features: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits (B, P) from per-frame features (B, K, F), oldest first (``none``: or the
         newest alone, (B, 1, F)), and the newest goal."""
-        newest_only = self.fusion == "none" and features.shape[1] == 1  # all ``none`` reads
-        if features.shape[1] != self.frames and not newest_only:
-            raise ValueError(f"expected {self.frames} frames, got {features.shape[1]}")
-        return fuse(self.fusion, self.head, self.gru, features, self._extra(goal))
+        return self.window_fusion.logits(self.head, features, self.extra(goal))
 
     def forward(self, window: dict[str, Tensor]) -> Tensor:
-        if self.fusion == "none":  # only the newest frame is read: the backbone sees it alone
-            window = {k: v[:, -1:] if k in self.backbone.obs_keys else v for k, v in window.items()}
         return self.fuse(self.features(window), window.get("goal"))
 
-    def head_on_state(self, state: Tensor, goal: Tensor | None = None) -> Tensor:
-        """Logits (B, P) from the GRU's last state (B, hidden) (``gru`` only; what closed
-        loop calls with :class:`GRUWindow`) and the newest goal."""
-        return self.head(torch.cat([state, *self._extra(goal)], dim=1))
-
-    def _extra(self, goal: Tensor | None) -> list[Tensor]:
-        """The head's inputs beside the features: the newest goal, scaled, when read."""
+    def extra(self, goal: Tensor | None) -> list[Tensor]:
+        """The head's inputs beside the features: the newest goal (B, 2) or window of goals
+        (B, K, 2), scaled, when read."""
         if not self.goal:
             return []
         if goal is None:
@@ -132,13 +217,12 @@ class FusedClassifier(nn.Module):
     def from_geometry(self, depth: Tensor, normal: Tensor, goal: Tensor | None = None) -> Tensor:
         """Logits from given windows of depth (B, K, H, W) and normals (B, K, H, W, 3)
         (stage 2 alone; two-stage backbones only), and the goal when read."""
-        if self.fusion == "none":
-            depth, normal = depth[:, -1:], normal[:, -1:]
-        b, k = depth.shape[:2]
-        flat = self.backbone.from_geometry(  # type: ignore[operator]
-            depth.reshape(b * k, *depth.shape[2:]), normal.reshape(b * k, *normal.shape[2:])
+        geometry = self.window_fusion.frame_features(
+            lambda f: self.backbone.from_geometry(f["depth"], f["normal"]),  # type: ignore[operator]
+            {"depth": depth, "normal": normal},
+            ("depth", "normal"),
         )
-        return self.fuse(flat.reshape(b, k, -1), goal)
+        return self.fuse(geometry, goal)
 
     def fusion_parameters(self) -> list[nn.Parameter]:
         """The parameters after the backbone: the fusion's and the head's."""

@@ -48,9 +48,9 @@ class PPOConfig:
     eval_freq: int = setting(10_000, 0, 10**9)  # env steps between evaluations; 0: at the end
     eval_episodes: int = setting(10, 1, 100000)
     # Multi-frame fusion (rlnav.algos.ppo.model.NavExtractor): windows of `frames` observations
-    # (rlnav.data.window.frame_history) fused by none|stack|late, as supervised and BC fuse
-    # them. `recurrent: lstm` is another model: sb3-contrib's RecurrentPPO, one observation a
-    # step and an LSTM state over the whole episode (frames 1, fusion none).
+    # (rlnav.data.window.frame_history) fused by none|stack|late|gru, the fusion module
+    # supervised and BC use. `recurrent: lstm` is another model: sb3-contrib's RecurrentPPO,
+    # one observation a step and an LSTM state over the whole episode (frames 1, fusion none).
     frames: int = setting(1, 1, MAX_FRAMES)
     fusion: str = setting("none", choices=FUSIONS)
     recurrent: str = setting("none", choices=RECURRENT)
@@ -68,12 +68,6 @@ def load_config(path: Path | None = None, overrides: dict[str, Any] | None = Non
         policy_kwargs(cfg.policy_kwargs, "", cfg.features_dim)
     except ValueError as exc:
         raise RunError(f"{source}: {exc}") from None
-    if cfg.fusion == "gru":
-        raise RunError(
-            f"{source}: key 'fusion' = 'gru': PPO has no GRU over a window; its recurrent policy "
-            "is 'recurrent: lstm' (sb3-contrib's RecurrentPPO, an LSTM over the whole episode, "
-            "one frame a step)"
-        )
     if cfg.recurrent == "lstm" and (cfg.frames != 1 or cfg.fusion != "none"):
         raise RunError(
             f"{source}: key 'recurrent' = 'lstm' with frames {cfg.frames}, fusion "
@@ -85,8 +79,9 @@ def load_config(path: Path | None = None, overrides: dict[str, Any] | None = Non
 
 def current_recipe(recipe: dict[str, Any]) -> dict[str, Any]:
     """A PPO run's recipe as this version names it: runs recorded before ``recurrent``
-    existed called RecurrentPPO ``fusion: gru``; that is ``recurrent: lstm``, fusion none."""
-    if recipe.get("fusion") == "gru":
+    existed called RecurrentPPO ``fusion: gru``; that is ``recurrent: lstm``, fusion none
+    (``fusion: gru`` beside a ``recurrent`` key is the window GRU every algo has)."""
+    if recipe.get("fusion") == "gru" and "recurrent" not in recipe:
         return {**recipe, "fusion": "none", "recurrent": "lstm"}
     return recipe
 

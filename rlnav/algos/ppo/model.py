@@ -27,13 +27,12 @@ from torch import Tensor, nn
 
 from rlnav.data.batch import obs_to_tensors, scaled_goal
 from rlnav.data.window import frame_history
+from rlnav.perception.fusion import FUSIONS, GRU_HIDDEN, WindowFusion, head_inputs, make_gru
 from rlnav.perception.registry import Backbone, get_backbone
 from rlnav.sim.env import NavEnv
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
-#: PPO fusions over a frame window (``recurrent: lstm`` is sb3-contrib's RecurrentPPO instead).
-PPO_WINDOW_FUSIONS = ("none", "stack", "late")
-LSTM_HIDDEN = 128  # the recurrent fusion's state size (FusedClassifier's GRU has 128 too)
+LSTM_HIDDEN = GRU_HIDDEN  # ``recurrent: lstm``'s state size, as the window GRU's
 POLICY_KWARGS = ("net_arch", "activation_fn", "ortho_init", "share_features_extractor")
 
 
@@ -60,11 +59,13 @@ class NavExtractor(BaseFeaturesExtractor):
 
     With ``frames`` K > 1 every observation key holds a window (B, K, ...) from
     :func:`rlnav.data.window.frame_history` (images as floats 0..255, channels last: SB3 does
-    not treat a 4-axis Box as an image); the backbone runs on each frame and ``fusion`` joins
-    the K feature vectors (oldest first) with the newest goal:
+    not treat a 4-axis Box as an image); the backbone runs on each frame and the fusion
+    (:class:`rlnav.perception.fusion.WindowFusion`, the one supervised and BC use) joins the
+    K feature vectors (oldest first) with the newest goal:
 
     - ``none``: the newest frame's features, (B, F + 2);
     - ``stack``: the K feature vectors concatenated, (B, K * F + 2);
+    - ``gru``: the last state of a GRU over the K feature vectors, (B, 128 + 2);
     - ``late``: each frame's features with the goal, (B, K * (F + 2)), for
       :class:`LateFusionPolicy`, which runs the policy and value heads on each frame and
       averages their outputs.
@@ -78,19 +79,20 @@ class NavExtractor(BaseFeaturesExtractor):
         fusion: str = "none",
         frames: int = 1,
     ) -> None:
-        if fusion not in PPO_WINDOW_FUSIONS:
-            raise ValueError(
-                f"fusion {fusion!r} over a window; choose from {', '.join(PPO_WINDOW_FUSIONS)}"
-            )
+        if fusion not in FUSIONS:
+            raise ValueError(f"fusion {fusion!r} not known; choose from {', '.join(FUSIONS)}")
         self.has_goal = "goal" in observation_space.spaces
-        self.fusion, self.frames = fusion, frames
+        self.frames = frames
         precomputed = "features" in observation_space.spaces
         dim = features_dim
         if precomputed:
             dim = int(observation_space.spaces["features"].shape[-1])  # type: ignore[index]
         extra = 2 if self.has_goal else 0
-        out = {"none": dim + extra, "stack": frames * dim + extra, "late": frames * (dim + extra)}
-        super().__init__(observation_space, out[fusion] if frames > 1 else dim + extra)
+        joined = head_inputs(fusion, frames, dim, extra)
+        super().__init__(observation_space, joined * frames if fusion == "late" else joined)
+        self.fusion = fusion
+        self.gru = make_gru(fusion, dim)
+        self.window_fusion = WindowFusion(fusion, frames, self.gru)
         self.backbone: Backbone | None = None
         if not precomputed:
             keys = image_keys(observation_space)
@@ -106,34 +108,33 @@ class NavExtractor(BaseFeaturesExtractor):
             return obs["features"]
         return self.backbone({k: obs[k] for k in self.backbone.obs_keys})
 
+    def extra(self, goal: Tensor | None) -> list[Tensor]:
+        """The inputs beside the features: the newest goal (B, 2), scaled, when the task gives
+        one."""
+        return [scaled_goal(goal)] if self.has_goal and goal is not None else []
+
+    def output(self, joined: Tensor) -> Tensor:
+        """The fusion's head input -> the extractor's output: ``late``'s (B, K, D) flattened
+        to (B, K * D) (SB3 hands features on as one vector; :class:`LateFusionPolicy` splits
+        them again)."""
+        return joined.flatten(1) if joined.dim() == 3 else joined
+
     def fuse(self, features: Tensor, goal: Tensor | None) -> Tensor:
         """Per-frame features (B, K, F), oldest first, and the newest goal (B, 2) -> the
         extractor's output (see the class doc)."""
-        k = features.shape[1]
-        if k != self.frames and not (self.fusion == "none" and k == 1):  # none: newest alone
-            raise ValueError(f"expected {self.frames} frames, got {k}")
-        g = [scaled_goal(goal)] if self.has_goal and goal is not None else []
-        if self.fusion == "none":
-            return torch.cat([features[:, -1], *g], dim=1)
-        if self.fusion == "stack":
-            return torch.cat([features.flatten(1), *g], dim=1)
-        each = [x[:, None].expand(-1, k, -1) for x in g]
-        return torch.cat([features, *each], dim=2).flatten(1)
+        return self.output(self.window_fusion.join(features, self.extra(goal)))
 
     def forward(self, obs: dict[str, Tensor]) -> Tensor:
         if self.frames == 1:
-            feats = self.frame_features(obs)
-            if self.has_goal:
-                feats = torch.cat([feats, scaled_goal(obs["goal"])], dim=1)
-            return feats
+            return self.fuse(self.frame_features(obs)[:, None], obs.get("goal"))
         keys = ["features"] if self.backbone is None else list(self.backbone.obs_keys)
-        if self.fusion == "none":  # the newest frame only: the backbone sees it alone
-            obs = {**obs, **{key: obs[key][:, -1:] for key in keys}}
-        b, k = obs[keys[0]].shape[:2]
-        flat = {key: obs[key].reshape(b * k, *obs[key].shape[2:]) for key in keys}
-        if "rgb" in flat:  # SB3 scales image spaces only, and a window is not one
-            flat["rgb"] = flat["rgb"] / 255.0
-        feats = self.frame_features(flat).reshape(b, k, -1)
+
+        def encode(flat: dict[str, Tensor]) -> Tensor:
+            if "rgb" in flat:  # SB3 scales image spaces only, and a window is not one
+                flat = {**flat, "rgb": flat["rgb"] / 255.0}
+            return self.frame_features(flat)
+
+        feats = self.window_fusion.frame_features(encode, obs, keys)
         goal = obs.get("goal") if self.has_goal else None
         if goal is not None and goal.dim() == 3:  # a window of goals: the newest is read
             goal = goal[:, -1]

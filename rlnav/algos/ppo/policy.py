@@ -24,11 +24,11 @@ from rlnav.runs.schema import (
 class SB3Policy:
     """An SB3 actor-critic acting deterministically (argmax) on raw env observations.
 
-    A windowed run (``frames`` > 1) keeps the per-frame features of the episode's last frames
-    (:class:`rlnav.perception.fusion.FeatureWindow`, padded at the start as
-    ``frame_history`` pads observations), so the backbone runs once per observation; a
-    recurrent run (``recurrent``) carries its LSTM state from step to step. :meth:`reset`
-    forgets both at an episode start.
+    A windowed run (``frames`` > 1) steps its extractor's fusion in closed loop
+    (:class:`rlnav.perception.fusion.FusionStep`, padded at the start as ``frame_history``
+    pads observations), so the backbone runs once per observation; a recurrent run
+    (``recurrent``) carries its LSTM state from step to step. :meth:`reset` forgets both at an
+    episode start.
     """
 
     privileged = False
@@ -43,8 +43,6 @@ class SB3Policy:
         frames: int = 1,
         recurrent: bool = False,
     ) -> None:
-        from rlnav.perception.fusion import FeatureWindow
-
         self.policy = policy
         self.frozen = frozen
         self.obs_keys = obs_keys
@@ -57,13 +55,17 @@ class SB3Policy:
         if recurrent and not one_layer:
             raise ValueError("SB3Policy steps a one-layer, one-way LSTM (RecurrentPPO's default)")
         policy.set_training_mode(False)  # once: it walks every module
-        self._window = FeatureWindow(frames) if frames > 1 else None
+        self._step = None
+        if frames > 1:
+            extractor = policy.pi_features_extractor
+            assert isinstance(extractor, NavExtractor)
+            self._step = extractor.window_fusion.stepper()
         self._state: Any = None
         self._start = True
 
     def reset(self, seed: int | None = None) -> None:
-        if self._window is not None:
-            self._window.reset()
+        if self._step is not None:
+            self._step.reset()
         self._state, self._start = None, True
 
     def policy_obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -78,7 +80,7 @@ class SB3Policy:
 
     def _windowed_logits(self, obs: dict[str, np.ndarray]) -> Tensor:
         """Action logits (1, 5) of the newest observation with the kept window's features."""
-        assert self._window is not None
+        assert self._step is not None
         policy = self.policy
         extractor = policy.pi_features_extractor
         assert isinstance(extractor, NavExtractor)
@@ -91,8 +93,7 @@ class SB3Policy:
                 images = {k: one[k] for k in extractor.backbone.obs_keys}
                 feats = extractor.frame_features(obs_to_tensors(images))
             goal = torch.from_numpy(np.asarray(one["goal"], np.float32)) if "goal" in one else None
-            window = self._window.push(feats)
-            fused = extractor.fuse(window, goal)
+            fused = extractor.output(self._step.push(feats, extractor.extra(goal)))
             return policy.action_net(policy.mlp_extractor.forward_actor(fused))
 
     def _logits(self, obs: dict[str, np.ndarray]) -> Tensor:
@@ -125,7 +126,7 @@ class SB3Policy:
             return policy.action_net(policy.mlp_extractor.forward_actor(latent))
 
     def act(self, obs: Any, info: dict[str, Any]) -> int:
-        if self._window is not None:
+        if self._step is not None:
             return int(self._windowed_logits(obs).argmax(1)[0])
         return int(self._logits(obs).argmax(1)[0])
 

@@ -10,7 +10,7 @@ import torch
 
 from rlnav.algos.supervised.model import Classifier, build_model_checked
 from rlnav.data.batch import obs_to_tensors
-from rlnav.perception.fusion import FeatureWindow, FusedClassifier, GRUWindow
+from rlnav.perception.fusion import FusedClassifier, FusionStep
 from rlnav.perception.registry import (
     PrimitiveClassifier,
 )
@@ -24,9 +24,9 @@ class ClassifierPolicy:
 
     The env's observation (a dict of arrays, or one image array) goes through
     :func:`rlnav.data.batch.obs_to_tensors`, the conversion the training batches use. A fused
-    classifier's backbone runs once per observation: the features of the episode's last frames
-    are kept (:class:`FeatureWindow`, padded at the start as the training windows are; for
-    ``gru`` the running states of :class:`GRUWindow`) and :meth:`reset` forgets them.
+    classifier's backbone runs once per observation: its fusion's closed-loop step
+    (:class:`rlnav.perception.fusion.FusionStep`) keeps what it needs of the episode's last
+    frames, padded at the start as the training windows are, and :meth:`reset` forgets it.
     """
 
     privileged = False
@@ -40,31 +40,26 @@ class ClassifierPolicy:
         self.obs_keys: tuple[str, ...] = tuple(model.obs_keys)
         self.image_size = tuple(record.get("image_size") or record["env"]["size"])
         self.n_obs_steps = 1
-        self._window: FeatureWindow | GRUWindow | None = None
+        self._step: FusionStep | None = None
         if isinstance(model, FusedClassifier):
             self.n_obs_steps = model.frames
-            if model.gru is not None:
-                self._window = GRUWindow(model.gru, model.frames)
-            else:
-                self._window = FeatureWindow(model.frames)
+            self._step = model.window_fusion.stepper()
 
     def reset(self, seed: int | None = None) -> None:
-        if self._window is not None:
-            self._window.reset()
+        if self._step is not None:
+            self._step.reset()
 
     def logits(self, obs: Any) -> torch.Tensor:
         """Logits (1, P) for one observation (the newest of the window, for a fused model)."""
         arrays = obs if isinstance(obs, dict) else {self.obs_keys[0]: obs}
         batch = obs_to_tensors({k: np.asarray(arrays[k])[None] for k in self.obs_keys})
         with torch.inference_mode():
-            if self._window is None:
+            if self._step is None:
                 return self.model(batch)
             model = self.model
             assert isinstance(model, FusedClassifier)
-            window = self._window.push(model.backbone(batch))
-            if isinstance(self._window, GRUWindow):
-                return model.head_on_state(window, batch.get("goal"))
-            return model.fuse(window, batch.get("goal"))
+            features = model.backbone(batch)
+            return self._step.logits(model.head, features, model.extra(batch.get("goal")))
 
     def act(self, obs: Any, info: dict[str, Any]) -> int:
         return int(self.logits(obs).argmax(1)[0])
