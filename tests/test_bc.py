@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -616,10 +617,12 @@ def test_a_bc_run_records_its_demos_content_hash(demos, tmp_path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from rlnav.demos.schema import demos_content_hash
+    from rlnav.data.format import DatasetError
+    from rlnav.demos.content import CONTENT_FILE, demos_content_hash, verify_content
 
     copy = shutil.copytree(demos, tmp_path / "copy")
     assert demos_content_hash(copy) == demos_content_hash(demos)
+    assert verify_content(demos) == (demos_content_hash(demos), True)  # written at recording
     path = next((copy / "data").rglob("*.parquet"))
     table = pq.read_table(path)
     images = table.column("observation.images.rgb").to_pylist()
@@ -630,9 +633,20 @@ def test_a_bc_run_records_its_demos_content_hash(demos, tmp_path) -> None:
     field = table.schema.field(i)
     pq.write_table(table.set_column(i, field, pa.array(images, field.type)), path)
     assert demos_content_hash(copy) != demos_content_hash(demos)
+    # the hash written at recording finds the changed file, in training and in `data verify`
+    with pytest.raises(DatasetError, match=rf"^{re.escape(str(path))}: differs from the recording"):
+        verify_content(copy)
+    changed = load_config(overrides={**TINY, "dataset": str(copy), "steps": 1, "eval_freq": 0})
+    with pytest.raises(DatasetError, match="differs from the recording"):
+        train_bc("direct-rgb", 0, tmp_path / "changed", changed, console=QUIET)
+    assert main(["data", "verify", str(copy)]) == 2
+    assert main(["data", "verify", str(demos)]) == 0
+    (copy / "meta" / CONTENT_FILE).unlink()  # a change meant: hashed as it is, nothing compared
+    assert verify_content(copy) == (demos_content_hash(copy), False)
     cfg = load_config(overrides={**TINY, "dataset": str(demos), "steps": 1, "eval_freq": 0})
     run = train_bc("direct-rgb", 0, tmp_path / "run", cfg, console=QUIET)
     assert read_record(run)["datasets"]["demos"]["content_sha256"] == demos_content_hash(demos)
+    assert verify_content(demos)[1]  # LeRobot's reading wrote nothing into the dataset
 
 
 def _edit_dataset(*args: str) -> None:
@@ -658,6 +672,7 @@ def test_lerobot_edit_dataset_copies_keep_the_spec_and_train(demos, tmp_path) ->
                   f"--new_root={kept}", "--operation.type=delete_episodes",
                   "--operation.episode_indices=[0, 2]")
     assert not (kept / "meta" / "rlnav_demos.json").exists()
+    assert not (kept / "meta" / "rlnav_content.json").exists()  # hashed as it is, not compared
     assert load_demo_spec(kept) == replace(SPEC, episodes=SPEC.episodes - 2)
     _, cols = _frames(kept)
     _, original = _frames(demos)

@@ -72,6 +72,8 @@ def _cmd_data_stats(args: argparse.Namespace, console: Console) -> int:
 def _cmd_data_verify(args: argparse.Namespace, console: Console) -> int:
     from rlnav.data.format import FrameDataset
 
+    if (Path(args.dataset) / "meta" / "info.json").exists():  # a LeRobot demo dataset
+        return _verify_demos(Path(args.dataset), console)
     ds = FrameDataset.open(Path(args.dataset))
     checked = ds.verify()  # a changed shard is a DatasetError naming it (exit 2)
     unchecked = len(ds.shards) - checked
@@ -80,6 +82,22 @@ def _cmd_data_verify(args: argparse.Namespace, console: Console) -> int:
         + (f"; {unchecked} predate digests (nothing to compare)" if unchecked else "")
         + f"; identity {ds.digest()}"
     )
+    return 0
+
+
+def _verify_demos(root: Path, console: Console) -> int:
+    from rlnav.demos.content import verify_content
+    from rlnav.demos.schema import check_demos
+
+    check_demos(root)
+    content, checked = verify_content(root)  # a changed file is a DatasetError naming it
+    said = (
+        "every file holds what the recording wrote"
+        if checked
+        else "no meta/rlnav_content.json (recorded before it, or a lerobot-edit-dataset copy): "
+        "nothing to compare"
+    )
+    console.print(f"{root}: {said}; content sha256 {content}")
     return 0
 
 
@@ -230,7 +248,9 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     st.add_argument("--out", default=None, help="PNG (default DATASET/label_distribution.png)")
     st.set_defaults(func=_cmd_data_stats)
     ver = data.add_parser(
-        "verify", help="check every shard against the digest written with it at collection"
+        "verify",
+        help="check a dataset's shards (or a demo dataset's files) against the digests written "
+        "when it was made",
     )
     ver.add_argument("dataset")
     ver.set_defaults(func=_cmd_data_verify)

@@ -37,7 +37,8 @@ import rlnav.lerobot_policy  # noqa: F401  (offline, quiet LeRobot)
 from rlnav.agents.base import PRIVILEGED_KEY, Policy
 from rlnav.core.files import atomic_write, read_json, temporary_beside
 from rlnav.data.format import DatasetError
-from rlnav.demos.schema import CARRIER_KEY, carried_spec, demos_content_hash, store_family
+from rlnav.demos.content import record_content
+from rlnav.demos.schema import CARRIER_KEY, carried_spec, store_family
 from rlnav.sim.env import NavEnv
 from rlnav.sim.physics import SPEED_M_S
 
@@ -311,10 +312,11 @@ def record_demos(spec: DemoSpec, out: Path, console: Any = None) -> Path:
     _merge([staging / f"chunk-{k:03d}" for k in range(len(starts))], merged)
     atomic_write(merged / "meta" / SPEC_FILE, json.dumps(wanted, indent=2).encode())
     store_family(spec.family, merged / "meta")
+    content = record_content(merged)  # last: it hashes every other file
     merged.rename(out)
     shutil.rmtree(staging)
     console.print(f"wrote {spec.episodes} episodes ({frames} frames) to {out}")
-    console.print(f"content sha256 {demos_content_hash(out)} (every file, byte for byte)")
+    console.print(f"content sha256 {content} (every file, byte for byte; meta/rlnav_content.json)")
     return out
 
 
@@ -403,6 +405,7 @@ def write_episodes(
         ds.finalize()
     atomic_write(tmp / "meta" / SPEC_FILE, json.dumps(spec.to_json(), indent=2).encode())
     store_family(spec.family, tmp / "meta")
+    record_content(tmp)
     tmp.rename(root)
     return root
 
@@ -417,5 +420,6 @@ def merge_datasets(parts: Sequence[Path], out: Path, spec: DemoSpec | None = Non
     if spec is not None:
         atomic_write(tmp / "meta" / SPEC_FILE, json.dumps(spec.to_json(), indent=2).encode())
         store_family(spec.family, tmp / "meta")
+    record_content(tmp)  # a part's own content file, copied with it, is replaced
     tmp.rename(out)
     return out

@@ -518,20 +518,3 @@ def check_demos(root: Path) -> Any:
             f" {data} holds {rows} frames in {len(episodes)} episodes"
         )
     return spec
-
-
-def demos_content_hash(root: Path) -> str:
-    """SHA-256 (hex) of what a demo dataset holds: every file under ``root`` (its spec,
-    LeRobot's metadata and every parquet file), in path order, each as its relative path, size
-    and bytes. Two datasets with the same hash hold the same episodes byte for byte; one
-    changed pixel changes it. Call it on a dataset :func:`check_demos` accepted (no links)."""
-    import hashlib
-
-    root = Path(root)
-    h = hashlib.sha256()
-    for path in sorted(p for p in root.rglob("*") if p.is_file()):
-        data = path.read_bytes()
-        h.update(f"{path.relative_to(root).as_posix()}|{len(data)}|".encode())
-        h.update(data)
-    return h.hexdigest()
-

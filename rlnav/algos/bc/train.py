@@ -54,6 +54,7 @@ from rlnav.core.files import (
 from rlnav.core.torch_setup import torch_settings
 from rlnav.data.format import DatasetError
 from rlnav.data.window import delta_indices, window_rows
+from rlnav.demos.content import verify_content
 from rlnav.demos.record import (
     REPO_ID,
     DemoSpec,
@@ -62,7 +63,7 @@ from rlnav.demos.record import (
     open_demos,
     write_episodes,
 )
-from rlnav.demos.schema import demos_content_hash, load_demo_spec, missing_spec
+from rlnav.demos.schema import load_demo_spec, missing_spec
 from rlnav.eval.closed_loop import PolicyKey, env_for, evaluate_policy
 from rlnav.lerobot_policy.modeling_rlnav_bc import FEATURES_KEY, mirrored
 from rlnav.perception.registry import get_backbone
@@ -606,7 +607,8 @@ def train_bc(
                 "demos": {
                     "path": str(trainer.demos),
                     "episodes": int(trainer.demos_ds.meta.total_episodes),
-                    "content_sha256": demos_content_hash(trainer.demos),
+                    # the recording's hash, or a one-line error naming a file changed since
+                    "content_sha256": verify_content(trainer.demos)[0],
                 }
             }
             | ({"init_from": cfg.init_from} if cfg.init_from else {}),
