@@ -1,7 +1,7 @@
 """rlnav: which way of learning monocular obstacle avoidance works best?
 
 Importing rlnav registers the Gymnasium envs ``rlnav/Corridor-v0``, ``rlnav/Office-v0``,
-``rlnav/Clutter-v0`` and ``rlnav/Mixed-v0``. This package imports no torch.
+``rlnav/Clutter-v0``, ``rlnav/Mixed-v0`` and ``rlnav/Building-v0``. This package imports no torch.
 """
 
 import os
@@ -20,6 +20,7 @@ ENV_IDS = {
     "office": "rlnav/Office-v0",
     "clutter": "rlnav/Clutter-v0",
     "mixed": "rlnav/Mixed-v0",
+    "building": "rlnav/Building-v0",
 }
 
 for _family, _env_id in ENV_IDS.items():

@@ -15,9 +15,10 @@ def test_default_camera_is_64x80_with_kinect_fov() -> None:
     assert spec.intrinsics[0, 0] == pytest.approx(40 / np.tan(np.deg2rad(NYU_KINECT_HFOV_DEG) / 2))
 
 
-@pytest.mark.parametrize("family", ["corridor", "office", "clutter"])
+@pytest.mark.parametrize("family", ["corridor", "office", "clutter", "building"])
 def test_depth_equals_pymunk_segment_query(family) -> None:
-    """Each column's centre-row depth is the z-depth of pymunk's own ray hit (1e-4 m)."""
+    """Each column's centre-row depth is the z-depth of pymunk's own ray hit (1e-4 m): in a
+    building too, where the camera tests only the edges in view (a culled edge would show)."""
     spec = CameraSpec(height=64, width=80)
     cam = Camera(spec)
     xs, _ = spec.ray_slopes()

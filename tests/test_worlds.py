@@ -136,7 +136,7 @@ def test_overlapping_splits(tmp_path) -> None:
 
 
 def test_unknown_family_lists_known() -> None:
-    with pytest.raises(ConfigError, match="known: clutter, corridor, mixed, office"):
+    with pytest.raises(ConfigError, match="known: building, clutter, corridor, mixed, office"):
         load_family("corridoor")
 
 

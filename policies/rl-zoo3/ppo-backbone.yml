@@ -25,3 +25,4 @@ rlnav/Corridor-v0: &defaults
 rlnav/Office-v0: *defaults
 rlnav/Clutter-v0: *defaults
 rlnav/Mixed-v0: *defaults
+rlnav/Building-v0: *defaults

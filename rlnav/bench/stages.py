@@ -73,6 +73,31 @@ def render_rate(height: int, width: int, seconds: float = 1.0) -> Callable[[], f
     return lambda: _rate(batch, seconds)
 
 
+def family_render_rate(
+    family: str, height: int, width: int, seconds: float = 1.0
+) -> tuple[Callable[[], float], float]:
+    """A pass rendering RGB + depth + normals from poses along the routes of one family's
+    bench worlds, and their mean number of wall edges (the camera's cost grows with it)."""
+    cam = Camera(CameraSpec(height=height, width=width))
+    config = load_family(family)
+    jobs, edges = [], []
+    for seed in BENCH_SEEDS:
+        world = generate_world(config, seed)
+        scene, length = Scene(world), min(world.route.length, 60.0)  # a building's first lap
+        edges.append(len(world.edges))
+        for s in np.linspace(0.0, length * 0.9, 8):
+            p = world.route.point_at(s)
+            jobs.append((scene, np.array([p[0], p[1], world.route.heading_at(float(s))])))
+    cam.render(*jobs[0])
+
+    def batch() -> int:
+        for scene, pose in jobs:
+            cam.render(scene, pose)
+        return len(jobs)
+
+    return (lambda: _rate(batch, seconds)), float(np.mean(edges))
+
+
 def env_step_rate(seconds: float = 1.0, size: tuple[int, int] = (64, 80)) -> Callable[[], float]:
     """A pass of full env steps (physics + render + reward), resets included, in one process.
 
@@ -177,7 +202,10 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
         "env step 64x80 (physics+render)": ("steps/s", env_step_rate(seconds, (64, 80))),
         "env step 120x160 (physics+render)": ("steps/s", env_step_rate(seconds, (120, 160))),
     }
-    for family in ("corridor", "office", "clutter", "mixed"):
+    for family in ("corridor", "building"):  # the camera's cost against the edges it tests
+        rate, edges = family_render_rate(family, 64, 80, seconds)
+        passes[f"render 64x80, {family} worlds ({edges:.0f} edges)"] = ("frames/s", rate)
+    for family in ("corridor", "office", "clutter", "mixed", "building"):
         passes[f"env step 64x80, fresh worlds, {family}"] = (
             "steps/s", fresh_world_step_rate(family, seconds)
         )

@@ -91,6 +91,28 @@ def _cmd_report(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_flight(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.eval.flight import flight_rows, flights_figure, write_flight_table
+    from rlnav.suite.leaderboard import read_plan, suite_episodes
+    from rlnav.suite.store import EpisodeStore
+    from rlnav.world.config import load_family
+    from rlnav.world.families import generate_world
+
+    results = Path(args.results)
+    record = read_plan(results)
+    episodes = suite_episodes(record, EpisodeStore(results / "episodes"), task="roam")
+    worlds = {
+        (family, seed): generate_world(load_family(family), seed)
+        for family, seed in sorted({(e.family, e.world_seed) for e in episodes})
+    }
+    rows = flight_rows(episodes, worlds)
+    paths = write_flight_table(results, rows)
+    paths.append(flights_figure(episodes, worlds, results / "flights.png"))
+    console.print(paths[0].read_text())
+    console.print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``suite`` and ``leaderboard``."""
     su = sub.add_parser("suite", help="build, train and evaluate a suite; skips what is done")
@@ -119,3 +141,8 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     rp = sub.add_parser("report", help="a suite's results as one self-contained HTML file")
     rp.add_argument("results", help="a suite's results folder")
     rp.set_defaults(func=_cmd_report)
+    fl = sub.add_parser(
+        "flight", help="a roam suite's flight table (the paper's flight test) and its figure"
+    )
+    fl.add_argument("results", help="the results folder of a suite that flew the roam task")
+    fl.set_defaults(func=_cmd_flight)

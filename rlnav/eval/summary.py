@@ -6,7 +6,8 @@ worlds and, when a policy has several training seeds, over those seeds.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -44,6 +45,34 @@ LABELS = {
 }
 
 
+def episode_cells(
+    label: str,
+    episodes: Sequence[EpisodeRecord],
+    values: dict[str, Callable[[EpisodeRecord], float]],
+) -> dict[str, np.ndarray]:
+    """One policy's episodes as the bootstrap's grids: for each of ``values`` an array
+    (training seeds, worlds) of what it gives each episode, seeds and (world, start) pairs in
+    sorted order. A cell flown twice, or a seed that did not fly every world, is a ValueError
+    naming ``label``."""
+    seeds = sorted({e.train_seed for e in episodes})
+    worlds = sorted({(e.world_seed, e.start_seed) for e in episodes})
+    cells = {k: np.full((len(seeds), len(worlds)), np.nan) for k in values}
+    filled = np.zeros((len(seeds), len(worlds)), bool)
+    for e in episodes:
+        i, j = seeds.index(e.train_seed), worlds.index((e.world_seed, e.start_seed))
+        if filled[i, j]:
+            raise ValueError(
+                f"{label}: two episodes of training seed {e.train_seed} in "
+                f"world {e.world_seed} from start {e.start_seed}; was a policy given twice?"
+            )
+        filled[i, j] = True
+        for k, value in values.items():
+            cells[k][i, j] = float(value(e))
+    if any(np.isnan(c).any() for c in cells.values()):
+        raise ValueError(f"{label}: every training seed must fly the same episodes")
+    return cells
+
+
 def summarise(episodes: Sequence[EpisodeRecord], n_boot: int = 2000) -> list[dict[str, Any]]:
     """Per (family, task, policy): every metric as [estimate, low, high], plus decision latency
     (median and 95th percentile over all decisions, ms), episodes and training seeds."""
@@ -51,30 +80,16 @@ def summarise(episodes: Sequence[EpisodeRecord], n_boot: int = 2000) -> list[dic
     keys = sorted({(e.family, e.task, e.policy) for e in episodes})
     for family, task, policy in keys:
         sel = [e for e in episodes if (e.family, e.task, e.policy) == (family, task, policy)]
-        seeds = sorted({e.train_seed for e in sel})
-        worlds = sorted({(e.world_seed, e.start_seed) for e in sel})
         recipes = sorted({e.recipe for e in sel})
         if len(recipes) > 1:
             raise ValueError(
                 f"{family}/{task}/{policy}: episodes of policies of other recipes "
                 f"({', '.join(recipes)}) under one label; they would pool into one row"
             )
-        cells = {k: np.full((len(seeds), len(worlds)), np.nan) for k in CELL_FIELDS}
-        filled = np.zeros((len(seeds), len(worlds)), bool)
-        for e in sel:
-            i, j = seeds.index(e.train_seed), worlds.index((e.world_seed, e.start_seed))
-            if filled[i, j]:
-                raise ValueError(
-                    f"{family}/{task}/{policy}: two episodes of training seed {e.train_seed} in "
-                    f"world {e.world_seed} from start {e.start_seed}; was a policy given twice?"
-                )
-            filled[i, j] = True
-            for k in CELL_FIELDS:
-                cells[k][i, j] = float(getattr(e, k))
-        if any(np.isnan(c).any() for c in cells.values()):
-            raise ValueError(
-                f"{family}/{task}/{policy}: every training seed must fly the same episodes"
-            )
+        seeds = sorted({e.train_seed for e in sel})
+        cells = episode_cells(
+            f"{family}/{task}/{policy}", sel, {k: attrgetter(k) for k in CELL_FIELDS}
+        )
         lat = np.concatenate([e.latencies_ms for e in sel])
         row: dict[str, Any] = {
             "family": family,

@@ -1,6 +1,8 @@
 """The raycast camera: RGB, exact z-depth and surface normals of an extruded 2-D world.
 
-One ray per image column is cast against every wall edge; the nearest hit's z-depth then decides,
+One ray per image column is cast against the wall edges in view (each frame first drops those
+wholly behind the camera or outside its field of view, so a large building renders about as fast
+as a corridor); the nearest hit's z-depth then decides,
 row by row, whether a pixel sees the wall or the floor / ceiling plane, whose depth per row is
 closed-form. The per-column kernel is compiled with numba (cached on disk), which measured several
 times faster than the same work as numpy array expressions at these image sizes (see
@@ -228,6 +230,32 @@ def _render_kernel(
     n_edges = edges.shape[0]
     floor_light = ambient + (1.0 - ambient) * max(0.0, -light[2])
     ceil_light = ambient + (1.0 - ambient) * max(0.0, light[2])
+    # The edges any column's ray can meet, in their order: not wholly behind the camera, left
+    # of the leftmost ray or right of the rightmost (three half-planes through the camera, so a
+    # segment with both ends inside one is never hit). 1e-7 m of margin keeps every edge the
+    # full loop could hit, so the frame is the same, bit for bit, at a cost that follows the
+    # edges in view instead of all of a large world's.
+    x_lo = xs.min()
+    x_hi = xs.max()
+    visible = np.empty(n_edges, np.int64)
+    n_visible = 0
+    for e in range(n_edges):
+        wx0 = edges[e, 0] - cam_x
+        wy0 = edges[e, 1] - cam_y
+        wx1 = edges[e, 2] - cam_x
+        wy1 = edges[e, 3] - cam_y
+        z0 = wx0 * cos_h + wy0 * sin_h
+        z1 = wx1 * cos_h + wy1 * sin_h
+        if z0 < -1e-7 and z1 < -1e-7:
+            continue
+        r0 = wx0 * sin_h - wy0 * cos_h
+        r1 = wx1 * sin_h - wy1 * cos_h
+        if r0 - x_lo * z0 < -1e-7 and r1 - x_lo * z1 < -1e-7:
+            continue
+        if r0 - x_hi * z0 > 1e-7 and r1 - x_hi * z1 > 1e-7:
+            continue
+        visible[n_visible] = e
+        n_visible += 1
     for j in range(n_cols):
         # Ray direction d = forward + x * right, so the hit parameter t is the z-depth.
         dx = cos_h + xs[j] * sin_h
@@ -235,7 +263,8 @@ def _render_kernel(
         best_t = np.inf
         best_e = -1
         best_lam = 0.0
-        for e in range(n_edges):
+        for k in range(n_visible):
+            e = visible[k]
             ax = edges[e, 0]
             ay = edges[e, 1]
             ex = edges[e, 2] - ax

@@ -38,6 +38,10 @@ TEXTURES = ("random", "textureless")
 TASKS = ("route", "roam")
 RENDER_VIEWS = ("topdown", "camera", "both")
 ROAM_STEPS = 60  # roam episodes fly this many steps unless max_steps says otherwise
+# Worlds large and open enough to roam as the paper flew (its untextured building): a flight
+# there is not ended by the route's end, and flies this many steps (500 m) unless max_steps
+# says otherwise, so that a good policy is bounded by itself, not by the world.
+OPEN_ROAM_STEPS = {"building": 1000}
 GOAL_TOLERANCE_M = 0.4  # success within this arc length of the route's end
 WORLD_CACHE_SIZE = 32  # generated worlds kept per env
 # Resets between full garbage collections. The worlds an env leaves behind hold reference
@@ -122,9 +126,11 @@ class NavEnv(gym.Env):
 
     ## Tasks
     ``route`` (default): reach the route's end. ``roam`` (the paper's flight test): fly
-    ``max_steps`` steps (60 by default) without a goal; the score is the distance flown before
-    the first collision and the clearance kept. A roam flight that reaches the route's end stops
-    there unhurt (truncated, a success): past it the worlds are closed.
+    ``max_steps`` steps without a goal; the score is the distance flown before the first
+    collision and the clearance kept. In a ``building`` world a flight lasts 1,000 steps
+    (500 m) by default and only a collision or the limit ends it; in the other families' closed,
+    short worlds it lasts 60 steps and reaching the route's end stops it unhurt (truncated, a
+    success).
 
     ## Rewards
     ``progress`` (metres gained along the route's arc length; in ``roam`` the metres flown),
@@ -151,7 +157,7 @@ class NavEnv(gym.Env):
     | commit_length | float | 0.5 | metres flown per step |
     | textures | str | "random" | "random" or "textureless" |
     | moving_obstacles | int | 0 | boxes patrolling across the route |
-    | max_steps | int or None | None | None: 3 x route length / commit length + 10 |
+    | max_steps | int or None | None | None: route 3 x length / commit + 10; roam 60 (building 1k) |
     | primitives | int or PrimitiveSet | 5 | 5: the authors' set; other odd n: max dispersion |
     | info_images | list | () | "depth" and / or "normal" to add true images to ``info`` |
     | collision_penalty | float | 10.0 | subtracted on a collision |
@@ -414,7 +420,7 @@ class NavEnv(gym.Env):
         if self.max_steps_arg is not None:
             self._max_steps = self.max_steps_arg
         elif self.task == "roam":
-            self._max_steps = ROAM_STEPS
+            self._max_steps = OPEN_ROAM_STEPS.get(self.world.family, ROAM_STEPS)
         else:
             self._max_steps = math.ceil(3 * self.world.route.length / self.commit_length) + 10
         if self.prefetch_worlds and "world_seed" not in options:
@@ -442,9 +448,10 @@ class NavEnv(gym.Env):
             success = (not flight.collided) and s_new >= route.length - GOAL_TOLERANCE_M
             terminated = flight.collided or success
             truncated = (not terminated) and self._steps >= self._max_steps
-        else:  # roam: the worlds are finite, so the route's end also ends the flight, unhurt
+        else:  # roam: in a closed, short world the route's end also ends the flight, unhurt
             terminated = flight.collided
-            at_end = s_new >= route.length - GOAL_TOLERANCE_M
+            open_floor = self.world.family in OPEN_ROAM_STEPS
+            at_end = not open_floor and s_new >= route.length - GOAL_TOLERANCE_M
             truncated = (not terminated) and (self._steps >= self._max_steps or at_end)
             success = truncated
         obs = self._observe()

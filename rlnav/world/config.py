@@ -99,6 +99,31 @@ class ClutterParams:
 
 
 @dataclass(frozen=True)
+class BuildingParams:
+    """A floor of an office building: a grid of rooms with corridors between every row and
+    column of them, so that corridors meet, form loops and end at the outer wall; each room
+    opens by doors onto the corridors beside it, and holds furniture."""
+
+    room_columns: tuple[float, float] = param((3, 5), 2, 8, "rooms along x", integer=True)
+    room_rows: tuple[float, float] = param((3, 4), 2, 8, "rooms along y", integer=True)
+    room_size_m: tuple[float, float] = param((3.5, 6.0), 2.0, 12.0, "room side length")
+    corridor_width_m: tuple[float, float] = param((1.6, 2.6), 1.0, 5.0, "corridor width")
+    door_width_m: tuple[float, float] = param((0.78, 1.2), 0.7, 3.0, "door width")
+    doors_per_room: tuple[float, float] = param(
+        (1, 2), 1, 4, "doors of a room onto corridors (one: a dead end)", integer=True
+    )
+    furniture_per_room: tuple[float, float] = param(
+        (1, 4), 0, 12, "furniture boxes per room", integer=True
+    )
+    furniture_size_m: tuple[float, float] = param((0.4, 1.4), 0.1, 3.0, "furniture side")
+    route_clearance_m: tuple[float, float] = param(
+        0.45, 0.3, 2.0, "free space kept from a room's doors to its centre"
+    )
+    wall_thickness_m: tuple[float, float] = param(0.12, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = param((2.4, 3.0), 1.5, 6.0, "ceiling height")
+
+
+@dataclass(frozen=True)
 class MixedParams:
     """A mixture: each world is drawn from one of the other families, by weight."""
 
@@ -118,6 +143,7 @@ PARAMS_CLASSES: dict[str, type] = {
     "office": OfficeParams,
     "clutter": ClutterParams,
     "mixed": MixedParams,
+    "building": BuildingParams,
 }
 
 

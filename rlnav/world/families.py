@@ -16,7 +16,9 @@ import numpy as np
 
 from rlnav.core.libm import norm2
 from rlnav.world.appearance import FURNITURE_MATERIAL, WALL_MATERIAL, random_appearance
+from rlnav.world.building import building_plan
 from rlnav.world.config import (
+    BuildingParams,
     ClutterParams,
     CorridorParams,
     FamilyConfig,
@@ -235,10 +237,38 @@ def clutter_layout(p: ClutterParams, rng: np.random.Generator) -> Layout:
     return layout
 
 
+def building_layout(p: BuildingParams, rng: np.random.Generator) -> Layout:
+    """A floor of rooms and corridors (:mod:`rlnav.world.building`), with furniture in each
+    room kept ``route_clearance_m`` off the paths from its doors to its centre."""
+    walls, rooms, route, t = building_plan(p, rng, _draw, _draw_int)
+    layout = Layout([], [], route, _draw(rng, p.ceiling_height_m))
+    for poly in walls:
+        layout.add(poly)
+    clearance = _draw(rng, p.route_clearance_m)
+    for room in rooms:
+        paths = []
+        for side, u, _w in room.doors:  # door -> inside it -> the centre, for every door
+            on_wall, inside = room.door_points(side, u)
+            paths += [on_wall, inside, room.centre]
+        polys, counts = office_furniture(
+            rng,
+            np.array([[room.x0, room.x1, room.y0, room.y1]]),
+            t,
+            (int(p.furniture_per_room[0]), int(p.furniture_per_room[1])),
+            (float(p.furniture_size_m[0]), float(p.furniture_size_m[1])),
+            np.array(paths, dtype=np.float64),
+            clearance,
+            MAX_PLACEMENT_TRIES,
+        )
+        _add_kept(layout, polys, counts)
+    return layout
+
+
 LAYOUTS: dict[str, Callable[..., Layout]] = {
     "corridor": corridor_layout,
     "office": office_layout,
     "clutter": clutter_layout,
+    "building": building_layout,
 }
 
 
