@@ -29,6 +29,7 @@ nav:
   - PPO: ppo.md
   - Behaviour cloning: bc.md
   - Fusion: fusion.md
+  - The flight test (building, roam): flight.md
   - Results:
       - Route leaderboard (hand-run): route-leaderboard.md
       - Fusion results: fusion-results.md

@@ -80,7 +80,10 @@ def run_compare(
     The supervised policies train with seeds ``seed .. seed + supervised_seeds - 1``.
     """
     console = console or Console()
-    families = families or [f for f in known_families() if f != "mixed"] + ["mixed"]
+    # the route families (building is the roam test's: its route is a 600 m tour)
+    families = families or [f for f in known_families() if f not in ("mixed", "building")] + [
+        "mixed"
+    ]
     out.mkdir(parents=True, exist_ok=True)
     console.print(f"gallery -> {gallery(out, families)}")
     targets = list(REFERENCES)

@@ -189,3 +189,13 @@ evaluate: {families: [building], task: roam, episodes: 2}
     assert all(r["flights"] == 2 and r["distance_m"][0] < 500 for r in rows)
     assert (results / "flights.png").stat().st_size > 10_000
     assert (results / "flight.csv").read_text().startswith("family,policy,flights,distance_m,")
+
+
+def test_rlnav_flight_of_a_route_suite_is_one_line(tmp_path, capsys) -> None:
+    results = tmp_path / "route"
+    results.mkdir()
+    (results / "plan.json").write_text(json.dumps(
+        {"protocol": {"task": "route", "episodes": 1}, "specs": {}, "policies": []}))
+    assert main(["flight", str(results)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "flew the route task; the flight table is of roam flights" in err[0]

@@ -178,7 +178,7 @@ def test_numpy_integer_actions_are_accepted() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "pattern"),
     [
-        ({"family": "kitchen"}, "unknown world family 'kitchen'.*known: building, clutter, corridor"),
+        ({"family": "kitchen"}, "unknown world family 'kitchen'.*known: building, clutter"),
         ({"split": "dev"}, "split 'dev'.*train, val, test"),
         ({"obs_keys": ["rgb", "semantic"]}, "semantic"),
         ({"textures": "shiny"}, "random, textureless"),

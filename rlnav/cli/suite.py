@@ -95,12 +95,17 @@ def _cmd_flight(args: argparse.Namespace, console: Console) -> int:
     from rlnav.eval.flight import flight_rows, flights_figure, write_flight_table
     from rlnav.suite.leaderboard import read_plan, suite_episodes
     from rlnav.suite.store import EpisodeStore
-    from rlnav.world.config import load_family
+    from rlnav.world.config import ConfigError, load_family
     from rlnav.world.families import generate_world
 
     results = Path(args.results)
     record = read_plan(results)
-    episodes = suite_episodes(record, EpisodeStore(results / "episodes"), task="roam")
+    if record["protocol"]["task"] != "roam":
+        raise ConfigError(
+            f"{results}: its suite flew the {record['protocol']['task']} task; the flight table "
+            "is of roam flights (evaluate: {task: roam, families: [building]})"
+        )
+    episodes = suite_episodes(record, EpisodeStore(results / "episodes"))
     worlds = {
         (family, seed): generate_world(load_family(family), seed)
         for family, seed in sorted({(e.family, e.world_seed) for e in episodes})

@@ -38,7 +38,7 @@ from rlnav.world.world import World
 
 #: The paper's "Quadrotor simulation flight" row (two-stage policy, willowgarage, untextured).
 PAPER_FLIGHT = {"distance_m": 264.8, "clearance_m": 0.98, "latency_ms": 38.5}
-SAMPLE_M = 0.1  # spacing of the points a flight is checked at, along its trajectory
+SAMPLE_M = 0.03  # spacing of the points a flight is checked at: several inside any wall's door
 COVER_CELL_M = 1.0  # side of the cells coverage counts
 RAY_CAP_M = 10.0  # a ray that meets nothing counts as this far
 METRICS = (
