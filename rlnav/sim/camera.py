@@ -230,16 +230,21 @@ def _render_kernel(
     n_edges = edges.shape[0]
     floor_light = ambient + (1.0 - ambient) * max(0.0, -light[2])
     ceil_light = ambient + (1.0 - ambient) * max(0.0, light[2])
-    # The edges any column's ray can meet, in their order: not wholly behind the camera, left
-    # of the leftmost ray or right of the rightmost (three half-planes through the camera, so a
-    # segment with both ends inside one is never hit). 1e-7 m of margin keeps every edge the
-    # full loop could hit, so the frame is the same, bit for bit, at a cost that follows the
-    # edges in view instead of all of a large world's.
-    x_lo = xs.min()
-    x_hi = xs.max()
-    visible = np.empty(n_edges, np.int64)
-    n_visible = 0
+    # Each column's ray is tested only against the edges it can meet, in their order (so the
+    # nearest hit, ties included, is the one the test of every edge finds): edges wholly behind
+    # the camera, left of the leftmost ray or right of the rightmost are dropped (three
+    # half-planes through the camera), and an edge in front of it is listed for the columns
+    # between its ends' image slopes only. 1e-7 of margin keeps every edge a ray could hit, so
+    # the frame is the same, bit for bit, at a cost that follows the edges in view of each
+    # column instead of all of a large world's.
+    x_lo = xs[0]
+    x_hi = xs[n_cols - 1]
+    first = np.empty(n_edges, np.int64)
+    last = np.empty(n_edges, np.int64)
+    counts = np.zeros(n_cols + 1, np.int64)
     for e in range(n_edges):
+        first[e] = 0
+        last[e] = -1
         wx0 = edges[e, 0] - cam_x
         wy0 = edges[e, 1] - cam_y
         wx1 = edges[e, 2] - cam_x
@@ -254,8 +259,25 @@ def _render_kernel(
             continue
         if r0 - x_hi * z0 > 1e-7 and r1 - x_hi * z1 > 1e-7:
             continue
-        visible[n_visible] = e
-        n_visible += 1
+        j0 = 0
+        j1 = n_cols - 1
+        if z0 > 1e-6 and z1 > 1e-6:  # wholly in front: the columns between its ends' slopes
+            s0 = r0 / z0
+            s1 = r1 / z1
+            j0 = np.searchsorted(xs, min(s0, s1) - 1e-7)
+            j1 = np.searchsorted(xs, max(s0, s1) + 1e-7, side="right") - 1
+        first[e] = j0
+        last[e] = j1
+        for j in range(j0, j1 + 1):
+            counts[j + 1] += 1
+    for j in range(n_cols):
+        counts[j + 1] += counts[j]
+    listed = np.empty(counts[n_cols], np.int64)
+    fill = counts[:n_cols].copy()
+    for e in range(n_edges):  # in edge order, so each column's list is too
+        for j in range(first[e], last[e] + 1):
+            listed[fill[j]] = e
+            fill[j] += 1
     for j in range(n_cols):
         # Ray direction d = forward + x * right, so the hit parameter t is the z-depth.
         dx = cos_h + xs[j] * sin_h
@@ -263,8 +285,8 @@ def _render_kernel(
         best_t = np.inf
         best_e = -1
         best_lam = 0.0
-        for k in range(n_visible):
-            e = visible[k]
+        for k in range(counts[j], counts[j + 1]):
+            e = listed[k]
             ax = edges[e, 0]
             ay = edges[e, 1]
             ex = edges[e, 2] - ax
