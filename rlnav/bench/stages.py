@@ -12,7 +12,7 @@ import functools
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,24 +53,7 @@ def _rate(fn: Callable[[], int], seconds: float) -> float:
 
 def render_rate(height: int, width: int, seconds: float = 1.0) -> Callable[[], float]:
     """A pass that renders RGB + depth + normals from poses along routes of several worlds."""
-    cam = Camera(CameraSpec(height=height, width=width))
-    jobs = []
-    for family in BENCH_FAMILIES:
-        config = load_family(family)
-        for seed in BENCH_SEEDS:
-            world = generate_world(config, seed)
-            scene = Scene(world)
-            for s in np.linspace(0.0, world.route.length * 0.9, 8):
-                p = world.route.point_at(s)
-                jobs.append((scene, np.array([p[0], p[1], world.route.heading_at(float(s))])))
-    cam.render(*jobs[0])
-
-    def batch() -> int:
-        for scene, pose in jobs:
-            cam.render(scene, pose)
-        return len(jobs)
-
-    return lambda: _rate(batch, seconds)
+    return _render_pass(BENCH_FAMILIES, height, width, seconds)[0]
 
 
 def family_render_rate(
@@ -78,16 +61,25 @@ def family_render_rate(
 ) -> tuple[Callable[[], float], float]:
     """A pass rendering RGB + depth + normals from poses along the routes of one family's
     bench worlds, and their mean number of wall edges (the camera's cost grows with it)."""
+    return _render_pass((family,), height, width, seconds)
+
+
+def _render_pass(
+    families: Sequence[str], height: int, width: int, seconds: float
+) -> tuple[Callable[[], float], float]:
+    # 8 poses along the first 60 m of each bench world's route (a building's first lap), and the
+    # worlds' mean edge count
     cam = Camera(CameraSpec(height=height, width=width))
-    config = load_family(family)
     jobs, edges = [], []
-    for seed in BENCH_SEEDS:
-        world = generate_world(config, seed)
-        scene, length = Scene(world), min(world.route.length, 60.0)  # a building's first lap
-        edges.append(len(world.edges))
-        for s in np.linspace(0.0, length * 0.9, 8):
-            p = world.route.point_at(s)
-            jobs.append((scene, np.array([p[0], p[1], world.route.heading_at(float(s))])))
+    for family in families:
+        config = load_family(family)
+        for seed in BENCH_SEEDS:
+            world = generate_world(config, seed)
+            scene, length = Scene(world), min(world.route.length, 60.0)
+            edges.append(len(world.edges))
+            for s in np.linspace(0.0, length * 0.9, 8):
+                p = world.route.point_at(s)
+                jobs.append((scene, np.array([p[0], p[1], world.route.heading_at(float(s))])))
     cam.render(*jobs[0])
 
     def batch() -> int:

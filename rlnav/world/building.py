@@ -13,6 +13,7 @@ that 500 m can be flown in the world without a collision.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,12 +89,14 @@ def _turn(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
     return float((b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]))
 
 
+Draw = Callable[[np.random.Generator, tuple[float, float]], float]
+
+
 def building_plan(
-    p: BuildingParams, rng: np.random.Generator, draw: object, draw_int: object
+    p: BuildingParams, rng: np.random.Generator, draw: Draw, draw_int: Draw
 ) -> tuple[list[np.ndarray], list[Room], np.ndarray, float]:
     """The floor's walls (polygons), its rooms and the route (m, 2), and the wall thickness.
     ``draw`` and ``draw_int`` are the families' range samplers (a value or a uniform draw)."""
-    assert callable(draw) and callable(draw_int)
     t = float(draw(rng, p.wall_thickness_m))
     nx, ny = int(draw_int(rng, p.room_columns)), int(draw_int(rng, p.room_rows))
     cols = _spans(
