@@ -62,7 +62,9 @@ def test_import_killed_at_random_moments_keeps_the_old_dataset_or_the_new(tmp_pa
         depth = FrameDataset.open(where).field("depth")
         assert any(d.shape == depth.shape and np.array_equal(d, depth) for d in (old, new))
 
-    for after in moments(4, 2.0, whole, 3):
+    # within the import's own time: on a fast machine it finished before 2 s and no kill landed
+    # (the reliability table then lost the case)
+    for after in moments(4, min(2.0, 0.4 * whole), 0.9 * whole, 3):
         case = "SIGKILL of rlnav data import-rgbd --overwrite"
         kill_and_check(case, args("60x80", out), out, after, old_or_new)
     assert rlnav(*args("60x80", out)).returncode == 0
