@@ -73,6 +73,9 @@ def local_suite(tmp_path_factory):
      "runs[0].init_from = 'supervised': no such algo's runs here"),
     ("references: [random]\nevaluate: {episodes: 0}\n", "key 'evaluate.episodes' = 0"),
     ("references: [random]\nthreads: 0\n", "key 'threads' = 0"),
+    ("runs:\n  - {algo: bc, backbones: [oracle], seeds: [0], demos: {family: corridor, "
+     "episodes: 2, images: [depth, normal]}}\n", "key 'runs[0].demos.images' = ['depth', "
+     "'normal']; expected a list of rgb and optionally depth, normal"),
 ])
 def test_a_bad_suite_file_is_one_line_naming_the_file_and_key(tmp_path, capsys, text, said):
     path = tmp_path / "suite.yaml"
@@ -81,6 +84,21 @@ def test_a_bad_suite_file_is_one_line_naming_the_file_and_key(tmp_path, capsys, 
     err = capsys.readouterr().err
     assert said in err and str(path) in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_failed_unit_is_one_line_and_exit_1(tmp_path, capsys, monkeypatch) -> None:
+    """What ``run_suite`` raises when a unit fails (its log named) reaches the user as one
+    line, not a traceback."""
+    from rlnav.suite import SuiteError
+
+    def failing(*args, **kwargs):
+        raise SuiteError("1 unit(s) failed: demos corridor 2: exit 2, see runs/x.log")
+
+    monkeypatch.setattr("rlnav.suite.execute.run_suite", failing)
+    path = suite_file(tmp_path / "results")
+    assert main(["suite", str(path), "--work", str(tmp_path / "work")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["rlnav: error: 1 unit(s) failed: demos corridor 2: exit 2, see runs/x.log"]
 
 
 def test_folders_are_named_by_content_and_the_dry_run_lists_them(tmp_path, capsys) -> None:

@@ -16,7 +16,7 @@ runs:
   - algo: bc
     backbones: [oracle]
     seeds: [0]
-    demos: {family: corridor, episodes: 40, images: [depth, normal]}
+    demos: {family: corridor, episodes: 40, images: [rgb, depth, normal]}
     set: {steps: 300, eval_freq: 150, eval_episodes: 5}
   - algo: ppo
     backbones: [oracle]

@@ -132,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     from rlnav.data.format import DatasetError
     from rlnav.runs.schema import RunError
     from rlnav.sim.env import InvalidActionError
+    from rlnav.suite import SuiteError
     from rlnav.world.world import WorldGenerationError
 
     console = Console(width=max(Console().width, 110))
@@ -151,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     ) as exc:
         print(f"rlnav: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except SuiteError as exc:  # a unit failed: its log says why; the finished ones are kept
+        print(f"rlnav: error: {exc}", file=sys.stderr)
+        return 1
     except Exception as exc:  # an output path unwritable, under a file, a full disk, ...
         # A full disk reaches rlnav as an OSError(ENOSPC) from its own writers, or as whatever
         # a library's writer raises (pyarrow, LeRobot); both are one line naming the place.

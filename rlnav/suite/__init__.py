@@ -5,3 +5,8 @@
 lacks, ``leaderboard`` ranks the policies from the store, ``estimate`` is ``--dry-run``'s
 time model.
 """
+
+
+class SuiteError(RuntimeError):
+    """A unit of a suite failed; the message names it and its log (``rlnav suite`` prints it
+    in one line and exits 1, the finished units kept)."""

@@ -33,16 +33,13 @@ from rich.console import Console
 
 from rlnav.core.files import atomic_write
 from rlnav.eval.closed_loop import EvalSpec
+from rlnav.suite import SuiteError
 from rlnav.suite.plan import Plan, Unit
 from rlnav.suite.store import EpisodeStore, missing_runs, policy_id, spec_id
 from rlnav.world.config import ConfigError
 
 EVAL_CHUNK = 10  # episodes per store file (and per task handed to an evaluation worker)
 PLAN_FILE = "plan.json"  # in the results folder: the policies and specs the leaderboard reads
-
-
-class SuiteError(RuntimeError):
-    """A unit failed; the message names it and its log."""
 
 
 def unit_log(plan: Plan, unit: Unit) -> Path:

@@ -159,6 +159,16 @@ def _grid(path: Path, i: int, raw: Any) -> RunGrid:
             raise ConfigError(f"{path}: key '{where}.demos' needs family and episodes")
         if algo != "bc":
             raise ConfigError(f"{path}: key '{where}.demos': only bc runs train on demos")
+        images = demos.get("images", ["rgb"])
+        if not (
+            isinstance(images, list)
+            and "rgb" in images
+            and set(images) <= {"rgb", "depth", "normal"}
+        ):
+            raise ConfigError(
+                f"{path}: key '{where}.demos.images' = {images!r}; expected a list of rgb and "
+                "optionally depth, normal (a demo records the RGB a camera policy reads)"
+            )
         if "dataset" in settings:
             raise ConfigError(
                 f"{path}: key '{where}.set.dataset': give demos or a dataset, not both"
