@@ -158,7 +158,8 @@ def test_a_finished_suite_flies_nothing_and_a_new_seed_only_its_episodes(local_s
 @pytest.mark.expensive  # trains and spawns processes
 def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) -> None:
     """A real local Ray instance, two workers of one thread, a fresh work folder: every unit
-    trained again, the same weights (policy ids) and the same rows."""
+    trained again and every episode flown in Ray tasks, the same weights (policy ids) and the
+    same rows."""
     import ray
 
     path, _, _ = local_suite
@@ -167,7 +168,7 @@ def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) 
         summary = run(other, tmp_path / "work", executor="ray", workers=2)
     finally:
         ray.shutdown()
-    assert summary["episodes_flown"] == 12
+    assert summary["episodes_flown"] == 12 and summary["evaluated_on"] == "ray"
     assert rows(other.parent) == rows(path.parent)
     ids = [json.loads((p / "plan.json").read_text())["policies"] for p in (path.parent,
                                                                              other.parent)]

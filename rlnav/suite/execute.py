@@ -12,8 +12,9 @@ unit where it stopped and never repeats a finished one. Two executors run the sa
   (NFS, a mounted bucket): units read the folders of the units before them.
 
 Then every policy (the finished runs and the reference policies) flies the protocol's
-episodes that the episode store (:mod:`rlnav.suite.store`) lacks, and the leaderboard is
-written from the store.
+episodes that the episode store (:mod:`rlnav.suite.store`) lacks, ten at a time, in the
+executor's workers (``local``: a pool of spawned processes; ``ray``: Ray tasks of one CPU, each
+worker process loading the policies once), and the leaderboard is written from the store.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class RayExecutor:
             else:
                 ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False)
         self.remote = ray.remote(run_unit)
+        self.evaluate = ray.remote(num_cpus=1)(eval_chunk)
         self.workers = workers
 
     def submit(self, argv: Sequence[str], log: Path, threads: int) -> Future[int]:
@@ -107,6 +109,18 @@ class RayExecutor:
 
     def close(self) -> None:
         pass  # the instance is the caller's (a local one ends with the process)
+
+
+def eval_chunk(targets: list[str], index: int, spec: EvalSpec, episodes: list[int]) -> Any:
+    """One evaluation task on a Ray worker: ``episodes`` of ``spec`` by the ``index``-th of
+    ``targets``; the worker process loads the policies once (one torch thread, reproducible
+    mode) and keeps them, with its envs, for the next task of the same targets."""
+    from rlnav.eval import run as worker
+
+    if worker._WORKER.get("targets") != targets:
+        worker._init_worker(targets, True)
+        worker._WORKER["targets"] = list(targets)
+    return worker._run_chunk(index, spec, episodes)
 
 
 def default_workers(threads: int) -> int:
@@ -204,10 +218,11 @@ def targets(plan: Plan) -> list[str]:
 
 
 def evaluate_missing(
-    plan: Plan, store: EpisodeStore, workers: int, console: Console
+    plan: Plan, store: EpisodeStore, workers: int, console: Console, ray_executor: Any = None
 ) -> tuple[int, int, dict[str, Any]]:
-    """Fly every episode of the protocol that the store lacks, for every policy; returns
-    (episodes flown, episodes already stored, the plan record the leaderboard reads)."""
+    """Fly every episode of the protocol that the store lacks, for every policy (on Ray when
+    ``ray_executor`` is given); returns (episodes flown, episodes already stored, the plan
+    record the leaderboard reads)."""
     from rlnav.eval.identity import keyed
     from rlnav.eval.run import progress_bar, resolve
 
@@ -251,7 +266,12 @@ def evaluate_missing(
     console.print(f"closed loop: {total} episodes to fly, {stored} already in the store")
     with progress_bar(console) as bar:
         task = bar.add_task("closed loop", total=total, rate="")
-        for i, spec, pid, records in _fly(names, resolved, jobs, workers):
+        flights = (
+            _fly_ray(names, jobs, ray_executor)
+            if ray_executor is not None
+            else _fly(names, resolved, jobs, workers)
+        )
+        for i, spec, pid, records in flights:
             label, recipe = keys[i].label, keys[i].recipe
             store.add(
                 pid, sids[spec.family], [replace(r, policy=label, recipe=recipe) for r in records]
@@ -295,6 +315,20 @@ def _fly(names: list[str], resolved: list[Any], jobs: list[Any], workers: int) -
             yield i, spec, pid, future.result()
 
 
+def _fly_ray(names: list[str], jobs: list[Any], executor: RayExecutor) -> Any:
+    """(policy index, spec, policy id, records) per job, each a Ray task, as they finish."""
+    ray = executor.ray
+    refs = {
+        executor.evaluate.remote(names, i, spec, episodes): (i, spec, pid)
+        for i, spec, pid, episodes in jobs
+    }
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        i, spec, pid = refs[done[0]]
+        yield i, spec, pid, ray.get(done[0])
+
+
 def run_suite(
     plan: Plan,
     results: Path,
@@ -322,11 +356,13 @@ def run_suite(
     )
     try:
         build_units(plan, ex, threads, console, results)
+        t_build = time.monotonic() - t0
+        store = EpisodeStore(results / "episodes")
+        flown, stored, record = evaluate_missing(
+            plan, store, workers, console, ex if executor == "ray" else None
+        )
     finally:
         ex.close()
-    t_build = time.monotonic() - t0
-    store = EpisodeStore(results / "episodes")
-    flown, stored, record = evaluate_missing(plan, store, workers, console)
     t_eval = time.monotonic() - t0 - t_build
     from rlnav.runs.schema import git_commit, versions
 
@@ -343,6 +379,7 @@ def run_suite(
         "episodes_flown": flown,
         "episodes_stored": stored,
         "build_s": round(t_build, 1),
+        "evaluated_on": executor,
         "evaluate_s": round(t_eval, 1),
     }
     console.print(
