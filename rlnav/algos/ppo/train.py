@@ -46,7 +46,7 @@ import torch
 from rich.console import Console
 from safetensors.torch import save_file
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -469,14 +469,17 @@ def train_ppo(
         atomic_write(out / "config.json", json.dumps(record, indent=2).encode())
         if done:
             console.print(f"resuming {out} at {done:,} of {cfg.total_timesteps:,} steps")
+        # SB3's own progress bar (what progress_bar=True adds after the callback), closed here
+        # when learn() is interrupted: left running, its refresh thread races the next bar's
+        # (rich's "deque mutated during iteration" when a run resumes in the same process)
+        bar = ProgressBarCallback()
         try:
             remaining = cfg.total_timesteps - done
             if remaining > 0:
                 warnings.filterwarnings("ignore", message="rich is experimental")
                 trainer.model.learn(
                     remaining,
-                    callback=ClosedLoopEval(trainer),
-                    progress_bar=True,
+                    callback=CallbackList([ClosedLoopEval(trainer), bar]),
                     reset_num_timesteps=done == 0,
                     tb_log_name="ppo",
                 )
@@ -485,6 +488,8 @@ def train_ppo(
                 trainer.evaluate(steps)
             trainer.write_curve()  # also after a kill between state.json and the curve
         finally:
+            if getattr(bar, "pbar", None) is not None:
+                bar.pbar.close()
             trainer.venv.close()
         if trainer.frozen is None:  # a frozen run's SB3 model reads features, not images
             _save_sb3_best(trainer.model, out)
