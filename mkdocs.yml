@@ -31,6 +31,7 @@ nav:
   - Fusion: fusion.md
   - The flight test (building, roam): flight.md
   - Results:
+      - Ceilings (oracle perception): ceilings.md
       - Route leaderboard (hand-run): route-leaderboard.md
       - Fusion results: fusion-results.md
       - rlnav compare (the earlier main job): main-job-compare.md
