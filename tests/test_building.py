@@ -62,6 +62,17 @@ def test_a_building_has_rooms_with_doors_from_0_78_m_and_dead_ends() -> None:
     assert one_door > 0  # rooms with one door: dead ends
 
 
+def test_a_building_too_small_for_a_corridor_loop_is_refused_in_one_line(tmp_path) -> None:
+    from rlnav.world.config import ConfigError
+
+    path = tmp_path / "small.yaml"
+    path.write_text("family: building\nsplits: {train: [0, 10], val: [10, 20], test: [20, 30]}\n"
+                    "params: {room_columns: 2}\n")
+    said = r"small.yaml: key 'params.room_columns' = 2 is out of range.*within \[3, 8\]"
+    with pytest.raises(ConfigError, match=said):
+        load_family(str(path))
+
+
 def test_the_textureless_building_is_the_same_floor_in_plain_colours() -> None:
     config = load_family("building")
     seed = config.splits["test"].start

@@ -104,8 +104,9 @@ class BuildingParams:
     column of them, so that corridors meet, form loops and end at the outer wall; each room
     opens by doors onto the corridors beside it, and holds furniture."""
 
-    room_columns: tuple[float, float] = param((3, 5), 2, 8, "rooms along x", integer=True)
-    room_rows: tuple[float, float] = param((3, 4), 2, 8, "rooms along y", integer=True)
+    # at least 3 x 3: two corridors each way make the loop the route tours
+    room_columns: tuple[float, float] = param((3, 5), 3, 8, "rooms along x", integer=True)
+    room_rows: tuple[float, float] = param((3, 4), 3, 8, "rooms along y", integer=True)
     room_size_m: tuple[float, float] = param((3.5, 6.0), 2.0, 12.0, "room side length")
     corridor_width_m: tuple[float, float] = param((1.6, 2.6), 1.0, 5.0, "corridor width")
     door_width_m: tuple[float, float] = param((0.78, 1.2), 0.7, 3.0, "door width")
