@@ -179,12 +179,15 @@ def test_numpy_integer_actions_are_accepted() -> None:
     ("kwargs", "pattern"),
     [
         ({"family": "kitchen"}, "unknown world family 'kitchen'.*known: building, clutter"),
-        ({"split": "dev"}, "split 'dev'.*train, val, test"),
+        ({"split": "dev"}, "key 'split' = 'dev' is not valid; expected one of train, val, test"),
         ({"obs_keys": ["rgb", "semantic"]}, "semantic"),
         ({"textures": "shiny"}, "random, textureless"),
         ({"commit_length": 5.0}, "commit_length"),
-        ({"prefetch_worlds": -1}, "prefetch_worlds must be a whole number in \\[0, 64\\]"),
-        ({"prefetch_worlds": 1.5}, "prefetch_worlds"),
+        ({"prefetch_worlds": -1}, r"'prefetch_worlds' = -1 is out of range; expected int in \[0"),
+        ({"prefetch_worlds": 1.5}, "'prefetch_worlds' = 1.5 is not valid; expected int"),
+        ({"size": [16, 5000]}, r"key 'size' holds 5000; expected a list of 2 int in \[8, 1024\]"),
+        ({"num_worlds": 100_001, "split": "val"}, r"'num_worlds' = 100001 .*\[1, 100000\]"),
+        ({"primitives": 4}, "'primitives' = 4 is not valid; expected an odd number"),
     ],
 )
 def test_bad_env_kwargs(kwargs, pattern) -> None:

@@ -95,8 +95,8 @@ def test_a_recipe_of_random_values_loads_correctly_or_is_one_clear_error(tmp_pat
         if isinstance(got, float):
             assert math.isfinite(got)
         low, high = f.metadata.get("low"), f.metadata.get("high")
-        if low is not None:
-            assert low <= got <= high
+        if low is not None:  # a list's bounds hold for each element
+            assert all(low <= v <= high for v in (got if isinstance(got, list) else [got]))
     tally("inputs", case, "accepted")
 
 
@@ -364,7 +364,8 @@ def test_a_mixed_weight_given_as_a_range_is_refused(tmp_path) -> None:
     text = (envs_dir() / "mixed.yaml").read_text()
     path = tmp_path / "mixed.yaml"
     path.write_text(text.replace("corridor_weight: 1.0", "corridor_weight: [0, 10]"))
-    with pytest.raises(ConfigError, match=r"params.corridor_weight' = \[0, 10\].*a weight, not a"):
+    said = r"weight' = \[0, 10\] is not valid; expected float .*one number"
+    with pytest.raises(ConfigError, match=said):
         load_family(str(path))
     path.write_text(text.replace("corridor_weight: 1.0", "corridor_weight: 10"))
-    assert load_family(str(path)).params.corridor_weight == (10.0, 10.0)
+    assert load_family(str(path)).params.corridor_weight == 10.0

@@ -31,7 +31,7 @@ def _cmd_env_list(args: argparse.Namespace, console: Console) -> int:
 
 def _cmd_env_show(args: argparse.Namespace, console: Console) -> int:
     from rlnav.sim.camera import CameraSpec
-    from rlnav.sim.env import MAX_IMAGE_PX, MAX_MOVING
+    from rlnav.sim.settings import MAX_IMAGE_PX, MAX_MOVING
     from rlnav.sim.viz import save_png, world_sheet
     from rlnav.world.config import checked_whole
     from rlnav.world.families import generate_world

@@ -28,6 +28,7 @@ from rich.progress import (
 )
 
 from rlnav.core.files import is_temporary
+from rlnav.core.settings import bounds
 from rlnav.data.format import (
     FIELDS,
     FORMAT,
@@ -44,6 +45,7 @@ from rlnav.data.truth import primitive_safety
 from rlnav.sim.camera import Camera, CameraSpec, Scene
 from rlnav.sim.physics import Simulator
 from rlnav.sim.primitives import DEFAULT_PRIMITIVES
+from rlnav.sim.settings import EnvSettings
 from rlnav.world.config import (
     MAX_SEED,
     SPLITS,
@@ -94,8 +96,8 @@ class CollectConfig:
             ("--seed", self.seed, 0, MAX_SEED),
             ("--window", self.window, 1, 64),
             ("--frames-per-shard", self.frames_per_shard, 1, 1 << 16),
-            ("--size height", self.height, 8, 1024),
-            ("--size width", self.width, 8, 1024),
+            ("--size height", self.height, *bounds(EnvSettings, "size")),
+            ("--size width", self.width, *bounds(EnvSettings, "size")),
         ):
             checked_whole(flag, value, low, high)
         if self.frames_per_shard < self.window:

@@ -31,8 +31,8 @@ import numpy as np
 from rlnav.core.files import read_json
 from rlnav.core.json_values import is_whole
 from rlnav.data.format import DatasetError
-from rlnav.sim.env import MAX_IMAGE_PX
 from rlnav.sim.primitives import DEFAULT_PRIMITIVES
+from rlnav.sim.settings import MAX_IMAGE_PX
 from rlnav.world.config import ConfigError, resolve_family_path
 
 MAX_EPISODES = 10_000_000

@@ -1,19 +1,20 @@
 """Typed recipes read from YAML: a dataclass per component, validated on load.
 
-A misspelt key, a value of the wrong type or one out of its declared range is a
-:class:`rlnav.world.config.ConfigError` that names the file, the key and what is allowed.
+Each recipe field is a :func:`rlnav.core.settings.setting`, the declaration family files and
+NavEnv's arguments use too. A misspelt key, a value of the wrong type or one out of its declared
+range is a :class:`rlnav.core.settings.ConfigError` that names the file, the key and what is
+allowed.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import importlib.resources
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any
 
-from rlnav.world.config import ConfigError, read_yaml, shown, unknown_key_error
+from rlnav.core.settings import ConfigError, settings_from, shown
+from rlnav.world.config import read_yaml
 
 
 def recipes_dir(folder: str) -> Path:
@@ -53,83 +54,6 @@ def recipe_of_record[T](cls: type[T], record: dict[str, Any], path: Path) -> T:
     return settings_from(
         cls, {k: v for k, v in raw.items() if k in known}, lambda key: (path, f"recipe.{key}")
     )
-
-
-def settings_from[T](
-    cls: type[T], raw: dict[Any, Any], where: Callable[[str], tuple[Path, str]]
-) -> T:
-    """The dataclass ``cls`` from the mapping ``raw``, every value checked against its type,
-    range and choices; ``where(key)`` names (file, key) in an error."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    hints = get_type_hints(cls)
-    values = {}
-    for key, value in raw.items():
-        src, name = where(str(key))
-        if key not in fields:
-            raise unknown_key_error(src, str(key), "a setting of " + cls.__name__, list(fields))
-        want = hints[key]
-        if get_origin(want) in (dict, list):  # nested settings (policy_kwargs, sizes)
-            values[key] = _nested(src, name, value, want)
-            continue
-        ok = (
-            (isinstance(value, want) and not (want is int and isinstance(value, bool)))
-            if (want in (int, str, bool))
-            else (want is float and isinstance(value, int | float) and not isinstance(value, bool))
-        )
-        if not ok:
-            raise ConfigError(
-                f"{src}: key '{name}' = {shown(value)} is not valid; expected "
-                f"{getattr(want, '__name__', want)}"
-            )
-        low, high = fields[key].metadata.get("low"), fields[key].metadata.get("high")
-        if low is not None and not low <= value <= high:
-            raise ConfigError(
-                f"{src}: key '{name}' = {shown(value)} is out of range; expected "
-                f"{getattr(want, '__name__', want)} in [{low}, {high}]"
-            )
-        choices = fields[key].metadata.get("choices")
-        if choices is not None and value not in choices:
-            raise ConfigError(
-                f"{src}: key '{name}' = {shown(value)} is not valid; expected one of "
-                + ", ".join(map(str, choices))
-            )
-        values[key] = float(value) if want is float else value
-    return cls(**values)
-
-
-def _nested(path: Path, key: str, value: Any, want: Any) -> Any:
-    """A mapping or list setting: its container type and, for ``list[int]`` and the like, the
-    type of every element."""
-    origin = get_origin(want)
-    if not isinstance(value, origin):
-        kind = "a mapping" if origin is dict else "a list"
-        raise ConfigError(f"{path}: key '{key}' = {shown(value)} is not valid; expected {kind}")
-    args = get_args(want)
-    if origin is list and args and args[0] in (int, float, str):
-        elem = args[0]
-        bad = [
-            v for v in value
-            if isinstance(v, bool) or not isinstance(v, (int, float) if elem is float else elem)
-        ]
-        if bad:
-            raise ConfigError(
-                f"{path}: key '{key}' holds {shown(bad[0])}; expected a list of {elem.__name__}"
-            )
-    return value
-
-
-def setting(
-    default: Any,
-    low: float | None = None,
-    high: float | None = None,
-    choices: tuple[Any, ...] | None = None,
-) -> Any:
-    """A recipe setting with an optional allowed range or set of allowed values (a mapping or
-    list default is copied for each recipe)."""
-    metadata = {"low": low, "high": high, "choices": choices}
-    if isinstance(default, dict | list):
-        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
-    return dataclasses.field(default=default, metadata=metadata)
 
 
 def train_command(algo: str, backbone: str, seed: int, out: Path, cfg: Any, defaults: Any) -> str:

@@ -19,24 +19,14 @@ from rlnav.sim.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Frame, Sce
 from rlnav.sim.physics import Simulator
 from rlnav.sim.prefetch import WorldPrefetcher
 from rlnav.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
+from rlnav.sim.settings import env_settings
 from rlnav.sim.topdown import draw_topdown
-from rlnav.world.config import (
-    SPLITS,
-    ConfigError,
-    FamilyConfig,
-    checked_real,
-    checked_whole,
-    load_family,
-)
+from rlnav.world.config import ConfigError, FamilyConfig, load_family
 from rlnav.world.families import generate_world
 from rlnav.world.route import GOAL_AHEAD_M as GOAL_AHEAD_M  # re-exported: the env's constant
 from rlnav.world.route import GOAL_MAX_M, goal_vector
 from rlnav.world.world import World
 
-OBS_KEYS = ("rgb", "depth", "normal")
-TEXTURES = ("random", "textureless")
-TASKS = ("route", "roam")
-RENDER_VIEWS = ("topdown", "camera", "both")
 ROAM_STEPS = 60  # roam episodes fly this many steps unless max_steps says otherwise
 # Worlds large and open enough to roam as the paper flew (its untextured building): a flight
 # there is not ended by the route's end, and flies this many steps (500 m) unless max_steps
@@ -49,13 +39,6 @@ WORLD_CACHE_SIZE = 32  # generated worlds kept per env
 # 10.5% in 1,000,000 steps (rlnav bench soak) until one ran; a gc.collect() every 256 resets
 # keeps an env flat (a few ms each).
 COLLECT_EVERY = 256
-MAX_PREFETCH = 64  # worlds generated ahead, at most
-# What a 2-core, 24 GiB machine serves: more moving boxes make a step take seconds and memory
-# grow without end (pymunk crashed at 100,000), bigger images exceed the memory of a rollout.
-MAX_MOVING = 64
-MAX_IMAGE_PX = 1024
-MAX_EPISODE_STEPS = 100_000
-MAX_PRIMITIVES = 63
 START_JITTER = (0.1, 0.15)  # lateral metres, heading radians
 
 
@@ -204,92 +187,58 @@ class NavEnv(gym.Env):
         prefetch_worlds: int = 0,
     ) -> None:
         self.config: FamilyConfig = load_family(family)
-        if split not in SPLITS:
-            raise ConfigError(
-                f"NavEnv: split {split!r} is not known; choose one of {', '.join(SPLITS)}"
-            )
-        self.split = split
-        self.seeds = self.config.splits[split]
-        if num_worlds is not None:
-            if isinstance(num_worlds, bool) or not isinstance(num_worlds, int | np.integer) or not (
-                1 <= num_worlds <= len(self.seeds)
-            ):
+        keys = [obs_keys] if isinstance(obs_keys, str) else obs_keys
+        s = self.settings = env_settings(
+            split=split, size=size, fov=fov, obs_keys=keys, commit_length=commit_length,
+            textures=textures, moving_obstacles=moving_obstacles, max_steps=max_steps,
+            primitives=primitives if not isinstance(primitives, PrimitiveSet) else 5,
+            info_images=info_images, collision_penalty=collision_penalty, time_cost=time_cost,
+            render_mode=render_mode, task=task, goal=goal, num_worlds=num_worlds,
+            render_size=render_size, render_view=render_view, prefetch_worlds=prefetch_worlds,
+        )
+        self.split = s.split
+        self.seeds = self.config.splits[s.split]
+        # bounds that depend on another argument: the split's size, the primitives' length
+        if s.num_worlds is not None:
+            if s.num_worlds > len(self.seeds):
                 raise ConfigError(
-                    f"NavEnv: num_worlds must be a whole number in [1, {len(self.seeds)}] "
-                    f"(the {split} split's size) or None, got {num_worlds!r}"
+                    f"NavEnv: key 'num_worlds' = {s.num_worlds} is out of range; expected int "
+                    f"in [1, {len(self.seeds)}] (the {s.split} split's size) or None"
                 )
-            self.seeds = range(self.seeds.start, self.seeds.start + int(num_worlds))
-        if task not in TASKS:
-            raise ConfigError(f"NavEnv: task {task!r} not known; choose from {', '.join(TASKS)}")
-        self.task = task
-        if not isinstance(goal, bool | np.bool_):
-            raise ConfigError(f"NavEnv: goal must be true or false, got {goal!r}")
-        self.goal = bool(goal)
-        if render_view not in RENDER_VIEWS:
-            raise ConfigError(
-                f"NavEnv: render_view {render_view!r} not known; "
-                f"choose from {', '.join(RENDER_VIEWS)}"
-            )
-        rh, rw = (int(v) for v in render_size)
-        if not (16 <= rh <= 4096 and 16 <= rw <= 4096):
-            raise ConfigError(f"NavEnv: render_size must be in [16, 4096] px, got {render_size}")
-        self.render_size = (rh, rw)
-        self.render_view = render_view
-        keys = [obs_keys] if isinstance(obs_keys, str) else list(obs_keys)
-        bad = [k for k in keys + list(info_images) if k not in OBS_KEYS]
-        if bad or not keys:
-            raise ConfigError(
-                f"NavEnv: observation key(s) {bad or keys!r} not known; "
-                f"choose from {', '.join(OBS_KEYS)}"
-            )
-        self.obs_keys = tuple(keys)
+            self.seeds = range(self.seeds.start, self.seeds.start + s.num_worlds)
+        self.task = s.task
+        self.goal = s.goal
+        self.render_size = (s.render_size[0], s.render_size[1])
+        self.render_view = s.render_view
+        self.obs_keys = tuple(s.obs_keys)
         self.dict_obs = not isinstance(obs_keys, str) or self.goal
-        self.info_images = tuple(info_images)
-        if textures not in TEXTURES:
-            raise ConfigError(
-                f"NavEnv: textures {textures!r} not known; choose from {', '.join(TEXTURES)}"
-            )
-        self.textured = textures == "random"
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError(
-                f"NavEnv: render_mode {render_mode!r} not supported; use 'rgb_array' or None"
-            )
-        self.render_mode = render_mode
+        self.info_images = tuple(s.info_images)
+        self.textured = s.textures == "random"
+        self.render_mode = s.render_mode
         if isinstance(primitives, PrimitiveSet):
             self.primitives = primitives
-        elif checked_whole("NavEnv: primitives", primitives, 1, MAX_PRIMITIVES) % 2 == 0:
+        elif s.primitives % 2 == 0:
             raise ConfigError(
-                f"NavEnv: primitives must be odd (straight and mirrored pairs), got {primitives}"
+                f"NavEnv: key 'primitives' = {s.primitives} is not valid; expected an odd "
+                "number (straight and mirrored pairs)"
             )
-        elif primitives == 5:
+        elif s.primitives == 5:
             self.primitives = DEFAULT_PRIMITIVES
         else:
-            self.primitives = max_dispersion_set(int(primitives))
+            self.primitives = max_dispersion_set(s.primitives)
         shortest = min(self.primitives.length(k) for k in range(len(self.primitives)))
-        checked_real("NavEnv: commit_length", commit_length, 0.0, shortest, low_open=True)
-        if not 0.0 < commit_length <= shortest:
+        if s.commit_length > shortest:
             raise ConfigError(
-                f"NavEnv: commit_length {commit_length} m must lie in "
-                f"(0, {shortest:g}] (the primitives' length)"
+                f"NavEnv: key 'commit_length' = {s.commit_length:g} is out of range; expected "
+                f"float in (0, {shortest:g}] (the primitives' length)"
             )
-        self.moving_obstacles = checked_whole(
-            "NavEnv: moving_obstacles", moving_obstacles, 0, MAX_MOVING
-        )
-        if not isinstance(size, Sequence | np.ndarray) or isinstance(size, str) or len(size) != 2:
-            raise ConfigError(f"NavEnv: size must be [height, width] in pixels, got {size!r}")
-        h, w = (checked_whole("NavEnv: size", v, 8, MAX_IMAGE_PX) for v in size)
-        fov = checked_real("NavEnv: fov", fov, 10.0, 170.0)
-        self.camera = Camera(CameraSpec(height=h, width=w, hfov_deg=fov))
-        self.commit_length = float(commit_length)
-        self.max_steps_arg = (
-            None
-            if max_steps is None
-            else checked_whole("NavEnv: max_steps", max_steps, 1, MAX_EPISODE_STEPS)
-        )
-        self.collision_penalty = checked_real(
-            "NavEnv: collision_penalty", collision_penalty, 0.0, 1e6
-        )
-        self.time_cost = checked_real("NavEnv: time_cost", time_cost, 0.0, 1e3)
+        self.moving_obstacles = s.moving_obstacles
+        h, w = s.size
+        self.camera = Camera(CameraSpec(height=h, width=w, hfov_deg=s.fov))
+        self.commit_length = s.commit_length
+        self.max_steps_arg = s.max_steps
+        self.collision_penalty = s.collision_penalty
+        self.time_cost = s.time_cost
         self.action_space: spaces.Discrete = spaces.Discrete(len(self.primitives))
         max_depth = self.camera.spec.max_depth_m
         boxes: dict[str, spaces.Box] = {
@@ -309,16 +258,7 @@ class NavEnv(gym.Env):
             else boxes[self.obs_keys[0]]
         )
         self._worlds: OrderedDict[int, tuple[World, Scene]] = OrderedDict()
-        if (
-            isinstance(prefetch_worlds, bool)
-            or not isinstance(prefetch_worlds, int | np.integer)
-            or not 0 <= prefetch_worlds <= MAX_PREFETCH
-        ):
-            raise ConfigError(
-                f"NavEnv: prefetch_worlds must be a whole number in [0, {MAX_PREFETCH}], "
-                f"got {prefetch_worlds!r}"
-            )
-        self.prefetch_worlds = int(prefetch_worlds)
+        self.prefetch_worlds = s.prefetch_worlds
         self._prefetcher: WorldPrefetcher[tuple[World, Scene]] | None = None
         self.world: World | None = None
         self._sim: Simulator | None = None

@@ -45,13 +45,14 @@ from pathlib import Path
 from typing import Any
 
 from rlnav.core.json_values import is_whole
-from rlnav.world.config import ConfigError, read_yaml, shown, unknown_key_error
+from rlnav.core.settings import ConfigError, setting, settings_from, shown, unknown_key_error
+from rlnav.sim.settings import TASKS
+from rlnav.world.config import SPLITS, read_yaml
 
 MAX_INCLUDE_DEPTH = 8
 TOP_KEYS = ("name", "include", "threads", "references", "runs", "evaluate", "compare")
 COMPARE_KEYS = ("name", "a", "b")
 RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from")
-EVAL_KEYS = ("families", "task", "split", "episodes", "seed")
 DEMO_KEYS = ("family", "episodes", "seed", "task", "images", "size")
 
 
@@ -70,13 +71,13 @@ class RunGrid:
 
 @dataclass(frozen=True)
 class Protocol:
-    """How every policy is evaluated: families, task, split, episodes per family, first seed."""
+    """How every policy is evaluated (a suite's ``evaluate`` mapping)."""
 
-    families: tuple[str, ...] = ("corridor",)
-    task: str = "route"
-    split: str = "test"
-    episodes: int = 20
-    seed: int = 0
+    families: tuple[str, ...] = setting(("corridor",), doc="world families", length=(1, 64))
+    task: str = setting("route", choices=TASKS, doc="the env's task")
+    split: str = setting("test", choices=SPLITS, doc="the families' split")
+    episodes: int = setting(20, 1, 1_000_000, "episodes per family")
+    seed: int = setting(0, 0, 2**31 - 1, "the first episode's seed")
 
 
 @dataclass(frozen=True)
@@ -204,27 +205,19 @@ def check_settings(plugin: Any, path: Path, where: str, settings: dict[str, Any]
 def _protocol(path: Path, raw: Any) -> Protocol:
     from rlnav.world.config import known_families, resolve_family_path
 
-    _check_keys(path, "evaluate", raw, EVAL_KEYS, "a key of a suite's evaluation protocol")
-    families = _names(path, "evaluate.families", raw.get("families", ["corridor"]))
-    for f in families:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: key 'evaluate' = {shown(raw)} is not valid; expected a mapping")
+    protocol = settings_from(
+        Protocol, raw, lambda key: (path, f"evaluate.{key}"),
+        "a key of a suite's evaluation protocol",
+    )
+    for f in protocol.families:
         if f not in known_families():
             try:
                 resolve_family_path(f)
             except ConfigError as exc:
                 raise ConfigError(f"{path}: key 'evaluate.families': {exc}") from None
-    task, split = raw.get("task", "route"), raw.get("split", "test")
-    _expect(task in ("route", "roam"), path, "evaluate.task", task, "route or roam")
-    _expect(split in ("train", "val", "test"), path, "evaluate.split", split, "train, val or test")
-    episodes, seed = raw.get("episodes", 20), raw.get("seed", 0)
-    _expect(
-        is_whole(episodes, 1, 1_000_000),
-        path,
-        "evaluate.episodes",
-        episodes,
-        "a whole number in [1, 1000000]",
-    )
-    _expect(is_whole(seed, 0, 2**31 - 1), path, "evaluate.seed", seed, "a seed >= 0")
-    return Protocol(families, task, split, episodes, seed)
+    return protocol
 
 
 def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:

@@ -1,20 +1,19 @@
 """Family parameters, read from ``envs/<family>.yaml`` and validated on load.
 
-Each family's parameters are a typed dataclass; each field declares the values it allows. A value
-is a number or a ``[low, high]`` range that a world draws from. A misspelt key, a value out of
-range or overlapping seed splits raise :class:`ConfigError` naming the file, the key, the value
-and what is allowed.
+Each family's parameters are a typed dataclass whose fields are :mod:`rlnav.core.settings`
+declarations, the mechanism recipes and NavEnv's arguments use too. A value is a number or a
+``[low, high]`` range that a world draws from (:func:`~rlnav.core.settings.drawn`). A misspelt
+key, a value out of range or overlapping seed splits raise :class:`ConfigError` naming the file,
+the key, the value and what is allowed.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import importlib.resources
 import itertools
 import math
-import reprlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,80 +21,69 @@ import numpy as np
 import yaml
 
 from rlnav.core.files import nesting_depth
+from rlnav.core.settings import (
+    ConfigError,
+    drawn,
+    key_text,
+    setting,
+    settings_from,
+    shown,
+)
 
 SPLITS = ("train", "val", "test")
-
-
-class ConfigError(ValueError):
-    """A configuration file or value is wrong; the message names the file, key and fix."""
-
-
-def param(
-    default: float | tuple[float, float],
-    low: float,
-    high: float,
-    doc: str,
-    integer: bool = False,
-    single: bool = False,
-) -> Any:
-    """A family parameter: a number or a [low, high] range, each end within [low, high]
-    (``single``: one number only, such as a weight, which a range has no meaning for)."""
-    value = default if isinstance(default, tuple) else (default, default)
-    meta = {"low": low, "high": high, "doc": doc, "integer": integer, "single": single}
-    return field(default=value, metadata=meta)
 
 
 @dataclass(frozen=True)
 class CorridorParams:
     """Straight and bent corridors with side openings (alcoves)."""
 
-    width_m: tuple[float, float] = param((1.2, 3.0), 0.8, 6.0, "corridor width")
-    segment_length_m: tuple[float, float] = param((4.0, 9.0), 2.0, 30.0, "length between bends")
-    bends: tuple[float, float] = param((0, 3), 0, 6, "number of bends", integer=True)
-    bend_angle_deg: tuple[float, float] = param((25.0, 90.0), 0.0, 90.0, "turn at each bend")
-    side_openings: tuple[float, float] = param((0, 3), 0, 10, "openings into alcoves", integer=True)
-    opening_width_m: tuple[float, float] = param((0.9, 1.8), 0.6, 4.0, "width of an opening")
-    alcove_depth_m: tuple[float, float] = param((0.8, 2.5), 0.3, 5.0, "depth behind an opening")
-    wall_thickness_m: tuple[float, float] = param(0.15, 0.05, 1.0, "wall thickness")
-    ceiling_height_m: tuple[float, float] = param((2.4, 3.2), 1.5, 6.0, "ceiling height")
+    width_m: tuple[float, float] = drawn((1.2, 3.0), 0.8, 6.0, "corridor width")
+    segment_length_m: tuple[float, float] = drawn((4.0, 9.0), 2.0, 30.0, "length between bends")
+    bends: tuple[float, float] = drawn((0, 3), 0, 6, "number of bends", integer=True)
+    bend_angle_deg: tuple[float, float] = drawn((25.0, 90.0), 0.0, 90.0, "turn at each bend")
+    side_openings: tuple[float, float] = drawn((0, 3), 0, 10, "openings into alcoves", integer=True)
+    opening_width_m: tuple[float, float] = drawn((0.9, 1.8), 0.6, 4.0, "width of an opening")
+    alcove_depth_m: tuple[float, float] = drawn((0.8, 2.5), 0.3, 5.0, "depth behind an opening")
+    wall_thickness_m: tuple[float, float] = drawn(0.15, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = drawn((2.4, 3.2), 1.5, 6.0, "ceiling height")
 
 
 @dataclass(frozen=True)
 class OfficeParams:
     """Rooms in a chain, joined by doors, with furniture boxes."""
 
-    rooms: tuple[float, float] = param((2, 4), 2, 8, "rooms on the route", integer=True)
-    room_size_m: tuple[float, float] = param((3.0, 6.0), 2.0, 12.0, "room side length")
-    door_width_m: tuple[float, float] = param((0.78, 1.2), 0.7, 3.0, "door width")
-    furniture_per_room: tuple[float, float] = param(
+    rooms: tuple[float, float] = drawn((2, 4), 2, 8, "rooms on the route", integer=True)
+    room_size_m: tuple[float, float] = drawn((3.0, 6.0), 2.0, 12.0, "room side length")
+    door_width_m: tuple[float, float] = drawn((0.78, 1.2), 0.7, 3.0, "door width")
+    furniture_per_room: tuple[float, float] = drawn(
         (1, 4), 0, 12, "furniture boxes per room", integer=True
     )
-    furniture_size_m: tuple[float, float] = param((0.4, 1.4), 0.1, 3.0, "furniture side")
-    route_clearance_m: tuple[float, float] = param(
+    furniture_size_m: tuple[float, float] = drawn((0.4, 1.4), 0.1, 3.0, "furniture side")
+    route_clearance_m: tuple[float, float] = drawn(
         0.45, 0.3, 2.0, "free space kept each side of the route"
     )
-    wall_thickness_m: tuple[float, float] = param(0.12, 0.05, 1.0, "wall thickness")
-    ceiling_height_m: tuple[float, float] = param((2.4, 3.0), 1.5, 6.0, "ceiling height")
+    wall_thickness_m: tuple[float, float] = drawn(0.12, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = drawn((2.4, 3.0), 1.5, 6.0, "ceiling height")
 
 
 @dataclass(frozen=True)
 class ClutterParams:
     """An open strip strewn with pillars and boxes."""
 
-    length_m: tuple[float, float] = param((14.0, 26.0), 5.0, 100.0, "strip length")
-    width_m: tuple[float, float] = param((4.0, 8.0), 2.0, 30.0, "strip width")
-    density_per_m2: tuple[float, float] = param((0.08, 0.25), 0.0, 1.0, "obstacles per m^2")
-    pillar_fraction: tuple[float, float] = param(0.5, 0.0, 1.0, "share of pillars (vs boxes)")
-    pillar_radius_m: tuple[float, float] = param((0.1, 0.35), 0.05, 1.5, "pillar radius")
-    box_size_m: tuple[float, float] = param((0.3, 1.0), 0.1, 3.0, "box side")
-    route_clearance_m: tuple[float, float] = param(
+    length_m: tuple[float, float] = drawn((14.0, 26.0), 5.0, 100.0, "strip length")
+    width_m: tuple[float, float] = drawn((4.0, 8.0), 2.0, 30.0, "strip width")
+    density_per_m2: tuple[float, float] = drawn((0.08, 0.25), 0.0, 1.0, "obstacles per m^2")
+    pillar_fraction: tuple[float, float] = drawn(0.5, 0.0, 1.0, "share of pillars (vs boxes)")
+    pillar_radius_m: tuple[float, float] = drawn((0.1, 0.35), 0.05, 1.5, "pillar radius")
+    box_size_m: tuple[float, float] = drawn((0.3, 1.0), 0.1, 3.0, "box side")
+    route_clearance_m: tuple[float, float] = drawn(
         0.5, 0.3, 2.0, "free space kept each side of the route"
     )
-    waypoint_spacing_m: tuple[float, float] = param(
+    waypoint_spacing_m: tuple[float, float] = drawn(
         (2.5, 4.0), 1.0, 10.0, "distance between route waypoints"
     )
-    wall_thickness_m: tuple[float, float] = param(0.15, 0.05, 1.0, "wall thickness")
-    ceiling_height_m: tuple[float, float] = param((2.6, 3.5), 1.5, 6.0, "ceiling height")
+    wall_thickness_m: tuple[float, float] = drawn(0.15, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = drawn((2.6, 3.5), 1.5, 6.0, "ceiling height")
 
 
 @dataclass(frozen=True)
@@ -105,38 +93,32 @@ class BuildingParams:
     opens by doors onto the corridors beside it, and holds furniture."""
 
     # at least 3 x 3: two corridors each way make the loop the route tours
-    room_columns: tuple[float, float] = param((3, 5), 3, 8, "rooms along x", integer=True)
-    room_rows: tuple[float, float] = param((3, 4), 3, 8, "rooms along y", integer=True)
-    room_size_m: tuple[float, float] = param((3.5, 6.0), 2.0, 12.0, "room side length")
-    corridor_width_m: tuple[float, float] = param((1.6, 2.6), 1.0, 5.0, "corridor width")
-    door_width_m: tuple[float, float] = param((0.78, 1.2), 0.7, 3.0, "door width")
-    doors_per_room: tuple[float, float] = param(
+    room_columns: tuple[float, float] = drawn((3, 5), 3, 8, "rooms along x", integer=True)
+    room_rows: tuple[float, float] = drawn((3, 4), 3, 8, "rooms along y", integer=True)
+    room_size_m: tuple[float, float] = drawn((3.5, 6.0), 2.0, 12.0, "room side length")
+    corridor_width_m: tuple[float, float] = drawn((1.6, 2.6), 1.0, 5.0, "corridor width")
+    door_width_m: tuple[float, float] = drawn((0.78, 1.2), 0.7, 3.0, "door width")
+    doors_per_room: tuple[float, float] = drawn(
         (1, 2), 1, 4, "doors of a room onto corridors (one: a dead end)", integer=True
     )
-    furniture_per_room: tuple[float, float] = param(
+    furniture_per_room: tuple[float, float] = drawn(
         (1, 4), 0, 12, "furniture boxes per room", integer=True
     )
-    furniture_size_m: tuple[float, float] = param((0.4, 1.4), 0.1, 3.0, "furniture side")
-    route_clearance_m: tuple[float, float] = param(
+    furniture_size_m: tuple[float, float] = drawn((0.4, 1.4), 0.1, 3.0, "furniture side")
+    route_clearance_m: tuple[float, float] = drawn(
         0.45, 0.3, 2.0, "free space kept from a room's doors to its centre"
     )
-    wall_thickness_m: tuple[float, float] = param(0.12, 0.05, 1.0, "wall thickness")
-    ceiling_height_m: tuple[float, float] = param((2.4, 3.0), 1.5, 6.0, "ceiling height")
+    wall_thickness_m: tuple[float, float] = drawn(0.12, 0.05, 1.0, "wall thickness")
+    ceiling_height_m: tuple[float, float] = drawn((2.4, 3.0), 1.5, 6.0, "ceiling height")
 
 
 @dataclass(frozen=True)
 class MixedParams:
     """A mixture: each world is drawn from one of the other families, by weight."""
 
-    corridor_weight: tuple[float, float] = param(
-        1.0, 0.0, 100.0, "weight of corridor worlds", single=True
-    )
-    office_weight: tuple[float, float] = param(
-        1.0, 0.0, 100.0, "weight of office worlds", single=True
-    )
-    clutter_weight: tuple[float, float] = param(
-        1.0, 0.0, 100.0, "weight of clutter worlds", single=True
-    )
+    corridor_weight: float = setting(1.0, 0.0, 100.0, "weight of corridor worlds, one number")
+    office_weight: float = setting(1.0, 0.0, 100.0, "weight of office worlds, one number")
+    clutter_weight: float = setting(1.0, 0.0, 100.0, "weight of clutter worlds, one number")
 
 
 PARAMS_CLASSES: dict[str, type] = {
@@ -220,12 +202,6 @@ def read_yaml(path: Path) -> Any:
     return raw
 
 
-def shown(value: Any, limit: int = 60) -> str:
-    """``repr(value)`` for an error message, cut to ``limit`` characters."""
-    text = reprlib.Repr(maxstring=limit, maxother=limit, maxlist=6, maxdict=6).repr(value)
-    return text if len(text) <= limit + 10 else text[:limit] + "..."
-
-
 def envs_dir() -> Path:
     """The folder of family YAML files: the checkout's ``envs/`` or the installed copy."""
     root = Path(__file__).resolve().parents[2]
@@ -257,15 +233,6 @@ def resolve_family_path(family: str | Path) -> Path:
     return envs_dir() / f"{family}.yaml"
 
 
-def unknown_key_error(path: Path, key: str, what: str, allowed: list[str]) -> ConfigError:
-    """The error for a key that is not ``what`` (e.g. "a parameter of X"): did-you-mean, allowed."""
-    close = difflib.get_close_matches(key.rsplit(".", 1)[-1], allowed, n=1)
-    hint = f" (did you mean '{close[0]}'?)" if close else ""
-    return ConfigError(
-        f"{path}: key {key_text(key)} is not {what}{hint}; allowed: {', '.join(allowed)}"
-    )
-
-
 def checked_whole(name: str, value: Any, low: int, high: int) -> int:
     """``value`` as an int in [low, high], or a ConfigError naming the setting ``name``."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or not (
@@ -286,50 +253,14 @@ def checked_real(name: str, value: Any, low: float, high: float, low_open: bool 
     return v
 
 
-def key_text(key: Any) -> str:
-    """A key read from a file, quoted for a one-line message (odd ones as a cut repr)."""
-    text = str(key)
-    return f"'{text}'" if text.isprintable() and len(text) <= 60 else shown(text)
-
-
-def _check_value(path: Path, key: str, raw: Any, spec: dataclasses.Field) -> tuple[float, float]:
-    low, high, integer = spec.metadata["low"], spec.metadata["high"], spec.metadata["integer"]
-    kind = "a whole number" if integer else "a number"
-    allowed = f"{kind} or a [low, high] range within [{low:g}, {high:g}]"
-    if spec.metadata.get("single"):
-        allowed = f"one number in [{low:g}, {high:g}] (a weight, not a range)"
-    values = raw if isinstance(raw, list) else [raw]
-    if spec.metadata.get("single") and isinstance(raw, list):
-        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} is not valid; expected {allowed}")
-    if len(values) not in (1, 2) or not all(
-        isinstance(v, int | float) and not isinstance(v, bool) for v in values
-    ):
-        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} is not valid; expected {allowed}")
-    if integer and not all(float(v).is_integer() for v in values):
-        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} is not valid; expected {allowed}")
-    lo, hi = float(values[0]), float(values[-1])
-    if not (low <= lo <= high and low <= hi <= high):
-        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} is out of range; expected {allowed}")
-    if lo > hi:
-        raise ConfigError(f"{path}: key '{key}' = {shown(raw)} has low > high; expected {allowed}")
-    return lo, hi
-
-
 def parse_params(cls: type, raw: Any, path: Path, prefix: str = "params") -> Any:
     """Validate a mapping of raw YAML values into the parameter dataclass ``cls``."""
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: key '{prefix}' must be a mapping of parameter: value")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    values = {}
-    for key, value in raw.items():
-        if key not in fields:
-            raise unknown_key_error(
-                path, f"{prefix}.{key}", "a parameter of " + cls.__name__, list(fields)
-            )
-        values[key] = _check_value(path, f"{prefix}.{key}", value, fields[key])
-    return cls(**values)
+    what = "a parameter of " + cls.__name__
+    return settings_from(cls, raw, lambda key: (path, f"{prefix}.{key}"), what)
 
 
 def _parse_splits(raw: Any, path: Path) -> dict[str, range]:

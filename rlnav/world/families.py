@@ -335,7 +335,7 @@ def generate_world(
     if isinstance(params, MixedParams):
         names = ["corridor", "office", "clutter"]
         weights = np.array(
-            [params.corridor_weight[0], params.office_weight[0], params.clutter_weight[0]]
+            [params.corridor_weight, params.office_weight, params.clutter_weight]
         )
         if weights.sum() <= 0:
             raise WorldGenerationError(f"{config.source}: every mixed weight is 0")

@@ -7,11 +7,14 @@ from pathlib import Path
 from typing import Any
 
 from rlnav.algos.ppo.model import policy_kwargs
+from rlnav.core.settings import setting
 from rlnav.data.window import MAX_FRAMES
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES, get_backbone
-from rlnav.runs.recipe import load_recipe, recipes_dir, setting
+from rlnav.runs.recipe import load_recipe, recipes_dir
 from rlnav.runs.schema import RunError
+from rlnav.sim.settings import MAX_EPISODE_STEPS, MAX_IMAGE_PX, TASKS
+from rlnav.world.config import MAX_SEED
 
 RECURRENT = ("none", "lstm")  # lstm: sb3-contrib's RecurrentPPO over the whole episode
 
@@ -21,11 +24,12 @@ class PPOConfig:
     """Settings of a PPO run (``policies/ppo.yaml``); SB3's names where SB3 has one."""
 
     family: str = "corridor"
-    task: str = setting("route", choices=("route", "roam"))
+    # handed to NavEnv (env_kwargs): declared with the env's own choices and bounds
+    task: str = setting("route", choices=TASKS)
     goal: bool = True
-    image_size: list[int] = field(default_factory=lambda: [64, 80])
-    num_worlds: int = setting(0, 0, 10**7)  # 0: every world of the train split
-    max_steps: int = setting(0, 0, 100000)  # 0: the env's default
+    image_size: list[int] = setting([64, 80], 8, MAX_IMAGE_PX, "[height, width], px", length=2)
+    num_worlds: int = setting(0, 0, MAX_SEED)  # 0: every world of the train split
+    max_steps: int = setting(0, 0, MAX_EPISODE_STEPS)  # 0: the env's default
     n_envs: int = setting(4, 1, 64)
     vec_env: str = setting("subproc", choices=("subproc", "dummy"))
     total_timesteps: int = setting(100_000, 1, 10**9)
@@ -62,8 +66,6 @@ def load_config(path: Path | None = None, overrides: dict[str, Any] | None = Non
     """The recipe from ``path`` (default ``policies/ppo.yaml``)."""
     source = path or recipes_dir("policies") / "ppo.yaml"
     cfg = load_recipe(PPOConfig, source, overrides)
-    if len(cfg.image_size) != 2 or not all(8 <= v <= 1024 for v in cfg.image_size):
-        raise RunError(f"{source}: key 'image_size' = {cfg.image_size}; expected [H, W] in 8..1024")
     try:
         policy_kwargs(cfg.policy_kwargs, "", cfg.features_dim)
     except ValueError as exc:

@@ -6,10 +6,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rlnav.core.settings import setting
 from rlnav.data.window import MAX_FRAMES
 from rlnav.perception.fusion import FUSIONS
 from rlnav.perception.registry import MODES
-from rlnav.runs.recipe import load_recipe, recipes_dir, setting
+from rlnav.runs.recipe import load_recipe, recipes_dir
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from rlnav.algos.supervised.model import Classifier, build_model_checked
+from rlnav.core.settings import bounds
 from rlnav.data.batch import obs_to_tensors
 from rlnav.perception.fusion import FusedClassifier, FusionStep
 from rlnav.perception.registry import (
@@ -16,6 +17,7 @@ from rlnav.perception.registry import (
 )
 from rlnav.runs.load import backbones_named_by
 from rlnav.runs.schema import RunError, load_weights, read_record
+from rlnav.sim.settings import EnvSettings
 
 
 class ClassifierPolicy:
@@ -80,12 +82,13 @@ def _load_classifier(run: Path) -> tuple[Classifier, dict]:
         raise RunError(f"{run}: a {record['algo']} run, not a supervised one")
     source = run / "config.json"
     size = record.get("image_size")
+    low, high = bounds(EnvSettings, "size")  # what the env renders
     if not (
         isinstance(size, list)
         and len(size) == 2
-        and all(isinstance(v, int) and 8 <= v <= 1024 for v in size)
+        and all(isinstance(v, int) and low <= v <= high for v in size)
     ):
-        raise RunError(f"{source}: key 'image_size' = {size!r}; expected [H, W] in 8..1024")
+        raise RunError(f"{source}: key 'image_size' = {size!r}; expected [H, W] in {low}..{high}")
     h, w = size
     cfg = recipe_of_record(SupervisedConfig, record, source)  # types and ranges, as a recipe
     model = build_model_checked(

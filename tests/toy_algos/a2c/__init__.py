@@ -18,7 +18,8 @@ from typing import Any
 from rich.console import Console
 
 from rlnav.agents.base import Policy
-from rlnav.runs.recipe import load_recipe, recipe_of_record, setting, train_command
+from rlnav.core.settings import setting
+from rlnav.runs.recipe import load_recipe, recipe_of_record, train_command
 
 RECIPE = Path(__file__).resolve().parent.parent / "a2c.yaml"
 NET_ARCH = {"net_arch": {"pi": [16], "vf": [16]}}
