@@ -82,6 +82,33 @@ def test_demo_actions_replay_the_expert_episode_exactly(demos):
         assert terminated or truncated  # the recorded episode ended where the replay does
 
 
+def test_data_show_reads_an_episode_as_lerobot_does_and_draws_it(demos, tmp_path, capsys):
+    """``rlnav data show`` (what lerobot-dataset-viz leaves out: goal, pose, labels): the
+    episode it reads is LeRobot's, frame for frame; a missing episode is one line, exit 2."""
+    from PIL import Image
+
+    from rlnav.demos.show import read_episode
+
+    ds, cols = _frames(demos)
+    ep = read_episode(demos, 2)
+    rows = np.flatnonzero(cols["episode_index"] == 2)
+    np.testing.assert_array_equal(ep.pose, cols["pose"][rows])
+    np.testing.assert_array_equal(ep.action, cols["action"][rows].ravel())
+    seeds = (int(cols["world_seed"][rows[0]]), int(cols["start_seed"][rows[0]]))
+    assert (ep.world_seed, ep.start_seed) == seeds
+    for t in (0, len(rows) - 1):
+        item = ds[int(rows[t])]
+        rgb = (item["observation.images.rgb"].permute(1, 2, 0).numpy() * 255).round()
+        np.testing.assert_array_equal(ep.rgb[t], rgb.astype(np.uint8))
+        np.testing.assert_allclose(ep.goal[t], item["observation.goal"].numpy())
+    out = tmp_path / "episode.png"
+    assert main(["data", "show", str(demos), "--episode", "2", "--out", str(out)]) == 0
+    assert Image.open(out).size[0] >= 1000
+    assert main(["data", "show", str(demos), "--episode", "6"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no episode 6; it holds episodes 0 to 5" in err[0], err
+
+
 def test_interrupted_recording_resumes_to_the_same_dataset(demos, tmp_path, monkeypatch):
     monkeypatch.setattr(demos_mod, "CHUNK_EPISODES", 2)
     real = demos_mod._record_chunk

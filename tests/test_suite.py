@@ -22,12 +22,13 @@ from rlnav.suite.spec import load_suite
 from rlnav.suite.store import EpisodeStore, StoreError
 
 QUIET = Console(quiet=True)
+TINY_OFFLINE = "{family: corridor, frames: 24, seed: 2}"
 TINY_SET = ("{epochs: 1, stage1_epochs: 0, batch_size: 16, features_dim: 16, family: corridor, "
             "train_frames: 32, val_frames: 16}")
 
 
 def suite_file(folder: Path, seeds: str = "[0]", episodes: int = 4, set_: str = TINY_SET,
-               references: str = "[random, straight]") -> Path:
+               references: str = "[random, straight]", offline: str = "") -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "suite.yaml"
     path.write_text(f"""name: tiny
@@ -38,7 +39,7 @@ runs:
     seeds: {seeds}
     set: {set_}
 evaluate: {{families: [corridor], episodes: {episodes}}}
-""")
+""" + (f"offline: {offline}\n" if offline else ""))
     return path
 
 
@@ -54,9 +55,10 @@ def rows(results: Path) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def local_suite(tmp_path_factory):
-    """The tiny suite (two references, one supervised run) run by the local executor."""
+    """The tiny suite (two references, one supervised run and its offline evaluation) run by
+    the local executor."""
     root = tmp_path_factory.mktemp("suite")
-    path = suite_file(root / "results")
+    path = suite_file(root / "results", offline=TINY_OFFLINE)
     summary = run(path, root / "work", workers=1)
     return path, root / "work", summary
 
@@ -135,6 +137,56 @@ def test_the_local_suite_writes_a_leaderboard_from_its_store(local_suite) -> Non
     assert EpisodeStore(results / "episodes").count() == 12
     (run_folder,) = (work / "runs").iterdir()
     assert json.loads((run_folder / "config.json").read_text())["finished"] is True
+
+
+@pytest.mark.expensive  # trains and spawns processes
+def test_the_suite_writes_the_papers_offline_table_of_its_runs(local_suite) -> None:
+    """``offline``: the suite collects test frames, runs ``rlnav eval-offline`` on each
+    supervised run and the random baseline, and writes the paper's table from their results,
+    with each run's confusion matrix and example frames beside it."""
+    path, work, _ = local_suite
+    offline = path.parent / "offline"
+    table = json.loads((offline / "table.json").read_text())["variants"]
+    assert set(table) == {"direct-rgb", "random"}
+    (unit,) = [p for p in (work / "offline").iterdir() if p.name.startswith("supervised")]
+    result = json.loads((unit / "eval_test.json").read_text())
+    assert table["direct-rgb"]["accuracy"] == [100 * result["accuracy"], 0.0]
+    assert table["direct-rgb"]["frames"] == 24 and result["data"].endswith(
+        next(p.name for p in (work / "data").iterdir() if "-test-24-" in p.name))
+    assert (offline / "direct-rgb-seed0_confusion.png").is_file()
+    assert (offline / "direct-rgb-seed0_examples.png").is_file()
+    assert "| direct-rgb | 1 |" in (offline / "table.md").read_text()
+    plan = resolve(load_suite(path), work)
+    assert [u.kind for u in plan.units][-2:] == ["offline", "offline"]
+    assert all(u.finished() for u in plan.units)
+
+
+def test_offline_rows_pool_seeds_of_one_recipe_and_part_two_recipes(tmp_path) -> None:
+    """A known answer for the offline table's rows: seeds of one recipe pool into one row
+    (their mean), two recipes of the same backbone are two rows, never one."""
+    from rlnav.suite.offline import write_offline
+    from rlnav.suite.plan import Plan, Unit
+
+    units = []
+    for recipe, seed, acc in (("aaaa", 0, 0.5), ("aaaa", 1, 0.7), ("bbbb", 0, 0.2)):
+        folder = tmp_path / f"{recipe}-{seed}"
+        folder.mkdir()
+        (folder / "eval_test.json").write_text(json.dumps({
+            "variant": "direct-rgb", "seed": seed, "frames": 10, "accuracy": acc,
+            "top2_accuracy": acc, "safe": acc, "safe2m": acc}))
+        for name in ("confusion_test.png", "examples_test.png"):
+            (folder / name).write_bytes(b"png")
+        units.append(Unit("offline", "x", folder, (), algo="supervised", backbone="direct-rgb",
+                          seed=seed, recipe=recipe))
+    spec = load_suite(suite_file(tmp_path / "s"))
+    out = write_offline(Plan(spec, tmp_path, tuple(units)), tmp_path / "results")
+    table = json.loads((out / "table.json").read_text())["variants"]
+    assert set(table) == {"direct-rgb (aaaa)", "direct-rgb (bbbb)"}
+    assert table["direct-rgb (aaaa)"]["seeds"] == [0, 1]
+    assert abs(table["direct-rgb (aaaa)"]["accuracy"][0] - 60.0) < 1e-9
+    assert table["direct-rgb (bbbb)"]["accuracy"] == [20.0, 0.0]
+    figures = json.loads((out / "figures.json").read_text())
+    assert figures["direct-rgb (aaaa)"]["seed 1 confusion"] == "direct-rgb-aaaa-seed1_confusion.png"
 
 
 @pytest.mark.expensive  # trains and spawns processes
@@ -317,6 +369,7 @@ def test_the_report_opens_in_headless_chromium_with_its_images_and_no_console_er
     assert done.returncode == 0, done.stderr[-1000:]
     dom = done.stdout
     assert "<h2>Leaderboard</h2>" in dom and "supervised direct-rgb" in dom
+    assert "<h2>Offline: the paper's table</h2>" in dom and "direct-rgb-seed0_confusion" in dom
     images = dom.count("<img ")
     assert images >= 3 and f'data-images="ok {images}"' in dom
     assert ":CONSOLE" not in done.stderr, [ln for ln in done.stderr.splitlines() if "CONSOLE" in ln]

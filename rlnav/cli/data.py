@@ -101,6 +101,23 @@ def _verify_demos(root: Path, console: Console) -> int:
     return 0
 
 
+def _cmd_data_show(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.demos.show import episode_figure, read_episode
+
+    root = Path(args.dataset)
+    ep = read_episode(root, args.episode)
+    out = Path(args.out) if args.out else root / f"episode_{args.episode}.png"
+    episode_figure(ep, out)
+    changed = int((ep.flown != ep.action).sum())
+    console.print(
+        f"wrote {out} (episode {args.episode}: world {ep.world_seed}, {len(ep.action)} "
+        f"decisions, {'success' if ep.success else 'failure'}"
+        + (f", {changed} flown other than the expert's label" if changed else "")
+        + ")"
+    )
+    return 0
+
+
 def _cmd_data_label_check(args: argparse.Namespace, console: Console) -> int:
     import json
 
@@ -254,6 +271,15 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     )
     ver.add_argument("dataset")
     ver.set_defaults(func=_cmd_data_verify)
+    show = data.add_parser(
+        "show",
+        help="one demo episode as a picture: the flight on its map, the goal, the expert's "
+        "and the flown primitives, camera frames",
+    )
+    show.add_argument("dataset", help="a demo dataset (rlnav data demos)")
+    show.add_argument("--episode", type=int, default=0)
+    show.add_argument("--out", default=None, help="PNG (default DATASET/episode_N.png)")
+    show.set_defaults(func=_cmd_data_show)
     chk = data.add_parser("label-check", help="rendered labels vs labels from true geometry")
     chk.add_argument("--families", nargs="+", default=["corridor", "office", "clutter"])
     chk.add_argument("--worlds", type=int, default=4)

@@ -66,11 +66,24 @@ def collect_results(runs: Path, split: str = "test") -> dict[str, list[dict[str,
 
 
 def build_table(runs: Path, out: Path, split: str = "test") -> dict[str, Any]:
-    """Write the table files; returns the table as a dict."""
+    """Write the table files of the runs under ``runs``; returns the table as a dict."""
     results = collect_results(runs, split)
     if not results:
         raise FileNotFoundError(f"{runs}: no */eval_{split}.json (run rlnav eval-offline first)")
-    paper = yaml.safe_load((recipes_dir("baselines") / "paper_nyuv2.yaml").read_text())
+    return write_table(results, out, split)
+
+
+def paper_numbers() -> dict[str, Any]:
+    """The paper's Table II (NYUv2), variant -> accuracy, top2_accuracy, safe (in %)."""
+    return yaml.safe_load((recipes_dir("baselines") / "paper_nyuv2.yaml").read_text())
+
+
+def write_table(
+    results: dict[str, list[dict[str, Any]]], out: Path, split: str = "test"
+) -> dict[str, Any]:
+    """``table.md``, ``table.json`` and ``table.png`` in ``out`` from variant -> the eval
+    results of its seeds (:func:`read_eval_result`'s); returns the table as a dict."""
+    paper = paper_numbers()
     variants = [v for v in ORDER if v in results] + sorted(set(results) - set(ORDER))
     table: dict[str, Any] = {"split": split, "variants": {}}
     for v in variants:

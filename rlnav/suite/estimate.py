@@ -17,6 +17,7 @@ CLASSIFIER_FRAME_EPOCHS_S = 200.0  # a one-network backbone (direct-rgb, nature-
 PPO_STEPS_S = 90.0  # env steps per second, a small CNN
 BC_STEPS_S = 3.0  # optimiser steps of 64 per second
 START_S = 8.0  # a process's start (torch and LeRobot imports)
+OFFLINE_S = 20.0  # one rlnav eval-offline on a few thousand frames, its figures included
 EPISODE_S = 0.28  # one closed-loop test episode in one worker (1,000 took 138 s on 2 workers)
 
 
@@ -38,6 +39,8 @@ def estimate_s(unit: Unit) -> float:
         return START_S + float(args[args.index("--frames") + 1]) / COLLECT_FRAMES_S
     if unit.kind == "demos":
         return START_S + float(args[args.index("--episodes") + 1]) / DEMO_EPISODES_S
+    if unit.kind == "offline":
+        return START_S + OFFLINE_S
     if unit.algo == "supervised":
         frames = _setting(unit, "train_frames", 6000)
         epochs, stage1 = _setting(unit, "epochs", 12), _setting(unit, "stage1_epochs", 12)

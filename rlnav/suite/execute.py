@@ -357,6 +357,11 @@ def run_suite(
     try:
         build_units(plan, ex, threads, console, results)
         t_build = time.monotonic() - t0
+        from rlnav.suite.offline import write_offline
+
+        offline = write_offline(plan, results)
+        if offline is not None:
+            console.print(f"offline table of {len(plan.offline)} evaluations in {offline}/")
         store = EpisodeStore(results / "episodes")
         flown, stored, record = evaluate_missing(
             plan, store, workers, console, ex if executor == "ray" else None

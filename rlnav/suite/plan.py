@@ -1,7 +1,9 @@
 """A suite resolved into units of work, each with a content-addressed folder.
 
 A unit is one ``rlnav`` command: a dataset collection (``rlnav data collect``), a demo
-recording (``rlnav data demos``) or a training run (``rlnav train ... --resume``). Its folder
+recording (``rlnav data demos``), a training run (``rlnav train ... --resume``) or, where the
+suite has an ``offline`` protocol, the offline evaluation of a supervised run or of the random
+baseline on the suite's test frames (``rlnav eval-offline``). Its folder
 is named by a hash of everything that decides what it makes: the algo, backbone, seed and the
 resolved recipe (the packaged recipe under the suite's ``set``), the hashes of the units it
 reads (its datasets, demos and the run it starts from) and rlnav's version. The same settings
@@ -49,9 +51,10 @@ def digest(value: Any) -> str:
 
 @dataclass(frozen=True)
 class Unit:
-    """One command of a suite: its kind (``data``, ``demos``, ``train``), a label for the
-    progress display, its folder, the ``rlnav`` arguments that make it (``--out`` its folder),
-    the folders it reads (made first) and, for runs, the algo, backbone and seed."""
+    """One command of a suite: its kind (``data``, ``demos``, ``train``, ``offline``), a label
+    for the progress display, its folder, the ``rlnav`` arguments that make it (``--out`` its
+    folder), the folders it reads (made first) and, for runs, the algo, backbone, seed and the
+    frames per sample it reads."""
 
     kind: str
     label: str
@@ -62,6 +65,7 @@ class Unit:
     backbone: str = ""
     seed: int = -1
     recipe: str = "-"  # a run's recipe identity less its seed (its table rows pool seeds by it)
+    frames: int = 1
 
     def finished(self) -> bool:
         """Whether the folder already holds what the unit makes."""
@@ -81,6 +85,8 @@ class Unit:
             except (DatasetError, ValueError, TypeError):
                 return False  # absent, or not finished: the collection's --resume sees to it
             return complete_shards(self.folder) == list(range(shards))
+        if self.kind == "offline":  # eval-offline writes its example frames last
+            return (self.folder / "examples_test.png").is_file()
         return (self.folder / "meta" / "info.json").is_file()  # demos
 
 
@@ -96,6 +102,11 @@ class Plan:
     def runs(self) -> tuple[Unit, ...]:
         """The training units (the policies the suite evaluates, with the references)."""
         return tuple(u for u in self.units if u.kind == "train")
+
+    @property
+    def offline(self) -> tuple[Unit, ...]:
+        """The offline evaluations (the paper's table), after the runs they evaluate."""
+        return tuple(u for u in self.units if u.kind == "offline")
 
 
 def _data_unit(work: Path, family: str, split: str, frames: int, seed: int, window: int) -> Unit:
@@ -228,12 +239,49 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                         backbone,
                         seed,
                         recipe_id,
+                        int(recipe.get("frames", 1)),
                     )
                 )
                 trained.setdefault((grid.algo, backbone, seed), []).append(unit)
     runs = [u for u in units.values() if u.kind == "train"]
     made = [u for u in units.values() if u.kind != "train"]
-    return Plan(spec, work, tuple(made + _ordered(runs)))
+    return Plan(spec, work, tuple(made + _ordered(runs) + _offline_units(spec, work, runs)))
+
+
+def _offline_units(spec: SuiteSpec, work: Path, runs: list[Unit]) -> list[Unit]:
+    """The test frames of the suite's ``offline`` protocol (one collection per frame window
+    its supervised runs read), each supervised run's ``eval-offline`` on them and the random
+    baseline's for each of their seeds; none without the protocol."""
+    if spec.offline is None:
+        return []
+    o = spec.offline
+    out: list[Unit] = []
+    data: dict[int, Unit] = {}
+    supervised = [u for u in runs if u.algo == "supervised"]
+    for run in supervised:
+        window = run.frames
+        if window not in data:
+            data[window] = _data_unit(work, o.family, "test", o.frames, o.seed, window)
+            out.append(data[window])
+        test = data[window].folder
+        folder = work / "offline" / f"{run.folder.name}-on-{digest(test.name)}"
+        argv: tuple[str, ...] = (
+            "eval-offline", str(run.folder), "--data", str(test), "--out", str(folder)
+        )
+        out.append(Unit(
+            "offline", f"offline {run.label}", folder, argv, (run.folder, test), run.algo,
+            run.backbone, run.seed, run.recipe, run.frames,
+        ))
+    if supervised:
+        test = data[min(data)].folder
+        for seed in sorted({u.seed for u in supervised}):
+            folder = work / "offline" / f"random-seed{seed}-on-{digest(test.name)}"
+            argv = ("eval-offline", "random", "--seed", str(seed), "--data", str(test),
+                    "--out", str(folder))
+            out.append(Unit("offline", f"offline random seed {seed}", folder, argv, (test,),
+                            "random", "random", seed))
+    return out
+
 
 
 def _inputs(work: Path, grid: RunGrid, recipe: dict[str, Any]) -> list[tuple[str, Unit]]:

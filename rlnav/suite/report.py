@@ -7,9 +7,10 @@ and the run folders' ``config.json``, ``metrics.csv`` / ``evaluations.csv`` that
 names. Sections: the leaderboard (and its IQM and paired comparisons), success with intervals,
 learning curves, top-down trajectories of successes and failures with where collisions happen,
 and the provenance (every run's resolved settings, seed, versions, git commit, dataset hashes,
-machine and wall time; the command that rebuilds the suite). What it does not show yet:
-confusion matrices and example frames with predicted depth and normals (both need the
-models run on data, which ``rlnav eval-offline`` and ``rlnav env show`` do).
+machine and wall time; the command that rebuilds the suite), and, where the suite has an
+``offline`` protocol, the paper's offline table beside the paper's own numbers with each run's
+confusion matrix and example frames (predicted depth and normals, the chosen primitive), from
+``RESULTS/offline/`` (:mod:`rlnav.suite.offline`).
 """
 
 from __future__ import annotations
@@ -206,6 +207,37 @@ def _trajectories(results: Path, episodes: Sequence[Any]) -> str:
     return "\n".join(parts)
 
 
+def _offline(results: Path) -> str:
+    """The paper's table (``offline/table.json``) with the paper's NYUv2 numbers, its figure,
+    and each row's confusion matrices and example frames (``offline/figures.json``)."""
+    from rlnav.eval.paper_table import COLUMNS, paper_numbers
+
+    folder = results / "offline"
+    table = read_json(folder / "table.json", ConfigError)
+    figures = read_json(folder / "figures.json", ConfigError)
+    paper = paper_numbers()
+    rows = []
+    for variant, row in table["variants"].items():
+        ref = paper.get(variant)
+        rows.append([
+            variant, len(row["seeds"]), *(f"{row[c][0]:.1f} ± {row[c][1]:.1f}" for c in COLUMNS),
+            f"{ref['accuracy']:.1f} / {ref['top2_accuracy']:.1f} / {ref['safe']:.1f}"
+            if ref else "-",
+        ])
+    parts = [
+        f"<p>Every supervised run and the random baseline on {row['frames']} cost-labelled "
+        "test frames (worlds no run trained in); mean ± the 95% Student-t half width over "
+        "seeds, in %.</p>",
+        _table(["variant", "seeds", "accuracy", "top-2", "safe", "safe@2m",
+                "paper (NYUv2): acc / top-2 / safe"], rows),
+        _file_png(folder / "table.png"),
+    ]
+    for variant, named in figures.items():
+        parts.append(f"<h3>{html.escape(variant)}</h3>")
+        parts += [_file_png(folder / name) for _, name in sorted(named.items())]
+    return "\n".join(parts)
+
+
 def _provenance(plan: dict[str, Any], units: dict[str, Any]) -> str:
     rows, details = [], []
     for p in plan["policies"]:
@@ -273,6 +305,11 @@ def write_report(results: Path) -> Path:
         _curves(plan),
         "<h2>Trajectories</h2>",
         _trajectories(results, episodes),
+        *(
+            ["<h2>Offline: the paper's table</h2>", _offline(results)]
+            if (results / "offline" / "table.json").is_file()
+            else []
+        ),
         "<h2>Provenance</h2>",
         _provenance(plan, units),
     ]

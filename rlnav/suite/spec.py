@@ -31,6 +31,10 @@
       seed: 0                        # episode i starts from seed + i in world first + i
     compare:                         # questions answered on the same episodes (paired)
       - {name: two-stage vs direct-rgb, a: supervised two-stage, b: supervised direct-rgb}
+    offline:                         # optional: the paper's offline table of the supervised
+      family: mixed                  # runs (and random) on cost-labelled test frames the
+      frames: 2000                   # suite collects (rlnav eval-offline, rlnav paper-table)
+      seed: 2
 
 Every key is typed and checked like a recipe: a misspelt key, a wrong type, an unknown algo,
 backbone or family, or a ``set`` value the algo's recipe refuses is one
@@ -50,7 +54,9 @@ from rlnav.sim.settings import TASKS
 from rlnav.world.config import SPLITS, read_yaml
 
 MAX_INCLUDE_DEPTH = 8
-TOP_KEYS = ("name", "include", "threads", "references", "runs", "evaluate", "compare")
+TOP_KEYS = (
+    "name", "include", "threads", "references", "runs", "evaluate", "compare", "offline"
+)
 COMPARE_KEYS = ("name", "a", "b")
 RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from")
 DEMO_KEYS = ("family", "episodes", "seed", "task", "images", "size")
@@ -81,6 +87,16 @@ class Protocol:
 
 
 @dataclass(frozen=True)
+class OfflineProtocol:
+    """The paper's offline evaluation (a suite's ``offline`` mapping): every supervised run and
+    the random baseline on cost-labelled frames of a family's test split."""
+
+    family: str = setting("mixed", doc="the family the test frames come from")
+    frames: int = setting(2000, 1, 10**7, "test frames collected")
+    seed: int = setting(2, 0, 2**31 - 1, "the collection's seed")
+
+
+@dataclass(frozen=True)
 class SuiteSpec:
     """A suite: its name, the runs' grids, the reference policies and the protocol."""
 
@@ -91,6 +107,7 @@ class SuiteSpec:
     protocol: Protocol
     threads: int = 1
     comparisons: tuple[tuple[str, str, str], ...] = ()  # (name, label a, label b)
+    offline: OfflineProtocol | None = None
 
 
 def _expect(ok: bool, path: Path, key: str, value: Any, what: str) -> None:
@@ -291,7 +308,28 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
         protocol,
         threads,
         tuple(comparisons),
+        _offline(path, raw.get("offline")),
     )
+
+
+def _offline(path: Path, raw: Any) -> OfflineProtocol | None:
+    """The ``offline`` mapping checked (its family a built-in one: the frames are the family's
+    test split), or None where the suite has none."""
+    from rlnav.world.config import known_families
+
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: key 'offline' = {shown(raw)} is not valid; expected a mapping")
+    offline = settings_from(
+        OfflineProtocol, raw, lambda key: (path, f"offline.{key}"),
+        "a key of a suite's offline evaluation",
+    )
+    _expect(
+        offline.family in known_families(), path, "offline.family", offline.family,
+        "a built-in family: " + ", ".join(known_families()),
+    )
+    return offline
 
 
 def replace_protocol(spec: SuiteSpec, **changes: Any) -> SuiteSpec:

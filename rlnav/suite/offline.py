@@ -1,0 +1,62 @@
+"""A suite's offline results (``RESULTS/offline/``): the paper's table from its ``offline`` units.
+
+Each supervised run and each random seed was evaluated by ``rlnav eval-offline`` on the suite's
+test frames (:mod:`rlnav.suite.plan`); this gathers their ``eval_test.json`` into the paper's
+table (``table.md``, ``table.json``, ``table.png``, as ``rlnav paper-table`` writes) and copies
+each run's confusion matrix and example frames (predicted depth and normals, the chosen and the
+labelled primitive) beside it, named by the row, so the report reads result files only.
+
+A row is a backbone (and fusion) with one recipe, its seeds pooled: two recipes of one backbone
+(another goal weight, more epochs) are two rows, the second named with its recipe identity.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+from typing import Any
+
+from rlnav.core.files import atomic_write
+from rlnav.eval.paper_table import read_eval_result, write_table
+from rlnav.suite.plan import Plan, Unit
+
+OFFLINE_DIR = "offline"
+FIGURES = ("confusion", "examples")
+
+
+def write_offline(plan: Plan, results: Path) -> Path | None:
+    """The offline table and figures of ``plan``'s finished offline units in
+    ``results/offline/``; None where the suite has no offline protocol."""
+    units = [u for u in plan.offline if u.finished()]
+    if not units:
+        return None
+    out = Path(results) / OFFLINE_DIR
+    groups: dict[tuple[str, str], list[tuple[Unit, dict[str, Any]]]] = {}
+    for unit in units:
+        result = read_eval_result(unit.folder / "eval_test.json")
+        groups.setdefault((result["variant"], unit.recipe), []).append((unit, result))
+    recipes: dict[str, set[str]] = {}
+    for variant, recipe in groups:
+        recipes.setdefault(variant, set()).add(recipe)
+    rows: dict[str, list[dict[str, Any]]] = {}
+    figures: dict[str, dict[str, str]] = {}
+    if out.is_dir():
+        shutil.rmtree(out)  # a table of what the suite holds now, no stale figure
+    out.mkdir(parents=True)
+    for (variant, recipe), members in groups.items():
+        name = variant if len(recipes[variant]) == 1 else f"{variant} ({recipe})"
+        rows[name] = [r for _, r in sorted(members, key=lambda m: m[1]["seed"])]
+        for unit, result in members:
+            for figure in FIGURES:
+                src = unit.folder / f"{figure}_test.png"
+                if src.is_file():
+                    stem = re.sub(r"[^A-Za-z0-9_-]+", "-", name).strip("-")
+                    stem += f"-seed{result['seed']}"
+                    dst = out / f"{stem}_{figure}.png"
+                    atomic_write(dst, src.read_bytes())
+                    figures.setdefault(name, {})[f"seed {result['seed']} {figure}"] = dst.name
+    write_table(rows, out)
+    atomic_write(out / "figures.json", json.dumps(figures, indent=2, sort_keys=True).encode())
+    return out
