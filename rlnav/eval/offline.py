@@ -243,6 +243,7 @@ def evaluate_run(
     run: str, data: Path, out: Path | None = None, seed: int = 0, split: str = "test"
 ) -> dict[str, Any]:
     """Evaluate a finished run (or ``"random"``, uniform predictions under ``seed``)."""
+    from rlnav.core.torch_setup import torch_settings
     from rlnav.perception.fusion import FusedClassifier
     from rlnav.perception.registry import TwoStageBackbone
 
@@ -259,12 +260,17 @@ def evaluate_run(
         frames = int(config.get("frames", 1))
         variant = config["backbone"] + (f" {config['fusion']}/{frames}" if frames > 1 else "")
         info = {"variant": variant, "seed": config["seed"]}
-        if isinstance(model.backbone, TwoStageBackbone) and not isinstance(model, FusedClassifier):
-            logits, depth_pred, normal_pred = _predict_chain(model, ds)
-            if not model.backbone.uses_normals:  # depth-only: its normal head is never trained
-                normal_pred = None
-        else:
-            logits = predict_logits(model, ds)
+        # one thread in reproducible mode, as rlnav eval flies: the same logits, so the same
+        # argmax on a near tie, on every CPU
+        with torch_settings(1, deterministic=True, reproducible=True):
+            if isinstance(model.backbone, TwoStageBackbone) and not isinstance(
+                model, FusedClassifier
+            ):
+                logits, depth_pred, normal_pred = _predict_chain(model, ds)
+                if not model.backbone.uses_normals:  # depth-only: its normal head is untrained
+                    normal_pred = None
+            else:
+                logits = predict_logits(model, ds)
         pred = logits.argmax(axis=1)
     weight = 0.0 if run == "random" else float(config["recipe"].get("goal_weight", 0.0))
     result = {
