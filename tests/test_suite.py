@@ -370,6 +370,7 @@ def test_the_report_opens_in_headless_chromium_with_its_images_and_no_console_er
     dom = done.stdout
     assert "<h2>Leaderboard</h2>" in dom and "supervised direct-rgb" in dom
     assert "<h2>Offline: the paper's table</h2>" in dom and "direct-rgb-seed0_confusion" in dom
+    assert "<h2>Where policies fail</h2>" in dom and (path.parent / "failures.md").is_file()
     images = dom.count("<img ")
     assert images >= 3 and f'data-images="ok {images}"' in dom
     assert ":CONSOLE" not in done.stderr, [ln for ln in done.stderr.splitlines() if "CONSOLE" in ln]

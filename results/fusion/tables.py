@@ -1,4 +1,5 @@
-"""Print the README's fusion tables from the committed results (run from the repository root):
+"""Write docs/fusion-results.md's tables from the committed results (run from the repository
+root), one Markdown file each under ``results/fusion/tables/``, and print them:
 
     python results/fusion/tables.py
 
@@ -86,9 +87,16 @@ def offline() -> list[str]:
 
 
 if __name__ == "__main__":
-    for backbone in ("direct-rgb", "two-stage"):
-        for task in ("route", "roam"):
-            table = closed_loop(task, backbone)
-            if table:
-                print("\n".join(table) + "\n")
-    print("\n".join(offline()))
+    out = ROOT / "tables"
+    out.mkdir(exist_ok=True)
+    tables = {
+        f"{task}-{backbone}": closed_loop(task, backbone)
+        for backbone in ("direct-rgb", "two-stage")
+        for task in ("route", "roam")
+    }
+    tables["offline"] = offline()
+    for name, table in tables.items():
+        if table:
+            text = "\n".join(table) + "\n"
+            (out / f"{name}.md").write_text(text)
+            print(text)

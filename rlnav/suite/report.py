@@ -6,6 +6,7 @@ mailed or published as it is. It reads result files only, no training code and n
 and the run folders' ``config.json``, ``metrics.csv`` / ``evaluations.csv`` that ``plan.json``
 names. Sections: the leaderboard (and its IQM and paired comparisons), success with intervals,
 learning curves, top-down trajectories of successes and failures with where collisions happen,
+the failures by cause (:mod:`rlnav.eval.failures`, also written as ``RESULTS/failures.*``),
 and the provenance (every run's resolved settings, seed, versions, git commit, dataset hashes,
 machine and wall time; the command that rebuilds the suite), and, where the suite has an
 ``offline`` protocol, the paper's offline table beside the paper's own numbers with each run's
@@ -238,6 +239,30 @@ def _offline(results: Path) -> str:
     return "\n".join(parts)
 
 
+def _failures(results: Path, episodes: Sequence[Any]) -> str:
+    """Each policy's failed episodes by cause (what it touched, or a timeout) per family, and
+    the route progress at which they failed; written beside the report as ``failures.*``."""
+    from rlnav.eval.failures import CAUSES, write_failures
+
+    paths = write_failures(episodes, results)
+    rows = read_json(paths["json"], ConfigError)
+    table = _table(
+        ["family", "policy", "failed", *CAUSES, "progress at failure"],
+        [
+            [r["family"], r["policy"], f"{r['failures']}/{r['episodes']}",
+             *(r["causes"][c] for c in CAUSES),
+             "-" if r["progress_at_failure"] is None else f"{r['progress_at_failure']:.2f}"]
+            for r in rows
+        ],
+    )
+    return (
+        "<p>A collision's cause is what the robot touched where its flight stopped (the world "
+        "generated again from the episode's seed): a wall's face, a wall's free corner (a door "
+        "frame, an opening's edge), a box or a pillar; an episode that neither succeeded nor "
+        "collided ran out of steps.</p>" + table + _file_png(paths["png"])
+    )
+
+
 def _provenance(plan: dict[str, Any], units: dict[str, Any]) -> str:
     rows, details = [], []
     for p in plan["policies"]:
@@ -305,6 +330,8 @@ def write_report(results: Path) -> Path:
         _curves(plan),
         "<h2>Trajectories</h2>",
         _trajectories(results, episodes),
+        "<h2>Where policies fail</h2>",
+        _failures(results, episodes),
         *(
             ["<h2>Offline: the paper's table</h2>", _offline(results)]
             if (results / "offline" / "table.json").is_file()

@@ -1,0 +1,183 @@
+"""Where and why episodes fail: each failed episode's cause, from its record and its world.
+
+A collision's cause is what the robot touched, found from the world (generated again from the
+episode's family and seed) and the episode's last position, where the flight stopped at the
+contact: the nearest static obstacle and the nearest point on it. A wall touched at one of its
+corners that is free (no other wall around it: a door frame, an alcove's opening, a wall's end)
+is a ``wall corner``, else a ``wall face``; furniture is a ``box`` (four sides) or a
+``pillar`` (a many-sided polygon); nothing static within reach means a ``moving obstacle``.
+An episode that ended without a collision and without success ran out of steps (``timeout``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from rlnav.core.files import atomic_write
+from rlnav.eval.closed_loop import EpisodeRecord
+from rlnav.world.appearance import WALL_MATERIAL
+from rlnav.world.config import load_family
+from rlnav.world.families import generate_world
+from rlnav.world.world import ROBOT_RADIUS_M, World
+
+CAUSES = (
+    "wall face", "wall corner", "box", "pillar", "moving obstacle", "timeout",
+)
+CORNER_M = 0.03  # the nearest point this close to a polygon's vertex touches the corner
+REACH_M = 0.10  # a static obstacle farther than the robot's radius plus this was not touched
+
+
+def _nearest_on_segment(
+    px: float, py: float, a: Sequence[float], b: Sequence[float]
+) -> tuple[float, float, tuple[float, float]]:
+    """(distance, t, nearest point) from the point to the segment a-b, t in [0, 1] along it
+    (plain floats: the same on every CPU)."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    length2 = dx * dx + dy * dy
+    along = (px - a[0]) * dx + (py - a[1]) * dy
+    t = 0.0 if length2 == 0.0 else max(0.0, min(1.0, along / length2))
+    qx, qy = a[0] + t * dx, a[1] + t * dy
+    return math.sqrt((px - qx) ** 2 + (py - qy) ** 2), t, (qx, qy)
+
+
+def _inside(x: float, y: float, poly: Any) -> bool:
+    """Whether the point lies inside or on a convex counter-clockwise polygon."""
+    pts = [(float(p[0]), float(p[1])) for p in poly]
+    for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True):
+        if (bx - ax) * (y - ay) - (by - ay) * (x - ax) < -1e-9:
+            return False
+    return True
+
+
+def collision_cause(world: World, x: float, y: float) -> str:
+    """What a robot whose flight stopped at (x, y) m touched (see module doc)."""
+    best: tuple[float, int, Any] | None = None
+    for i, poly in enumerate(world.obstacles):
+        pts = [(float(p[0]), float(p[1])) for p in poly]
+        for a, b in zip(pts, pts[1:] + pts[:1], strict=True):
+            d, _, q = _nearest_on_segment(x, y, a, b)
+            if best is None or d < best[0]:
+                best = (d, i, q)
+    if best is None or best[0] > ROBOT_RADIUS_M + REACH_M:
+        return "moving obstacle"
+    _, i, (qx, qy) = best
+    poly = world.obstacles[i]
+    if int(world.materials[i]) != WALL_MATERIAL:
+        return "box" if len(poly) == 4 else "pillar"
+    for v in poly:
+        vx, vy = float(v[0]), float(v[1])
+        if math.hypot(qx - vx, qy - vy) <= CORNER_M:
+            covered = any(
+                _inside(vx, vy, other)
+                for j, other in enumerate(world.obstacles)
+                if j != i and int(world.materials[j]) == WALL_MATERIAL
+            )
+            return "wall face" if covered else "wall corner"
+    return "wall face"
+
+
+def episode_cause(record: EpisodeRecord, world: World | None = None) -> str | None:
+    """The cause of a failed episode, None for a success."""
+    if record.success:
+        return None
+    if not record.collided:
+        return "timeout"
+    if not record.trajectory:
+        return "wall face"  # no position recorded (older files): a collision of unknown kind
+    world = world or generate_world(load_family(record.family), record.world_seed)
+    x, y = record.trajectory[-1][:2]
+    return collision_cause(world, float(x), float(y))
+
+
+def failure_rows(
+    episodes: Sequence[EpisodeRecord], world_of: Callable[[str, int], World] | None = None
+) -> list[dict[str, Any]]:
+    """Per (family, policy): episodes, failures, and each cause's count and the route progress
+    at which failures happened (mean), policies in the order first seen. ``world_of(family,
+    seed)`` gives an episode's world (default: generated from the family file)."""
+    world_of = world_of or (lambda family, seed: generate_world(load_family(family), seed))
+    worlds: dict[tuple[str, int], World] = {}
+    groups: dict[tuple[str, str], list[tuple[EpisodeRecord, str | None]]] = {}
+    for e in episodes:
+        cause = None
+        if not e.success:
+            key = (e.family, e.world_seed)
+            if e.collided and key not in worlds:
+                worlds[key] = world_of(e.family, e.world_seed)
+            cause = episode_cause(e, worlds.get(key))
+        groups.setdefault((e.family, e.policy), []).append((e, cause))
+    rows = []
+    for (family, policy), members in groups.items():
+        failed = [(e, c) for e, c in members if c is not None]
+        counts = Counter(c for _, c in failed)
+        rows.append({
+            "family": family,
+            "policy": policy,
+            "episodes": len(members),
+            "failures": len(failed),
+            "causes": {c: counts.get(c, 0) for c in CAUSES},
+            "progress_at_failure": (
+                sum(e.route_progress for e, _ in failed) / len(failed) if failed else None
+            ),
+        })
+    return rows
+
+
+def write_failures(episodes: Sequence[EpisodeRecord], out: Path) -> dict[str, Path]:
+    """``failures.json``, ``failures.md`` and ``failures.png`` (each policy's failures by cause,
+    per family) in ``out``."""
+    rows = failure_rows(episodes)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "failures.json", json.dumps(rows, indent=2).encode())
+    lines = [
+        "| family | policy | failures | " + " | ".join(CAUSES) + " | progress at failure |",
+        "|---|---|---|" + "---|" * len(CAUSES) + "---|",
+    ]
+    for r in rows:
+        share = f"{r['failures']}/{r['episodes']}"
+        progress = "-" if r["progress_at_failure"] is None else f"{r['progress_at_failure']:.2f}"
+        lines.append(
+            f"| {r['family']} | {r['policy']} | {share} | "
+            + " | ".join(str(r["causes"][c]) for c in CAUSES)
+            + f" | {progress} |"
+        )
+    atomic_write(out / "failures.md", ("\n".join(lines) + "\n").encode())
+    return {"json": out / "failures.json", "md": out / "failures.md",
+            "png": failures_figure(rows, out / "failures.png")}
+
+
+def failures_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
+    """One panel per family: each policy's share of episodes failed, by cause (stacked)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rlnav.sim.viz import save_figure
+
+    families = list(dict.fromkeys(r["family"] for r in rows))
+    fig, axes = plt.subplots(
+        1, len(families), figsize=(4.6 * len(families), 3.8), squeeze=False, sharey=True
+    )
+    colours = plt.get_cmap("tab10")
+    for ax, family in zip(axes[0], families, strict=True):
+        sel = [r for r in rows if r["family"] == family]
+        bottom = [0.0] * len(sel)
+        for k, cause in enumerate(CAUSES):
+            share = [r["causes"][cause] / r["episodes"] for r in sel]
+            ax.bar(range(len(sel)), share, bottom=bottom, color=colours(k), label=cause)
+            bottom = [b + s for b, s in zip(bottom, share, strict=True)]
+        ax.set_xticks(range(len(sel)), [r["policy"] for r in sel], rotation=60, ha="right",
+                      fontsize=7)
+        ax.set_title(family, fontsize=9)
+        ax.set_ylim(0, 1)
+    axes[0][0].set_ylabel("share of episodes failed")
+    axes[0][-1].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -1,0 +1,80 @@
+"""Where episodes fail (rlnav.eval.failures): known answers on a hand-built world."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rlnav.eval.closed_loop import EpisodeRecord
+from rlnav.eval.failures import collision_cause, episode_cause, failure_rows, write_failures
+from rlnav.world.appearance import FURNITURE_MATERIAL, WALL_MATERIAL, random_appearance
+from rlnav.world.route import Route
+from rlnav.world.world import World, box
+
+R = 0.255  # a contact: the robot's radius (0.26 m) less a little penetration
+
+
+def _world() -> World:
+    """A 2 m corridor (inner faces y = -1 and +1, x from 0 to 10), a cross wall at x = 5 with a
+    0.9 m door at y = 0, a box at (2, 0.5) and an octagonal pillar at (7, 0.5)."""
+    pillar = np.array([(7 + 0.2 * math.cos(k * math.pi / 4), 0.5 + 0.2 * math.sin(k * math.pi / 4))
+                       for k in range(8)])
+    polys = [
+        box((5.0, -1.1), (5.0, 0.1)),
+        box((5.0, 1.1), (5.0, 0.1)),
+        box((5.0, -0.725), (0.1, 0.275)),  # from y = -1 up to the door's edge at -0.45
+        box((5.0, 0.725), (0.1, 0.275)),
+        box((2.0, 0.5), (0.2, 0.2)),
+        pillar,
+    ]
+    materials = [WALL_MATERIAL] * 4 + [FURNITURE_MATERIAL] * 2
+    return World(
+        family="test", seed=0, obstacles=tuple(polys), materials=np.array(materials),
+        route=Route(np.array([[0.5, 0.0], [9.5, 0.0]])), ceiling_height=2.5,
+        appearance=random_appearance(np.random.default_rng(0)),
+    )
+
+
+def test_what_the_robot_touched_is_named() -> None:
+    world = _world()
+    d = R / math.sqrt(2)
+    assert collision_cause(world, 3.0, -1.0 + R) == "wall face"
+    assert collision_cause(world, 4.9 - d, -0.45 + d) == "wall corner"  # the door frame
+    # where the cross wall meets the side wall the corner is inside a wall: a face, not a corner
+    # (the cross wall is nearest, 0.025 m from its vertex on the side wall's face)
+    assert collision_cause(world, 4.9 - 0.015, -1.0 + 0.025) == "wall face"
+    assert collision_cause(world, 2.0, 0.3 - R) == "box"
+    assert collision_cause(world, 7.0, 0.3 - R) == "pillar"
+    assert collision_cause(world, 8.5, 0.0) == "moving obstacle"  # nothing static in reach
+
+
+def _record(success: bool, collided: bool, end: tuple[float, float], progress: float,
+            policy: str = "p") -> EpisodeRecord:
+    return EpisodeRecord(
+        family="test", task="route", split="test", algo="a", backbone="b", fusion="none",
+        train_seed=0, policy=policy, episode=0, world_seed=0, start_seed=0, success=success,
+        collided=collided, route_progress=progress, spl=0.0, distance_m=1.0, steps=2,
+        mean_clearance_m=0.5, min_clearance_m=0.3, latency_ms_median=1.0, latency_ms_p95=1.0,
+        latencies_ms=[1.0], trajectory=[[0.5, 0.0], list(end)],
+    )
+
+
+def test_failures_are_counted_by_cause_per_policy(tmp_path) -> None:
+    world = _world()
+    episodes = [
+        _record(True, False, (9.5, 0.0), 1.0),
+        _record(False, False, (3.0, 0.0), 0.3),  # neither success nor collision: timeout
+        _record(False, True, (3.0, -1.0 + R), 0.2),
+        _record(False, True, (2.0, 0.3 - R), 0.1),
+        _record(False, True, (3.0, 1.0 - R), 0.4, policy="q"),
+    ]
+    assert episode_cause(episodes[0], world) is None
+    assert episode_cause(episodes[1], world) == "timeout"
+    rows = failure_rows(episodes, world_of=lambda family, seed: world)
+    p, q = rows
+    assert (p["policy"], p["episodes"], p["failures"]) == ("p", 4, 3)
+    assert {c: n for c, n in p["causes"].items() if n} == {"timeout": 1, "wall face": 1, "box": 1}
+    assert abs(p["progress_at_failure"] - 0.2) < 1e-12
+    assert (q["failures"], q["causes"]["wall face"]) == (1, 1)
+    assert write_failures([episodes[0]], tmp_path)["png"].is_file()  # no failure: still a figure
