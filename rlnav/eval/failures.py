@@ -2,9 +2,10 @@
 
 A collision's cause is what the robot touched, found from the world (generated again from the
 episode's family and seed) and the episode's last position, where the flight stopped at the
-contact: the nearest static obstacle and the nearest point on it. A wall touched at one of its
-corners that is free (no other wall around it: a door frame, an alcove's opening, a wall's end)
-is a ``wall corner``, else a ``wall face``; furniture is a ``box`` (four sides) or a
+contact: the nearest static obstacle and the nearest point on it. A wall touched at a corner
+that juts into free space (free on more than half of a small circle around it: a door frame,
+an alcove's opening, a wall's end) is a ``wall corner``, else a ``wall face`` (the inside
+corner where two walls meet is one); furniture is a ``box`` (four sides) or a
 ``pillar`` (a many-sided polygon); nothing static within reach means a ``moving obstacle``.
 An episode that ended without a collision and without success ran out of steps (``timeout``).
 """
@@ -72,13 +73,20 @@ def collision_cause(world: World, x: float, y: float) -> str:
     for v in poly:
         vx, vy = float(v[0]), float(v[1])
         if math.hypot(qx - vx, qy - vy) <= CORNER_M:
-            covered = any(
-                _inside(vx, vy, other)
-                for j, other in enumerate(world.obstacles)
-                if j != i and int(world.materials[j]) == WALL_MATERIAL
-            )
-            return "wall face" if covered else "wall corner"
+            return "wall corner" if _free_share(world, vx, vy) > 0.6 else "wall face"
     return "wall face"
+
+
+def _free_share(world: World, x: float, y: float, radius: float = 0.02, n: int = 24) -> float:
+    """The share of a small circle around (x, y) outside every obstacle: about 3/4 at a corner
+    the robot can hit from two sides (a door frame, an opening's edge), 1/2 on a face, 1/4 in
+    the inside corner where two walls meet."""
+    free = 0
+    for k in range(n):
+        a = 2.0 * math.pi * (k + 0.5) / n
+        px, py = x + radius * math.cos(a), y + radius * math.sin(a)
+        free += not any(_inside(px, py, poly) for poly in world.obstacles)
+    return free / n
 
 
 def episode_cause(record: EpisodeRecord, world: World | None = None) -> str | None:
