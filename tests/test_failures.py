@@ -78,3 +78,33 @@ def test_failures_are_counted_by_cause_per_policy(tmp_path) -> None:
     assert abs(p["progress_at_failure"] - 0.2) < 1e-12
     assert (q["failures"], q["causes"]["wall face"]) == (1, 1)
     assert write_failures([episodes[0]], tmp_path)["png"].is_file()  # no failure: still a figure
+
+
+def test_a_stored_collision_is_flown_again_exactly_and_drawn(tmp_path) -> None:
+    """The straight policy's first collided corridor test episode, flown again: the same
+    trajectory to the millimetre, every decision straight, a frame per decision and one at
+    the contact; the figure is written."""
+    from rlnav.agents import reference_policy
+    from rlnav.eval.closed_loop import EvalSpec, PolicyKey, evaluate_episodes
+    from rlnav.eval.crashes import crash_figure, fly_again
+
+    policy = reference_policy("straight")
+    records = evaluate_episodes(policy, PolicyKey("straight"), EvalSpec("corridor", episodes=6),
+                                range(6))
+    record = next(r for r in records if r.collided)
+    flight = fly_again(policy, record)
+    assert flight.retraced and len(flight.actions) == record.steps
+    assert set(flight.actions) == {2} and len(flight.rgb) == len(flight.depth) == record.steps + 1
+    assert crash_figure(policy, record, flight, tmp_path / "crash.png", "straight").is_file()
+
+
+def test_the_camera_view_is_in_colour_for_a_depth_only_env() -> None:
+    """``view("camera")`` of an env observing depth alone drew the frame's unrendered (black)
+    colour buffer."""
+    from rlnav.sim.env import NavEnv
+
+    depth_only, rgb = (NavEnv("corridor", obs_keys=[k], size=(16, 20)) for k in ("depth", "rgb"))
+    depth_only.reset(seed=0)
+    rgb.reset(seed=0)
+    assert depth_only.frame.rgb.max() == 0  # its colour buffer is never rendered
+    np.testing.assert_array_equal(depth_only.view("camera"), rgb.view("camera"))

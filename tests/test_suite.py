@@ -161,6 +161,21 @@ def test_the_suite_writes_the_papers_offline_table_of_its_runs(local_suite) -> N
     assert all(u.finished() for u in plan.units)
 
 
+@pytest.mark.expensive  # trains and spawns processes
+def test_the_suite_flies_its_runs_first_collision_again_for_the_report(local_suite) -> None:
+    """``crashes/``: the run's first collided episode in each family, flown again after the
+    evaluation, retraces the stored flight; the report shows its figure."""
+    path, _, _ = local_suite
+    results = path.parent
+    store = EpisodeStore(results / "episodes")
+    collided = [e for e in store.records() if e.collided and e.algo == "supervised"]
+    crashes = json.loads((results / "crashes" / "crashes.json").read_text())
+    assert [(c["policy"], c["family"], c["episode"]) for c in crashes] == [
+        ("supervised direct-rgb", "corridor", min(e.episode for e in collided))]
+    assert crashes[0]["retraced"] and (results / "crashes" / crashes[0]["figure"]).is_file()
+    assert "Before a collision" in (results / "report.html").read_text()
+
+
 def test_offline_rows_pool_seeds_of_one_recipe_and_part_two_recipes(tmp_path) -> None:
     """A known answer for the offline table's rows: seeds of one recipe pool into one row
     (their mean), two recipes of the same backbone are two rows, never one."""

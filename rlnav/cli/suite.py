@@ -91,6 +91,18 @@ def _cmd_report(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_crashes(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.suite.crashes import write_crashes
+    from rlnav.suite.leaderboard import read_plan
+    from rlnav.suite.report import write_report
+    from rlnav.suite.store import EpisodeStore
+
+    results = Path(args.results)
+    out = write_crashes(read_plan(results), EpisodeStore(results / "episodes"), results)
+    console.print(f"wrote {out}/ and {write_report(results)}" if out else "no run collided")
+    return 0
+
+
 def _cmd_flight(args: argparse.Namespace, console: Console) -> int:
     from rlnav.eval.flight import flight_rows, flights_figure, write_flight_table
     from rlnav.suite.leaderboard import read_plan, suite_episodes
@@ -146,6 +158,13 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     rp = sub.add_parser("report", help="a suite's results as one self-contained HTML file")
     rp.add_argument("results", help="a suite's results folder")
     rp.set_defaults(func=_cmd_report)
+    cr = sub.add_parser(
+        "crashes",
+        help="the frames before a collision of each algo's best run (flown again), into the "
+        "suite's report",
+    )
+    cr.add_argument("results", help="a suite's results folder (its runs' folders must exist)")
+    cr.set_defaults(func=_cmd_crashes)
     fl = sub.add_parser(
         "flight", help="a roam suite's flight table (the paper's flight test) and its figure"
     )

@@ -421,6 +421,8 @@ class NavEnv(gym.Env):
         assert self._sim is not None and self.world is not None
         if kind == "camera":
             img = self.frame.rgb
+            if "rgb" not in self.obs_keys:  # the frame holds no colour: render it for the view
+                img = self.camera.render(self._scene, self._sim.pose, rgb=True).rgb
         else:
             img = draw_topdown(
                 self.world,

@@ -376,7 +376,10 @@ def run_suite(
     record["versions"] = versions(SUITE_PACKAGES)
     atomic_write(results / PLAN_FILE, json.dumps(record, indent=2).encode())
     (write or write_leaderboard)(results, record, store)
+    from rlnav.suite.crashes import write_crashes
     from rlnav.suite.report import write_report
+
+    write_crashes(record, store, results)
 
     report = write_report(results)
     summary = {

@@ -255,11 +255,21 @@ def _failures(results: Path, episodes: Sequence[Any]) -> str:
             for r in rows
         ],
     )
+    crashes = []
+    listed = results / "crashes" / "crashes.json"
+    if listed.is_file():
+        crashes.append(
+            "<h3>Before a collision</h3><p>The first collision in each family of each algo's "
+            "best run, flown again: the last decisions with the primitive chosen, the true and "
+            "(two-stage) predicted depth, the contact and the flight from above.</p>"
+        )
+        for c in read_json(listed, ConfigError):
+            crashes.append(_file_png(results / "crashes" / c["figure"]))
     return (
         "<p>A collision's cause is what the robot touched where its flight stopped (the world "
         "generated again from the episode's seed): a wall's face, a wall's free corner (a door "
         "frame, an opening's edge), a box or a pillar; an episode that neither succeeded nor "
-        "collided ran out of steps.</p>" + table + _file_png(paths["png"])
+        "collided ran out of steps.</p>" + table + _file_png(paths["png"]) + "".join(crashes)
     )
 
 
