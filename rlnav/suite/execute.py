@@ -98,6 +98,10 @@ class RayExecutor:
             if address:
                 ray.init(address=address, log_to_driver=False)
             else:
+                # Ray starts its task workers at niceness 15: beside any other busy process
+                # they starved (a suite's evaluation on Ray ran at 1% of a core beside two
+                # trainings). A local instance's units are the user's foreground work.
+                os.environ.setdefault("RAY_worker_niceness", "0")
                 ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False)
         self.remote = ray.remote(run_unit)
         self.evaluate = ray.remote(num_cpus=1)(eval_chunk)
