@@ -234,8 +234,15 @@ def _offline(results: Path) -> str:
         _file_png(folder / "table.png"),
     ]
     for variant, named in figures.items():
-        parts.append(f"<h3>{html.escape(variant)}</h3>")
-        parts += [_file_png(folder / name) for _, name in sorted(named.items())]
+        # the first seed's figures (the others are in offline/): a page of every seed's grew
+        # to megabytes
+        first = min(int(key.split()[1]) for key in named)
+        parts.append(f"<h3>{html.escape(variant)}, seed {first}</h3>")
+        parts += [
+            _file_png(folder / name)
+            for key, name in sorted(named.items())
+            if int(key.split()[1]) == first
+        ]
     return "\n".join(parts)
 
 
