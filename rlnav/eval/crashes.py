@@ -63,7 +63,7 @@ class _Recording:
 
 def fly_again(policy: Policy, record: EpisodeRecord) -> Flight:
     """``record``'s episode flown again by ``policy`` (the policy that flew it)."""
-    spec = EvalSpec(record.family, record.task, record.split, record.episode + 1)
+    spec = EvalSpec(record.family, record.task, record.split)  # the env; seeds come from record
     env = env_for(policy, spec)
     rgb: list[np.ndarray] = []
     depth: list[np.ndarray] = []

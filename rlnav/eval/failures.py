@@ -19,11 +19,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rlnav.core.files import atomic_write
 from rlnav.eval.closed_loop import EpisodeRecord
 from rlnav.world.appearance import WALL_MATERIAL
 from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
+from rlnav.world.geometry import point_in_polygon, point_segment_distance
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
 CAUSES = (
@@ -33,43 +36,26 @@ CORNER_M = 0.03  # the nearest point this close to a polygon's vertex touches th
 REACH_M = 0.10  # a static obstacle farther than the robot's radius plus this was not touched
 
 
-def _nearest_on_segment(
-    px: float, py: float, a: Sequence[float], b: Sequence[float]
-) -> tuple[float, float, tuple[float, float]]:
-    """(distance, t, nearest point) from the point to the segment a-b, t in [0, 1] along it
-    (plain floats: the same on every CPU)."""
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    length2 = dx * dx + dy * dy
-    along = (px - a[0]) * dx + (py - a[1]) * dy
-    t = 0.0 if length2 == 0.0 else max(0.0, min(1.0, along / length2))
-    qx, qy = a[0] + t * dx, a[1] + t * dy
-    return math.sqrt((px - qx) ** 2 + (py - qy) ** 2), t, (qx, qy)
-
-
-def _inside(x: float, y: float, poly: Any) -> bool:
-    """Whether the point lies inside or on a convex counter-clockwise polygon."""
-    pts = [(float(p[0]), float(p[1])) for p in poly]
-    for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True):
-        if (bx - ax) * (y - ay) - (by - ay) * (x - ax) < -1e-9:
-            return False
-    return True
-
-
 def collision_cause(world: World, x: float, y: float) -> str:
     """What a robot whose flight stopped at (x, y) m touched (see module doc)."""
-    best: tuple[float, int, Any] | None = None
-    for i, poly in enumerate(world.obstacles):
-        pts = [(float(p[0]), float(p[1])) for p in poly]
-        for a, b in zip(pts, pts[1:] + pts[:1], strict=True):
-            d, _, q = _nearest_on_segment(x, y, a, b)
-            if best is None or d < best[0]:
-                best = (d, i, q)
-    if best is None or best[0] > ROBOT_RADIUS_M + REACH_M:
+    edges = world.edges
+    if not len(edges):
         return "moving obstacle"
-    _, i, (qx, qy) = best
+    p = np.array([x, y])
+    a, b = edges[:, :2], edges[:, 2:]
+    distance = point_segment_distance(p, a, b)
+    k = int(np.argmin(distance))  # the first of equals: polygons and edges in world order
+    if float(distance[k]) > ROBOT_RADIUS_M + REACH_M:
+        return "moving obstacle"
+    i = int(np.repeat(np.arange(len(world.obstacles)), [len(q) for q in world.obstacles])[k])
     poly = world.obstacles[i]
     if int(world.materials[i]) != WALL_MATERIAL:
         return "box" if len(poly) == 4 else "pillar"
+    # the nearest point on that edge, in plain floats (np.dot would call BLAS)
+    ax, ay, bx, by = (float(v) for v in edges[k])
+    ex, ey = bx - ax, by - ay
+    lam = min(1.0, max(0.0, ((x - ax) * ex + (y - ay) * ey) / max(ex * ex + ey * ey, 1e-18)))
+    qx, qy = ax + lam * ex, ay + lam * ey
     for v in poly:
         vx, vy = float(v[0]), float(v[1])
         if math.hypot(qx - vx, qy - vy) <= CORNER_M:
@@ -83,9 +69,9 @@ def _free_share(world: World, x: float, y: float, radius: float = 0.02, n: int =
     the inside corner where two walls meet."""
     free = 0
     for k in range(n):
-        a = 2.0 * math.pi * (k + 0.5) / n
-        px, py = x + radius * math.cos(a), y + radius * math.sin(a)
-        free += not any(_inside(px, py, poly) for poly in world.obstacles)
+        t = 2.0 * math.pi * (k + 0.5) / n
+        q = np.array([x + radius * math.cos(t), y + radius * math.sin(t)])
+        free += not any(point_in_polygon(q, poly) for poly in world.obstacles)
     return free / n
 
 
