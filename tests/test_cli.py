@@ -92,6 +92,37 @@ def test_bench_env_smoke(capsys) -> None:
     assert "render 64x80" in out and "env step" in out
 
 
+def test_a_bench_record_is_written_with_its_markdown_table(tmp_path, capsys) -> None:
+    """``--out NAME.json`` writes NAME.md beside it, holding the JSON's medians and passes
+    (what the docs include); ``rlnav bench table`` rewrites it from the JSON alone."""
+    out = tmp_path / "env.json"
+    assert main(["bench", "env", "--repeats", "2", "--seconds", "0.05", "--out", str(out)]) == 0
+    record = json.loads(out.read_text())
+    assert record["date"] and "cores" in record["machine"]
+    table = (tmp_path / "env.md").read_text()
+    m = record["results"]["render 64x80 (rgb+depth+normal)"]
+    lo, hi = sorted(m["values"])
+    assert (f"| render 64x80 (rgb+depth+normal) | {m['median']:,.0f} | {lo:,.0f} to {hi:,.0f} "
+            "| frames/s |") in table
+    assert f"`{record['command']}`" in table
+    (tmp_path / "env.md").unlink()
+    assert main(["bench", "table", str(out)]) == 0
+    assert (tmp_path / "env.md").read_text() == table
+    (tmp_path / "x.json").write_text("{}")
+    capsys.readouterr()
+    assert main(["bench", "table", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"rlnav: error: {tmp_path / 'x.json'}: key 'command' missing; not a "
+                   "benchmark record"]
+
+
+def test_bench_number_formats_by_size_and_unit() -> None:
+    from rlnav.bench.tables import number
+
+    assert [number(16869.5), number(42.26), number(3.417), number(0.0049, "share"),
+            number(0.002226)] == ["16,870", "42.3", "3.42", "0.5%", "0.00223"]
+
+
 def test_data_collect_and_stats(tmp_path, capsys) -> None:
     out = tmp_path / "ds"
     assert (

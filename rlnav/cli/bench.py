@@ -260,6 +260,14 @@ def _cmd_bench_fusion(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_bench_table(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.bench.tables import write_bench_markdown
+
+    for name in args.records:
+        console.print(f"wrote {write_bench_markdown(Path(name))}")
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """This group's subcommands."""
     bench = sub.add_parser("bench", help="benchmarks").add_subparsers(
@@ -315,5 +323,8 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     bsoak.add_argument("--seed", type=int, default=0)
     bsoak.add_argument("--out", default=None, help="JSON file (and a PNG plot beside it)")
     bsoak.set_defaults(func=_cmd_bench_soak)
+    btab = bench.add_parser("table", help="a benchmark's JSON record as Markdown (NAME.md)")
+    btab.add_argument("records", nargs="+", help="JSON files an `rlnav bench --out` wrote")
+    btab.set_defaults(func=_cmd_bench_table)
 
 

@@ -52,21 +52,42 @@ def print_measurements(title: str, results: dict, console: Console, fmt: str = "
 
 
 def write_json(path: Path, record: dict) -> None:
-    """A benchmark's JSON record at ``path`` (its folder made, written atomically)."""
+    """A benchmark's JSON record at ``path`` (its folder made, written atomically, the day it
+    was measured added) and its Markdown table beside it (``.md``)."""
+    import datetime
     import json
 
+    from rlnav.bench.tables import write_bench_markdown
     from rlnav.core.files import atomic_write
 
     path.parent.mkdir(parents=True, exist_ok=True)
+    record = {
+        **record,
+        "machine": record.get("machine") or machine_text(),
+        "date": record.get("date") or datetime.date.today().isoformat(),
+    }
     atomic_write(path, json.dumps(record, indent=2).encode())
+    write_bench_markdown(path)
+
+
+def machine_text() -> str:
+    """This machine as a benchmark record names it: CPU model, cores, architecture, Python."""
+    import os
+    import platform
+
+    from rlnav.core.cpuinfo import cpu_info
+
+    model = cpu_info()["model name"] or platform.processor() or "CPU"
+    return (
+        f"{model}, {os.cpu_count()} cores, {platform.machine()}, Python "
+        f"{platform.python_version()}"
+    )
 
 
 def write_bench(path: Path, command: str, results: dict, extra: dict) -> None:
-    import platform
-
     record = {
         "command": command,
-        "machine": f"{platform.machine()}, {platform.python_version()}",
+        "machine": machine_text(),
         "results": {
             m.name: {"median": m.median, "values": m.values, "unit": m.unit}
             for m in results.values()
