@@ -72,7 +72,13 @@ def local_suite(tmp_path_factory):
     ("runs:\n  - {algo: sarsa, backbones: [direct-rgb], seeds: [0]}\n",
      "key 'runs[0].algo' = 'sarsa' is not valid"),
     ("runs:\n  - {algo: ppo, backbones: [direct-rgb], seeds: [0], init_from: supervised}\n",
-     "runs[0].init_from = 'supervised': no such algo's runs here"),
+     "runs[0].init_from = 'supervised': no such runs here (the suite's runs: ppo)"),
+    ("runs:\n  - {algo: supervised, backbones: [direct-rgb], seeds: [0], tag: 'a[b]'}\n",
+     "key 'runs[0].tag' = 'a[b]' is not valid; expected a short name"),
+    ("runs:\n  - {algo: supervised, backbones: [direct-rgb], seeds: [0], tag: goal}\n"
+     "  - {algo: ppo, backbones: [direct-rgb], seeds: [0], init_from: supervised}\n",
+     "runs[1].init_from = 'supervised': no such runs here (the suite's runs: ppo, "
+     "supervised [goal])"),
     ("references: [random]\nevaluate: {episodes: 0}\n", "key 'evaluate.episodes' = 0"),
     ("references: [random]\nthreads: 0\n", "key 'threads' = 0"),
     ("runs:\n  - {algo: bc, backbones: [oracle], seeds: [0], demos: {family: corridor, "
@@ -118,6 +124,93 @@ def test_folders_are_named_by_content_and_the_dry_run_lists_them(tmp_path, capsy
     assert main(["suite", str(path), "--dry-run", "--work", str(tmp_path / "w1")]) == 0
     said = " ".join(capsys.readouterr().out.split())
     assert "3 units" in said and "to run" in said and "3 policies x 1 families x 4" in said
+
+
+def test_tags_name_recipes_apart_and_init_from_picks_the_tagged_parent(tmp_path) -> None:
+    """Two supervised recipes tagged apart, a PPO run on each (``init_from: 'supervised
+    [long]'``): each PPO run reads its own parent; an included suite's identical run is one
+    unit; the same run tagged two ways is refused; an ambiguous init_from says to tag."""
+    from rlnav.world.config import ConfigError
+
+    long_set = TINY_SET.replace("epochs: 1,", "epochs: 2,")
+    ppo = "{total_timesteps: 64, backbone_mode: frozen, features_dim: 16}"
+    inner = suite_file(tmp_path / "inner")
+    outer = tmp_path / "outer" / "suite.yaml"
+    outer.parent.mkdir()
+    outer.write_text(f"""include: [../inner/suite.yaml]
+runs:
+  - {{algo: supervised, backbones: [direct-rgb], seeds: [0], set: {TINY_SET}}}
+  - {{algo: supervised, backbones: [direct-rgb], seeds: [0], tag: long, set: {long_set}}}
+  - {{algo: ppo, backbones: [direct-rgb], seeds: [0], init_from: supervised, set: {ppo}}}
+  - {{algo: ppo, backbones: [direct-rgb], seeds: [0], init_from: "supervised [long]",
+     tag: on long, set: {ppo}}}
+""")
+    spec = load_suite(outer)
+    assert spec.includes == (inner.resolve(),)
+    plan = resolve(spec, tmp_path / "w")
+    sup = {u.tag: u for u in plan.runs if u.algo == "supervised"}
+    assert set(sup) == {"", "long"}  # the included run and the outer's first are one
+    ppo_runs = {u.tag: u for u in plan.runs if u.algo == "ppo"}
+    assert ppo_runs[""].needs[-1] == sup[""].folder
+    assert ppo_runs["on long"].needs[-1] == sup["long"].folder
+    untagged = resolve(load_suite(inner), tmp_path / "w").runs[0]
+    assert untagged.folder == sup[""].folder  # a tag is not part of the run's identity
+    outer.write_text(f"""include: [../inner/suite.yaml]
+runs:
+  - {{algo: supervised, backbones: [direct-rgb], seeds: [0], tag: other, set: {TINY_SET}}}
+""")
+    with pytest.raises(ConfigError, match=r"tagged '\(no tag\)' there and 'other' here"):
+        resolve(load_suite(outer), tmp_path / "w")
+    outer.write_text(f"""include: [../inner/suite.yaml]
+runs:
+  - {{algo: supervised, backbones: [direct-rgb], seeds: [0], set: {long_set}}}
+  - {{algo: ppo, backbones: [direct-rgb], seeds: [0], init_from: supervised, set: {ppo}}}
+""")
+    with pytest.raises(ConfigError, match=r"2 supervised runs .* here \(tag the recipes apart"):
+        resolve(load_suite(outer), tmp_path / "w")
+
+
+def test_the_leaderboard_names_each_policy_as_the_plan_does(tmp_path) -> None:
+    """Episodes stored under another label (flown for an included suite) are shown under the
+    plan's label and recipe."""
+    from rlnav.suite.leaderboard import leaderboard_rows
+
+    store = EpisodeStore(tmp_path / "episodes")
+    store.add("p", "s", [_record("old name", i, i % 2 == 0, 0.5) for i in range(4)])
+    record = {"protocol": {"episodes": 4, "task": "route", "split": "test", "seed": 0},
+              "specs": {"corridor": "s"},
+              "policies": [{"policy_id": "p", "label": "new name", "key": {"recipe": "r1"}}]}
+    (row,) = leaderboard_rows(record, store)
+    assert row["policy"] == "new name" and row["success"][0] == 0.5
+
+
+@pytest.mark.expensive  # trains and spawns processes
+def test_an_including_suite_takes_the_included_stores_episodes(local_suite, tmp_path) -> None:
+    """A suite that includes a finished one and adds a tagged recipe flies only the new run's
+    episodes: the rest are copied from the included suite's store, and the rows of the
+    included policies equal the included suite's."""
+    import shutil
+
+    path, shared, _ = local_suite
+    work = tmp_path / "work"  # a copy: the other tests count the shared folder's runs
+    shutil.copytree(shared, work)
+    outer = tmp_path / "outer" / "suite.yaml"
+    outer.parent.mkdir()
+    longer = TINY_SET.replace("epochs: 1,", "epochs: 2,")
+    outer.write_text(f"""name: outer
+include: [{path}]
+runs:
+  - {{algo: supervised, backbones: [direct-rgb], seeds: [0], tag: 2 epochs, set: {longer}}}
+evaluate: {{families: [corridor], episodes: 4}}
+""")
+    summary = run(outer, work, workers=1)
+    assert summary["episodes_flown"] == 4 and summary["episodes_stored"] == 12
+    got = {r["policy"]: r for r in rows(outer.parent)}
+    assert set(got) == {"random", "straight", "supervised direct-rgb",
+                        "supervised direct-rgb [2 epochs]"}
+    for r in rows(path.parent):
+        assert {k: v for k, v in got[r["policy"]].items() if k != "rank"} == {
+            k: v for k, v in r.items() if k != "rank"}
 
 
 @pytest.mark.expensive  # trains and spawns processes

@@ -71,7 +71,7 @@ def checkpoint_identity(folder: Path) -> tuple[int, str]:
 def keyed(targets: Sequence[str], keys: Sequence[PolicyKey]) -> list[PolicyKey]:
     """``keys`` (one per target) checked and labelled for one table: the same policy twice (all
     of algo, backbone, fusion, seed and recipe equal) is a ConfigError naming both targets; keys
-    that share a label but not a recipe get the recipe hash as their tag."""
+    that share a label (tag included) but not a recipe get the recipe hash in their tag."""
     seen: dict[PolicyKey, str] = {}
     for target, key in zip(targets, keys, strict=True):
         if key in seen:
@@ -83,4 +83,7 @@ def keyed(targets: Sequence[str], keys: Sequence[PolicyKey]) -> list[PolicyKey]:
     recipes: dict[str, set[str]] = {}
     for key in keys:
         recipes.setdefault(key.label, set()).add(key.recipe)
-    return [replace(k, tag=k.recipe) if len(recipes[k.label]) > 1 else k for k in keys]
+    return [
+        replace(k, tag=f"{k.tag} {k.recipe}".strip()) if len(recipes[k.label]) > 1 else k
+        for k in keys
+    ]

@@ -231,19 +231,24 @@ def evaluate_missing(
     from rlnav.eval.run import progress_bar, resolve
 
     names = targets(plan)
-    recipes = {str(u.folder): u.recipe for u in plan.runs}
+    units = {str(u.folder): u for u in plan.runs}
     # a run's rows pool seeds by the suite's recipe identity, which (unlike the run record's
-    # recipe hash) does not hold the work folder's path
+    # recipe hash) does not hold the work folder's path; its tag is the suite's name for it
     loaded = [resolve(t) for t in names]
     keys = keyed(
         names,
-        [replace(k, recipe=recipes.get(t, "-")) for t, (k, _) in zip(names, loaded, strict=True)],
+        [
+            replace(k, recipe=units[t].recipe, tag=units[t].tag) if t in units else k
+            for t, (k, _) in zip(names, loaded, strict=True)
+        ],
     )
     resolved = [(k, p) for k, (_, p) in zip(keys, loaded, strict=True)]
     specs = protocol_specs(plan)
     sids = {s.family: spec_id(s) for s in specs}
     policies, jobs = [], []
-    stored = 0
+    stored = taken = 0
+    # the included suites' stores, where they ran into their own folders (the default)
+    others = [EpisodeStore(p.parent / "episodes") for p in plan.spec.includes]
     for i, (target, key) in enumerate(zip(names, keys, strict=True)):
         run = None if target in plan.spec.references else Path(target)
         pid = policy_id(key, run)
@@ -251,6 +256,8 @@ def evaluate_missing(
             {"target": target, "policy_id": pid, "label": key.label, "key": asdict(key)}
         )
         for s in specs:
+            for other in others:
+                taken += store.take_from(other, pid, sids[s.family], s.episodes)
             have = store.flown(pid, sids[s.family])
             stored += len(have & set(range(s.episodes)))
             for block in missing_runs(have, s.episodes):
@@ -265,6 +272,8 @@ def evaluate_missing(
         "compare": [{"name": n, "a": a, "b": b} for n, a, b in plan.spec.comparisons],
     }
     total = sum(len(j[3]) for j in jobs)
+    if taken:
+        console.print(f"took {taken} episodes from the included suites' stores")
     if not jobs:
         return 0, stored, record
     console.print(f"closed loop: {total} episodes to fly, {stored} already in the store")

@@ -14,6 +14,7 @@ and ``leaderboard.json`` beside the store.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 from collections.abc import Sequence
 from pathlib import Path
@@ -64,14 +65,18 @@ def suite_episodes(
         raise ConfigError(f"--family {family}: the suite flew {', '.join(record['specs'])}")
     if task is not None and task != protocol["task"]:
         raise ConfigError(f"--task {task}: the suite flew the {protocol['task']} task")
-    wanted = [
-        (p["policy_id"], sid, int(protocol["episodes"]))
-        for p in record["policies"]
-        for fam, sid in record["specs"].items()
-        if family in (None, fam)
-    ]
-    episodes = store.records(wanted)
-    expected = len(wanted) * int(protocol["episodes"])
+    n = int(protocol["episodes"])
+    sids = [sid for fam, sid in record["specs"].items() if family in (None, fam)]
+    episodes: list[EpisodeRecord] = []
+    for p in record["policies"]:
+        # the plan names each policy: an episode flown for another suite (an included one,
+        # where the label's tag may differ) is shown under this suite's label
+        label, recipe = p.get("label"), (p.get("key") or {}).get("recipe")
+        episodes += [
+            dataclasses.replace(e, policy=label or e.policy, recipe=recipe or e.recipe)
+            for e in store.records([(p["policy_id"], sid, n) for sid in sids])
+        ]
+    expected = len(record["policies"]) * len(sids) * n
     if len(episodes) != expected:
         raise ConfigError(
             f"{store.root}: holds {len(episodes)} of the {expected} episodes the "

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from rlnav.runs.recipe import set_text
-from rlnav.suite.spec import RunGrid, SuiteSpec
+from rlnav.suite.spec import RunGrid, SuiteSpec, init_source
 from rlnav.world.config import ConfigError
 
 HASH_CHARS = 10
@@ -66,6 +66,7 @@ class Unit:
     seed: int = -1
     recipe: str = "-"  # a run's recipe identity less its seed (its table rows pool seeds by it)
     frames: int = 1
+    tag: str = ""  # the suite's name for a run's recipe (its label's tag; not in its hash)
 
     def finished(self) -> bool:
         """Whether the folder already holds what the unit makes."""
@@ -173,9 +174,15 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
     units: dict[Path, Unit] = {}
     trained: dict[tuple[str, str, int], list[Unit]] = {}
 
-    def add(unit: Unit) -> Unit:
-        units.setdefault(unit.folder, unit)
-        return unit
+    def add(unit: Unit, where: str = "") -> Unit:
+        known = units.setdefault(unit.folder, unit)
+        if known.tag != unit.tag:
+            raise ConfigError(
+                f"{where}: {unit.label} is a run another entry makes too, tagged "
+                f"{known.tag or '(no tag)'!r} there and {unit.tag or '(no tag)'!r} here; "
+                "tag it the same or not at all"
+            )
+        return known
 
     # algos others start from come first, so their folders (and hashes) are known
     order = sorted(spec.grids, key=lambda g: 1 if g.init_from else 0)
@@ -193,12 +200,18 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                     needs.append(setting_unit[1].folder)
                     inputs[setting_unit[0]] = setting_unit[1].folder.name
                 if grid.init_from:
-                    parents = trained.get((grid.init_from, backbone, seed), [])
+                    source = init_source(grid.init_from)
+                    parents = [
+                        u for u in trained.get((source[0], backbone, seed), [])
+                        if u.tag == source[1]
+                    ]
                     if len(parents) != 1:
                         raise ConfigError(
                             f"{grid.where}.init_from = {grid.init_from!r}: "
                             + ("no" if not parents else f"{len(parents)}")
                             + f" {grid.init_from} runs of backbone {backbone} seed {seed} here"
+                            + (" (tag the recipes apart: init_from: 'ALGO [TAG]')"
+                               if len(parents) > 1 else "")
                         )
                     sets["init_from"] = str(parents[0].folder)
                     needs.append(parents[0].folder)
@@ -240,9 +253,13 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                         seed,
                         recipe_id,
                         int(recipe.get("frames", 1)),
-                    )
+                        grid.tag,
+                    ),
+                    grid.where,
                 )
-                trained.setdefault((grid.algo, backbone, seed), []).append(unit)
+                same = trained.setdefault((grid.algo, backbone, seed), [])
+                if unit not in same:  # an included suite's identical run is one run
+                    same.append(unit)
     runs = [u for u in units.values() if u.kind == "train"]
     made = [u for u in units.values() if u.kind != "train"]
     return Plan(spec, work, tuple(made + _ordered(runs) + _offline_units(spec, work, runs)))

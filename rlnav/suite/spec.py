@@ -22,7 +22,10 @@
         seeds: [0]
         set: {backbone_mode: frozen, total_timesteps: 20000}
         init_from: supervised        # each seed starts from the suite's supervised run of
-                                     # the same backbone and seed
+                                     # the same backbone and seed ("supervised [goal]": the
+                                     # one tagged goal)
+        tag: corridor                # optional: shown after the label, "ppo two-stage/frozen
+                                     # [corridor]", to tell this recipe from the algo's others
     evaluate:                        # the protocol: the same episodes for every policy
       families: [corridor, office]
       task: route
@@ -58,7 +61,8 @@ TOP_KEYS = (
     "name", "include", "threads", "references", "runs", "evaluate", "compare", "offline"
 )
 COMPARE_KEYS = ("name", "a", "b")
-RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from")
+RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from", "tag")
+MAX_TAG_CHARS = 40
 DEMO_KEYS = ("family", "episodes", "seed", "task", "images", "size")
 
 
@@ -73,6 +77,7 @@ class RunGrid:
     demos: dict[str, Any] | None = None  # BC: the demos to record (DemoSpec keywords)
     init_from: str = ""  # an algo of this suite whose run of the same backbone and seed starts it
     where: str = ""  # "FILE: runs[i]" for messages
+    tag: str = ""  # the label's tag (``algo backbone [tag]``); not part of the runs' identity
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,16 @@ class SuiteSpec:
     threads: int = 1
     comparisons: tuple[tuple[str, str, str], ...] = ()  # (name, label a, label b)
     offline: OfflineProtocol | None = None
+    includes: tuple[Path, ...] = ()  # every suite file it includes, however deep
+
+
+def init_source(text: str) -> tuple[str, str]:
+    """(algo, tag) of a run entry's ``init_from``: ``supervised`` or ``supervised [goal]``."""
+    text = text.strip()
+    if text.endswith("]") and " [" in text:
+        algo, tag = text[:-1].split(" [", 1)
+        return algo.strip(), tag.strip()
+    return text, ""
 
 
 def _expect(ok: bool, path: Path, key: str, value: Any, what: str) -> None:
@@ -195,8 +210,19 @@ def _grid(path: Path, i: int, raw: Any) -> RunGrid:
     _expect(isinstance(init_from, str), path, f"{where}.init_from", init_from, "an algo's name")
     if init_from and "init_from" in settings:
         raise ConfigError(f"{path}: key '{where}.set.init_from': give init_from once")
+    tag = raw.get("tag", "")
+    _expect(
+        isinstance(tag, str)
+        and len(tag) <= MAX_TAG_CHARS
+        and all(c.isalnum() or c in " -_.+=" for c in tag),
+        path,
+        f"{where}.tag",
+        tag,
+        f"a short name (up to {MAX_TAG_CHARS} letters, digits, spaces and - _ . + =)",
+    )
     grid = RunGrid(
-        algo, backbones, tuple(seeds), dict(settings), demos, init_from, f"{path}: {where}"
+        algo, backbones, tuple(seeds), dict(settings), demos, init_from, f"{path}: {where}",
+        tag.strip(),
     )
     plugin = get_algo(algo)
     try:  # the recipe's own checks, each error named by the suite's key
@@ -257,6 +283,7 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
     )
     grids: list[RunGrid] = []
     references: list[str] = []
+    includes: list[Path] = []
     include = raw.get("include", []) or []
     for other in _names(path, "include", include):
         if _depth >= MAX_INCLUDE_DEPTH:
@@ -264,6 +291,7 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
         inner = load_suite((path.parent / other), _depth + 1)
         grids += inner.grids
         references += inner.references
+        includes += [inner.path.resolve(), *inner.includes]
     for ref in _names(path, "references", raw.get("references", []) or []):
         _expect(
             ref in REFERENCE_NAMES,
@@ -281,10 +309,16 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
     protocol = _protocol(path, raw.get("evaluate", {}) or {})
     threads = raw.get("threads", 1)
     _expect(is_whole(threads, 1, 64), path, "threads", threads, "a whole number in [1, 64]")
-    algos = {g.algo for g in grids}
     for g in grids:
-        if g.init_from and g.init_from not in algos:
-            raise ConfigError(f"{g.where}.init_from = {g.init_from!r}: no such algo's runs here")
+        if not g.init_from:
+            continue
+        algo, tag = init_source(g.init_from)
+        if not any(h.algo == algo and h.tag == tag for h in grids):
+            tagged = sorted({f"{h.algo} [{h.tag}]" if h.tag else h.algo for h in grids})
+            raise ConfigError(
+                f"{g.where}.init_from = {g.init_from!r}: no such runs here (the suite's runs: "
+                + ", ".join(tagged) + ")"
+            )
     comparisons = []
     entries = raw.get("compare", []) or []
     _expect(isinstance(entries, list), path, "compare", entries, "a list of {name, a, b}")
@@ -309,6 +343,7 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
         threads,
         tuple(comparisons),
         _offline(path, raw.get("offline")),
+        tuple(dict.fromkeys(includes)),
     )
 
 

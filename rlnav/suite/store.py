@@ -125,6 +125,32 @@ class EpisodeStore:
             pq.write_table(table, tmp, compression="zstd")
         return path
 
+    def take_from(self, other: EpisodeStore, pid: str, sid: str, episodes: int) -> int:
+        """Copy ``other``'s files of policy ``pid`` and spec ``sid`` that lie within the first
+        ``episodes`` and overlap nothing this store holds; returns the episodes copied. Equal
+        ids are equal episodes (the ids hash the weights, the recipe, the family's file and
+        rlnav's version), so an included suite's flights need not be flown again."""
+        import shutil
+
+        from rlnav.core.files import replacing
+
+        if Path(other.root).resolve() == self.root.resolve():
+            return 0
+        have = self.flown(pid, sid)
+        copied = 0
+        for path in other._files(pid, sid):
+            first, count = _span(path)
+            span = set(range(first, first + count))
+            if first + count > episodes or span & have:
+                continue
+            dest = self.root / pid / sid / path.name
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            with replacing(dest) as tmp:
+                shutil.copyfile(path, tmp)
+            have |= span
+            copied += count
+        return copied
+
     def records(self, wanted: Iterable[tuple[str, str, int]] | None = None) -> list[EpisodeRecord]:
         """Every stored episode (or those of ``wanted``: (policy id, spec id, episodes) —
         the first N episodes of each), as records, in policy, spec and episode order."""
