@@ -19,9 +19,8 @@ from rich.console import Console
 from rlnav.eval.closed_loop import EvalSpec
 from rlnav.eval.figures import metric_bars
 from rlnav.eval.run import evaluate_targets, print_summary, resolve_all, write_results
-from rlnav.sim.viz import save_png, stack_rows, world_sheet
-from rlnav.world.config import known_families, load_family
-from rlnav.world.families import generate_world
+from rlnav.sim.viz import family_gallery, save_png
+from rlnav.world.config import known_families
 
 REFERENCES = ("random", "straight", "route-follower", "expert")
 SUPERVISED_BACKBONES = ("two-stage", "direct-rgb")
@@ -29,12 +28,7 @@ SUPERVISED_BACKBONES = ("two-stage", "direct-rgb")
 
 def gallery(out: Path, families: list[str]) -> Path:
     """One sheet per family (its first test world): top-down view, RGB, depth, normals."""
-    sheets = []
-    for family in families:
-        config = load_family(family)
-        world = generate_world(config, config.splits["test"].start)
-        sheets.append(world_sheet(world, title=f"{family}: test world {world.seed}"))
-    return save_png(out / "gallery.png", stack_rows(sheets))
+    return save_png(out / "gallery.png", family_gallery(families, "test"))
 
 
 def train_supervised_runs(

@@ -86,6 +86,29 @@ def test_bad_yaml_key_from_the_command_line(tmp_path) -> None:
     assert "params.segment_lenght_m" in proc.stderr and "segment_length_m" in proc.stderr
 
 
+def test_env_gallery_draws_one_sheet_per_family_as_env_show_does(tmp_path, capsys) -> None:
+    from rlnav.sim.viz import world_sheet
+    from rlnav.world.config import load_family
+    from rlnav.world.families import generate_world
+
+    out = tmp_path / "gallery.png"
+    assert main(["env", "gallery", "--families", "corridor,building", "--out", str(out)]) == 0
+    image = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB)
+    sheets = []
+    for family in ("corridor", "building"):
+        config = load_family(family)
+        world = generate_world(config, config.splits["test"].start)
+        sheets.append(world_sheet(world, title=f"{family}: test world {world.seed}"))
+    # the two sheets, 8 white rows apart, each exactly as world_sheet draws it
+    corridor, building = sheets
+    assert image.shape[0] == corridor.shape[0] + 8 + building.shape[0]
+    assert (image[: corridor.shape[0], : corridor.shape[1]] == corridor).all()
+    assert (image[-building.shape[0]:, : building.shape[1]] == building).all()
+    assert main(["env", "gallery", "--families", "corridor,atrium", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "atrium" in err[0]
+
+
 def test_bench_env_smoke(capsys) -> None:
     assert main(["bench", "env", "--repeats", "1", "--seconds", "0.05"]) == 0
     out = capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""``rlnav env list | show``: the registered envs and a look at a world."""
+"""``rlnav env list | show | gallery``: the registered envs and a look at their worlds."""
 
 from __future__ import annotations
 
@@ -61,6 +61,24 @@ def _cmd_env_show(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _cmd_env_gallery(args: argparse.Namespace, console: Console) -> int:
+    from rlnav.sim.viz import family_gallery, save_png
+    from rlnav.world.config import known_families
+
+    # default: the route families as `rlnav compare` shows them, then the flight test's
+    last = ("mixed", "building")
+    families = (
+        args.families.split(",")
+        if args.families
+        else [f for f in known_families() if f not in last] + list(last)
+    )
+    for family in families:
+        load_family(family)  # an unknown name is one line before anything is drawn
+    path = save_png(args.out, family_gallery(families, args.split))
+    console.print(f"wrote {path} ({len(families)} families: {', '.join(families)})")
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """This group's subcommands."""
     env = sub.add_parser("env", help="inspect the envs").add_subparsers(
@@ -76,5 +94,10 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     show.add_argument("--textureless", action="store_true")
     show.add_argument("--moving-obstacles", type=int, default=0)
     show.set_defaults(func=_cmd_env_show)
+    gallery = env.add_parser("gallery", help="one world of every family, each as env show draws it")
+    gallery.add_argument("--out", required=True, help="PNG file to write")
+    gallery.add_argument("--families", default="", help="comma-separated (default: every built-in)")
+    gallery.add_argument("--split", default="test", choices=("train", "val", "test"))
+    gallery.set_defaults(func=_cmd_env_gallery)
 
 

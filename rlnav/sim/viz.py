@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,19 @@ def world_sheet(
         ],
         1,
     )
+
+
+def family_gallery(families: Sequence[str], split: str = "test") -> np.ndarray:
+    """One :func:`world_sheet` per family (its split's first world), stacked (uint8 RGB)."""
+    from rlnav.world.config import load_family
+    from rlnav.world.families import generate_world
+
+    sheets = []
+    for family in families:
+        config = load_family(family)
+        world = generate_world(config, config.splits[split].start)
+        sheets.append(world_sheet(world, title=f"{config.name}: {split} world {world.seed}"))
+    return stack_rows(sheets)
 
 
 def stack_rows(images: list[np.ndarray], gap: int = 8) -> np.ndarray:
