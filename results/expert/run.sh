@@ -11,3 +11,4 @@ for split in train test; do
       --out results/expert/$split-$task
   done
 done
+python results/expert/table.py > /dev/null  # results/expert/table.md, in docs/evaluation.md
