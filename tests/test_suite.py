@@ -170,6 +170,18 @@ runs:
         resolve(load_suite(outer), tmp_path / "w")
 
 
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[1] / "results").glob("*/suite.yaml")),
+    ids=lambda p: p.parent.name)
+def test_every_committed_suite_file_loads_and_resolves(path, tmp_path) -> None:
+    """The committed suites (their includes, tags and init_from sources) resolve into units
+    without training anything; a run's folder is the same wherever the suite is read from."""
+    plan = resolve(load_suite(path), tmp_path / "w")
+    assert plan.runs or plan.spec.references
+    again = resolve(load_suite(path.resolve()), tmp_path / "w")
+    assert [u.folder for u in plan.units] == [u.folder for u in again.units]
+
+
 def test_the_leaderboard_names_each_policy_as_the_plan_does(tmp_path) -> None:
     """Episodes stored under another label (flown for an included suite) are shown under the
     plan's label and recipe."""
