@@ -5,7 +5,8 @@ kinematically from the current pose, scores each by the route progress it makes,
 keeps and how far it strays from the route, and flies the first primitive of the best one
 (receding horizon, re-planned every step as the camera policies are). Clearance comes from a
 Euclidean distance transform (scipy) of the world's obstacles rasterised at 4 cm, computed once per
-world; moving obstacles are checked at the time the robot would pass.
+world (:mod:`rlnav.sim.clearance`); moving obstacles are checked at the time the robot would
+pass.
 """
 
 from __future__ import annotations
@@ -14,18 +15,16 @@ import itertools
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from rlnav.agents.base import PRIVILEGED_KEY
 from rlnav.core import libm
+from rlnav.sim.clearance import distance_field
 from rlnav.sim.env import PrivilegedView
 from rlnav.sim.physics import SPEED_M_S
 from rlnav.sim.primitives import PrimitiveSet
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
-GRID_M = 0.04  # distance-field resolution
 SAMPLES_PER_STEP = 5  # clearance checks along each committed segment
 
 
@@ -45,32 +44,6 @@ class ExpertParams:
     comfort_m: float = 0.35
     clearance_weight: float = 6.0
     lateral_weight: float = 0.15
-
-
-class DistanceField:
-    """Distance (m) from any point to the nearest static obstacle of a world (EDT grid)."""
-
-    def __init__(self, world: World, resolution: float = GRID_M) -> None:
-        xmin, ymin, xmax, ymax = world.bounds
-        pad = 1.0
-        self.origin = np.array([xmin - pad, ymin - pad])
-        self.resolution = resolution
-        w = int(np.ceil((xmax - xmin + 2 * pad) / resolution)) + 1
-        h = int(np.ceil((ymax - ymin + 2 * pad) / resolution)) + 1
-        free = np.ones((h, w), np.uint8)
-        for poly in world.obstacles:
-            pix = np.round((poly - self.origin) / resolution).astype(np.int32)
-            cv2.fillConvexPoly(free, pix, 0)
-        self.grid = distance_transform_edt(free).astype(np.float32) * resolution
-
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        """Distance (m) at points (..., 2); outside the grid: 0 (treated as blocked)."""
-        idx = np.round((points - self.origin) / self.resolution).astype(np.int64)
-        h, w = self.grid.shape
-        inside = (idx[..., 0] >= 0) & (idx[..., 0] < w) & (idx[..., 1] >= 0) & (idx[..., 1] < h)
-        out = np.zeros(points.shape[:-1], np.float32)
-        out[inside] = self.grid[idx[..., 1][inside], idx[..., 0][inside]]
-        return out
 
 
 def _compose(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -96,14 +69,6 @@ class Expert:
     def reset(self, seed: int | None = None) -> None:
         pass
 
-    @staticmethod
-    def _field(world: World) -> DistanceField:
-        """The world's distance field, made once per world object (:attr:`World.memo`)."""
-        if "expert.distance_field" not in world.memo:
-            world.memo["expert.distance_field"] = DistanceField(world)
-        field: DistanceField = world.memo["expert.distance_field"]
-        return field
-
     def _samples(self, primitives: PrimitiveSet, commit: float) -> np.ndarray:
         """Local poses (P, SAMPLES_PER_STEP, 3) along each primitive's first ``commit`` metres."""
         key = (primitives, commit)  # by value: equal sets sample alike
@@ -121,7 +86,7 @@ class Expert:
         p = self.params
         n = len(view.primitives)
         table = self._samples(view.primitives, view.commit_length)  # (P, K, 3)
-        field = self._field(view.world)
+        field = distance_field(view.world)
         seqs = np.array(list(itertools.product(range(n), repeat=p.depth)))  # (S, D)
         pose = np.broadcast_to(view.pose, (len(seqs), 3)).copy()
         first_hit: np.ndarray = np.full(len(seqs), p.depth, np.int64)  # first collision's step

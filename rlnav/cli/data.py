@@ -256,7 +256,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     dm.add_argument("--seed", type=int, default=0)
     dm.add_argument("--task", default="route", choices=("route", "roam"))
     dm.add_argument("--split", default="train", choices=("train", "val", "test"))
-    dm.add_argument("--images", default="rgb", help="rgb plus optionally depth,normal")
+    dm.add_argument("--images", default="rgb", help="rgb plus optionally depth,normal,map")
     dm.add_argument("--size", type=size_arg, default=(64, 80), help="camera HxW (default 64x80)")
     dm.add_argument("--out", required=True, help="dataset root (a rerun resumes)")
     dm.set_defaults(func=_cmd_data_demos)

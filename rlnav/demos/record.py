@@ -7,6 +7,8 @@ labelling (DAgger); ``append_episodes`` adds such episodes to a dataset. Feature
     observation.images.rgb  (H, W, 3) image   the camera (PNG in the parquet files)
     observation.depth       (H, W, 1) float32 metres, when asked
     observation.normal      (H, W, 3) float32 unit normals, when asked
+    observation.map         (H, W, 1) float32 clearance around the robot, m (privileged), when
+                            asked
     observation.goal        (2,) float32      distance (m) and bearing (rad) of the route 2 m ahead
     action                  (1,) int64        the expert's primitive for this observation
     flown_action            (1,) int64        the primitive flown (= action for expert demos)
@@ -47,7 +49,7 @@ SPEC_FILE = "rlnav_demos.json"  # in meta/: how the dataset was made
 CHUNK_EPISODES = 50
 IMAGE_NAMES = ["height", "width", "channels"]
 TASK_PROMPTS = {"route": "fly to the end of the route", "roam": "fly without a collision"}
-DEMO_IMAGES = ("rgb", "depth", "normal")
+DEMO_IMAGES = ("rgb", "depth", "normal", "map")  # map: rlnav.sim.clearance, privileged
 
 
 @dataclass(frozen=True)
@@ -80,7 +82,8 @@ class DemoSpec:
         bad = [k for k in self.images if k not in DEMO_IMAGES]
         if bad or "rgb" not in self.images:
             raise DatasetError(
-                f"--images {','.join(self.images)}: expected rgb and optionally depth, normal"
+                f"--images {','.join(self.images)}: expected rgb and optionally depth, normal, "
+                "map"
             )
         if self.task not in TASK_PROMPTS:
             raise DatasetError(f"--task {self.task}: expected route or roam")
@@ -136,6 +139,8 @@ def features(spec: DemoSpec) -> dict[str, dict[str, Any]]:
         out["observation.depth"] = {"dtype": "float32", "shape": (h, w, 1), "names": IMAGE_NAMES}
     if "normal" in spec.images:
         out["observation.normal"] = {"dtype": "float32", "shape": (h, w, 3), "names": IMAGE_NAMES}
+    if "map" in spec.images:
+        out["observation.map"] = {"dtype": "float32", "shape": (h, w, 1), "names": IMAGE_NAMES}
     scalar = {"shape": (1,), "names": None}
     out |= {
         "observation.goal": {
@@ -186,6 +191,8 @@ def fly_labelled(
             )
         if "normal" in obs:
             frame["observation.normal"] = np.asarray(obs["normal"], np.float32).copy()
+        if "map" in obs:
+            frame["observation.map"] = np.asarray(obs["map"], np.float32).copy()
         frame["observation.goal"] = np.asarray(obs["goal"], np.float32).copy()
         obs, reward, terminated, truncated, info = env.step(flown)
         done = bool(terminated or truncated)

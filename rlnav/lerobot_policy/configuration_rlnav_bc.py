@@ -20,6 +20,7 @@ FEATURE_OF = {
     "rgb": IMAGE_KEY,
     "depth": "observation.depth",
     "normal": "observation.normal",
+    "map": "observation.map",
     "goal": GOAL_KEY,
 }
 

@@ -53,7 +53,7 @@ def mirrored(batch: dict[str, Tensor], flip: Tensor, n_primitives: int) -> dict[
         rgb = out[IMAGE_KEY].clone()
         rgb[flip] = rgb[flip].flip(-1)
         out[IMAGE_KEY] = rgb
-    for name in ("depth", "normal"):  # (B, [K,] H, W, C)
+    for name in ("depth", "normal", "map"):  # (B, [K,] H, W, C)
         key = FEATURE_OF[name]
         if key in out:
             v = out[key].clone()
@@ -73,7 +73,7 @@ def mirrored(batch: dict[str, Tensor], flip: Tensor, n_primitives: int) -> dict[
 
 def image_hw(config: RlnavBCConfig) -> tuple[int, int]:
     """(height, width) of the backbone's first image feature: VISUAL features are (C, H, W),
-    float array features (depth, normal) (H, W, C)."""
+    float array features (depth, normal, map) (H, W, C)."""
     key = FEATURE_OF[get_backbone(config.backbone).obs_keys[0]]
     ft = (config.input_features or {})[key]
     shape = tuple(ft.shape)

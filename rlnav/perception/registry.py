@@ -33,6 +33,7 @@ from torch import Tensor, nn
 from rlnav.data.batch import scaled_goal
 from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
 from rlnav.perception.nets import DepthNormalNet, PathNet
+from rlnav.sim.clearance import MAP_CLIP_M
 
 ENTRY_POINT_GROUP = "rlnav.backbones"
 MODES = ("scratch", "finetune", "frozen")
@@ -115,6 +116,7 @@ def _space(keys: tuple[str, ...], height: int, width: int) -> gym.spaces.Dict:
         "rgb": gym.spaces.Box(0, 255, (height, width, 3), np.uint8),
         "depth": gym.spaces.Box(0.0, MAX_DEPTH_M, (height, width, 1), np.float32),
         "normal": gym.spaces.Box(-1.0, 1.0, (height, width, 3), np.float32),
+        "map": gym.spaces.Box(0.0, MAP_CLIP_M, (height, width, 1), np.float32),
     }
     return gym.spaces.Dict({k: boxes[k] for k in keys})
 
@@ -312,6 +314,25 @@ class DirectRGBBackbone(Backbone):
 
     def forward(self, obs: dict[str, Tensor]) -> Tensor:
         return self.net(to_chw(obs["rgb"], 3))
+
+
+@register_backbone("privileged-map")
+class PrivilegedMapBackbone(Backbone):
+    """The privileged-state policy's backbone: the expert's own input, learned. It reads the
+    ``map`` observation (the static obstacles' clearance around the robot, metres, robot at
+    the bottom centre; :func:`rlnav.sim.clearance.egocentric_map`), not the camera, through
+    the stage-2 network with one branch; with the goal observation beside it (the algos add
+    it) it sees what the expert plans from, less the moving obstacles. A ceiling for every
+    algo: what it fails, deciding fails, not seeing."""
+
+    obs_keys: ClassVar[tuple[str, ...]] = ("map",)
+
+    def build(self) -> None:
+        self.net = PathNet(1, self.height, self.width, features_dim=self.features_dim)
+
+    def forward(self, obs: dict[str, Tensor]) -> Tensor:
+        clearance = (to_chw(obs["map"], 1) / MAP_CLIP_M).clamp(0.0, 1.0)
+        return self.net(clearance.expand(-1, 3, -1, -1))
 
 
 @register_backbone("nature-cnn")

@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rlnav.sim.camera import NYU_KINECT_HFOV_DEG, Camera, CameraSpec, Frame, Scene
+from rlnav.sim.clearance import MAP_CLIP_M, egocentric_map
 from rlnav.sim.physics import Simulator
 from rlnav.sim.prefetch import WorldPrefetcher
 from rlnav.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveSet, max_dispersion_set
@@ -102,10 +103,13 @@ class NavEnv(gym.Env):
     ## Observation Space
     ``rgb`` (H, W, 3) uint8 by default; with several ``obs_keys`` a ``Dict`` of any of
     ``rgb``, ``depth`` (H, W, 1) float32 metres in [0, max range] and ``normal`` (H, W, 3)
-    float32 unit vectors in the camera frame (OpenCV axes: x right, y down, z forward).
-    With ``goal=True`` the Dict also holds ``goal`` (2,) float32: the distance (m) and the
-    bearing (rad, positive to the left) of the route point 2 m ahead of the robot, as Habitat's
-    PointGoal GPS+compass sensor gives.
+    float32 unit vectors in the camera frame (OpenCV axes: x right, y down, z forward), and
+    the privileged ``map`` (H, W, 1) float32: the static obstacles' clearance (m, clipped at
+    2) around the robot, 0.1 m a pixel, the robot at the bottom centre facing up
+    (:func:`rlnav.sim.clearance.egocentric_map`; what a privileged-state policy reads, never a
+    camera policy). With ``goal=True`` the Dict also holds ``goal`` (2,) float32: the distance
+    (m) and the bearing (rad, positive to the left) of the route point 2 m ahead of the robot,
+    as Habitat's PointGoal GPS+compass sensor gives.
 
     ## Tasks
     ``route`` (default): reach the route's end. ``roam`` (the paper's flight test): fly
@@ -142,7 +146,7 @@ class NavEnv(gym.Env):
     | moving_obstacles | int | 0 | boxes patrolling across the route |
     | max_steps | int or None | None | None: route 3 x length / commit + 10; roam 60 (building 1k) |
     | primitives | int or PrimitiveSet | 5 | 5: the authors' set; other odd n: max dispersion |
-    | info_images | list | () | "depth" and / or "normal" to add true images to ``info`` |
+    | info_images | list | () | "depth", "normal", "map" (or "rgb") to add to ``info`` |
     | collision_penalty | float | 10.0 | subtracted on a collision |
     | time_cost | float | 0.01 | subtracted every step |
     | task | str | "route" | "route" or "roam" |
@@ -245,6 +249,7 @@ class NavEnv(gym.Env):
             "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
             "depth": spaces.Box(0.0, max_depth, (h, w, 1), np.float32),
             "normal": spaces.Box(-1.0, 1.0, (h, w, 3), np.float32),
+            "map": spaces.Box(0.0, MAP_CLIP_M, (h, w, 1), np.float32),
         }
         goal_box = spaces.Box(
             np.array([0.0, -math.pi], np.float32), np.array([GOAL_MAX_M, math.pi], np.float32)
@@ -263,6 +268,7 @@ class NavEnv(gym.Env):
         self.world: World | None = None
         self._sim: Simulator | None = None
         self._frame: Frame | None = None
+        self._map = np.zeros((0, 0, 1), np.float32)  # the last map observation
         self._resets = 0
 
     # -- world management ------------------------------------------------------------------
@@ -483,6 +489,10 @@ class NavEnv(gym.Env):
         frame = self.camera.render(self._scene, self._sim.pose, rgb="rgb" in self.obs_keys)
         self._frame = frame
         images = {"rgb": frame.rgb, "depth": frame.depth[..., None], "normal": frame.normal}
+        if "map" in self.obs_keys or "map" in self.info_images:
+            assert self.world is not None
+            h, w = frame.depth.shape
+            images["map"] = self._map = egocentric_map(self.world, self._sim.pose, h, w)
         if self.dict_obs:
             obs = {k: images[k].copy() for k in self.obs_keys}
             if self.goal:
@@ -514,5 +524,10 @@ class NavEnv(gym.Env):
         }
         for key in self.info_images:
             frame = self.frame
-            info[key] = (frame.depth if key == "depth" else frame.normal).copy()
+            if key == "map":
+                info[key] = self._map.copy()
+            elif key == "rgb":
+                info[key] = frame.rgb.copy()
+            else:
+                info[key] = (frame.depth if key == "depth" else frame.normal).copy()
         return info

@@ -14,7 +14,7 @@ from rlnav.core.settings import setting, settings_from
 from rlnav.sim.camera import NYU_KINECT_HFOV_DEG
 from rlnav.world.config import MAX_SEED, SPLITS
 
-OBS_KEYS = ("rgb", "depth", "normal")
+OBS_KEYS = ("rgb", "depth", "normal", "map")  # map: privileged (rlnav.sim.clearance)
 TEXTURES = ("random", "textureless")
 TASKS = ("route", "roam")
 RENDER_VIEWS = ("topdown", "camera", "both")
@@ -39,7 +39,9 @@ class EnvSettings:
         [64, 80], 8, MAX_IMAGE_PX, "camera image [height, width], px", length=2
     )
     fov: float = setting(NYU_KINECT_HFOV_DEG, 10.0, 170.0, "horizontal field of view, degrees")
-    obs_keys: list[str] = setting(["rgb"], doc="observed images", choices=OBS_KEYS, length=(1, 3))
+    obs_keys: list[str] = setting(
+        ["rgb"], doc="observed images", choices=OBS_KEYS, length=(1, len(OBS_KEYS))
+    )
     commit_length: float = setting(
         0.5, 0.0, MAX_COMMIT_M, "metres flown per decision", low_open=True
     )
@@ -48,7 +50,7 @@ class EnvSettings:
     max_steps: int | None = setting(None, 1, MAX_EPISODE_STEPS, "decisions per episode")
     primitives: int = setting(5, 1, MAX_PRIMITIVES, "motion primitives (odd)")
     info_images: list[str] = setting(
-        [], doc="images returned in info", choices=OBS_KEYS, length=(0, 3)
+        [], doc="images returned in info", choices=OBS_KEYS, length=(0, len(OBS_KEYS))
     )
     collision_penalty: float = setting(10.0, 0.0, 1e6, "reward lost on a collision")
     time_cost: float = setting(0.01, 0.0, 1e3, "reward lost per decision")

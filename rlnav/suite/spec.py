@@ -53,7 +53,7 @@ from typing import Any
 
 from rlnav.core.json_values import is_whole
 from rlnav.core.settings import ConfigError, setting, settings_from, shown, unknown_key_error
-from rlnav.sim.settings import TASKS
+from rlnav.sim.settings import OBS_KEYS, TASKS
 from rlnav.world.config import SPLITS, read_yaml
 
 MAX_INCLUDE_DEPTH = 8
@@ -194,13 +194,11 @@ def _grid(path: Path, i: int, raw: Any) -> RunGrid:
             raise ConfigError(f"{path}: key '{where}.demos': only bc runs train on demos")
         images = demos.get("images", ["rgb"])
         if not (
-            isinstance(images, list)
-            and "rgb" in images
-            and set(images) <= {"rgb", "depth", "normal"}
+            isinstance(images, list) and "rgb" in images and set(images) <= set(OBS_KEYS)
         ):
             raise ConfigError(
                 f"{path}: key '{where}.demos.images' = {images!r}; expected a list of rgb and "
-                "optionally depth, normal (a demo records the RGB a camera policy reads)"
+                "optionally depth, normal, map (a demo records the RGB a camera policy reads)"
             )
         if "dataset" in settings:
             raise ConfigError(

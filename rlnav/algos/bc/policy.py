@@ -27,7 +27,7 @@ def lerobot_batch(obs: dict[str, np.ndarray], keys: tuple[str, ...]) -> dict[str
         arr = np.asarray(obs[key])
         if key == "rgb":
             out[FEATURE_OF[key]] = torch.from_numpy(arr).permute(0, 3, 1, 2).float() / 255.0
-        elif key == "depth":
+        elif key in ("depth", "map"):
             out[FEATURE_OF[key]] = torch.from_numpy(
                 np.ascontiguousarray(arr, np.float32).reshape(*arr.shape[:3], 1)
             )

@@ -101,6 +101,7 @@ class FrameCache:
             "rgb": [],
             "depth": [],
             "normal": [],
+            "map": [],
             "goal": [],
             "action": [],
             "start": [],
@@ -109,7 +110,7 @@ class FrameCache:
         for i in range(self.n):
             item = ds[i]
             arrays["rgb"].append((item["observation.images.rgb"] * 255.0).round().to(torch.uint8))
-            for k in ("depth", "normal"):
+            for k in ("depth", "normal", "map"):
                 if k in keys:
                     arrays[k].append(item[f"observation.{k}"])
             arrays["goal"].append(item["observation.goal"])
@@ -159,7 +160,9 @@ class FrameCache:
         goal = self.data["goal"][rows].clone()
         action = self.data["action"][idx].clone()
         out: dict[str, torch.Tensor] = {}
-        extra = {k: self.data[k][rows].clone() for k in ("depth", "normal") if k in self.data}
+        extra = {
+            k: self.data[k][rows].clone() for k in ("depth", "normal", "map") if k in self.data
+        }
         out["observation.images.rgb"] = rgb
         for key, v in extra.items():
             out[f"observation.{key}"] = v
