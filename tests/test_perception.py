@@ -107,7 +107,7 @@ def test_frozen_mode_has_no_gradients() -> None:
 
 
 def test_unknown_backbone_lists_known() -> None:
-    with pytest.raises(KeyError, match="known: direct-rgb, nature-cnn, oracle, two-stage"):
+    with pytest.raises(KeyError, match="known: direct-rgb, nature-cnn, oracle, privileged-map, two-stage"):
         get_backbone("resnet-9000")
 
 
