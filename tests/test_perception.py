@@ -107,7 +107,8 @@ def test_frozen_mode_has_no_gradients() -> None:
 
 
 def test_unknown_backbone_lists_known() -> None:
-    with pytest.raises(KeyError, match="known: direct-rgb, nature-cnn, oracle, privileged-map, two-stage"):
+    known = "known: direct-rgb, nature-cnn, oracle, privileged-map, two-stage"
+    with pytest.raises(KeyError, match=known):
         get_backbone("resnet-9000")
 
 
