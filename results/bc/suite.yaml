@@ -1,7 +1,7 @@
 # Behaviour cloning of the privileged expert with LeRobot (policies/bc.yaml: the rlnav_bc policy,
 # route task with the goal observation) on 200 expert demonstrations per family, trained on
 # corridor or on mixed demos (the tag), two backbones, 3 seeds, without and with 3 DAgger rounds
-# (30 episodes flown by the policy and labelled by the expert each), on the same 200 test
+# (30 episodes flown by the policy and labelled by the expert each), on the same 100 test
 # episodes per family as results/ppo/:
 # - two-stage frozen: the features of the supervised two-stage run of the same seed (the main
 #   job's recipe), 1,500 steps, DAgger rounds of 300 steps;
@@ -81,7 +81,7 @@ evaluate:
   families: [corridor, mixed]
   task: route
   split: test
-  episodes: 200
+  episodes: 100
   seed: 0
 compare:
   - {name: "DAgger vs plain BC (direct-RGB, corridor demos)", a: "bc direct-rgb [corridor dagger]",

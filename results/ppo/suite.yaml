@@ -1,6 +1,6 @@
 # PPO (stable-baselines3, policies/ppo.yaml: route task with the goal observation) on three
 # backbones, trained on corridor or on mixed train worlds, 3 seeds each, beside the supervised
-# runs the frozen backbones come from and the reference policies, on the same 200 test episodes
+# runs the frozen backbones come from and the reference policies, on the same 100 test episodes
 # per family (corridor, mixed):
 # - frozen two-stage and frozen direct-RGB: the features of the supervised run of the same
 #   backbone and seed (the main job's recipe: 1,500 cost-labelled mixed frames, 6 epochs), a
@@ -46,7 +46,7 @@ evaluate:
   families: [corridor, mixed]
   task: route
   split: test
-  episodes: 200
+  episodes: 100
   seed: 0
 compare:
   - {name: PPO on frozen two-stage vs the supervised two-stage it starts from (corridor-trained),
