@@ -298,6 +298,11 @@ def test_frozen_bc_leaves_the_backbone_unchanged_and_finetune_changes_it(demos, 
     for k, v in start.items():
         assert torch.equal(saved[f"backbone.{k}"], v), k
     assert load_policy(out).name == "bc two-stage"
+    from rlnav.eval.crashes import predicted_depth  # the crash figures' predicted depth
+
+    rgb = np.random.default_rng(0).integers(0, 256, (*SIZE, 3), dtype=np.uint8)
+    np.testing.assert_allclose(predicted_depth(load_policy(out), rgb),
+                               predicted_depth(load_policy(sup), rgb), rtol=1e-5)
     cfg = load_config(overrides={**TINY, "dataset": str(demos), "backbone_mode": "finetune",
                                  "init_from": str(sup), "lr": 3e-3})
     out = train_bc("two-stage", 0, tmp_path / "bc-finetune", cfg, console=QUIET)

@@ -50,13 +50,13 @@ def test_what_the_robot_touched_is_named() -> None:
 
 
 def _record(success: bool, collided: bool, end: tuple[float, float], progress: float,
-            policy: str = "p") -> EpisodeRecord:
+            policy: str = "p", path: tuple[tuple[float, float], ...] = ()) -> EpisodeRecord:
     return EpisodeRecord(
         family="test", task="route", split="test", algo="a", backbone="b", fusion="none",
         train_seed=0, policy=policy, episode=0, world_seed=0, start_seed=0, success=success,
         collided=collided, route_progress=progress, spl=0.0, distance_m=1.0, steps=2,
         mean_clearance_m=0.5, min_clearance_m=0.3, latency_ms_median=1.0, latency_ms_p95=1.0,
-        latencies_ms=[1.0], trajectory=[[0.5, 0.0], list(end)],
+        latencies_ms=[1.0], trajectory=[[0.5, 0.0], *map(list, path), list(end)],
     )
 
 
@@ -78,6 +78,23 @@ def test_failures_are_counted_by_cause_per_policy(tmp_path) -> None:
     assert abs(p["progress_at_failure"] - 0.2) < 1e-12
     assert (q["failures"], q["causes"]["wall face"]) == (1, 1)
     assert write_failures([episodes[0]], tmp_path)["png"].is_file()  # no failure: still a figure
+
+
+def test_a_timeout_off_the_route_or_turned_back_is_a_lost_route() -> None:
+    """Known answers on the corridor's route (y = 0 from x = 0.5 to 9.5): ending 1.6 m beside
+    it or 2.5 m behind the farthest point reached is ``lost route``; 1.4 m beside it, 1.5 m
+    behind, or slow progress along it is ``timeout``."""
+    world = _world()
+    on_route = [(1.5, 0.0), (2.5, 0.0), (3.5, 0.0), (4.5, 0.0)]
+
+    def cause(end: tuple[float, float], path=on_route) -> str | None:
+        return episode_cause(_record(False, False, end, 0.3, path=tuple(path)), world)
+
+    assert cause((4.5, 1.6)) == "lost route"  # off the route (the geometry is not checked)
+    assert cause((4.5, 1.4)) == "timeout"
+    assert cause((2.0, 0.0)) == "lost route"  # 2.5 m back from x = 4.5
+    assert cause((3.0, 0.0)) == "timeout"  # 1.5 m back
+    assert cause((1.0, 0.1), path=[(0.6, 0.0), (0.8, 0.1)]) == "timeout"  # slow, on the route
 
 
 def test_a_stored_collision_is_flown_again_exactly_and_drawn(tmp_path) -> None:

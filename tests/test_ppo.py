@@ -93,6 +93,14 @@ def test_each_mode_checkpoint_loads_and_acts_as_the_live_model(mode, two_stage_r
             for p in (loaded, live)
         )
     torch.testing.assert_close(a.distribution.logits, b.distribution.logits)
+    # the crash figures' predicted depth comes from the run's own two-stage backbone: the
+    # supervised run's, unchanged, when frozen (to float rounding: the two load paths differ)
+    from rlnav.eval.crashes import predicted_depth
+
+    depth = predicted_depth(loaded, seq[0]["rgb"])
+    assert depth is not None and depth.shape == tuple(SIZE)
+    start = predicted_depth(load_policy(two_stage_run), seq[0]["rgb"])
+    assert np.allclose(depth, start, rtol=1e-5, atol=0) == (mode == "frozen")
 
 
 @pytest.mark.expensive

@@ -5,8 +5,8 @@ and start seeds), so a stored collision can be flown again exactly: :func:`fly_a
 every frame the camera rendered (RGB and the true depth) and every primitive chosen, and checks
 that the flight retraces the stored trajectory. :func:`crash_figure` draws the last decisions
 before the contact: the RGB with the primitive chosen from it, the true depth and, for a policy
-whose perception predicts depth (the two-stage backbones), the depth it predicted; then the
-frame at the contact and the flight from above.
+whose perception predicts depth (a two-stage backbone, under any algo), the depth it
+predicted; then the frame at the contact and the flight from above.
 """
 
 from __future__ import annotations
@@ -86,10 +86,25 @@ def fly_again(policy: Policy, record: EpisodeRecord) -> Flight:
     )
 
 
+def policy_backbone(policy: Policy) -> Any:
+    """The perception backbone a policy runs, where it has one: a supervised run's model's, a
+    PPO run's frozen backbone or its features extractor's, a BC run's LeRobot policy's; None
+    for the reference policies."""
+    model = getattr(policy, "model", None)  # supervised
+    inner = getattr(policy, "policy", None)  # SB3's actor-critic or LeRobot's policy
+    candidates = [
+        getattr(model, "backbone", None),
+        getattr(policy, "frozen", None),
+        getattr(getattr(inner, "pi_features_extractor", None), "backbone", None),
+        getattr(inner, "backbone", None),
+    ]
+    return next((b for b in candidates if b is not None), None)
+
+
 def predicted_depth(policy: Policy, rgb: np.ndarray) -> np.ndarray | None:
     """The depth (H, W) m a policy's perception predicts from ``rgb``, where it predicts one
-    (a supervised two-stage backbone); None otherwise."""
-    backbone = getattr(getattr(policy, "model", None), "backbone", None)
+    (a two-stage backbone, in a supervised, PPO or BC run); None otherwise."""
+    backbone = policy_backbone(policy)
     if not hasattr(backbone, "predict_geometry"):
         return None
     import torch
@@ -98,7 +113,7 @@ def predicted_depth(policy: Policy, rgb: np.ndarray) -> np.ndarray | None:
 
     with torch.inference_mode():
         batch = obs_to_tensors({"rgb": rgb[None]})
-        depth, _ = backbone.predict_geometry(batch["rgb"])  # type: ignore[union-attr]
+        depth, _ = backbone.predict_geometry(batch["rgb"])
     return depth[0].numpy()
 
 

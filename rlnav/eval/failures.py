@@ -7,7 +7,11 @@ that juts into free space (free on more than half of a small circle around it: a
 an alcove's opening, a wall's end) is a ``wall corner``, else a ``wall face`` (the inside
 corner where two walls meet is one); furniture is a ``box`` (four sides) or a
 ``pillar`` (a many-sided polygon); nothing static within reach means a ``moving obstacle``.
-An episode that ended without a collision and without success ran out of steps (``timeout``).
+An episode that ended without a collision and without success ran out of steps: ``lost route``
+where the robot had left the route by then (its last position more than
+:data:`LOST_OFF_ROUTE_M` from the route, or its arc length along the route, tracked as the env
+tracks it, at least :data:`LOST_BACK_M` short of the farthest it had reached: it turned back),
+else ``timeout`` (still on the route, too slow or dithering).
 """
 
 from __future__ import annotations
@@ -30,10 +34,12 @@ from rlnav.world.geometry import point_in_polygon, point_segment_distance
 from rlnav.world.world import ROBOT_RADIUS_M, World
 
 CAUSES = (
-    "wall face", "wall corner", "box", "pillar", "moving obstacle", "timeout",
+    "wall face", "wall corner", "box", "pillar", "moving obstacle", "lost route", "timeout",
 )
 CORNER_M = 0.03  # the nearest point this close to a polygon's vertex touches the corner
 REACH_M = 0.10  # a static obstacle farther than the robot's radius plus this was not touched
+LOST_OFF_ROUTE_M = 1.5  # a timed-out robot farther than this from the route had left it
+LOST_BACK_M = 2.0  # ... as had one this far behind the farthest arc length it had reached
 
 
 def collision_cause(world: World, x: float, y: float) -> str:
@@ -75,15 +81,29 @@ def _free_share(world: World, x: float, y: float, radius: float = 0.02, n: int =
     return free / n
 
 
+def left_route(world: World, trajectory: Sequence[Sequence[float]]) -> bool:
+    """Whether a flight's positions (x, y) m, one per decision, end off the route (see module
+    doc). The arc length is the env's: each position projected near the one before."""
+    if not trajectory:
+        return False
+    route = world.route
+    s, _ = route.project(np.asarray(trajectory[0][:2], float), s_hint=0.0)
+    farthest, off = s, 0.0
+    for point in trajectory[1:]:
+        s, off = route.project(np.asarray(point[:2], float), s_hint=s)
+        farthest = max(farthest, s)
+    return off > LOST_OFF_ROUTE_M or s <= farthest - LOST_BACK_M
+
+
 def episode_cause(record: EpisodeRecord, world: World | None = None) -> str | None:
-    """The cause of a failed episode, None for a success."""
+    """The cause of a failed episode (one of :data:`CAUSES`), None for a success."""
     if record.success:
         return None
-    if not record.collided:
-        return "timeout"
-    if not record.trajectory:
-        return "wall face"  # no position recorded (older files): a collision of unknown kind
+    if not record.trajectory:  # no position recorded (older files)
+        return "wall face" if record.collided else "timeout"
     world = world or generate_world(load_family(record.family), record.world_seed)
+    if not record.collided:
+        return "lost route" if left_route(world, record.trajectory) else "timeout"
     x, y = record.trajectory[-1][:2]
     return collision_cause(world, float(x), float(y))
 
@@ -101,7 +121,7 @@ def failure_rows(
         cause = None
         if not e.success:
             key = (e.family, e.world_seed)
-            if e.collided and key not in worlds:
+            if key not in worlds:
                 worlds[key] = world_of(e.family, e.world_seed)
             cause = episode_cause(e, worlds.get(key))
         groups.setdefault((e.family, e.policy), []).append((e, cause))

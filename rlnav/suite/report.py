@@ -247,7 +247,7 @@ def _offline(results: Path) -> str:
 
 
 def _failures(results: Path, episodes: Sequence[Any]) -> str:
-    """Each policy's failed episodes by cause (what it touched, or a timeout) per family, and
+    """Each policy's failed episodes by cause (what it touched, a lost route or a timeout) per family, and
     the route progress at which they failed; written beside the report as ``failures.*``."""
     from rlnav.eval.failures import CAUSES, write_failures
 
