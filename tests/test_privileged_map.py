@@ -99,3 +99,95 @@ def test_privileged_map_policies_train_load_and_fly_through_rlnav_eval(tmp_path)
     assert {r["backbone"] for r in rows} >= {"privileged-map"}
     assert {r["algo"] for r in rows} == {"ppo", "bc", "expert"}
     assert all(r["episodes"] == 2 for r in rows)
+
+
+def test_a_map_collection_stores_the_envs_map_at_each_frame_and_mirrors_it(tmp_path) -> None:
+    """``rlnav data collect --map`` stores each frame's map as the env computes it there (the
+    stored pose is float32, hence the tolerance of the 4 cm raster); a flip mirrors it with
+    the image. Without ``--map`` no map is stored and meta.json records the settings as it
+    did before the option (a dataset's settings, and a suite's folder hash, unchanged)."""
+    from rlnav.data.batch import to_batch
+    from rlnav.data.format import FrameDataset
+
+    plain, mapped = tmp_path / "plain", tmp_path / "mapped"
+    for out, extra in ((plain, []), (mapped, ["--map"])):
+        assert main(["data", "collect", "--family", "clutter", "--split", "train", "--frames",
+                     "12", "--seed", "4", "--size", "32x40", "--out", str(out), *extra]) == 0
+    ds, bare = FrameDataset.open(mapped), FrameDataset.open(plain)
+    assert ds.has("map") and not bare.has("map")
+    assert "map" not in bare.meta["collect"] and ds.meta["collect"]["map"] is True
+    assert ds.meta["command"].endswith(" --map")
+    arrays = ds.take(np.arange(12), ("map", "pose", "world_seed", "rgb", "depth", "normal",
+                                     "label"))
+    np.testing.assert_array_equal(arrays["rgb"], bare.take(np.arange(12), ("rgb",))["rgb"])
+    family = load_family("clutter")
+    for stored, pose, seed in zip(arrays["map"], arrays["pose"], arrays["world_seed"],
+                                  strict=True):
+        expected = egocentric_map(generate_world(family, int(seed)), pose.astype(float), 32, 40)
+        assert stored.shape == (32, 40, 1) and np.abs(stored - expected).mean() < 1e-3
+    obs, _ = to_batch(arrays, np.arange(12) % 2 == 0)
+    np.testing.assert_array_equal(obs["map"][0].numpy(), arrays["map"][0][:, ::-1])
+    np.testing.assert_array_equal(obs["map"][1].numpy(), arrays["map"][1])
+
+
+@pytest.mark.expensive  # collects two small datasets and trains
+def test_a_supervised_privileged_map_run_trains_loads_and_flies(tmp_path, capsys) -> None:
+    """``rlnav train --algo supervised --backbone privileged-map`` collects its datasets with
+    the map, trains, loads through ``load_policy`` and flies ``rlnav eval``; handed a dataset
+    without the map it stops with one line naming the dataset and the field."""
+    from rlnav.runs import load_policy
+
+    run, plain = tmp_path / "run", tmp_path / "plain"
+    tiny = ["--set", "epochs=1", "--set", "batch_size=16", "--set", "features_dim=16",
+            "--set", "train_frames=32", "--set", "val_frames=16", "--set", "family=corridor"]
+    assert main(["train", "--algo", "supervised", "--backbone", "privileged-map", "--out",
+                 str(run), "--set", f"train_data={tmp_path / 'train'}",
+                 "--set", f"val_data={tmp_path / 'val'}", *tiny]) == 0
+    assert json.loads((tmp_path / "train" / "meta.json").read_text())["collect"]["map"]
+    policy = load_policy(run)
+    assert policy.obs_keys == ("map",) and not policy.privileged
+    out = tmp_path / "eval"
+    assert main(["eval", str(run), "--family", "corridor", "--episodes", "2",
+                 "--out", str(out)]) == 0
+    rows = json.loads((out / "summary.json").read_text())["summary"]
+    assert [(r["algo"], r["backbone"], r["episodes"]) for r in rows] == [
+        ("supervised", "privileged-map", 2)]
+    assert main(["data", "collect", "--family", "corridor", "--split", "train", "--frames", "16",
+                 "--out", str(plain)]) == 0
+    capsys.readouterr()
+    assert main(["train", "--algo", "supervised", "--backbone", "privileged-map", "--out",
+                 str(tmp_path / "refused"), "--set", f"train_data={plain}",
+                 "--set", f"val_data={tmp_path / 'val'}", *tiny]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(plain) in err[0] and "'map'" in err[0] and "--map" in err[0]
+
+
+def test_a_suite_collects_the_map_only_for_the_backbone_that_reads_it(tmp_path) -> None:
+    """A supervised grid of two-stage and privileged-map: privileged-map's datasets are
+    collected with ``--map``, two-stage's are the folders a suite without it would use."""
+    from rlnav.suite.plan import resolve
+    from rlnav.suite.spec import load_suite
+
+    def plan(backbones: str):
+        path = tmp_path / backbones.replace(",", "-").replace(" ", "") / "suite.yaml"
+        path.parent.mkdir()
+        path.write_text(f"""name: maps
+runs:
+  - algo: supervised
+    backbones: [{backbones}]
+    seeds: [0]
+    set: {{epochs: 1, train_frames: 32, val_frames: 16, family: corridor}}
+evaluate: {{families: [corridor], episodes: 2}}
+""")
+        return resolve(load_suite(path), tmp_path / "work")
+
+    both, alone = plan("two-stage, privileged-map"), plan("two-stage")
+    data = {u.label: u for u in both.units if u.kind == "data"}
+    assert sorted(data) == ["data corridor train 32", "data corridor train 32 +map",
+                            "data corridor val 16", "data corridor val 16 +map"]
+    assert all(("--map" in u.argv) == u.label.endswith("+map") for u in data.values())
+    assert {u.folder for u in alone.units if u.kind == "data"} == {
+        u.folder for u in data.values() if "--map" not in u.argv}
+    runs = {u.backbone: u for u in both.runs}
+    assert all(d.folder in runs["privileged-map"].needs for d in data.values()
+               if "--map" in d.argv)

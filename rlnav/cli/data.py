@@ -28,6 +28,7 @@ def _cmd_data_collect(args: argparse.Namespace, console: Console) -> int:
         heading_spread_deg=args.heading_spread,
         lateral_m=args.lateral,
         textured=not args.textureless,
+        map=args.map,
     )
     collect(config, Path(args.out), resume=args.resume, console=console)
     return 0
@@ -247,6 +248,10 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "--lateral", type=float, default=0.8, help="poses lie within this many metres of the route"
     )
     col.add_argument("--textureless", action="store_true")
+    col.add_argument(
+        "--map", action="store_true",
+        help="also store the privileged map observation (for the privileged-map backbone)",
+    )
     col.add_argument("--resume", action="store_true", help="continue an interrupted collection")
     col.set_defaults(func=_cmd_data_collect)
     dm = data.add_parser("demos", help="expert demonstrations as a LeRobot dataset")

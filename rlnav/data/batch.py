@@ -18,7 +18,13 @@ from rlnav.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveSet
 GOAL_SCALE = (2.0, math.pi)  # goal distance (m) and bearing (rad) are divided by these
 
 BATCH_FIELDS = ("rgb", "depth", "normal", "label")
-IMAGE_FIELDS = ("rgb", "depth", "normal")  # per frame: a window stacks these
+IMAGE_FIELDS = ("rgb", "depth", "normal", "map")  # per frame: a window stacks these
+
+
+def batch_fields(obs_keys: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """The dataset fields a classifier reading ``obs_keys`` trains on: :data:`BATCH_FIELDS`,
+    and the privileged ``map`` when it reads it (a field only ``--map`` collections hold)."""
+    return BATCH_FIELDS + (("map",) if "map" in obs_keys else ())
 
 
 def obs_to_tensors(obs: Mapping[str, np.ndarray]) -> dict[str, Tensor]:
@@ -46,11 +52,12 @@ def to_batch(
 ) -> tuple[dict[str, Tensor], Tensor]:
     """Arrays from a dataset -> (float observation tensors, labels), flipping ``flip`` rows.
 
-    Rows are single frames (rgb (n, H, W, 3), depth (n, H, W), normal (n, H, W, 3), goal
-    (n, 2)) or windows of K frames (one more axis after the first: (n, K, H, W, 3), ...; see
-    ``rlnav.data.window``), with one label per row. A flip mirrors rgb, depth and normals
-    left-right, in every frame of a window, negates the normals' x and the goal's bearing (when
-    the arrays hold ``goal``), and maps the row's label k once to its mirror image,
+    Rows are single frames (rgb (n, H, W, 3), depth (n, H, W), normal (n, H, W, 3), the
+    privileged map (n, H, W, 1) when the arrays hold it, goal (n, 2)) or windows of K frames
+    (one more axis after the first: (n, K, H, W, 3), ...; see ``rlnav.data.window``), with
+    one label per row. A flip mirrors rgb, depth and normals (and the map) left-right, in
+    every frame of a window, negates the normals' x and the goal's bearing (when the arrays
+    hold ``goal``), and maps the row's label k once to its mirror image,
     ``primitives.flip_index(k)`` (4 - k of the five).
     """
     rgb = arrays["rgb"].astype(np.float32) / 255.0
@@ -70,6 +77,11 @@ def to_batch(
         "depth": torch.from_numpy(depth),
         "normal": torch.from_numpy(normal),
     }
+    if "map" in arrays:  # (..., H, W, 1): mirrored along the width axis like the images
+        clearance = np.array(arrays["map"], dtype=np.float32)
+        if flip is not None and flip.any():
+            clearance[flip] = np.flip(clearance[flip], axis=-2)
+        obs["map"] = torch.from_numpy(clearance)
     if "goal" in arrays:
         goal = np.array(arrays["goal"], dtype=np.float32)
         if flip is not None:

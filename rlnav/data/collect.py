@@ -5,8 +5,10 @@ the commit length in pymunk physics (K = 1: single frames, as the paper's datase
 ``action`` is the primitive flown from it to the next (-1 at the window's last frame). Every frame
 gets RGB, depth, normals, the cost label (and its five costs), ``safe`` / ``safe@2m`` from the
 world's true geometry, the pose, the world seed and the env's ``goal`` observation there
-(distance and bearing of the route 2 m ahead). Shard ``i`` is drawn from its own random
-stream ``(seed, i)``, so a resumed collection writes exactly what an uninterrupted one would.
+(distance and bearing of the route 2 m ahead); with ``map`` also the env's privileged ``map``
+observation (:func:`rlnav.sim.clearance.egocentric_map`), for privileged-state classifiers.
+Shard ``i`` is drawn from its own random stream ``(seed, i)``, so a resumed collection writes
+exactly what an uninterrupted one would.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import math
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -43,6 +46,7 @@ from rlnav.data.format import (
 from rlnav.data.labels import CostParams, Intrinsics, Labeller
 from rlnav.data.truth import primitive_safety
 from rlnav.sim.camera import Camera, CameraSpec, Scene
+from rlnav.sim.clearance import egocentric_map
 from rlnav.sim.physics import Simulator
 from rlnav.sim.primitives import DEFAULT_PRIMITIVES
 from rlnav.sim.settings import EnvSettings
@@ -85,6 +89,15 @@ class CollectConfig:
     lateral_m: float = 0.8  # poses lie within this of the route's centreline
     heading_spread_deg: float = 60.0  # and face the route's direction within this
     textured: bool = True
+    map: bool = False  # also store the privileged ``map`` observation at each frame's pose
+
+    def recorded(self) -> dict[str, Any]:
+        """The settings as ``meta.json`` records them (``map`` only when set, so that a
+        dataset collected before the option matches its settings)."""
+        settings = asdict(self)
+        if not self.map:
+            del settings["map"]
+        return settings
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
@@ -155,7 +168,7 @@ class Collector:
         seeds = self.family.splits[cfg.split]
         k = cfg.window
         n_windows = n_frames // k
-        out: dict[str, list] = {f: [] for f in (*FIELDS, "goal", "action")}
+        out: dict[str, list] = {f: [] for f in (*FIELDS, "goal", "action", "map")}
         world: World | None = None
         for w in range(n_windows):
             if w % WINDOWS_PER_WORLD == 0:
@@ -171,6 +184,8 @@ class Collector:
                 out["goal"].append(goal_vector(world.route, arc, pose))
                 out["action"].append(actions[step] if step < len(actions) else NO_ACTION)
                 frame = self.camera.render(scene, pose)
+                if cfg.map:  # as the env computes it, from the exact (float64) pose
+                    out["map"].append(egocentric_map(world, pose, cfg.height, cfg.width))
                 out["rgb"].append(frame.rgb.copy())
                 out["depth"].append(frame.depth.copy())
                 out["normal"].append(frame.normal.copy())
@@ -184,10 +199,10 @@ class Collector:
                 out["safe2m"].append(safe2)
         arrays = {
             f: np.stack(v)
-            if f in ("rgb", "depth", "normal", "pose", "safe", "safe2m", "goal")
+            if f in ("rgb", "depth", "normal", "pose", "safe", "safe2m", "goal", "map")
             else np.asarray(v)
             for f, v in out.items()
-            if f not in ("costs", "label")
+            if f not in ("costs", "label") and (v or f != "map")
         }
         labels = self.labeller(arrays["depth"])
         arrays["costs"] = labels.costs.astype(np.float32)
@@ -233,10 +248,11 @@ def _meta(config: CollectConfig, collector: Collector, n_shards: int) -> dict:
         "format": FORMAT,
         "version": VERSION,
         "source": "rlnav",
-        "collect": asdict(config),
+        "collect": config.recorded(),
         "command": (
             f"rlnav data collect --family {config.family} --split {config.split} "
             f"--frames {config.frames} --seed {config.seed} --window {config.window}"
+            + (" --map" if config.map else "")
         ),
         "families": collector.families,
         "intrinsics": {"fx": k[0, 0], "fy": k[1, 1], "cx": k[0, 2], "cy": k[1, 2]},

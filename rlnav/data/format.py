@@ -66,7 +66,7 @@ FIELDS = (
     "step",
 )
 
-OPTIONAL_FIELDS = ("goal", "action")  # written when given; read when every shard has them
+OPTIONAL_FIELDS = ("goal", "action", "map")  # written when given; read when every shard has them
 
 
 class DatasetError(ValueError):
@@ -148,7 +148,7 @@ def remove_partial(root: Path) -> None:
         shutil.rmtree(p, ignore_errors=True)
 
 
-FINITE_FIELDS = ("depth", "normal", "costs", "goal")  # NaN or inf here trains a NaN model
+FINITE_FIELDS = ("depth", "normal", "costs", "goal", "map")  # NaN or inf here trains a NaN model
 
 
 def _check_complete(
@@ -294,6 +294,15 @@ class FrameDataset:
             raise DatasetError(
                 f"{self.root}: no 'goal' field, but {role} needs it; collect the dataset again "
                 "with this version of `rlnav data collect` (real frames have no route)"
+            )
+
+    def require_map(self, role: str) -> None:
+        """A DatasetError unless the frames carry the privileged ``map`` field (``role``
+        names what needs it)."""
+        if not self.has("map"):
+            raise DatasetError(
+                f"{self.root}: no 'map' field, but {role} reads it; collect the dataset with "
+                "`rlnav data collect --map`"
             )
 
     def families(self) -> list[str]:

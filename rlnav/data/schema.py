@@ -39,6 +39,7 @@ SHARD_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
     "step": ("integer", ()),
     "goal": ("float32", (2,)),
     "action": ("integer", ()),
+    "map": ("float32", ("H", "W", 1)),
 }
 
 

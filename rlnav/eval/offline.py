@@ -178,12 +178,16 @@ def confusion_figure(confusion: np.ndarray, title: str, path: Path) -> Path:
 
 
 def _fields(model: Any, ds: FrameDataset) -> tuple[str, ...]:
-    from rlnav.data.batch import BATCH_FIELDS
+    from rlnav.data.batch import batch_fields
 
+    keys = tuple(model.backbone.obs_keys)
+    if "map" in keys:
+        ds.require_map("a classifier that reads the privileged map")
+    fields = batch_fields(keys)
     if getattr(model, "goal", False):
         ds.require_goal("a classifier that reads the goal")
-        return (*BATCH_FIELDS, "goal")
-    return BATCH_FIELDS
+        return (*fields, "goal")
+    return fields
 
 
 @torch.inference_mode()

@@ -110,8 +110,10 @@ class Plan:
         return tuple(u for u in self.units if u.kind == "offline")
 
 
-def _data_unit(work: Path, family: str, split: str, frames: int, seed: int, window: int) -> Unit:
-    settings = {
+def _data_unit(
+    work: Path, family: str, split: str, frames: int, seed: int, window: int, map: bool = False
+) -> Unit:
+    settings: dict[str, Any] = {
         "family": family,
         "split": split,
         "frames": frames,
@@ -119,6 +121,8 @@ def _data_unit(work: Path, family: str, split: str, frames: int, seed: int, wind
         "window": window,
         "version": code_version(),
     }
+    if map:  # only then: the folders of datasets without the map keep their hashes
+        settings["map"] = True
     stem = Path(family).stem
     folder = work / "data" / f"{stem}-{split}-{frames}-{digest(settings)}"
     argv = (
@@ -137,8 +141,9 @@ def _data_unit(work: Path, family: str, split: str, frames: int, seed: int, wind
         "--out",
         str(folder),
         "--resume",
-    )
-    return Unit("data", f"data {stem} {split} {frames}", folder, argv)
+    ) + (("--map",) if map else ())
+    label = f"data {stem} {split} {frames}" + (" +map" if map else "")
+    return Unit("data", label, folder, argv)
 
 
 def _demos_unit(work: Path, demos: dict[str, Any]) -> Unit:
@@ -194,7 +199,7 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
         for backbone in grid.backbones:
             for seed in grid.seeds:
                 sets, needs, inputs = {"threads": spec.threads, **grid.settings}, [], {}
-                for setting_unit in _inputs(work, grid, recipe):
+                for setting_unit in _inputs(work, grid, recipe, backbone):
                     add(setting_unit[1])
                     sets[setting_unit[0]] = str(setting_unit[1].folder)
                     needs.append(setting_unit[1].folder)
@@ -301,18 +306,25 @@ def _offline_units(spec: SuiteSpec, work: Path, runs: list[Unit]) -> list[Unit]:
 
 
 
-def _inputs(work: Path, grid: RunGrid, recipe: dict[str, Any]) -> list[tuple[str, Unit]]:
-    """The (setting, unit) pairs a run of ``grid`` reads that the suite builds: supervised
-    datasets (unless the suite names its own) and BC demos."""
+def _inputs(
+    work: Path, grid: RunGrid, recipe: dict[str, Any], backbone: str
+) -> list[tuple[str, Unit]]:
+    """The (setting, unit) pairs a run of ``grid`` with ``backbone`` reads that the suite
+    builds: supervised datasets (unless the suite names its own; with the privileged map
+    for a backbone that reads it) and BC demos."""
+    from rlnav.perception.registry import get_backbone
+
     out = []
     if grid.algo == "supervised":
         window = int(recipe.get("frames", 1))
+        reads_map = "map" in get_backbone(backbone).obs_keys
         for key, split, frames, seed in (
             ("train_data", "train", recipe["train_frames"], recipe["data_seed"]),
             ("val_data", "val", recipe["val_frames"], recipe["data_seed"] + 1),
         ):
             if key not in grid.settings:
-                out.append((key, _data_unit(work, recipe["family"], split, frames, seed, window)))
+                out.append((key, _data_unit(
+                    work, recipe["family"], split, frames, seed, window, reads_map)))
     if grid.demos is not None:
         out.append(("dataset", _demos_unit(work, grid.demos)))
     return out

@@ -247,8 +247,9 @@ def _offline(results: Path) -> str:
 
 
 def _failures(results: Path, episodes: Sequence[Any]) -> str:
-    """Each policy's failed episodes by cause (what it touched, a lost route or a timeout) per family, and
-    the route progress at which they failed; written beside the report as ``failures.*``."""
+    """Each policy's failed episodes by cause (what it touched, a lost route or a timeout) per
+    family, and the route progress at which they failed; written beside the report as
+    ``failures.*``."""
     from rlnav.eval.failures import CAUSES, write_failures
 
     paths = write_failures(episodes, results)

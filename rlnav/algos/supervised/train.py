@@ -38,7 +38,7 @@ from rlnav.algos.supervised.model import Classifier, build_model
 from rlnav.algos.supervised.resume import read_checkpoint
 from rlnav.core.files import atomic_write, replacing, sweep_temporaries
 from rlnav.core.torch_setup import REPRODUCIBLE_ENV, torch_settings
-from rlnav.data.batch import BATCH_FIELDS, IMAGE_FIELDS, to_batch
+from rlnav.data.batch import IMAGE_FIELDS, batch_fields, to_batch
 from rlnav.data.format import FrameDataset
 from rlnav.data.labels import goal_labels
 from rlnav.data.window import require_windows, take_windows
@@ -58,36 +58,44 @@ def ensure_dataset(
     seed: int,
     console: Console,
     window: int = 1,
+    map: bool = False,
 ) -> FrameDataset:
     """Open a dataset, collecting it first (``rlnav data collect``, windows of ``window``
     frames) if the folder is absent, or finishing that collection if it was interrupted (a
     dataset the run collected itself, with these settings; any other incomplete dataset is a
-    DatasetError)."""
+    DatasetError). ``map``: collect the privileged map too."""
     from rlnav.data.collect import CollectConfig, collect
     from rlnav.data.format import complete_shards, read_meta
 
     root = Path(path)
-    config = CollectConfig(family, split, frames, seed, window=window)
+    config = CollectConfig(family, split, frames, seed, window=window, map=map)
     if not root.exists():
         console.print(f"{root}: not there yet; collecting {frames} {family} {split} frames")
         collect(config, root, console=console)
     elif (root / "meta.json").is_file():
         meta = read_meta(root)
-        own = meta.get("collect") == asdict(config)
+        own = meta.get("collect") == config.recorded()
         if own and complete_shards(root) != list(range(int(meta.get("shards", 0)))):
             console.print(f"{root}: an interrupted collection; finishing it")
             collect(config, root, resume=True, console=console)
     return FrameDataset.open(root)
 
 
-def _fields(cfg: SupervisedConfig) -> tuple[str, ...]:
-    """The dataset fields a batch needs: images and label, the goal, the costs to relabel."""
-    return BATCH_FIELDS + (("goal",) if cfg.goal else ()) + (("costs",) if cfg.goal_weight else ())
+def _fields(cfg: SupervisedConfig, obs_keys: tuple[str, ...]) -> tuple[str, ...]:
+    """The dataset fields a batch needs: images and label, the map when the backbone reads it,
+    the goal, the costs to relabel."""
+    return (
+        batch_fields(obs_keys)
+        + (("goal",) if cfg.goal else ())
+        + (("costs",) if cfg.goal_weight else ())
+    )
 
 
-def _take(ds: FrameDataset, idx: np.ndarray, cfg: SupervisedConfig) -> dict[str, np.ndarray]:
+def _take(
+    ds: FrameDataset, idx: np.ndarray, cfg: SupervisedConfig, obs_keys: tuple[str, ...]
+) -> dict[str, np.ndarray]:
     """The batch's fields for frames ``idx``, images as windows when ``frames`` > 1."""
-    return take_windows(ds, idx, _fields(cfg), cfg.frames)
+    return take_windows(ds, idx, _fields(cfg, obs_keys), cfg.frames)
 
 
 def _batch(
@@ -145,7 +153,7 @@ def _validate(
     losses, correct = [], 0
     for start in range(0, len(ds), batch):
         idx = np.arange(start, min(start + batch, len(ds)))
-        obs, label = _batch(_take(ds, idx, cfg), cfg)
+        obs, label = _batch(_take(ds, idx, cfg, model.backbone.obs_keys), cfg)
         if phase == "stage1":
             losses.append(float(_loss(model, phase, obs, label)) * len(idx))
             continue
@@ -175,17 +183,19 @@ def train_supervised(
     """
     console = console or Console()
     out = Path(out)
-    get_backbone(backbone)  # an unknown name fails before anything starts
+    reads_map = "map" in get_backbone(backbone).obs_keys  # an unknown name fails here
     # --resume continues only the same algo, backbone, seed and settings (issue 11: another
     # seed, rate or batch size was mixed in silently, another backbone was a traceback)
     if finished_before(out, "supervised", backbone, seed, asdict(cfg), resume):
         console.print(f"{out}: already finished")
         return out
     train = ensure_dataset(
-        cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console, cfg.frames
+        cfg.train_data, cfg.family, "train", cfg.train_frames, cfg.data_seed, console, cfg.frames,
+        reads_map,
     )
     val = ensure_dataset(
-        cfg.val_data, cfg.family, "val", cfg.val_frames, cfg.data_seed + 1, console, cfg.frames
+        cfg.val_data, cfg.family, "val", cfg.val_frames, cfg.data_seed + 1, console, cfg.frames,
+        reads_map,
     )
     for ds in (train, val):  # the shards are what was collected, before they are recorded
         ds.verify()
@@ -198,6 +208,9 @@ def train_supervised(
             f"goal_weight={cfg.goal_weight} labels with the goal term, which a classifier "
             "cannot follow without reading the goal: set goal=true as well"
         )
+    if reads_map:
+        train.require_map(f"the {backbone} backbone (train_data)")
+        val.require_map(f"the {backbone} backbone (val_data)")
     if cfg.goal:
         train.require_goal("goal=true (train_data)")
         val.require_goal("goal=true (val_data)")
@@ -370,7 +383,7 @@ def _epoch(
     t0 = time.perf_counter()
     wait, total_loss = 0.0, 0.0
     batches = [order[i : i + cfg.batch_size] for i in range(0, len(order), cfg.batch_size)]
-    for obs, label, waited in _prefetched(train, batches, flips, cfg):
+    for obs, label, waited in _prefetched(train, batches, flips, cfg, model.backbone.obs_keys):
         wait += waited
         loss = _loss(model, phase.name, obs, label)
         optim.zero_grad(set_to_none=True)
@@ -391,7 +404,11 @@ def _epoch(
 
 
 def _prefetched(
-    ds: FrameDataset, batches: list[np.ndarray], flips: np.ndarray, cfg: SupervisedConfig
+    ds: FrameDataset,
+    batches: list[np.ndarray],
+    flips: np.ndarray,
+    cfg: SupervisedConfig,
+    obs_keys: tuple[str, ...],
 ) -> Iterator[tuple[dict[str, Tensor], Tensor, float]]:
     """(observations, labels, seconds waited) per batch; the next batch is read and converted in
     a background thread while the model trains on this one (torch and numpy's copies release
@@ -399,7 +416,7 @@ def _prefetched(
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="rlnav-data") as pool:
 
         def load(idx: np.ndarray) -> tuple[dict[str, Tensor], Tensor]:
-            return _batch(_take(ds, idx, cfg), cfg, flips[idx])
+            return _batch(_take(ds, idx, cfg, obs_keys), cfg, flips[idx])
 
         pending = pool.submit(load, batches[0]) if batches else None
         for i in range(len(batches)):
