@@ -20,6 +20,7 @@ from rlnav.suite.execute import run_suite
 from rlnav.suite.plan import resolve
 from rlnav.suite.spec import load_suite
 from rlnav.suite.store import EpisodeStore, StoreError
+from rlnav.world.config import ConfigError
 
 QUIET = Console(quiet=True)
 TINY_OFFLINE = "{family: corridor, frames: 24, seed: 2}"
@@ -180,6 +181,47 @@ def test_every_committed_suite_file_loads_and_resolves(path, tmp_path) -> None:
     assert plan.runs or plan.spec.references
     again = resolve(load_suite(path.resolve()), tmp_path / "w")
     assert [u.folder for u in plan.units] == [u.folder for u in again.units]
+
+
+def test_a_comparison_naming_no_policy_of_the_suite_is_refused_before_anything_runs(
+        tmp_path, capsys) -> None:
+    """The labels a suite's runs will have are known from their recipes: a goal-reading
+    supervised run is ``supervised+goal``, a frozen PPO run ``ppo BACKBONE/frozen``, a tag in
+    brackets; a compare side that names none of them (nor a reference) is a one-line error
+    naming the key, at ``--dry-run`` already (the leaderboard found it only after the
+    evaluation, hours in)."""
+    path = tmp_path / "s" / "suite.yaml"
+    path.parent.mkdir()
+
+    def write(a: str) -> None:
+        path.write_text(f"""name: labels
+references: [straight]
+runs:
+  - algo: supervised
+    backbones: [direct-rgb]
+    seeds: [0, 1]
+    tag: goal
+    set: {{epochs: 1, train_frames: 32, val_frames: 16, goal: true, goal_weight: 1.0}}
+  - algo: ppo
+    backbones: [direct-rgb]
+    seeds: [0]
+    init_from: "supervised [goal]"
+    set: {{backbone_mode: frozen, total_timesteps: 64}}
+evaluate: {{families: [corridor], episodes: 2}}
+compare:
+  - {{name: q, a: "{a}", b: straight}}
+""")
+
+    for good in ("supervised+goal direct-rgb [goal]", "ppo direct-rgb/frozen", "straight"):
+        write(good)
+        resolve(load_suite(path), tmp_path / "w")
+    write("supervised direct-rgb [goal]")
+    with pytest.raises(ConfigError, match=r"compare\[0\]\.a = 'supervised direct-rgb \[goal\]'"):
+        resolve(load_suite(path), tmp_path / "w")
+    capsys.readouterr()
+    assert main(["suite", str(path), "--dry-run", "--work", str(tmp_path / "w")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "supervised+goal direct-rgb [goal]" in err[0], err
 
 
 def test_the_leaderboard_names_each_policy_as_the_plan_does(tmp_path) -> None:

@@ -84,11 +84,11 @@ evaluate:
   episodes: 100
   seed: 0
 compare:
-  - {name: "DAgger vs plain BC (direct-RGB, corridor demos)", a: "bc direct-rgb [corridor dagger]",
-     b: "bc direct-rgb [corridor]"}
-  - {name: "DAgger vs plain BC (direct-RGB, mixed demos)", a: "bc direct-rgb [mixed dagger]",
-     b: "bc direct-rgb [mixed]"}
+  - {name: "DAgger vs plain BC (direct-RGB, corridor demos)",
+     a: "bc+dagger direct-rgb [corridor dagger]", b: "bc direct-rgb [corridor]"}
+  - {name: "DAgger vs plain BC (direct-RGB, mixed demos)",
+     a: "bc+dagger direct-rgb [mixed dagger]", b: "bc direct-rgb [mixed]"}
   - {name: "DAgger vs plain BC (frozen two-stage, mixed demos)",
-     a: "bc two-stage/frozen [mixed dagger]", b: "bc two-stage/frozen [mixed]"}
+     a: "bc+dagger two-stage/frozen [mixed dagger]", b: "bc two-stage/frozen [mixed]"}
   - {name: "frozen two-stage vs direct-RGB for BC+DAgger (mixed demos)",
-     a: "bc two-stage/frozen [mixed dagger]", b: "bc direct-rgb [mixed dagger]"}
+     a: "bc+dagger two-stage/frozen [mixed dagger]", b: "bc+dagger direct-rgb [mixed dagger]"}

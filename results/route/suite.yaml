@@ -31,11 +31,12 @@ evaluate:
 compare:
   - {name: two-stage vs direct-RGB (supervised), a: supervised two-stage,
      b: supervised direct-rgb}
-  - {name: reading the goal (supervised direct-RGB), a: "supervised direct-rgb [goal]",
+  - {name: reading the goal (supervised direct-RGB), a: "supervised+goal direct-rgb [goal]",
      b: supervised direct-rgb}
-  - {name: a heavier goal term (supervised direct-RGB), a: "supervised direct-rgb [goal10]",
-     b: "supervised direct-rgb [goal]"}
-  - {name: BC+DAgger vs supervised (direct-RGB; mixed demos), a: "bc direct-rgb [mixed dagger]",
+  - {name: a heavier goal term (supervised direct-RGB), a: "supervised+goal direct-rgb [goal10]",
+     b: "supervised+goal direct-rgb [goal]"}
+  - {name: BC+DAgger vs supervised (direct-RGB; mixed demos),
+     a: "bc+dagger direct-rgb [mixed dagger]",
      b: supervised direct-rgb}
   - {name: PPO on frozen direct-RGB vs supervised direct-RGB (corridor-trained),
      a: "ppo direct-rgb/frozen [corridor]", b: supervised direct-rgb}

@@ -178,6 +178,7 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
     work = Path(work)
     units: dict[Path, Unit] = {}
     trained: dict[tuple[str, str, int], list[Unit]] = {}
+    rows: dict[Path, tuple[str, str]] = {}  # each run's leaderboard label and recipe identity
 
     def add(unit: Unit, where: str = "") -> Unit:
         known = units.setdefault(unit.folder, unit)
@@ -265,9 +266,51 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                 same = trained.setdefault((grid.algo, backbone, seed), [])
                 if unit not in same:  # an included suite's identical run is one run
                     same.append(unit)
+                rows.setdefault(
+                    unit.folder,
+                    (row_label(grid.algo, backbone, seed, recipe, grid.tag), unit.recipe),
+                )
     runs = [u for u in units.values() if u.kind == "train"]
     made = [u for u in units.values() if u.kind != "train"]
+    check_comparisons(spec, [rows[u.folder] for u in runs])
     return Plan(spec, work, tuple(made + _ordered(runs) + _offline_units(spec, work, runs)))
+
+
+def row_label(algo: str, backbone: str, seed: int, recipe: dict[str, Any], tag: str) -> str:
+    """The leaderboard label a run of this recipe will have (``algo backbone[/mode] [+fusion]
+    [tag]``, as :func:`rlnav.eval.run.run_key` makes it from the finished run's record)."""
+    from rlnav.eval.run import run_key
+
+    record = {
+        "algo": algo,
+        "backbone": backbone,
+        "seed": seed,
+        "recipe": {k: v for k, v in recipe.items() if k != "init_from"},
+        "fusion": str(recipe.get("fusion", "none")),
+        "frames": int(recipe.get("frames", 1)),
+    }
+    return dataclasses.replace(run_key(record), tag=tag).label
+
+
+def check_comparisons(spec: SuiteSpec, labels: list[tuple[str, str]]) -> None:
+    """A ConfigError naming the suite file's ``compare[i].a`` or ``.b`` that no policy of the
+    suite will be labelled with, before anything runs (the leaderboard would refuse it only
+    after the evaluation). ``labels``: (label, recipe identity) of each run. Two recipes of one
+    label get tags made from their recipes when the leaderboard keys them, so a side that names
+    such a label with a tag is let be."""
+    known = {label for label, _ in labels} | set(spec.references)
+    recipes: dict[str, set[str]] = {}
+    for label, recipe in labels:
+        recipes.setdefault(label, set()).add(recipe)
+    repeated = {label for label, ids in recipes.items() if len(ids) > 1}
+    for i, (_, a, b) in enumerate(spec.comparisons):
+        for key, side in (("a", a), ("b", b)):
+            if side in known or any(side.startswith(f"{r} [") for r in repeated):
+                continue
+            raise ConfigError(
+                f"{spec.path}: compare[{i}].{key} = {side!r}: no policy of the suite is "
+                f"labelled so (its labels: {', '.join(sorted(known))})"
+            )
 
 
 def _offline_units(spec: SuiteSpec, work: Path, runs: list[Unit]) -> list[Unit]:
