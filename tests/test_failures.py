@@ -7,7 +7,13 @@ import math
 import numpy as np
 
 from rlnav.eval.closed_loop import EpisodeRecord
-from rlnav.eval.failures import collision_cause, episode_cause, failure_rows, write_failures
+from rlnav.eval.failures import (
+    collision_cause,
+    episode_cause,
+    failure_rows,
+    failures_figure,
+    write_failures,
+)
 from rlnav.world.appearance import FURNITURE_MATERIAL, WALL_MATERIAL, random_appearance
 from rlnav.world.route import Route
 from rlnav.world.world import World, box
@@ -77,6 +83,8 @@ def test_failures_are_counted_by_cause_per_policy(tmp_path) -> None:
     assert {c: n for c, n in p["causes"].items() if n} == {"timeout": 1, "wall face": 1, "box": 1}
     assert abs(p["progress_at_failure"] - 0.2) < 1e-12
     assert (q["failures"], q["causes"]["wall face"]) == (1, 1)
+    assert p["progress_by_cause"] == {"wall face": [0.2], "box": [0.1], "timeout": [0.3]}
+    assert failures_figure(rows, tmp_path / "all.png").is_file()
     assert write_failures([episodes[0]], tmp_path)["png"].is_file()  # no failure: still a figure
 
 

@@ -111,8 +111,9 @@ def episode_cause(record: EpisodeRecord, world: World | None = None) -> str | No
 def failure_rows(
     episodes: Sequence[EpisodeRecord], world_of: Callable[[str, int], World] | None = None
 ) -> list[dict[str, Any]]:
-    """Per (family, policy): episodes, failures, and each cause's count and the route progress
-    at which failures happened (mean), policies in the order first seen. ``world_of(family,
+    """Per (family, policy): episodes, failures, each cause's count, the route progress at which
+    failures happened (mean) and, by cause, each failure's route progress; policies in the
+    order first seen. ``world_of(family,
     seed)`` gives an episode's world (default: generated from the family file)."""
     world_of = world_of or (lambda family, seed: generate_world(load_family(family), seed))
     worlds: dict[tuple[str, int], World] = {}
@@ -138,6 +139,11 @@ def failure_rows(
             "progress_at_failure": (
                 sum(e.route_progress for e, _ in failed) / len(failed) if failed else None
             ),
+            # where along the route each failure happened, by cause (the figure's histogram)
+            "progress_by_cause": {
+                c: [round(e.route_progress, 3) for e, k in failed if k == c]
+                for c in CAUSES if counts.get(c)
+            },
         })
     return rows
 
@@ -167,7 +173,9 @@ def write_failures(episodes: Sequence[EpisodeRecord], out: Path) -> dict[str, Pa
 
 
 def failures_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
-    """One panel per family: each policy's share of episodes failed, by cause (stacked)."""
+    """One column per family: each policy's share of episodes failed, by cause (stacked), and
+    below, where along the route the learned policies' failures happened (the references
+    left out), by cause (a stacked histogram of route progress)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -176,11 +184,15 @@ def failures_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     from rlnav.sim.viz import save_figure
 
     families = list(dict.fromkeys(r["family"] for r in rows))
+    from rlnav.agents import REFERENCE_NAMES
+
     fig, axes = plt.subplots(
-        1, len(families), figsize=(4.6 * len(families), 3.8), squeeze=False, sharey=True
+        2, len(families), figsize=(4.6 * len(families), 6.8), squeeze=False, sharey="row",
+        height_ratios=(3, 2),
     )
     colours = plt.get_cmap("tab10")
-    for ax, family in zip(axes[0], families, strict=True):
+    bins = np.linspace(0.0, 1.0, 11)
+    for ax, below, family in zip(axes[0], axes[1], families, strict=True):
         sel = [r for r in rows if r["family"] == family]
         bottom = [0.0] * len(sel)
         for k, cause in enumerate(CAUSES):
@@ -191,8 +203,17 @@ def failures_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
                       fontsize=7)
         ax.set_title(family, fontsize=9)
         ax.set_ylim(0, 1)
+        learned = [r for r in sel if r["policy"] not in REFERENCE_NAMES]
+        stacks = [
+            [p for r in learned for p in r.get("progress_by_cause", {}).get(cause, [])]
+            for cause in CAUSES
+        ]
+        below.hist(stacks, bins=bins, stacked=True, color=[colours(k) for k in range(len(CAUSES))])
+        below.set_xlabel("route progress at the failure (learned policies)", fontsize=8)
     axes[0][0].set_ylabel("share of episodes failed")
+    axes[1][0].set_ylabel("failed episodes")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=len(CAUSES), fontsize=8)
-    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    ncol = min(len(CAUSES), 3 * len(families))  # one family's panel holds three names a row
+    fig.legend(handles, labels, loc="upper center", ncol=ncol, fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 * -(-len(CAUSES) // ncol) / 6.8))
     return save_figure(fig, path)
