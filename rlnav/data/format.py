@@ -287,23 +287,22 @@ class FrameDataset:
         """Whether the dataset holds field ``name`` (optional fields: :data:`OPTIONAL_FIELDS`)."""
         return name in self.shards[0]
 
+    def require(self, name: str, role: str, remedy: str) -> None:
+        """A DatasetError unless the frames carry the optional field ``name`` (``role`` names
+        what needs it, ``remedy`` how to collect a dataset that has it)."""
+        if not self.has(name):
+            raise DatasetError(f"{self.root}: no {name!r} field, but {role} needs it; {remedy}")
+
     def require_goal(self, role: str) -> None:
-        """A DatasetError unless the frames carry the ``goal`` field (``role`` names the
-        setting that needs it)."""
-        if not self.has("goal"):
-            raise DatasetError(
-                f"{self.root}: no 'goal' field, but {role} needs it; collect the dataset again "
-                "with this version of `rlnav data collect` (real frames have no route)"
-            )
+        """:meth:`require` of the ``goal`` field."""
+        self.require(
+            "goal", role, "collect the dataset again with this version of `rlnav data collect` "
+            "(real frames have no route)",
+        )
 
     def require_map(self, role: str) -> None:
-        """A DatasetError unless the frames carry the privileged ``map`` field (``role``
-        names what needs it)."""
-        if not self.has("map"):
-            raise DatasetError(
-                f"{self.root}: no 'map' field, but {role} reads it; collect the dataset with "
-                "`rlnav data collect --map`"
-            )
+        """:meth:`require` of the privileged ``map`` field."""
+        self.require("map", role, "collect the dataset with `rlnav data collect --map`")
 
     def families(self) -> list[str]:
         """Family name per index of the ``family`` field."""
