@@ -5,9 +5,9 @@
 # frames collected with the map (6 epochs, two seeds; and, tagged goal, reading the goal with
 # the route term in its labels, goal_weight 1, as results/route's goal runs), BC on 40 corridor
 # expert demonstrations recorded with the map, PPO on the frozen features of the untagged
-# supervised run. Flown on the
-# ceilings suite's protocol (the same 200 test episodes per family), beside the expert and the
-# route follower, so that its rows stand beside results/ceilings' oracle and camera rows.
+# supervised run. Flown on the ceilings suite's protocol in corridor and mixed worlds (the same
+# 200 test episodes per family), beside the expert and the route follower, so that its rows
+# stand beside results/ceilings' oracle and camera rows.
 #   rlnav suite results/privileged/suite.yaml
 name: privileged
 threads: 1
@@ -34,7 +34,7 @@ runs:
     set: {backbone_mode: frozen, total_timesteps: 4096, eval_freq: 2048, eval_episodes: 5,
           vec_env: dummy}
 evaluate:
-  families: [corridor, office, clutter, mixed]
+  families: [corridor, mixed]
   task: route
   split: test
   episodes: 200
