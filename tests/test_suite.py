@@ -204,7 +204,7 @@ runs:
     set: {{epochs: 1, train_frames: 32, val_frames: 16, goal: true, goal_weight: 1.0}}
   - algo: ppo
     backbones: [direct-rgb]
-    seeds: [0]
+    seeds: [0, 1]
     init_from: "supervised [goal]"
     set: {{backbone_mode: frozen, total_timesteps: 64}}
 evaluate: {{families: [corridor], episodes: 2}}
@@ -214,7 +214,12 @@ compare:
 
     for good in ("supervised+goal direct-rgb [goal]", "ppo direct-rgb/frozen", "straight"):
         write(good)
-        resolve(load_suite(path), tmp_path / "w")
+        plan = resolve(load_suite(path), tmp_path / "w")
+    # the seeds of a run started from another are one recipe (one row), though each starts
+    # from its own seed's folder (the leaderboard tagged them apart by recipe, and the label
+    # alone named no row)
+    ppo = [u for u in plan.runs if u.algo == "ppo"]
+    assert len(ppo) == 2 and ppo[0].recipe == ppo[1].recipe and ppo[0].needs != ppo[1].needs
     write("supervised direct-rgb [goal]")
     with pytest.raises(ConfigError, match=r"compare\[0\]\.a = 'supervised direct-rgb \[goal\]'"):
         resolve(load_suite(path), tmp_path / "w")

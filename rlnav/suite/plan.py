@@ -232,7 +232,13 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                     "version": code_version(),
                 }
                 folder = work / "runs" / f"{grid.algo}-{backbone}-seed{seed}-{digest(identity)}"
-                recipe_id = digest({k: v for k, v in identity.items() if k != "seed"})[:8]
+                # the recipe less the seed: a run started from another stands for that run's
+                # recipe, not its folder (whose name holds the parent's seed), so that the
+                # seeds of one recipe pool into one leaderboard row
+                same_recipe = {k: v for k, v in identity.items() if k != "seed"}
+                if grid.init_from:
+                    same_recipe["inputs"] = {**inputs, "init_from": parents[0].recipe}
+                recipe_id = digest(same_recipe)[:8]
                 argv = [
                     "train",
                     "--algo",
@@ -296,13 +302,13 @@ def check_comparisons(spec: SuiteSpec, labels: list[tuple[str, str]]) -> None:
     """A ConfigError naming the suite file's ``compare[i].a`` or ``.b`` that no policy of the
     suite will be labelled with, before anything runs (the leaderboard would refuse it only
     after the evaluation). ``labels``: (label, recipe identity) of each run. Two recipes of one
-    label get tags made from their recipes when the leaderboard keys them, so a side that names
-    such a label with a tag is let be."""
-    known = {label for label, _ in labels} | set(spec.references)
+    label get tags made from their recipes when the leaderboard keys them: the label alone
+    then names no row, and a side that names it with a tag is let be."""
     recipes: dict[str, set[str]] = {}
     for label, recipe in labels:
         recipes.setdefault(label, set()).add(recipe)
     repeated = {label for label, ids in recipes.items() if len(ids) > 1}
+    known = {label for label in recipes if label not in repeated} | set(spec.references)
     for i, (_, a, b) in enumerate(spec.comparisons):
         for key, side in (("a", a), ("b", b)):
             if side in known or any(side.startswith(f"{r} [") for r in repeated):
