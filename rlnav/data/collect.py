@@ -168,7 +168,8 @@ class Collector:
         seeds = self.family.splits[cfg.split]
         k = cfg.window
         n_windows = n_frames // k
-        out: dict[str, list] = {f: [] for f in (*FIELDS, "goal", "action", "map")}
+        extra = ("goal", "action") + (("map",) if cfg.map else ())
+        out: dict[str, list] = {f: [] for f in (*FIELDS, *extra)}
         world: World | None = None
         for w in range(n_windows):
             if w % WINDOWS_PER_WORLD == 0:
@@ -202,7 +203,7 @@ class Collector:
             if f in ("rgb", "depth", "normal", "pose", "safe", "safe2m", "goal", "map")
             else np.asarray(v)
             for f, v in out.items()
-            if f not in ("costs", "label") and (v or f != "map")
+            if f not in ("costs", "label")
         }
         labels = self.labeller(arrays["depth"])
         arrays["costs"] = labels.costs.astype(np.float32)
