@@ -26,7 +26,9 @@ backbone_mode: scratch    # scratch | finetune | frozen (the last two need init_
 init_from: ""             # a finished supervised run whose backbone PPO starts from
 eval_freq: 10000          # env steps between closed-loop validation evaluations
 eval_episodes: 10
-frames: 1                 # observations per decision K (frame_history windows); gru needs 1
-fusion: none              # none | stack | late over a window; gru: RecurrentPPO (an LSTM state)
+frames: 1                 # observations per decision K (frame_history windows)
+fusion: none              # none | stack | late | gru: how the window's K frames are joined
+recurrent: none           # none | lstm: sb3-contrib's RecurrentPPO, an LSTM state over the
+                          # episode, one frame a step (frames 1, fusion none)
 threads: 1                # torch threads in the learner: 1 beside 4 workers on 2 cores
 reproducible: true        # CPU-independent kernels (rlnav.core.torch_setup); --fast turns it off
