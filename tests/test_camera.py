@@ -127,3 +127,24 @@ def test_configurable_size_and_fov() -> None:
     assert wide.depth[15, 25] == pytest.approx(narrow.depth[15, 25], rel=0.05)
     with pytest.raises(ValueError, match="fov"):
         CameraSpec(hfov_deg=200)
+
+
+def test_column_ranges_are_numpy_searchsorted() -> None:
+    """The kernel's column range of an edge (``_count_below``, from the slopes' uniform step)
+    is numpy's ``searchsorted`` left and right for any value: at, between, before and after
+    the ray slopes, and for slopes that are not uniform (where the step only starts the
+    search)."""
+    from rlnav.sim.camera import _count_below
+
+    rng = np.random.default_rng(0)
+    for xs in (
+        CameraSpec(height=64, width=80).ray_slopes()[0],
+        CameraSpec(height=7, width=1).ray_slopes()[0],
+        np.sort(rng.normal(size=13)),
+    ):
+        values = np.concatenate(
+            [xs, np.nextafter(xs, -np.inf), np.nextafter(xs, np.inf), rng.uniform(-3, 3, 200)]
+        )
+        for v in values:
+            assert _count_below(xs, v, False) == np.searchsorted(xs, v)
+            assert _count_below(xs, v, True) == np.searchsorted(xs, v, side="right")

@@ -1,10 +1,12 @@
 """The raycast camera: RGB, exact z-depth and surface normals of an extruded 2-D world.
 
 One ray per image column is cast against the wall edges in view (each frame first drops those
-wholly behind the camera or outside its field of view, so a large building renders about as fast
-as a corridor); the nearest hit's z-depth then decides,
+wholly behind the camera or outside its field of view, so a building of hundreds of edges costs
+a pre-pass over them, not a test of each per column); the nearest hit's z-depth then decides,
 row by row, whether a pixel sees the wall or the floor / ceiling plane, whose depth per row is
-closed-form. The per-column kernel is compiled with numba (cached on disk), which measured several
+closed-form. Divisions and what a column's wall pixels share are computed once per frame or
+column, in the same arithmetic, so frames are the same bit for bit as per-pixel code gives.
+The per-column kernel is compiled with numba (cached on disk), which measured several
 times faster than the same work as numpy array expressions at these image sizes (see
 ``rlnav bench env``). Pinhole model with square pixels; OpenCV camera axes: x right, y down,
 z forward. See docs/design.md, "The world and the camera".
@@ -23,6 +25,8 @@ from rlnav.world.world import CAMERA_HEIGHT_M, World
 
 NYU_KINECT_HFOV_DEG = 2 * math.degrees(math.atan(320 / 518.86))  # ~63.3 deg at fx 518.86, 640 px
 MAX_DEPTH_M = 10.0  # depth is clipped here (NYUv2's Kinect range)
+TEXEL_MASK = TEXTURE_SIZE - 1  # texel index modulo the tiling size, a power of two
+assert TEXTURE_SIZE & TEXEL_MASK == 0, "the texture size must be a power of two"
 
 
 @dataclass(frozen=True)
@@ -185,19 +189,41 @@ def _shade(
     light: float,
     colours: np.ndarray,
     texture_ids: np.ndarray,
-    texel: np.ndarray,
+    inv_texel: np.ndarray,
     contrast: np.ndarray,
     textures: np.ndarray,
 ) -> None:
-    size = TEXTURE_SIZE
     k = texture_ids[surface]
-    inv = 1.0 / texel[surface]
-    tex = textures[k, math.floor(tv * inv) % size, math.floor(tu * inv) % size]
+    inv = inv_texel[surface]
+    tex = textures[k, math.floor(tv * inv) & TEXEL_MASK, math.floor(tu * inv) & TEXEL_MASK]
     c = contrast[surface]
     gain = ((1.0 - c) + c * tex) * light * 255.0
     for ch in range(3):
         value = min(255.0, max(0.0, colours[surface, ch] * gain))
         rgb[i, j, ch] = np.uint8(value + 0.5)
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_below(xs: np.ndarray, v: float, inclusive: bool) -> int:
+    """How many of the ascending ``xs`` are < ``v`` (<= with ``inclusive``): numpy's
+    ``searchsorted`` left (right), found from the uniform slopes' step and then corrected, so
+    the answer is exact for any ascending ``xs`` and costs a step or two for the camera's."""
+    n = xs.shape[0]
+    j = 0
+    if n > 1 and xs[n - 1] > xs[0]:
+        g = (v - xs[0]) / (xs[1] - xs[0])
+        j = 0 if g <= 0.0 else (n if g >= n else math.ceil(g))
+    if inclusive:
+        while j > 0 and xs[j - 1] > v:
+            j -= 1
+        while j < n and xs[j] <= v:
+            j += 1
+    else:
+        while j > 0 and xs[j - 1] >= v:
+            j -= 1
+        while j < n and xs[j] < v:
+            j += 1
+    return j
 
 
 @numba.njit(cache=True, nogil=True)
@@ -230,6 +256,17 @@ def _render_kernel(
     n_edges = edges.shape[0]
     floor_light = ambient + (1.0 - ambient) * max(0.0, -light[2])
     ceil_light = ambient + (1.0 - ambient) * max(0.0, light[2])
+    # Divisions hoisted out of the pixel loops (the same values, so the same frame): each
+    # surface's texels per metre, and each row's floor or ceiling z-depth.
+    inv_texel = 1.0 / texel
+    planes = np.empty(n_rows, np.float64)
+    for i in range(n_rows):
+        if ys[i] > 0.0:
+            planes[i] = cam_h / ys[i]
+        elif ys[i] < 0.0:
+            planes[i] = (ceil_h - cam_h) / (-ys[i])
+        else:
+            planes[i] = np.inf
     # Each column's ray is tested only against the edges it can meet, in their order (so the
     # nearest hit, ties included, is the one the test of every edge finds): edges wholly behind
     # the camera, left of the leftmost ray or right of the rightmost are dropped (three
@@ -264,8 +301,8 @@ def _render_kernel(
         if z0 > 1e-6 and z1 > 1e-6:  # wholly in front: the columns between its ends' slopes
             s0 = r0 / z0
             s1 = r1 / z1
-            j0 = np.searchsorted(xs, min(s0, s1) - 1e-7)
-            j1 = np.searchsorted(xs, max(s0, s1) + 1e-7, side="right") - 1
+            j0 = _count_below(xs, min(s0, s1) - 1e-7, False)
+            j1 = _count_below(xs, max(s0, s1) + 1e-7, True) - 1
         first[e] = j0
         last[e] = j1
         for j in range(j0, j1 + 1):
@@ -325,34 +362,27 @@ def _render_kernel(
             wall_light = ambient + (1.0 - ambient) * max(0.0, -(nx * light[0] + ny * light[1]))
             tu = texture_u[best_e, 0] + texture_u[best_e, 1] * best_lam
             surface = surfaces[best_e]
+        # what every wall pixel of the column shares: its texture, texel column and contrast
+        wall_texture = texture_ids[surface]
+        wall_inv = inv_texel[surface]
+        wall_u = math.floor(tu * wall_inv) & TEXEL_MASK
+        wall_c = contrast[surface]
+        wall_base = 1.0 - wall_c
         for i in range(n_rows):
             y = ys[i]
-            if y > 0.0:
-                plane_z = cam_h / y
-            elif y < 0.0:
-                plane_z = (ceil_h - cam_h) / (-y)
-            else:
-                plane_z = np.inf
+            plane_z = planes[i]
             if wall_z <= plane_z:
                 depth[i, j] = min(wall_z, max_depth)
                 normal[i, j, 0] = ncx
                 normal[i, j, 1] = 0.0
                 normal[i, j, 2] = ncz
-                if want_rgb:
-                    _shade(
-                        rgb,
-                        i,
-                        j,
-                        surface,
-                        tu,
-                        cam_h - y * wall_z,
-                        wall_light,
-                        colours,
-                        texture_ids,
-                        texel,
-                        contrast,
-                        textures,
-                    )
+                if want_rgb:  # _shade's arithmetic, with the column's share done once
+                    v = math.floor((cam_h - y * wall_z) * wall_inv) & TEXEL_MASK
+                    gain = (wall_base + wall_c * textures[wall_texture, v, wall_u]) * wall_light
+                    gain *= 255.0
+                    for ch in range(3):
+                        value = min(255.0, max(0.0, colours[surface, ch] * gain))
+                        rgb[i, j, ch] = np.uint8(value + 0.5)
             else:
                 depth[i, j] = min(plane_z, max_depth)
                 normal[i, j, 0] = 0.0
@@ -372,7 +402,7 @@ def _render_kernel(
                             floor_light,
                             colours,
                             texture_ids,
-                            texel,
+                            inv_texel,
                             contrast,
                             textures,
                         )
@@ -388,7 +418,7 @@ def _render_kernel(
                             ceil_light,
                             colours,
                             texture_ids,
-                            texel,
+                            inv_texel,
                             contrast,
                             textures,
                         )
