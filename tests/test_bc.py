@@ -6,6 +6,7 @@ import re
 import shutil
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -297,10 +298,19 @@ def test_frozen_bc_leaves_the_backbone_unchanged_and_finetune_changes_it(demos, 
     saved = load_file(str(out / "pretrained_model" / "model.safetensors"))
     for k, v in start.items():
         assert torch.equal(saved[f"backbone.{k}"], v), k
-    assert load_policy(out).name == "bc two-stage"
+    with warnings.catch_warnings(record=True) as caught:  # quietly: no per-tensor warnings
+        warnings.simplefilter("always")
+        assert load_policy(out).name == "bc two-stage"
+    assert not [w for w in caught if "meta parameter" in str(w.message)]
+    # the run loads from its own weights: its init_from run may be moved or gone
     from rlnav.eval.crashes import predicted_depth  # the crash figures' predicted depth
 
     rgb = np.random.default_rng(0).integers(0, 256, (*SIZE, 3), dtype=np.uint8)
+    moved = sup.with_name("sup-moved")
+    sup.rename(moved)
+    alone = predicted_depth(load_policy(out), rgb)
+    moved.rename(sup)
+    np.testing.assert_array_equal(alone, predicted_depth(load_policy(out), rgb))
     np.testing.assert_allclose(predicted_depth(load_policy(out), rgb),
                                predicted_depth(load_policy(sup), rgb), rtol=1e-5)
     cfg = load_config(overrides={**TINY, "dataset": str(demos), "backbone_mode": "finetune",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -23,9 +24,11 @@ def probe_parameters(
 ) -> int:
     """The parameters of the network ``build`` makes, counted on torch's ``meta`` device (no
     memory): a backbone that cannot take ``height`` x ``width`` images is a RunError naming
-    ``source``."""
+    ``source``. A network that loads weights as it is built (a frozen backbone) loads them into
+    meta tensors here, a no-op torch warns of once per tensor; the count does not need them."""
     try:
-        with torch.device("meta"):
+        with torch.device("meta"), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", r".*to a meta parameter", UserWarning)
             probe = build()
     except (RuntimeError, ValueError, TypeError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -104,6 +104,8 @@ def load_lerobot_policy(path: Path, name: str = "") -> LeRobotPolicy:
         raise refused(exc, path / "config.json") from None
     if not all(isinstance(v, int) and 8 <= v <= 1024 for v in (h, w)):
         raise RunError(f"{path / 'config.json'}: image size {h!r}x{w!r}; expected 8..1024 pixels")
+    # a checkpoint's own weights are loaded, never its init_from run's (which may be gone)
+    config.pretrained_path = path
     # counted on the meta device first: a huge features_dim is refused before memory is taken
     n = probe_parameters(path / "config.json", config.backbone, h, w, lambda: RlnavBCPolicy(config))
     check_parameters(path / "config.json", f"rlnav_bc {config.backbone} at {h}x{w}", n)
