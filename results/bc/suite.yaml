@@ -88,7 +88,15 @@ compare:
      a: "bc+dagger direct-rgb [corridor dagger]", b: "bc direct-rgb [corridor]"}
   - {name: "DAgger vs plain BC (direct-RGB, mixed demos)",
      a: "bc+dagger direct-rgb [mixed dagger]", b: "bc direct-rgb [mixed]"}
+  - {name: "DAgger vs plain BC (frozen two-stage, corridor demos)",
+     a: "bc+dagger two-stage/frozen [corridor dagger]", b: "bc two-stage/frozen [corridor]"}
   - {name: "DAgger vs plain BC (frozen two-stage, mixed demos)",
      a: "bc+dagger two-stage/frozen [mixed dagger]", b: "bc two-stage/frozen [mixed]"}
   - {name: "frozen two-stage vs direct-RGB for BC+DAgger (mixed demos)",
      a: "bc+dagger two-stage/frozen [mixed dagger]", b: "bc+dagger direct-rgb [mixed dagger]"}
+  - {name: "frozen two-stage vs direct-RGB for BC+DAgger (corridor demos)",
+     a: "bc+dagger two-stage/frozen [corridor dagger]", b: "bc+dagger direct-rgb [corridor dagger]"}
+  - {name: "BC on frozen two-stage (corridor demos) vs the supervised two-stage it starts from",
+     a: "bc two-stage/frozen [corridor]", b: supervised two-stage}
+  - {name: "BC+DAgger on frozen two-stage, mixed vs corridor demos",
+     a: "bc+dagger two-stage/frozen [mixed dagger]", b: "bc+dagger two-stage/frozen [corridor dagger]"}

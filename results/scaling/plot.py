@@ -1,0 +1,87 @@
+"""Success against labelled frames, per family, from a scaling suite's leaderboard.
+
+    python results/scaling/plot.py results/scaling    # writes results/scaling/scaling.png
+
+Reads the suite's ``leaderboard.json``, ``plan.json`` and ``units.json``. A run's frame count
+is the number in its tag (``supervised direct-rgb [6000 frames]``); one line per backbone with
+its 95% interval (over test worlds and training seeds, as the leaderboard computes it), each
+point labelled with its runs' mean training time on this machine (``units.json``), the
+references as flat lines.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+TAGGED = re.compile(r"^(?P<policy>.+) \[(?P<frames>\d+) frames\]$")
+
+
+def training_minutes(results: Path) -> dict[str, float]:
+    """Mean training minutes per policy label (``algo backbone [tag]``), from the plan's
+    policies and the units' wall times."""
+    plan = json.loads((results / "plan.json").read_text())
+    units = json.loads((results / "units.json").read_text())
+    times: dict[str, list[float]] = {}
+    for policy in plan["policies"]:
+        unit = units.get(Path(policy["target"]).name)
+        key = policy["key"]
+        if unit and key.get("tag"):
+            label = f"{key['algo']} {key['backbone']} [{key['tag']}]"
+            times.setdefault(label, []).append(unit["seconds"] / 60)
+    return {label: sum(v) / len(v) for label, v in times.items()}
+
+
+def main(results: Path) -> Path:
+    board = json.loads((results / "leaderboard.json").read_text())
+    minutes = training_minutes(results)
+    families = list(dict.fromkeys(row["family"] for row in board["rows"]))
+    fig, axes = plt.subplots(1, len(families), figsize=(5.5 * len(families), 4), squeeze=False)
+    for ax, family in zip(axes[0], families, strict=True):
+        curves: dict[str, list[tuple[int, list[float]]]] = {}
+        for row in board["rows"]:
+            if row["family"] != family:
+                continue
+            tagged = TAGGED.match(row["policy"])
+            if tagged:
+                curves.setdefault(tagged["policy"], []).append(
+                    (int(tagged["frames"]), row["success"], row["policy"])
+                )
+            else:
+                ax.axhline(row["success"][0], ls=":", lw=1, color="grey")
+                ax.annotate(row["policy"], (1.0, row["success"][0]), xycoords=("axes fraction",
+                            "data"), ha="right", va="bottom", fontsize=7, color="grey")
+        for policy, points in sorted(curves.items()):
+            points.sort()
+            x = [p[0] for p in points]
+            mid, lo, hi = ([p[1][i] for p in points] for i in range(3))
+            ax.plot(x, mid, marker="o", label=policy)
+            ax.fill_between(x, lo, hi, alpha=0.2)
+            for frames, success, label in points:
+                if label in minutes:
+                    ax.annotate(f"{minutes[label]:.1f} min", (frames, success[0]),
+                                textcoords="offset points", xytext=(4, -10), fontsize=7)
+        ax.set_xscale("log")
+        ticks = sorted({p[0] for points in curves.values() for p in points})
+        ax.set_xticks(ticks, [f"{t:,}" for t in ticks])
+        ax.minorticks_off()
+        ax.set_xlabel("cost-labelled training frames")
+        ax.set_ylabel("success (95% interval)")
+        ax.set_ylim(0, 1.02)
+        ax.set_title(f"{family} test worlds ({board['protocol']['episodes']} episodes)")
+        ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    out = results / "scaling.png"
+    fig.savefig(out, dpi=120)
+    return out
+
+
+if __name__ == "__main__":
+    print(main(Path(sys.argv[1] if len(sys.argv) > 1 else "results/scaling")))
