@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Reproduces results/bc/ from a clean checkout (CPU, 2 cores):
+# The earlier BC study (20 test episodes); results/bc/ now holds the bc suite's output
+# (rlnav suite results/bc/suite.yaml). Kept because results/route/run.sh reads its runs/bc/.
+# It made results/bc/ before the suite, from a clean checkout (CPU, 2 cores):
 #   python3 -m pip install uv && python3 -m uv run --frozen bash results/bc/run.sh
 # Behaviour cloning of the privileged expert with LeRobot (policies/bc.yaml, route task with the
 # goal observation): 200 expert episodes per family (`rlnav data demos`), two backbones

@@ -7,8 +7,8 @@
 #   job's recipe), 1,500 steps, DAgger rounds of 300 steps;
 # - direct-RGB from scratch: 400 steps, DAgger rounds of 100 steps.
 #   rlnav suite results/bc/suite.yaml
-# Not run yet (the dry run estimates 1 h 40 min on 2 cores): results/bc/ still holds
-# what its run.sh made.
+# Run from a fresh clone on 2 cores in 2 h 23 min with CI beside it (training 1 h 11 min, then
+# 6,200 episodes); the dry run had estimated 1 h 26 min.
 name: bc
 threads: 1
 references: [random, straight, route-follower, expert]
