@@ -210,9 +210,9 @@ def _count_below(xs: np.ndarray, v: float, inclusive: bool) -> int:
     the answer is exact for any ascending ``xs`` and costs a step or two for the camera's."""
     n = xs.shape[0]
     j = 0
-    if n > 1 and xs[n - 1] > xs[0]:
+    if n > 1 and xs[1] > xs[0]:  # a first guess from the step; the loops below make it exact
         g = (v - xs[0]) / (xs[1] - xs[0])
-        j = 0 if g <= 0.0 else (n if g >= n else math.ceil(g))
+        j = 0 if not g > 0.0 else (n if g >= n else math.ceil(g))
     if inclusive:
         while j > 0 and xs[j - 1] > v:
             j -= 1
