@@ -768,3 +768,35 @@ def test_a_family_file_comes_back_from_the_carried_spec(tmp_path) -> None:
     (copy / "meta" / FAMILY_FILE).write_text(family.read_text() + "\n# changed\n")
     with pytest.raises(Exception, match="not the family file"):
         load_demo_spec(copy)
+
+
+def test_the_best_camera_recipe_trains_in_a_tiny_budget(demos, tmp_path) -> None:
+    """policies/bc-dagger.yaml (issue 28's best camera-only recipe) trains through
+    ``rlnav train --recipe`` with its budgets cut down, records the recipe's own settings for
+    everything not cut, runs its DAgger round and flies through load_policy."""
+    import dataclasses
+
+    from rlnav.runs.recipe import recipes_dir
+
+    recipe_file = recipes_dir("policies") / "bc-dagger.yaml"
+    recipe, plain = load_config(recipe_file), load_config()
+    assert recipe.dagger_rounds > 0 and recipe.backbone_mode == "scratch"
+    # kept uncut, so that a run of policies/bc.yaml instead would be told apart
+    assert recipe.dagger_steps != plain.dagger_steps
+    cut = {"steps": 12, "batch_size": 16, "eval_freq": 0, "eval_episodes": 1,
+           "dagger_rounds": 1, "dagger_episodes": 1}
+    out = tmp_path / "best"
+    args = ["train", "--algo", "bc", "--backbone", "direct-rgb", "--seed", "0", "--out",
+            str(out), "--recipe", str(recipe_file), "--set", f"dataset={demos}"]
+    for key, value in cut.items():
+        args += ["--set", f"{key}={value}"]
+    assert main(args) == 0
+    record = read_record(out)
+    assert record["finished"]
+    want = dataclasses.asdict(load_config(recipe_file, {**cut, "dataset": str(demos)}))
+    for key, value in want.items():
+        if key != "dataset":
+            assert record["recipe"][key] == value, key
+    assert open_demos(out / "dagger" / "round-1").meta.total_episodes == 1
+    policy = load_policy(out)
+    assert policy.act(_obs_sequence(1)[0], {}) in range(5)

@@ -1,12 +1,15 @@
-"""Success against labelled frames, per family, from a scaling suite's leaderboard.
+"""Success against a budget, per family, from a scaling suite's leaderboard.
 
     python results/scaling/plot.py results/scaling    # writes results/scaling/scaling.png
+    python results/scaling/plot.py results/dagger     # writes results/dagger/dagger.png
 
-Reads the suite's ``leaderboard.json``, ``plan.json`` and ``units.json``. A run's frame count
-is the number in its tag (``supervised direct-rgb [6000 frames]``); one line per backbone with
-its 95% interval (over test worlds and training seeds, as the leaderboard computes it), each
-point labelled with its runs' mean training time on this machine (``units.json``), the
-references as flat lines.
+Reads the suite's ``leaderboard.json``, ``plan.json`` and ``units.json``. A run's budget is the
+number and unit in its tag (``supervised direct-rgb [6000 frames]``,
+``bc+dagger direct-rgb [10 rounds]``); one line per algo and backbone (``bc`` and ``bc+dagger``
+are one line: DAgger with 0 rounds is plain BC) with its 95% interval (over test worlds and
+training seeds, as the leaderboard computes it), each point labelled with its runs' mean
+training time on this machine (``units.json``), the references as flat lines. The figure is
+named after the suite's folder.
 """
 
 from __future__ import annotations
@@ -21,7 +24,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-TAGGED = re.compile(r"^(?P<policy>.+) \[(?P<frames>\d+) frames\]$")
+TAGGED = re.compile(r"^(?P<policy>.+) \[(?P<amount>\d+) (?P<unit>frames|rounds|episodes|steps)\]$")
+AXIS_LABELS = {
+    "frames": "cost-labelled training frames",
+    "rounds": "DAgger rounds",
+    "episodes": "demonstration episodes",
+    "steps": "training steps",
+}
 
 
 def training_minutes(results: Path) -> dict[str, float]:
@@ -45,40 +54,55 @@ def main(results: Path) -> Path:
     families = list(dict.fromkeys(row["family"] for row in board["rows"]))
     fig, axes = plt.subplots(1, len(families), figsize=(5.5 * len(families), 4), squeeze=False)
     for ax, family in zip(axes[0], families, strict=True):
-        curves: dict[str, list[tuple[int, list[float]]]] = {}
+        curves: dict[str, list[tuple[int, list[float], str]]] = {}
+        unit = "frames"
         for row in board["rows"]:
             if row["family"] != family:
                 continue
             tagged = TAGGED.match(row["policy"])
             if tagged:
-                curves.setdefault(tagged["policy"], []).append(
-                    (int(tagged["frames"]), row["success"], row["policy"])
+                unit = tagged["unit"]
+                curves.setdefault(tagged["policy"].replace("bc+dagger ", "bc "), []).append(
+                    (int(tagged["amount"]), row["success"], row["policy"])
                 )
             else:
                 ax.axhline(row["success"][0], ls=":", lw=1, color="grey")
-                ax.annotate(row["policy"], (1.0, row["success"][0]), xycoords=("axes fraction",
-                            "data"), ha="right", va="bottom", fontsize=7, color="grey")
+                ax.annotate(
+                    row["policy"],
+                    (1.0, row["success"][0]),
+                    xycoords=("axes fraction", "data"),
+                    ha="right",
+                    va="bottom",
+                    fontsize=7,
+                    color="grey",
+                )
         for policy, points in sorted(curves.items()):
             points.sort()
             x = [p[0] for p in points]
             mid, lo, hi = ([p[1][i] for p in points] for i in range(3))
             ax.plot(x, mid, marker="o", label=policy)
             ax.fill_between(x, lo, hi, alpha=0.2)
-            for frames, success, label in points:
+            for amount, success, label in points:
                 if label in minutes:
-                    ax.annotate(f"{minutes[label]:.1f} min", (frames, success[0]),
-                                textcoords="offset points", xytext=(4, -10), fontsize=7)
-        ax.set_xscale("log")
+                    ax.annotate(
+                        f"{minutes[label]:.1f} min",
+                        (amount, success[0]),
+                        textcoords="offset points",
+                        xytext=(4, -10),
+                        fontsize=7,
+                    )
         ticks = sorted({p[0] for points in curves.values() for p in points})
+        # a log axis for budgets that grow by factors; symlog keeps a budget of 0 on it
+        ax.set_xscale("log" if ticks and ticks[0] > 0 else "symlog")
         ax.set_xticks(ticks, [f"{t:,}" for t in ticks])
         ax.minorticks_off()
-        ax.set_xlabel("cost-labelled training frames")
+        ax.set_xlabel(AXIS_LABELS[unit])
         ax.set_ylabel("success (95% interval)")
         ax.set_ylim(0, 1.02)
         ax.set_title(f"{family} test worlds ({board['protocol']['episodes']} episodes)")
         ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
-    out = results / "scaling.png"
+    out = results / f"{results.resolve().name}.png"
     fig.savefig(out, dpi=120)
     return out
 
