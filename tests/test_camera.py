@@ -148,3 +148,35 @@ def test_column_ranges_are_numpy_searchsorted() -> None:
         for v in values:
             assert _count_below(xs, v, False) == np.searchsorted(xs, v)
             assert _count_below(xs, v, True) == np.searchsorted(xs, v, side="right")
+
+
+@pytest.mark.parametrize("family", known_families())
+def test_the_grid_walk_gives_the_frames_testing_every_edge_gives(family, monkeypatch) -> None:
+    """Large worlds find a column's static edges by walking the grid cells its ray crosses;
+    the frame is the one the in-view listing of every edge gives, bit for bit: from free
+    poses, from anywhere in (and around) the world's box, from grid corners along grid lines
+    (where the walk steps through a corner), with moving obstacles at random times."""
+    import rlnav.sim.camera as camera
+
+    rng = np.random.default_rng(1)
+    cam = Camera(CameraSpec(height=24, width=40))
+    compared = 0
+    for seed in range(2):
+        world = generate_world(load_family(family), 20 + seed)
+        scene = Scene(world)
+        lo, hi = world.edges.reshape(-1, 2).min(0) - 1, world.edges.reshape(-1, 2).max(0) + 1
+        poses = list(free_poses(world, 10, rng))
+        poses += [np.array([*rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)]) for _ in range(10)]
+        corner = scene.grid_origin + camera.GRID_CELL_M * np.round(rng.uniform(1, 4, size=2))
+        poses += [np.array([*corner, k * np.pi / 4]) for k in range(8)]
+        for pose in poses:
+            scene.set_time(float(rng.uniform(0, 20)))
+            frames = []
+            for threshold in (0, 10**9):  # walk every world's grid; walk none
+                monkeypatch.setattr(camera, "WALK_MIN_EDGES", threshold)
+                frame = cam.render(scene, pose)
+                frames.append((frame.rgb.copy(), frame.depth.copy(), frame.normal.copy()))
+            for walked, listed in zip(*frames, strict=True):
+                np.testing.assert_array_equal(walked, listed)
+            compared += 1
+    assert compared == 56

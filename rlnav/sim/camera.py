@@ -1,12 +1,16 @@
 """The raycast camera: RGB, exact z-depth and surface normals of an extruded 2-D world.
 
-One ray per image column is cast against the wall edges in view (each frame first drops those
-wholly behind the camera or outside its field of view, so a building of hundreds of edges costs
-a pre-pass over them, not a test of each per column); the nearest hit's z-depth then decides,
-row by row, whether a pixel sees the wall or the floor / ceiling plane, whose depth per row is
-closed-form. Divisions and what a column's wall pixels share are computed once per frame or
-column, in the same arithmetic, so frames are the same bit for bit as per-pixel code gives.
-The per-column kernel is compiled with numba (cached on disk), which measured several
+One ray per image column is cast against the wall edges it can meet; the nearest hit's z-depth
+then decides, row by row, whether a pixel sees the wall or the floor / ceiling plane, whose
+depth per row is closed-form. The edges a ray can meet are found one of two ways, which give
+the same frame bit for bit: in a small world each frame drops the edges wholly behind the
+camera or outside its field of view and lists the rest for the columns between their ends (a
+pass over every edge, cheapest for a few dozen); in a large one (:data:`WALK_MIN_EDGES` and
+more, a building) each column walks the grid cells its ray crosses, nearest first, and stops
+at the first hit before the next cell, a cost that follows the walls near the camera instead
+of the world's size. Divisions and what a column's wall pixels share are computed once per
+frame or column, in the same arithmetic, so frames are the same bit for bit as per-pixel code
+gives. The per-column kernel is compiled with numba (cached on disk), which measured several
 times faster than the same work as numpy array expressions at these image sizes (see
 ``rlnav bench env``). Pinhole model with square pixels; OpenCV camera axes: x right, y down,
 z forward. See docs/design.md, "The world and the camera".
@@ -26,6 +30,14 @@ from rlnav.world.world import CAMERA_HEIGHT_M, World
 NYU_KINECT_HFOV_DEG = 2 * math.degrees(math.atan(320 / 518.86))  # ~63.3 deg at fx 518.86, 640 px
 MAX_DEPTH_M = 10.0  # depth is clipped here (NYUv2's Kinect range)
 TEXEL_MASK = TEXTURE_SIZE - 1  # texel index modulo the tiling size, a power of two
+GRID_CELL_M = 1.0  # side of the static edges' grid cells, metres
+GRID_PAD_M = 1e-6  # an edge is listed in every cell its bounding box, grown by this, meets
+# a column's walk stops once its nearest hit is this much (in z-depth, metres) before the next
+# cell: more than the pad and the walk's rounding, so no edge it skips could be as near
+GRID_STOP_M = 1e-5
+# worlds of this many edges and more walk the grid; fewer list the edges in view each frame
+# (measured: the walk renders a 361-edge building 7% faster, a 56 to 146-edge world 3-5% slower)
+WALK_MIN_EDGES = 256
 assert TEXTURE_SIZE & TEXEL_MASK == 0, "the texture size must be a power of two"
 
 
@@ -82,6 +94,10 @@ class Scene:
         texture_u: (E, 2) wall texture coordinate (u at a, du/dlambda), metres.
         surfaces: (E,) int32 surface index (2 + material) per edge.
         n_static: how many of the rows are static.
+        grid_origin: (2,) the static edges' grid's lower-left corner, metres.
+        grid_shape: (nx, ny) its cells (of :data:`GRID_CELL_M`).
+        cell_start, cell_edges: the static edges listed by cell, as compressed rows: cell
+            ``c = iy * nx + ix`` lists ``cell_edges[cell_start[c]:cell_start[c + 1]]``.
     """
 
     world: World
@@ -89,6 +105,10 @@ class Scene:
     texture_u: np.ndarray = field(init=False)
     surfaces: np.ndarray = field(init=False)
     n_static: int = field(init=False)
+    grid_origin: np.ndarray = field(init=False)
+    grid_shape: tuple[int, int] = field(init=False)
+    cell_start: np.ndarray = field(init=False)
+    cell_edges: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         w = self.world
@@ -100,7 +120,20 @@ class Scene:
         self.edges[: self.n_static] = w.edges
         self.texture_u[: self.n_static] = w.edge_texture_u
         self.surfaces[: self.n_static] = 2 + w.edge_materials
+        self._build_grid()
         self.set_time(0.0)
+
+    def _build_grid(self) -> None:
+        """List each static edge in the grid cells its (padded) bounding box meets."""
+        static = self.edges[: self.n_static]
+        if len(static):
+            xy = static.reshape(-1, 2)
+            lo, hi = xy.min(axis=0) - 2 * GRID_PAD_M, xy.max(axis=0) + 2 * GRID_PAD_M
+        else:
+            lo, hi = np.zeros(2), np.full(2, GRID_CELL_M)
+        nx, ny = (int(n) for n in np.floor((hi - lo) / GRID_CELL_M).astype(np.int64) + 1)
+        self.grid_origin, self.grid_shape = lo, (nx, ny)
+        self.cell_start, self.cell_edges = _grid_lists(static, lo[0], lo[1], nx, ny)
 
     def set_time(self, t: float) -> None:
         """Move the moving obstacles' edges to where they are ``t`` seconds into the episode."""
@@ -163,6 +196,13 @@ class Camera:
             scene.edges,
             scene.texture_u,
             scene.surfaces,
+            scene.n_static if scene.n_static >= WALK_MIN_EDGES else 0,
+            float(scene.grid_origin[0]),
+            float(scene.grid_origin[1]),
+            scene.grid_shape[0],
+            scene.grid_shape[1],
+            scene.cell_start,
+            scene.cell_edges,
             app.colours,
             app.texture_ids,
             app.texel_size,
@@ -176,6 +216,38 @@ class Camera:
             self._frame.normal,
         )
         return self._frame
+
+
+@numba.njit(cache=True, nogil=True)
+def _grid_lists(
+    edges: np.ndarray, x0: float, y0: float, nx: int, ny: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The cells (``GRID_CELL_M`` squares from ``(x0, y0)``, ``nx`` by ``ny``) that each edge's
+    bounding box grown by ``GRID_PAD_M`` meets, as compressed rows of edge indices, each cell's
+    in edge order."""
+    n = edges.shape[0]
+    box = np.empty((n, 4), np.int64)
+    counts = np.zeros(nx * ny + 1, np.int64)
+    for e in range(n):
+        ax, ay, bx, by = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+        i0 = max(0, math.floor((min(ax, bx) - GRID_PAD_M - x0) / GRID_CELL_M))
+        i1 = min(nx - 1, math.floor((max(ax, bx) + GRID_PAD_M - x0) / GRID_CELL_M))
+        k0 = max(0, math.floor((min(ay, by) - GRID_PAD_M - y0) / GRID_CELL_M))
+        k1 = min(ny - 1, math.floor((max(ay, by) + GRID_PAD_M - y0) / GRID_CELL_M))
+        box[e, 0], box[e, 1], box[e, 2], box[e, 3] = i0, i1, k0, k1
+        for k in range(k0, k1 + 1):
+            for i in range(i0, i1 + 1):
+                counts[k * nx + i + 1] += 1
+    for c in range(nx * ny):
+        counts[c + 1] += counts[c]
+    listed = np.empty(counts[nx * ny], np.int64)
+    fill = counts[: nx * ny].copy()
+    for e in range(n):
+        for k in range(box[e, 2], box[e, 3] + 1):
+            for i in range(box[e, 0], box[e, 1] + 1):
+                listed[fill[k * nx + i]] = e
+                fill[k * nx + i] += 1
+    return counts, listed
 
 
 @numba.njit(cache=True, nogil=True)
@@ -240,6 +312,13 @@ def _render_kernel(
     edges: np.ndarray,
     texture_u: np.ndarray,
     surfaces: np.ndarray,
+    n_walk: int,
+    grid_x0: float,
+    grid_y0: float,
+    grid_nx: int,
+    grid_ny: int,
+    cell_start: np.ndarray,
+    cell_edges: np.ndarray,
     colours: np.ndarray,
     texture_ids: np.ndarray,
     texel: np.ndarray,
@@ -267,19 +346,29 @@ def _render_kernel(
             planes[i] = (ceil_h - cam_h) / (-ys[i])
         else:
             planes[i] = np.inf
-    # Each column's ray is tested only against the edges it can meet, in their order (so the
-    # nearest hit, ties included, is the one the test of every edge finds): edges wholly behind
-    # the camera, left of the leftmost ray or right of the rightmost are dropped (three
-    # half-planes through the camera), and an edge in front of it is listed for the columns
-    # between its ends' image slopes only. 1e-7 of margin keeps every edge a ray could hit, so
-    # the frame is the same, bit for bit, at a cost that follows the edges in view of each
-    # column instead of all of a large world's.
+    # The static edges a column's ray can meet are found by walking the grid cells it
+    # crosses, nearest first, until its nearest hit is before the next cell: a cost that
+    # follows the walls near the camera, not the size of the world. Its hit is the nearest,
+    # ties going to the lower edge index as a test of every edge in order finds, so the frame
+    # is the same bit for bit. (From outside the grid every static edge is tested instead.)
+    cell_x = (cam_x - grid_x0) / GRID_CELL_M
+    cell_y = (cam_y - grid_y0) / GRID_CELL_M
+    walk = 0.0 <= cell_x < grid_nx and 0.0 <= cell_y < grid_ny and n_walk > 0
+    start_ix = math.floor(cell_x) if walk else 0
+    start_iy = math.floor(cell_y) if walk else 0
+    tested = np.full(n_walk if walk else 0, -1, np.int64)  # the column that last tested it
+    # The other edges (moving ones; every edge without the walk) are tested per column in
+    # their order, each only for the columns it can meet: edges wholly behind the camera,
+    # left of the leftmost ray or right of the rightmost are dropped (three half-planes
+    # through the camera), and an edge in front of it is listed for the columns between its
+    # ends' image slopes only. 1e-7 of margin keeps every edge a ray could hit.
+    first_listed = n_walk if walk else 0
     x_lo = xs[0]
     x_hi = xs[n_cols - 1]
     first = np.empty(n_edges, np.int64)
     last = np.empty(n_edges, np.int64)
     counts = np.zeros(n_cols + 1, np.int64)
-    for e in range(n_edges):
+    for e in range(first_listed, n_edges):
         first[e] = 0
         last[e] = -1
         wx0 = edges[e, 0] - cam_x
@@ -311,7 +400,7 @@ def _render_kernel(
         counts[j + 1] += counts[j]
     listed = np.empty(counts[n_cols], np.int64)
     fill = counts[:n_cols].copy()
-    for e in range(n_edges):  # in edge order, so each column's list is too
+    for e in range(first_listed, n_edges):  # in edge order, so each column's list is too
         for j in range(first[e], last[e] + 1):
             listed[fill[j]] = e
             fill[j] += 1
@@ -322,6 +411,64 @@ def _render_kernel(
         best_t = np.inf
         best_e = -1
         best_lam = 0.0
+        if walk:
+            ix = start_ix
+            iy = start_iy
+            step_x = 1 if dx > 0.0 else -1
+            step_y = 1 if dy > 0.0 else -1
+            if dx != 0.0:
+                inv_dx = 1.0 / dx
+                t_x = (grid_x0 + (ix + (1 if dx > 0.0 else 0)) * GRID_CELL_M - cam_x) * inv_dx
+                dt_x = GRID_CELL_M * abs(inv_dx)
+            else:
+                t_x = np.inf
+                dt_x = np.inf
+            if dy != 0.0:
+                inv_dy = 1.0 / dy
+                t_y = (grid_y0 + (iy + (1 if dy > 0.0 else 0)) * GRID_CELL_M - cam_y) * inv_dy
+                dt_y = GRID_CELL_M * abs(inv_dy)
+            else:
+                t_y = np.inf
+                dt_y = np.inf
+            while True:
+                c = iy * grid_nx + ix
+                for k in range(cell_start[c], cell_start[c + 1]):
+                    e = cell_edges[k]
+                    if tested[e] == j:  # a long wall is listed in every cell it crosses
+                        continue
+                    tested[e] = j
+                    ax = edges[e, 0]
+                    ay = edges[e, 1]
+                    ex = edges[e, 2] - ax
+                    ey = edges[e, 3] - ay
+                    denom = dx * ey - dy * ex
+                    if denom == 0.0:
+                        continue
+                    wx = ax - cam_x
+                    wy = ay - cam_y
+                    t = (wx * ey - wy * ex) / denom
+                    if t <= 1e-9 or t > best_t or (t == best_t and e >= best_e):
+                        continue
+                    lam = (wx * dy - wy * dx) / denom
+                    if lam < 0.0 or lam > 1.0:
+                        continue
+                    best_t = t
+                    best_e = e
+                    best_lam = lam
+                if t_x < t_y:
+                    if best_t < t_x - GRID_STOP_M:
+                        break
+                    ix += step_x
+                    if ix < 0 or ix >= grid_nx:
+                        break
+                    t_x += dt_x
+                else:
+                    if best_t < t_y - GRID_STOP_M:
+                        break
+                    iy += step_y
+                    if iy < 0 or iy >= grid_ny:
+                        break
+                    t_y += dt_y
         for k in range(counts[j], counts[j + 1]):
             e = listed[k]
             ax = edges[e, 0]
