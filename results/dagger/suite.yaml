@@ -1,9 +1,10 @@
 # Issue 28, items 2 and 3: BC + DAgger (LeRobot) from direct RGB against the number of DAgger
 # rounds. The recipe is the bc suite's best camera-only policy (results/bc: direct RGB from
 # scratch on 200 corridor expert demos, 400 steps, then rounds of 30 episodes flown by the
-# policy, labelled by the expert, 100 steps each), with 0, 3 and 10 rounds, 3 seeds, flown on
-# the ceilings suite's protocol (the same 200 test episodes per family as results/ceilings and
-# results/scaling).
+# policy, labelled by the expert, 100 steps each), with 0, 3 and 10 rounds, 3 seeds (2 for 10
+# rounds: its third seed was left out of the run for time, a 10-round unit took 50 min beside
+# another suite; add 2 back and run again to train only it), flown on the ceilings suite's
+# protocol (the same 200 test episodes per family as results/ceilings and results/scaling).
 #   rlnav suite results/dagger/suite.yaml
 #   python results/scaling/plot.py results/dagger     # dagger.png: success against rounds
 name: dagger
@@ -26,7 +27,7 @@ runs:
           dagger_episodes: 30, dagger_steps: 100}
   - algo: bc
     backbones: [direct-rgb]
-    seeds: [0, 1, 2]
+    seeds: [0, 1]
     demos: {family: corridor, episodes: 200, seed: 0}
     tag: 10 rounds
     set: {steps: 400, eval_freq: 200, eval_episodes: 5, dagger_rounds: 10,
