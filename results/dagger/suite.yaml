@@ -3,8 +3,9 @@
 # scratch on 200 corridor expert demos, 400 steps, then rounds of 30 episodes flown by the
 # policy, labelled by the expert, 100 steps each), with 0, 3 and 10 rounds, 3 seeds (2 for 10
 # rounds: its third seed was left out of the run for time, a 10-round unit took 50 min beside
-# another suite; add 2 back and run again to train only it), flown on the ceilings suite's
-# protocol (the same 200 test episodes per family as results/ceilings and results/scaling).
+# another suite; add 2 back and run again to train only it), flown on the first 100 of the
+# ceilings suite's 200 test episodes per family (the episodes of results/scaling; the second
+# 100 were left for time: set `episodes: 200` and run again to fly only those).
 #   rlnav suite results/dagger/suite.yaml
 #   python results/scaling/plot.py results/dagger     # dagger.png: success against rounds
 name: dagger
@@ -36,7 +37,7 @@ evaluate:
   families: [corridor, mixed]
   task: route
   split: test
-  episodes: 200
+  episodes: 100
   seed: 0
 compare:
   - {name: "DAgger, 10 vs 3 rounds", a: "bc+dagger direct-rgb [10 rounds]",

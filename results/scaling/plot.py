@@ -100,7 +100,7 @@ def main(results: Path) -> Path:
         ax.set_ylabel("success (95% interval)")
         ax.set_ylim(0, 1.02)
         ax.set_title(f"{family} test worlds ({board['protocol']['episodes']} episodes)")
-        ax.legend(fontsize=8, loc="upper left")
+        ax.legend(fontsize=8, loc="lower right", bbox_to_anchor=(1.0, 0.22))
     fig.tight_layout()
     out = results / f"{results.resolve().name}.png"
     fig.savefig(out, dpi=120)

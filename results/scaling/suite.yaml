@@ -2,8 +2,10 @@
 # supervised recipe (cost-labelled mixed train frames, 6 epochs, 300 validation frames) at
 # 1,500, 6,000 and 24,000 frames, for direct RGB and for the oracle (true depth and normals into
 # the paper's stage 2: what the frames buy when seeing is perfect), two seeds each, flown on the
-# ceilings suite's protocol (the same 200 test episodes per family; the 1,500-frame runs are
-# results/ceilings' own, tagged). Two-stage is left out here: its stage 1 at 24,000 frames
+# first 100 of the ceilings suite's 200 test episodes per family (the 1,500-frame runs are
+# results/ceilings' own, tagged). The run flew 100: the second 100 were left for time (the
+# flights ran at about 90 episodes a minute with another suite beside); set `episodes: 200` and
+# run again to fly only those. Two-stage is left out here: its stage 1 at 24,000 frames
 # would take over an hour of the 2 cores. The oracle at 24,000 frames was left out of the run
 # for time (its 6,000-frame units took 17 min each beside another suite; 24,000 would have taken
 # over an hour more): add `oracle` to the last row's backbones and run the suite again, and only
@@ -33,7 +35,7 @@ evaluate:
   families: [corridor, mixed]
   task: route
   split: test
-  episodes: 200
+  episodes: 100
   seed: 0
 compare:
   - {name: "direct RGB, 24000 vs 1500 frames", a: "supervised direct-rgb [24000 frames]",
