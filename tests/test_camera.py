@@ -127,6 +127,11 @@ def test_configurable_size_and_fov() -> None:
     assert wide.depth[15, 25] == pytest.approx(narrow.depth[15, 25], rel=0.05)
     with pytest.raises(ValueError, match="fov"):
         CameraSpec(hfov_deg=200)
+    world = generate_world(load_family("corridor"), 0)
+    with pytest.raises(ValueError, match="between the floor and the world's ceiling"):
+        Camera(CameraSpec(mount_height_m=world.ceiling_height + 0.1)).render(
+            Scene(world), world.start_pose()
+        )
 
 
 def test_column_ranges_are_numpy_searchsorted() -> None:
@@ -180,3 +185,100 @@ def test_the_grid_walk_gives_the_frames_testing_every_edge_gives(family, monkeyp
                 np.testing.assert_array_equal(walked, listed)
             compared += 1
     assert compared == 56
+
+
+def _reference_frame(scene: Scene, spec: CameraSpec, pose: np.ndarray, t: float):
+    """The camera model written pixel by pixel in plain Python floats: every edge tested for
+    every column (the nearest hit, ties to the lower index), then each pixel the wall or the
+    floor / ceiling plane, whichever is nearer, shaded from its own texel. No culling, grid,
+    bands or per-texel tables: what the kernel computes once per frame, column or scene has
+    to give these values."""
+    import math
+
+    from rlnav.sim.camera import TEXEL_MASK
+    from rlnav.world.appearance import CEILING, FLOOR
+
+    world, app = scene.world, scene.world.appearance
+    scene.set_time(t)
+    xs, ys = spec.ray_slopes()
+    h, w = spec.height, spec.width
+    rgb, depth, normal = np.zeros((h, w, 3), np.uint8), np.zeros((h, w)), np.zeros((h, w, 3))
+    cx, cy, cos_h, sin_h = float(pose[0]), float(pose[1]), math.cos(pose[2]), math.sin(pose[2])
+    cam_h, ceil_h, amb = spec.mount_height_m, world.ceiling_height, app.ambient
+    light = [float(v) for v in app.light]
+
+    def colour(surface: int, u: int, v: int, lit: float) -> list[int]:
+        c = float(app.contrast[surface])
+        tex = float(app.textures[app.texture_ids[surface], v, u])
+        gain = ((1.0 - c) + c * tex) * lit * 255.0
+        return [
+            int(min(255.0, max(0.0, float(app.colours[surface, k]) * gain)) + 0.5) for k in range(3)
+        ]
+
+    for j in range(w):
+        dx, dy = cos_h + float(xs[j]) * sin_h, sin_h - float(xs[j]) * cos_h
+        best_t, best_e, best_lam = math.inf, -1, 0.0
+        for e, (ax, ay, bx, by) in enumerate(scene.edges.tolist()):
+            ex, ey = bx - ax, by - ay
+            denom = dx * ey - dy * ex
+            if denom == 0.0:
+                continue
+            wx, wy = ax - cx, ay - cy
+            t_hit = (wx * ey - wy * ex) / denom
+            lam = (wx * dy - wy * dx) / denom
+            if t_hit > 1e-9 and 0.0 <= lam <= 1.0 and t_hit < best_t:
+                best_t, best_e, best_lam = t_hit, e, lam
+        ncx, ncz, lit, tu, surface = 0.0, -1.0, amb, 0.0, 2
+        if best_e >= 0:
+            ax, ay, bx, by = scene.edges[best_e].tolist()
+            inv_len = 1.0 / math.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            nx, ny = (by - ay) * inv_len, -(bx - ax) * inv_len
+            if nx * dx + ny * dy > 0.0:
+                nx, ny = -nx, -ny
+            ncx, ncz = nx * sin_h - ny * cos_h, nx * cos_h + ny * sin_h
+            lit = amb + (1.0 - amb) * max(0.0, -(nx * light[0] + ny * light[1]))
+            tu = float(scene.texture_u[best_e, 0]) + float(scene.texture_u[best_e, 1]) * best_lam
+            surface = int(scene.surfaces[best_e])
+        for i in range(h):
+            y = float(ys[i])
+            plane_z = cam_h / y if y > 0.0 else (ceil_h - cam_h) / -y if y < 0.0 else math.inf
+            if best_t <= plane_z:
+                inv = 1.0 / float(app.texel_size[surface])
+                depth[i, j] = min(best_t, spec.max_depth_m)
+                normal[i, j] = (ncx, 0.0, ncz)
+                u = math.floor(tu * inv) & TEXEL_MASK
+                v = math.floor((cam_h - y * best_t) * inv) & TEXEL_MASK
+                rgb[i, j] = colour(surface, u, v, lit)
+            else:
+                plane = FLOOR if y > 0.0 else CEILING
+                up = -light[2] if plane == FLOOR else light[2]
+                inv = 1.0 / float(app.texel_size[plane])
+                depth[i, j] = min(plane_z, spec.max_depth_m)
+                normal[i, j] = (0.0, -1.0 if y > 0.0 else 1.0, 0.0)
+                u = math.floor((cx + plane_z * dx) * inv) & TEXEL_MASK
+                v = math.floor((cy + plane_z * dy) * inv) & TEXEL_MASK
+                rgb[i, j] = colour(plane, u, v, amb + (1.0 - amb) * max(0.0, up))
+    return rgb, depth.astype(np.float32), normal.astype(np.float32)
+
+
+@pytest.mark.parametrize("family", known_families())
+def test_frames_equal_the_camera_model_written_pixel_by_pixel(family) -> None:
+    """The kernel's frame is the per-pixel model's bit for bit (RGB, depth, normals), at an
+    even height and at an odd one (whose middle row is the horizon), textured and
+    textureless, with moving obstacles at random times."""
+    rng = np.random.default_rng(3)
+    compared = 0
+    for spec in (CameraSpec(height=10, width=14), CameraSpec(height=9, width=11, hfov_deg=100)):
+        cam = Camera(spec)
+        for seed, textured in ((4, True), (5, False)):
+            world = generate_world(load_family(family), seed, textured=textured)
+            scene = Scene(world)
+            for pose in free_poses(world, 3, rng):
+                t = float(rng.uniform(0, 20))
+                scene.set_time(t)
+                frame = cam.render(scene, pose)
+                want = _reference_frame(scene, spec, pose, t)
+                for got, expected in zip((frame.rgb, frame.depth, frame.normal), want, strict=True):
+                    np.testing.assert_array_equal(got, expected)
+                compared += 1
+    assert compared == 12

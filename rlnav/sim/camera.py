@@ -8,11 +8,13 @@ camera or outside its field of view and lists the rest for the columns between t
 pass over every edge, cheapest for a few dozen); in a large one (:data:`WALK_MIN_EDGES` and
 more, a building) each column walks the grid cells its ray crosses, nearest first, and stops
 at the first hit before the next cell, a cost that follows the walls near the camera instead
-of the world's size. Divisions and what a column's wall pixels share are computed once per
-frame or column, in the same arithmetic, so frames are the same bit for bit as per-pixel code
-gives. The per-column kernel is compiled with numba (cached on disk), which measured several
-times faster than the same work as numpy array expressions at these image sizes (see
-``rlnav bench env``). Pinhole model with square pixels; OpenCV camera axes: x right, y down,
+of the world's size. Work that pixels share is done once, in the same arithmetic, so frames
+are the same bit for bit as per-pixel code gives (a test renders that code beside the kernel):
+divisions once per frame; the floor's and ceiling's colour per texel once per scene (their
+light is uniform); a wall's colour per texel row once per column where its rows outnumber its
+texels; depth and normals written row by row, the buffers' order. The kernel is compiled with
+numba (cached on disk), which measured several times faster than the same work as numpy array
+expressions at these image sizes (see ``rlnav bench env``). Pinhole model with square pixels; OpenCV camera axes: x right, y down,
 z forward. See docs/design.md, "The world and the camera".
 """
 
@@ -98,6 +100,7 @@ class Scene:
         grid_shape: (nx, ny) its cells (of :data:`GRID_CELL_M`).
         cell_start, cell_edges: the static edges listed by cell, as compressed rows: cell
             ``c = iy * nx + ix`` lists ``cell_edges[cell_start[c]:cell_start[c + 1]]``.
+        plane_colours: (2, T, T, 3) uint8 floor and ceiling colour per texel [plane, v, u].
     """
 
     world: World
@@ -109,6 +112,7 @@ class Scene:
     grid_shape: tuple[int, int] = field(init=False)
     cell_start: np.ndarray = field(init=False)
     cell_edges: np.ndarray = field(init=False)
+    plane_colours: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         w = self.world
@@ -121,6 +125,10 @@ class Scene:
         self.texture_u[: self.n_static] = w.edge_texture_u
         self.surfaces[: self.n_static] = 2 + w.edge_materials
         self._build_grid()
+        app = w.appearance
+        self.plane_colours = _plane_colours(
+            app.colours, app.texture_ids, app.contrast, app.textures, app.light, app.ambient
+        )
         self.set_time(0.0)
 
     def _build_grid(self) -> None:
@@ -183,6 +191,12 @@ class Camera:
         With ``rgb=False`` only depth and normals are computed (the rgb buffer is left as is).
         """
         world, app = scene.world, scene.world.appearance
+        if not 0.0 < self.spec.mount_height_m < world.ceiling_height:
+            # the kernel's rows see the ceiling, a wall, then the floor, in that order
+            raise ValueError(
+                f"camera mount height {self.spec.mount_height_m} m must lie between the floor "
+                f"and the world's ceiling ({world.ceiling_height} m)"
+            )
         _render_kernel(
             float(pose[0]),
             float(pose[1]),
@@ -210,6 +224,7 @@ class Camera:
             app.textures,
             app.light,
             app.ambient,
+            scene.plane_colours,
             rgb,
             self._frame.rgb,
             self._frame.depth,
@@ -251,28 +266,65 @@ def _grid_lists(
 
 
 @numba.njit(cache=True, nogil=True)
-def _shade(
-    rgb: np.ndarray,
-    i: int,
-    j: int,
-    surface: int,
-    tu: float,
-    tv: float,
-    light: float,
+def _texel_colour(
+    colours: np.ndarray, surface: int, contrast: float, texel: float, light: float
+) -> tuple[np.uint8, np.uint8, np.uint8]:
+    """RGB of ``surface`` where its texture reads ``texel`` (in [0, 1]) and ``light`` falls."""
+    gain = ((1.0 - contrast) + contrast * texel) * light * 255.0
+    r = np.uint8(min(255.0, max(0.0, colours[surface, 0] * gain)) + 0.5)
+    g = np.uint8(min(255.0, max(0.0, colours[surface, 1] * gain)) + 0.5)
+    b = np.uint8(min(255.0, max(0.0, colours[surface, 2] * gain)) + 0.5)
+    return r, g, b
+
+
+@numba.njit(cache=True, nogil=True)
+def _plane_colours(
     colours: np.ndarray,
     texture_ids: np.ndarray,
-    inv_texel: np.ndarray,
     contrast: np.ndarray,
     textures: np.ndarray,
+    light: np.ndarray,
+    ambient: float,
+) -> np.ndarray:
+    """The floor's and the ceiling's colour per texel, (2, T, T, 3) uint8 indexed [plane, v,
+    u]: their light is the same everywhere, so a pixel's colour is its texel's."""
+    out = np.empty((2, TEXTURE_SIZE, TEXTURE_SIZE, 3), np.uint8)
+    for plane in (FLOOR, CEILING):
+        up = -light[2] if plane == FLOOR else light[2]
+        plane_light = ambient + (1.0 - ambient) * max(0.0, up)
+        k = texture_ids[plane]
+        c = contrast[plane]
+        for v in range(TEXTURE_SIZE):
+            for u in range(TEXTURE_SIZE):
+                out[plane, v, u] = _texel_colour(colours, plane, c, textures[k, v, u], plane_light)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _shade_plane(
+    rgb: np.ndarray,
+    j: int,
+    row0: int,
+    row1: int,
+    plane: int,
+    cam_x: float,
+    cam_y: float,
+    dx: float,
+    dy: float,
+    planes: np.ndarray,
+    inv_texel: np.ndarray,
+    plane_colours: np.ndarray,
 ) -> None:
-    k = texture_ids[surface]
-    inv = inv_texel[surface]
-    tex = textures[k, math.floor(tv * inv) & TEXEL_MASK, math.floor(tu * inv) & TEXEL_MASK]
-    c = contrast[surface]
-    gain = ((1.0 - c) + c * tex) * light * 255.0
-    for ch in range(3):
-        value = min(255.0, max(0.0, colours[surface, ch] * gain))
-        rgb[i, j, ch] = np.uint8(value + 0.5)
+    """Colour rows ``row0:row1`` of column ``j``, which see the floor or the ceiling
+    (``plane``) at z-depth ``planes[i]`` along the column's ray ``(dx, dy)``."""
+    inv = inv_texel[plane]
+    for i in range(row0, row1):
+        plane_z = planes[i]
+        u = math.floor((cam_x + plane_z * dx) * inv) & TEXEL_MASK
+        v = math.floor((cam_y + plane_z * dy) * inv) & TEXEL_MASK
+        rgb[i, j, 0] = plane_colours[plane, v, u, 0]
+        rgb[i, j, 1] = plane_colours[plane, v, u, 1]
+        rgb[i, j, 2] = plane_colours[plane, v, u, 2]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -326,6 +378,7 @@ def _render_kernel(
     textures: np.ndarray,
     light: np.ndarray,
     ambient: float,
+    plane_colours: np.ndarray,
     want_rgb: bool,
     rgb: np.ndarray,
     depth: np.ndarray,
@@ -333,8 +386,6 @@ def _render_kernel(
 ) -> None:  # pragma: no cover - compiled
     n_rows, n_cols = depth.shape
     n_edges = edges.shape[0]
-    floor_light = ambient + (1.0 - ambient) * max(0.0, -light[2])
-    ceil_light = ambient + (1.0 - ambient) * max(0.0, light[2])
     # Divisions hoisted out of the pixel loops (the same values, so the same frame): each
     # surface's texels per metre, and each row's floor or ceiling z-depth.
     inv_texel = 1.0 / texel
@@ -404,6 +455,11 @@ def _render_kernel(
         for j in range(first[e], last[e] + 1):
             listed[fill[j]] = e
             fill[j] += 1
+    # each column's wall: z-depth and camera-frame normal (x, z)
+    col_z = np.empty(n_cols, np.float64)
+    col_nx = np.empty(n_cols, np.float64)
+    col_nz = np.empty(n_cols, np.float64)
+    lut = np.empty((TEXTURE_SIZE, 3), np.uint8)  # a wall column's colour per texel row
     for j in range(n_cols):
         # Ray direction d = forward + x * right, so the hit parameter t is the z-depth.
         dx = cos_h + xs[j] * sin_h
@@ -509,68 +565,73 @@ def _render_kernel(
             wall_light = ambient + (1.0 - ambient) * max(0.0, -(nx * light[0] + ny * light[1]))
             tu = texture_u[best_e, 0] + texture_u[best_e, 1] * best_lam
             surface = surfaces[best_e]
-        # what every wall pixel of the column shares: its texture, texel column and contrast
+        col_z[j] = wall_z
+        col_nx[j] = ncx
+        col_nz[j] = ncz
+        if not want_rgb:
+            continue
+        # The column's colours: the ceiling's rows above its wall, the wall's, the floor's
+        # below (a row sees the wall where its plane is no nearer; the ceiling's planes grow
+        # towards the horizon and the floor's shrink below it, so the wall's rows are one
+        # band). The floor and ceiling read the scene's colour per texel.
+        top = 0
+        while top < n_rows and ys[top] < 0.0 and wall_z > planes[top]:
+            top += 1
+        bottom = n_rows
+        while bottom > top and ys[bottom - 1] > 0.0 and wall_z > planes[bottom - 1]:
+            bottom -= 1
+        _shade_plane(
+            rgb, j, 0, top, CEILING, cam_x, cam_y, dx, dy, planes, inv_texel, plane_colours
+        )
+        _shade_plane(
+            rgb, j, bottom, n_rows, FLOOR, cam_x, cam_y, dx, dy, planes, inv_texel, plane_colours
+        )
+        if bottom <= top:
+            continue
+        # The wall's rows fall on texels from its top row's down to its bottom row's, one
+        # texel column: when they are fewer than its rows, each texel's colour is made once.
         wall_texture = texture_ids[surface]
         wall_inv = inv_texel[surface]
         wall_u = math.floor(tu * wall_inv) & TEXEL_MASK
         wall_c = contrast[surface]
-        wall_base = 1.0 - wall_c
-        for i in range(n_rows):
-            y = ys[i]
-            plane_z = planes[i]
+        v_top = math.floor((cam_h - ys[top] * wall_z) * wall_inv)
+        v_bottom = math.floor((cam_h - ys[bottom - 1] * wall_z) * wall_inv)
+        n_texels = min(v_top - v_bottom + 1, TEXTURE_SIZE)
+        if 0 < n_texels < bottom - top:
+            for raw in range(v_bottom, v_bottom + n_texels):
+                v = raw & TEXEL_MASK
+                lut[v] = _texel_colour(
+                    colours, surface, wall_c, textures[wall_texture, v, wall_u], wall_light
+                )
+            for i in range(top, bottom):
+                v = math.floor((cam_h - ys[i] * wall_z) * wall_inv) & TEXEL_MASK
+                rgb[i, j, 0] = lut[v, 0]
+                rgb[i, j, 1] = lut[v, 1]
+                rgb[i, j, 2] = lut[v, 2]
+        else:
+            for i in range(top, bottom):
+                v = math.floor((cam_h - ys[i] * wall_z) * wall_inv) & TEXEL_MASK
+                rgb[i, j, 0], rgb[i, j, 1], rgb[i, j, 2] = _texel_colour(
+                    colours, surface, wall_c, textures[wall_texture, v, wall_u], wall_light
+                )
+    # Then depth and normals, row by row (the buffers' order): a pixel sees its column's wall
+    # where the row's floor or ceiling plane is no nearer.
+    for i in range(n_rows):
+        plane_z = planes[i]
+        plane_d = min(plane_z, max_depth)
+        plane_ny = -1.0 if ys[i] > 0.0 else 1.0  # the floor faces up: -y in camera axes
+        for j in range(n_cols):
+            wall_z = col_z[j]
             if wall_z <= plane_z:
                 depth[i, j] = min(wall_z, max_depth)
-                normal[i, j, 0] = ncx
+                normal[i, j, 0] = col_nx[j]
                 normal[i, j, 1] = 0.0
-                normal[i, j, 2] = ncz
-                if want_rgb:  # _shade's arithmetic, with the column's share done once
-                    v = math.floor((cam_h - y * wall_z) * wall_inv) & TEXEL_MASK
-                    gain = (wall_base + wall_c * textures[wall_texture, v, wall_u]) * wall_light
-                    gain *= 255.0
-                    for ch in range(3):
-                        value = min(255.0, max(0.0, colours[surface, ch] * gain))
-                        rgb[i, j, ch] = np.uint8(value + 0.5)
+                normal[i, j, 2] = col_nz[j]
             else:
-                depth[i, j] = min(plane_z, max_depth)
+                depth[i, j] = plane_d
                 normal[i, j, 0] = 0.0
+                normal[i, j, 1] = plane_ny
                 normal[i, j, 2] = 0.0
-                if want_rgb:
-                    px = cam_x + plane_z * dx
-                    py = cam_y + plane_z * dy
-                    if y > 0.0:
-                        normal[i, j, 1] = -1.0  # floor faces up: -y in camera axes
-                        _shade(
-                            rgb,
-                            i,
-                            j,
-                            FLOOR,
-                            px,
-                            py,
-                            floor_light,
-                            colours,
-                            texture_ids,
-                            inv_texel,
-                            contrast,
-                            textures,
-                        )
-                    else:
-                        normal[i, j, 1] = 1.0
-                        _shade(
-                            rgb,
-                            i,
-                            j,
-                            CEILING,
-                            px,
-                            py,
-                            ceil_light,
-                            colours,
-                            texture_ids,
-                            inv_texel,
-                            contrast,
-                            textures,
-                        )
-                else:
-                    normal[i, j, 1] = -1.0 if y > 0.0 else 1.0
 
 
 def render_world(world: World, pose: np.ndarray, spec: CameraSpec | None = None) -> Frame:
