@@ -14,8 +14,8 @@ divisions once per frame; the floor's and ceiling's colour per texel once per sc
 light is uniform); a wall's colour per texel row once per column where its rows outnumber its
 texels; depth and normals written row by row, the buffers' order. The kernel is compiled with
 numba (cached on disk), which measured several times faster than the same work as numpy array
-expressions at these image sizes (see ``rlnav bench env``). Pinhole model with square pixels; OpenCV camera axes: x right, y down,
-z forward. See docs/design.md, "The world and the camera".
+expressions at these image sizes (see ``rlnav bench env``). Pinhole model with square pixels;
+OpenCV camera axes: x right, y down, z forward. See docs/design.md, "The world and the camera".
 """
 
 from __future__ import annotations
