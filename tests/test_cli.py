@@ -128,6 +128,15 @@ def test_a_bench_record_is_written_with_its_markdown_table(tmp_path, capsys) -> 
     assert (f"| render 64x80 (rgb+depth+normal) | {m['median']:,.0f} | {lo:,.0f} to {hi:,.0f} "
             "| frames/s |") in table
     assert f"`{record['command']}`" in table
+    # the camera's cost against the world's size: a default and an 8 x 8-room building
+    edges = {
+        name.split(", ")[1].split(" (")[0]: int(name.split("(")[1].split(" edges")[0])
+        for name in record["results"]
+        if name.startswith("render 64x80, ")
+    }
+    assert set(edges) == {"corridor worlds", "building worlds", "8x8-room building worlds"}
+    assert edges["8x8-room building worlds"] > 4 * edges["building worlds"]
+    assert edges["building worlds"] > 4 * edges["corridor worlds"]
     (tmp_path / "env.md").unlink()
     assert main(["bench", "table", str(out)]) == 0
     assert (tmp_path / "env.md").read_text() == table

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import functools
 import math
 import os
@@ -23,7 +24,7 @@ import torch
 from rlnav.agents.base import Policy
 from rlnav.sim.camera import Camera, CameraSpec, Scene
 from rlnav.sim.env import NavEnv
-from rlnav.world.config import load_family
+from rlnav.world.config import FamilyConfig, load_family
 from rlnav.world.families import generate_world
 
 BENCH_FAMILIES = ("corridor", "office", "clutter")
@@ -57,22 +58,30 @@ def render_rate(height: int, width: int, seconds: float = 1.0) -> Callable[[], f
 
 
 def family_render_rate(
-    family: str, height: int, width: int, seconds: float = 1.0
+    family: str | FamilyConfig, height: int, width: int, seconds: float = 1.0
 ) -> tuple[Callable[[], float], float]:
     """A pass rendering RGB + depth + normals from poses along the routes of one family's
-    bench worlds, and their mean number of wall edges (the camera's cost grows with it)."""
+    bench worlds (a name or a config), and their mean number of wall edges."""
     return _render_pass((family,), height, width, seconds)
 
 
+def large_building() -> FamilyConfig:
+    """The building family at its largest floor, 8 x 8 rooms (about 1,900 wall edges, five
+    times a default building's): what a frame costs as a world grows."""
+    config = load_family("building")
+    params = dataclasses.replace(config.params, room_columns=(8, 8), room_rows=(8, 8))
+    return dataclasses.replace(config, params=params)
+
+
 def _render_pass(
-    families: Sequence[str], height: int, width: int, seconds: float
+    families: Sequence[str | FamilyConfig], height: int, width: int, seconds: float
 ) -> tuple[Callable[[], float], float]:
     # 8 poses along the first 60 m of each bench world's route (a building's first lap), and the
     # worlds' mean edge count
     cam = Camera(CameraSpec(height=height, width=width))
     jobs, edges = [], []
     for family in families:
-        config = load_family(family)
+        config = load_family(family) if isinstance(family, str) else family
         for seed in BENCH_SEEDS:
             world = generate_world(config, seed)
             scene, length = Scene(world), min(world.route.length, 60.0)
@@ -194,9 +203,14 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
         "env step 64x80 (physics+render)": ("steps/s", env_step_rate(seconds, (64, 80))),
         "env step 120x160 (physics+render)": ("steps/s", env_step_rate(seconds, (120, 160))),
     }
-    for family in ("corridor", "building"):  # the camera's cost against the edges it tests
+    # the camera's cost against the world's size
+    for name, family in (
+        ("corridor worlds", "corridor"),
+        ("building worlds", "building"),
+        ("8x8-room building worlds", large_building()),
+    ):
         rate, edges = family_render_rate(family, 64, 80, seconds)
-        passes[f"render 64x80, {family} worlds ({edges:.0f} edges)"] = ("frames/s", rate)
+        passes[f"render 64x80, {name} ({edges:.0f} edges)"] = ("frames/s", rate)
     for family in ("corridor", "office", "clutter", "mixed", "building"):
         passes[f"env step 64x80, fresh worlds, {family}"] = (
             "steps/s", fresh_world_step_rate(family, seconds)
