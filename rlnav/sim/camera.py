@@ -350,6 +350,39 @@ def _count_below(xs: np.ndarray, v: float, inclusive: bool) -> int:
     return j
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _nearer_hit(
+    edges: np.ndarray,
+    e: int,
+    cam_x: float,
+    cam_y: float,
+    dx: float,
+    dy: float,
+    best_t: float,
+    best_e: int,
+) -> tuple[float, float]:
+    """Where the ray ``(cam_x, cam_y) + t (dx, dy)`` meets edge ``e``: ``(t, lam)`` with ``lam``
+    in [0, 1] along the edge, if it is nearer than ``best_t`` (a tie goes to the lower edge
+    index, ``best_e`` or ``e``), else ``(-1, 0)``. ``t`` is the z-depth (``d`` = forward +
+    x * right)."""
+    ax = edges[e, 0]
+    ay = edges[e, 1]
+    ex = edges[e, 2] - ax
+    ey = edges[e, 3] - ay
+    denom = dx * ey - dy * ex
+    if denom == 0.0:
+        return -1.0, 0.0
+    wx = ax - cam_x
+    wy = ay - cam_y
+    t = (wx * ey - wy * ex) / denom
+    if t <= 1e-9 or t > best_t or (t == best_t and e >= best_e):
+        return -1.0, 0.0
+    lam = (wx * dy - wy * dx) / denom
+    if lam < 0.0 or lam > 1.0:
+        return -1.0, 0.0
+    return t, lam
+
+
 @numba.njit(cache=True, nogil=True)
 def _render_kernel(
     cam_x: float,
@@ -493,24 +526,11 @@ def _render_kernel(
                     if tested[e] == j:  # a long wall is listed in every cell it crosses
                         continue
                     tested[e] = j
-                    ax = edges[e, 0]
-                    ay = edges[e, 1]
-                    ex = edges[e, 2] - ax
-                    ey = edges[e, 3] - ay
-                    denom = dx * ey - dy * ex
-                    if denom == 0.0:
-                        continue
-                    wx = ax - cam_x
-                    wy = ay - cam_y
-                    t = (wx * ey - wy * ex) / denom
-                    if t <= 1e-9 or t > best_t or (t == best_t and e >= best_e):
-                        continue
-                    lam = (wx * dy - wy * dx) / denom
-                    if lam < 0.0 or lam > 1.0:
-                        continue
-                    best_t = t
-                    best_e = e
-                    best_lam = lam
+                    t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e)
+                    if t > 0.0:
+                        best_t = t
+                        best_e = e
+                        best_lam = lam
                 if t_x < t_y:
                     if best_t < t_x - GRID_STOP_M:
                         break
@@ -527,20 +547,8 @@ def _render_kernel(
                     t_y += dt_y
         for k in range(counts[j], counts[j + 1]):
             e = listed[k]
-            ax = edges[e, 0]
-            ay = edges[e, 1]
-            ex = edges[e, 2] - ax
-            ey = edges[e, 3] - ay
-            denom = dx * ey - dy * ex
-            if denom == 0.0:
-                continue
-            wx = ax - cam_x
-            wy = ay - cam_y
-            t = (wx * ey - wy * ex) / denom
-            if t <= 1e-9 or t >= best_t:
-                continue
-            lam = (wx * dy - wy * dx) / denom
-            if lam < 0.0 or lam > 1.0:
+            t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e)
+            if t <= 0.0:
                 continue
             best_t = t
             best_e = e
