@@ -426,6 +426,27 @@ def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_pat
     assert store.count() == 8
 
 
+def test_units_json_sums_a_units_attempts_but_not_another_makings_time(tmp_path) -> None:
+    """``units.json`` sums the attempts of a unit that resumes (its folder was there, left by
+    a killed attempt); a unit made from nothing (a clean checkout reading a committed
+    ``units.json``) replaces the entry instead of adding another machine's time to it."""
+    from rlnav.suite.execute import UNITS_FILE, record_time
+    from rlnav.suite.plan import Unit
+
+    results = tmp_path / "results"
+    results.mkdir()
+    unit = Unit("train", "bc direct-rgb seed 0", tmp_path / "runs" / "bc-seed0-ab12", ())
+    (results / UNITS_FILE).write_text(json.dumps(
+        {unit.folder.name: {"label": unit.label, "kind": "train", "seconds": 500.0,
+                            "attempts": 1, "exit": 0}}))
+    record_time(results, unit, 30.0, 0, resumed=False)
+    entry = json.loads((results / UNITS_FILE).read_text())[unit.folder.name]
+    assert (entry["seconds"], entry["attempts"]) == (30.0, 1)
+    record_time(results, unit, 12.5, 0, resumed=True)
+    entry = json.loads((results / UNITS_FILE).read_text())[unit.folder.name]
+    assert (entry["seconds"], entry["attempts"]) == (42.5, 2)
+
+
 def _record(policy: str, episode: int, success: bool, progress: float) -> EpisodeRecord:
     return EpisodeRecord(
         family="corridor", task="route", split="test", algo=policy, backbone="-",

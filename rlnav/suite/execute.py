@@ -149,7 +149,7 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console, resul
         console.print(f"{len(plan.units)} units: all finished")
         return
     console.print(f"{len(plan.units)} units: {len(finished)} finished, {len(todo)} to run")
-    running: dict[Future[int], tuple[Unit, float]] = {}
+    running: dict[Future[int], tuple[Unit, float, bool]] = {}
     failed: list[str] = []
     columns = (
         TextColumn("[bold]units"),
@@ -162,24 +162,28 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console, resul
     with Progress(*columns, console=console) as bar:
         task = bar.add_task("units", total=len(todo), running="")
         while todo or running:
-            blocked = {u.folder for u in todo} | {u.folder for u, _ in running.values()}
+            blocked = {u.folder for u in todo} | {u.folder for u, _, _ in running.values()}
             ready = [u for u in todo if not any(n in blocked or n not in finished for n in u.needs)]
             for unit in ready[: max(0, executor.workers - len(running))]:
                 todo.remove(unit)
+                resumed = unit.folder.exists()  # a killed attempt's partial folder
                 running[executor.submit(unit.argv, unit_log(plan, unit), threads)] = (
                     unit,
                     time.monotonic(),
+                    resumed,
                 )
             if not running:  # what is left waits on a unit that failed
                 failed += [f"{u.label}: not run (a unit it reads failed)" for u in todo]
                 break
-            bar.update(task, running="running: " + ", ".join(u.label for u, _ in running.values()))
+            bar.update(
+                task, running="running: " + ", ".join(u.label for u, _, _ in running.values())
+            )
             done, _ = wait(list(running), return_when=FIRST_COMPLETED)
             for future in done:
-                unit, t0 = running.pop(future)
+                unit, t0, resumed = running.pop(future)
                 code = future.result()
                 took = time.monotonic() - t0
-                record_time(results, unit, took, code)
+                record_time(results, unit, took, code, resumed)
                 if code == 0 and unit.finished():
                     finished.add(unit.folder)
                     bar.console.print(f"done {unit.label} ({took / 60:.1f} min) -> {unit.folder}")
@@ -194,13 +198,21 @@ SUITE_PACKAGES = ("lerobot", "sb3-contrib", "ray", "scipy", "pyarrow", "opencv-p
 UNITS_FILE = "units.json"  # in the results folder: each unit's wall time, summed over attempts
 
 
-def record_time(results: Path, unit: Unit, seconds: float, code: int) -> None:
-    """Add one attempt's wall time to the unit's entry in ``units.json`` (beside plan.json)."""
+def record_time(results: Path, unit: Unit, seconds: float, code: int, resumed: bool = True) -> None:
+    """Add one attempt's wall time to the unit's entry in ``units.json`` (beside plan.json).
+
+    An attempt that started from nothing (``resumed`` false: the unit's folder did not exist)
+    starts the entry again: what it held was another making of the unit (a committed
+    ``units.json`` read by a run from a clean checkout, say), not an earlier attempt of this
+    one, and summing the two would report time this run never spent.
+    """
     path = results / UNITS_FILE
     try:
         units = json.loads(path.read_text()) if path.is_file() else {}
     except ValueError:
         units = {}
+    if not resumed:
+        units.pop(unit.folder.name, None)
     entry = units.setdefault(
         unit.folder.name, {"label": unit.label, "kind": unit.kind, "seconds": 0.0, "attempts": 0}
     )
