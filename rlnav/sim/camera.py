@@ -351,6 +351,18 @@ def _count_below(xs: np.ndarray, v: float, inclusive: bool) -> int:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _grid_crossings(d: float, cell: int, grid_start: float, cam: float) -> tuple[float, float]:
+    """Along one axis, for a ray from ``cam`` with direction component ``d`` in grid cell
+    ``cell`` (cells of :data:`GRID_CELL_M` from ``grid_start``): the ray parameter of its first
+    grid line crossing and the parameter between crossings (both inf when ``d`` is 0)."""
+    if d == 0.0:
+        return np.inf, np.inf
+    inv = 1.0 / d
+    first = (grid_start + (cell + (1 if d > 0.0 else 0)) * GRID_CELL_M - cam) * inv
+    return first, GRID_CELL_M * abs(inv)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _nearer_hit(
     edges: np.ndarray,
     e: int,
@@ -505,20 +517,8 @@ def _render_kernel(
             iy = start_iy
             step_x = 1 if dx > 0.0 else -1
             step_y = 1 if dy > 0.0 else -1
-            if dx != 0.0:
-                inv_dx = 1.0 / dx
-                t_x = (grid_x0 + (ix + (1 if dx > 0.0 else 0)) * GRID_CELL_M - cam_x) * inv_dx
-                dt_x = GRID_CELL_M * abs(inv_dx)
-            else:
-                t_x = np.inf
-                dt_x = np.inf
-            if dy != 0.0:
-                inv_dy = 1.0 / dy
-                t_y = (grid_y0 + (iy + (1 if dy > 0.0 else 0)) * GRID_CELL_M - cam_y) * inv_dy
-                dt_y = GRID_CELL_M * abs(inv_dy)
-            else:
-                t_y = np.inf
-                dt_y = np.inf
+            t_x, dt_x = _grid_crossings(dx, ix, grid_x0, cam_x)
+            t_y, dt_y = _grid_crossings(dy, iy, grid_y0, cam_y)
             while True:
                 c = iy * grid_nx + ix
                 for k in range(cell_start[c], cell_start[c + 1]):
