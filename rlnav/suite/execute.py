@@ -198,7 +198,7 @@ SUITE_PACKAGES = ("lerobot", "sb3-contrib", "ray", "scipy", "pyarrow", "opencv-p
 UNITS_FILE = "units.json"  # in the results folder: each unit's wall time, summed over attempts
 
 
-def record_time(results: Path, unit: Unit, seconds: float, code: int, resumed: bool = True) -> None:
+def record_time(results: Path, unit: Unit, seconds: float, code: int, resumed: bool) -> None:
     """Add one attempt's wall time to the unit's entry in ``units.json`` (beside plan.json).
 
     An attempt that started from nothing (``resumed`` false: the unit's folder did not exist)
