@@ -447,6 +447,78 @@ def test_units_json_sums_a_units_attempts_but_not_another_makings_time(tmp_path)
     assert (entry["seconds"], entry["attempts"]) == (42.5, 2)
 
 
+
+def test_the_dry_run_estimates_a_unit_by_its_measured_time(tmp_path, capsys) -> None:
+    """A unit that the suite's ``units.json`` timed is estimated by that time (a failed
+    attempt's entry is not); the others by the model, and the total says how many were timed."""
+    from rlnav.suite.estimate import UNITS_FILE, estimate_s, measured_s
+
+    path = suite_file(tmp_path / "results")
+    plan = resolve(load_suite(path), tmp_path / "w")
+    data, _, run_unit = plan.units
+    (path.parent / UNITS_FILE).write_text(json.dumps({
+        run_unit.folder.name: {"seconds": 600.0, "exit": 0, "attempts": 1},
+        data.folder.name: {"seconds": 900.0, "exit": 1, "attempts": 1},
+    }))
+    measured = measured_s(plan.spec)
+    assert measured == {run_unit.folder.name: 600.0}
+    assert estimate_s(run_unit, measured) == 600.0
+    assert estimate_s(data, measured) == estimate_s(data) < 60  # the model's, not 900 s
+    assert main(["suite", str(path), "--dry-run", "--work", str(tmp_path / "w")]) == 0
+    said = " ".join(capsys.readouterr().out.split())
+    assert "10.0 min (measured)" in said and "(1 of 3 timed by a previous run's" in said
+
+
+def _units(costs: dict[str, float], needs: dict[str, tuple[str, ...]], root: Path):
+    from rlnav.suite.plan import Unit
+
+    units = [Unit("offline", name, root / name, ("eval-offline", "--out", str(root / name)),
+                  tuple(root / n for n in needs.get(name, ()))) for name in costs]
+    return units, {u.folder: costs[u.label] for u in units}
+
+
+def test_the_schedule_starts_the_longest_ready_unit_first(tmp_path) -> None:
+    """On 2 workers, a 10 s unit listed after two 1 s units ends at 10 s when it starts first
+    (11 s in the listed order); a unit starts only after those it reads; and ``build_units``
+    submits in the same order."""
+    from concurrent.futures import Future
+
+    from rlnav.suite.estimate import makespan_s
+    from rlnav.suite.execute import build_units
+    from rlnav.suite.plan import Plan
+
+    units, cost = _units({"b": 1.0, "c": 1.0, "a": 10.0}, {}, tmp_path)
+    assert makespan_s(units, cost, workers=2) == 10.0
+    assert makespan_s(units, cost, workers=1) == 12.0
+    units, cost = _units({"b": 1.0, "a": 10.0, "d": 5.0}, {"d": ("b",)}, tmp_path)
+    assert makespan_s(units, cost, workers=2) == 10.0  # d starts when b ends, at 1 s
+    assert makespan_s(units, cost, workers=2, finished=[tmp_path / "a"]) == 6.0
+    units, cost = _units({"b": 1.0, "a": 10.0, "d": 5.0}, {"b": ("a",), "d": ("x",)}, tmp_path)
+    assert makespan_s(units, cost, workers=2) == 11.0  # d waits on what never ends: left out
+
+    started: list[str] = []
+
+    class Recorder:  # runs each unit at once: it writes what an offline unit leaves
+        workers = 1
+
+        def submit(self, argv, log, threads) -> Future[int]:
+            out = Path(argv[argv.index("--out") + 1])
+            out.mkdir(parents=True)
+            (out / "examples_test.png").write_bytes(b"")
+            started.append(out.name)
+            future: Future[int] = Future()
+            future.set_result(0)
+            return future
+
+    units, _ = _units({"b": 1.0, "c": 1.0, "a": 10.0, "d": 5.0}, {"d": ("c",)}, tmp_path / "w")
+    spec = load_suite(suite_file(tmp_path / "results"))
+    (tmp_path / "results" / "units.json").write_text(json.dumps(
+        {name: {"seconds": s, "exit": 0} for name, s in [("a", 10), ("b", 1), ("c", 2),
+                                                          ("d", 5)]}))
+    plan = Plan(spec, tmp_path / "w", tuple(units))
+    build_units(plan, Recorder(), 1, QUIET, tmp_path / "results")
+    assert started == ["a", "c", "d", "b"]  # d (5 s) is ready once c is done, before b (1 s)
+
 def _record(policy: str, episode: int, success: bool, progress: float) -> EpisodeRecord:
     return EpisodeRecord(
         family="corridor", task="route", split="test", algo=policy, backbone="-",

@@ -28,7 +28,8 @@ def _cmd_suite(args: argparse.Namespace, console: Console) -> int:
     work = Path(args.work) if args.work else Path("runs/suites")  # shared: a unit is one folder
     plan = resolve(spec, work)
     if args.dry_run:
-        print_plan(plan, args.workers or default_workers(spec.threads), console)
+        workers = args.workers or default_workers(spec.threads)
+        print_plan(plan, workers, console, _results_of(args))
         return 0
     from rlnav.core.files import hold_output
 
@@ -38,35 +39,43 @@ def _cmd_suite(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
-def print_plan(plan: Plan, workers: int, console: Console) -> None:
-    """The units, whether each is finished, and a rough estimate of the time left."""
-    from rlnav.suite.estimate import EPISODE_S, estimate_s
+def print_plan(plan: Plan, workers: int, console: Console, results: Path | None = None) -> None:
+    """The units, whether each is finished, and an estimate of the time left (a unit's
+    measured time where a previous run recorded it, else a rough model's)."""
+    from rlnav.suite.estimate import EPISODE_S, estimate_s, makespan_s, measured_s
 
+    measured = measured_s(plan.spec, results)
     table = Table(title=f"suite {plan.spec.name}: {len(plan.units)} units")
     for col in ("kind", "unit", "folder", "state", "estimate"):
         table.add_column(col)
-    left = 0.0
+    cost: dict[Path, float] = {}
+    finished: list[Path] = []
     for unit in plan.units:
         done = unit.finished()
-        cost = 0.0 if done else estimate_s(unit)
-        left += cost
+        if done:
+            finished.append(unit.folder)
+        else:
+            cost[unit.folder] = estimate_s(unit, measured)
+        timed = " (measured)" if unit.folder.name in measured else ""
         table.add_row(
             unit.kind,
             unit.label,
             str(unit.folder),
             "finished" if done else "to run",
-            "-" if done else f"{cost / 60:.1f} min",
+            "-" if done else f"{cost[unit.folder] / 60:.1f} min{timed}",
         )
     console.print(table)
+    n_timed = sum(1 for u in plan.units if u.folder in cost and u.folder.name in measured)
     p = plan.spec.protocol
     n_policies = len(plan.spec.references) + len(plan.runs)
     episodes = n_policies * len(p.families) * p.episodes
+    units_min = makespan_s(plan.units, cost, max(1, workers), finished) / 60
     console.print(
         f"evaluation: {n_policies} policies x {len(p.families)} families x {p.episodes} "
         f"{p.split} episodes ({p.task}); with {workers} worker(s) the units left take about "
-        f"{left / 60 / max(1, workers):.0f} min and {episodes:,} episodes about "
-        f"{episodes * EPISODE_S / 60 / max(1, workers):.0f} min, less what the store holds (a "
-        "rough model of this 2-core machine's speeds)"
+        f"{units_min:.0f} min ({n_timed} of {len(cost)} timed by a previous run's units.json, "
+        f"the others by a rough model of a 2-core machine) and {episodes:,} episodes about "
+        f"{episodes * EPISODE_S / 60 / max(1, workers):.0f} min, less what the store holds"
     )
 
 

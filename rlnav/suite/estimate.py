@@ -1,12 +1,28 @@
-"""A rough time model of a suite's units on a 2-core machine, for ``rlnav suite --dry-run``.
+"""How long a suite's units take, for ``rlnav suite --dry-run`` and the order units start in.
 
-The rates are this machine's (AMD EPYC, 2 cores, reproducible mode), measured on the main job
-and the committed studies; they say "minutes or hours", not seconds.
+A unit that a previous run of the suite, or of a suite it includes, already made has its
+measured wall time in that suite's ``units.json`` (the unit's folder name is its identity:
+settings, inputs and rlnav's version), and that time is its estimate. Any other unit gets a
+rough model's: rates of this machine (AMD EPYC, 2 cores, reproducible mode) measured on the main
+job and the committed studies, which say "minutes or hours", not seconds (PPO on a two-stage
+backbone, for one, ran 2-3 times slower than the model says). Measured times are of units run
+two at a time on 2 cores, as a suite runs them.
+
+:func:`makespan_s` plays the executor's schedule (a unit starts once the units it reads are
+finished, the longest ready unit first, ``workers`` at once) on those estimates.
 """
 
 from __future__ import annotations
 
+import heapq
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+
 from rlnav.suite.plan import Unit
+from rlnav.suite.spec import SuiteSpec
+
+UNITS_FILE = "units.json"  # in the results folder: each unit's wall time, summed over attempts
 
 COLLECT_FRAMES_S = 150.0  # labelled frames per second (rlnav data collect)
 DEMO_EPISODES_S = 4.0  # expert demo episodes per second, LeRobot's writing included
@@ -32,8 +48,35 @@ def _setting(unit: Unit, key: str, default: float) -> float:
     return default
 
 
-def estimate_s(unit: Unit) -> float:
-    """Seconds a unit may take from scratch (see module doc)."""
+def measured_s(spec: SuiteSpec, results: Path | None = None) -> dict[str, float]:
+    """Seconds each unit took, by its folder's name, as recorded in the ``units.json`` of the
+    folders of ``spec``'s included suites, its own and ``results`` (a later file's entry
+    replaces an earlier's); units that failed are left out."""
+    files = [p.parent / UNITS_FILE for p in (*spec.includes, spec.path.resolve())]
+    if results is not None:
+        files.append(results / UNITS_FILE)
+    times: dict[str, float] = {}
+    for file in dict.fromkeys(f.resolve() for f in files):
+        try:
+            units = json.loads(file.read_text())
+        except (OSError, ValueError):
+            continue  # not run yet (or unreadable): the model estimates its units
+        if not isinstance(units, dict):
+            continue
+        for name, entry in units.items():
+            if not isinstance(entry, dict) or entry.get("exit") != 0:
+                continue
+            seconds = entry.get("seconds")
+            if isinstance(seconds, int | float):
+                times[name] = float(seconds)
+    return times
+
+
+def estimate_s(unit: Unit, measured: Mapping[str, float] | None = None) -> float:
+    """Seconds a unit may take from scratch: its time in ``measured`` (by folder name, see
+    :func:`measured_s`) when there, else the rough model's (see module doc)."""
+    if measured and unit.folder.name in measured:
+        return measured[unit.folder.name]
     args = list(unit.argv)
     if unit.kind == "data":
         return START_S + float(args[args.index("--frames") + 1]) / COLLECT_FRAMES_S
@@ -54,3 +97,34 @@ def estimate_s(unit: Unit) -> float:
     if unit.algo == "bc":
         return START_S + _setting(unit, "steps", 1500) / BC_STEPS_S
     return START_S + 60.0
+
+
+def longest_first(units: Iterable[Unit], seconds: Mapping[Path, float]) -> list[Unit]:
+    """``units`` by estimated seconds (by folder), the longest first; ties keep their order."""
+    return sorted(units, key=lambda u: -seconds.get(u.folder, 0.0))
+
+
+def makespan_s(
+    units: Sequence[Unit],
+    seconds: Mapping[Path, float],
+    workers: int,
+    finished: Iterable[Path] = (),
+) -> float:
+    """Seconds until the last of ``units`` ends when ``workers`` run at once and each unit
+    takes ``seconds[unit.folder]``, scheduled as the executor does (see module doc); units in
+    ``finished`` take none. Units whose inputs never finish are left out."""
+    done = set(finished)
+    todo = [u for u in units if u.folder not in done]
+    running: list[tuple[float, int, Path]] = []  # (end, submission order, folder)
+    clock, started = 0.0, 0
+    while todo or running:
+        ready = [u for u in todo if all(n in done for n in u.needs)]
+        for unit in longest_first(ready, seconds)[: max(0, workers - len(running))]:
+            todo.remove(unit)
+            heapq.heappush(running, (clock + seconds.get(unit.folder, 0.0), started, unit.folder))
+            started += 1
+        if not running:
+            break
+        clock, _, folder = heapq.heappop(running)
+        done.add(folder)
+    return clock

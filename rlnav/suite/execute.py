@@ -35,6 +35,7 @@ from rich.console import Console
 from rlnav.core.files import atomic_write
 from rlnav.eval.closed_loop import EvalSpec
 from rlnav.suite import SuiteError
+from rlnav.suite.estimate import UNITS_FILE, estimate_s, longest_first, measured_s
 from rlnav.suite.plan import Plan, Unit
 from rlnav.suite.store import EpisodeStore, missing_runs, policy_id, spec_id
 from rlnav.world.config import ConfigError
@@ -133,7 +134,9 @@ def default_workers(threads: int) -> int:
 
 
 def build_units(plan: Plan, executor: Any, threads: int, console: Console, results: Path) -> None:
-    """Run every unfinished unit once the units it reads are finished (see module doc)."""
+    """Run every unfinished unit once the units it reads are finished, the longest ready unit
+    first by :mod:`rlnav.suite.estimate` (so that a long unit does not start last and run
+    alone at the end)."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -149,6 +152,8 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console, resul
         console.print(f"{len(plan.units)} units: all finished")
         return
     console.print(f"{len(plan.units)} units: {len(finished)} finished, {len(todo)} to run")
+    measured = measured_s(plan.spec, results)
+    cost = {u.folder: estimate_s(u, measured) for u in todo}
     running: dict[Future[int], tuple[Unit, float, bool]] = {}
     failed: list[str] = []
     columns = (
@@ -164,7 +169,7 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console, resul
         while todo or running:
             blocked = {u.folder for u in todo} | {u.folder for u, _, _ in running.values()}
             ready = [u for u in todo if not any(n in blocked or n not in finished for n in u.needs)]
-            for unit in ready[: max(0, executor.workers - len(running))]:
+            for unit in longest_first(ready, cost)[: max(0, executor.workers - len(running))]:
                 todo.remove(unit)
                 resumed = unit.folder.exists()  # a killed attempt's partial folder
                 running[executor.submit(unit.argv, unit_log(plan, unit), threads)] = (
@@ -195,7 +200,6 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console, resul
 
 
 SUITE_PACKAGES = ("lerobot", "sb3-contrib", "ray", "scipy", "pyarrow", "opencv-python-headless")
-UNITS_FILE = "units.json"  # in the results folder: each unit's wall time, summed over attempts
 
 
 def record_time(results: Path, unit: Unit, seconds: float, code: int, resumed: bool) -> None:
