@@ -395,7 +395,11 @@ def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) 
 
 
 @pytest.mark.expensive  # trains and spawns processes
-def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_path, sig) -> None:
+    """Killed (``SIGKILL``: its units die with it) or terminated (``SIGTERM``, as ``kill`` or
+    ``timeout`` send: it stops its running units at once instead of waiting for them to
+    finish) mid-training, then run again: every run and episode exactly once."""
     path = suite_file(tmp_path / "results", references="[straight]", set_=TINY_SET.replace(
         "epochs: 1,", "epochs: 15,").replace("train_frames: 32", "train_frames: 64"))
     work = tmp_path / "work"
@@ -410,9 +414,9 @@ def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_pat
         time.sleep(0.2)
     assert config is not None, "the training never started"
     time.sleep(2.0)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert json.loads(config.read_text())["finished"] is False  # killed mid-training
+    proc.send_signal(sig)
+    assert proc.wait(timeout=120) == (-9 if sig == signal.SIGKILL else 130)
+    assert json.loads(config.read_text())["finished"] is False  # stopped mid-training
     time.sleep(1.0)  # the training child follows its parent (PR_SET_PDEATHSIG)
     left = subprocess.run(["pgrep", "-f", str(config.parent)], capture_output=True, text=True)
     assert left.stdout.strip() == "", "a training outlived the suite"
@@ -445,7 +449,6 @@ def test_units_json_sums_a_units_attempts_but_not_another_makings_time(tmp_path)
     record_time(results, unit, 12.5, 0, resumed=True)
     entry = json.loads((results / UNITS_FILE).read_text())[unit.folder.name]
     assert (entry["seconds"], entry["attempts"]) == (42.5, 2)
-
 
 
 def test_the_dry_run_estimates_a_unit_by_its_measured_time(tmp_path, capsys) -> None:

@@ -250,6 +250,33 @@ def test_eval_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
     tally("faults", "SIGKILL of the parent of rlnav eval's workers", "survived")
 
 
+def test_a_pool_left_by_an_exception_cancels_its_queue_and_ends_its_workers() -> None:
+    """``stopped_on_exit`` (rlnav eval's and rlnav suite's closed-loop pools): Ctrl-C or
+    ``SIGTERM`` while tasks are queued cancels them and ends the workers; a plain ``with
+    pool:`` ran every queued task first (the suite's 24,400 episodes) before it let go."""
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from rlnav.core.process_env import stopped_on_exit
+
+    pool = ProcessPoolExecutor(2, get_context("spawn"))
+    with pytest.raises(KeyboardInterrupt), stopped_on_exit(pool):
+        futures = [pool.submit(time.sleep, 0.5) for _ in range(60)]  # 15 s of work
+        futures[0].result()
+        workers = list(pool._processes.values())
+        raise KeyboardInterrupt
+    for w in workers:
+        w.join(timeout=30)
+    assert not any(w.is_alive() for w in workers)
+    assert sum(f.cancelled() for f in futures) >= 50  # only the running ones were not
+
+    pool = ProcessPoolExecutor(1, get_context("spawn"))
+    with stopped_on_exit(pool):
+        futures = [pool.submit(time.sleep, 0.01) for _ in range(5)]
+    assert all(f.done() and not f.cancelled() for f in futures)  # left normally: all ran
+
+
 def _png_header_only(path: Path, width: int, height: int) -> None:
     """A PNG whose header declares ``width`` x ``height`` 8-bit grey pixels and whose data is a
     few bytes: what a decompression bomb looks like to a reader that trusts the header."""

@@ -7,7 +7,10 @@ explains each setting and re-exports these names).
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
 
 # MKL's reproducibility conditions also ask that it never change its thread count at run time.
 REPRODUCIBLE_ENV = {
@@ -55,3 +58,20 @@ def die_with_parent() -> None:
         return
     if os.getppid() == 1:  # the parent died before the call
         os._exit(1)
+
+
+@contextlib.contextmanager
+def stopped_on_exit(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
+    """``pool`` for a ``with`` block that, left by an exception (Ctrl-C, ``SIGTERM``, a task's
+    error, a closed generator), cancels the queued tasks and ends the workers at once; a
+    ``with pool:`` would first run every queued task (minutes of episodes whose results
+    nobody reads). Left normally, the pool shuts down as usual."""
+    try:
+        yield pool
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        # ProcessPoolExecutor.terminate_workers() is Python 3.14's; before it, the processes
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        raise
+    pool.shutdown(wait=True)

@@ -25,7 +25,7 @@ from rich.table import Table
 
 from rlnav.agents import REFERENCE_NAMES, Policy, reference_policy
 from rlnav.core.files import atomic_write
-from rlnav.core.process_env import die_with_parent
+from rlnav.core.process_env import die_with_parent, stopped_on_exit
 from rlnav.core.torch_setup import torch_settings
 from rlnav.eval.closed_loop import (
     EpisodeRecord,
@@ -171,7 +171,7 @@ def evaluate_in_workers(
     pool = ProcessPoolExecutor(
         workers, context, initializer=_init_worker, initargs=(list(targets), reproducible)
     )
-    with pool, progress_bar(console) as bar:
+    with stopped_on_exit(pool), progress_bar(console) as bar:
         task = bar.add_task(f"closed loop ({workers} workers)", total=total, rate="")
         futures = {
             pool.submit(_run_chunk, pi, specs[si], episodes): (si, pi, episodes[0])

@@ -49,8 +49,14 @@ def unit_log(plan: Plan, unit: Unit) -> Path:
     return plan.work / "logs" / f"{unit.folder.name}.log"
 
 
-def run_unit(argv: Sequence[str], log: str, threads: int) -> int:
-    """One unit's command as a child process (output appended to ``log``); its exit status."""
+def run_unit(
+    argv: Sequence[str],
+    log: str,
+    threads: int,
+    children: set[subprocess.Popen[bytes]] | None = None,
+) -> int:
+    """One unit's command as a child process (output appended to ``log``); its exit status.
+    The child is in ``children`` while it runs (for the executor to stop it)."""
     env = {
         **os.environ,
         "HF_HUB_OFFLINE": "1",
@@ -61,14 +67,19 @@ def run_unit(argv: Sequence[str], log: str, threads: int) -> int:
     with open(log, "ab") as out:
         out.write(f"$ rlnav {' '.join(argv)}\n".encode())
         out.flush()
-        done = subprocess.run(
+        child = subprocess.Popen(
             [sys.executable, "-m", "rlnav.cli.child", *argv],
             stdout=out,
             stderr=subprocess.STDOUT,
             env=env,
-            check=False,
         )
-    return done.returncode
+        if children is not None:
+            children.add(child)
+        try:
+            return child.wait()
+        finally:
+            if children is not None:
+                children.discard(child)
 
 
 class LocalExecutor:
@@ -77,12 +88,19 @@ class LocalExecutor:
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self.pool = ThreadPoolExecutor(workers)
+        self.children: set[subprocess.Popen[bytes]] = set()
 
     def submit(self, argv: Sequence[str], log: Path, threads: int) -> Future[int]:
-        return self.pool.submit(run_unit, list(argv), str(log), threads)
+        return self.pool.submit(run_unit, list(argv), str(log), threads, self.children)
 
-    def close(self) -> None:
-        self.pool.shutdown(wait=True)
+    def close(self, interrupted: bool = False) -> None:
+        """Wait for the running units; ``interrupted``: first send each one ``SIGTERM`` (it
+        stops as on Ctrl-C, and its ``--resume`` continues it), instead of waiting for every
+        running training to finish."""
+        if interrupted:
+            for child in list(self.children):
+                child.terminate()
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 class RayExecutor:
@@ -107,13 +125,19 @@ class RayExecutor:
         self.remote = ray.remote(run_unit)
         self.evaluate = ray.remote(num_cpus=1)(eval_chunk)
         self.workers = workers
+        self.refs: list[Any] = []
 
     def submit(self, argv: Sequence[str], log: Path, threads: int) -> Future[int]:
         ref = self.remote.options(num_cpus=threads).remote(list(argv), str(log), threads)
+        self.refs.append(ref)
         return ref.future()
 
-    def close(self) -> None:
-        pass  # the instance is the caller's (a local one ends with the process)
+    def close(self, interrupted: bool = False) -> None:
+        """The instance is the caller's (a local one ends with the process); ``interrupted``:
+        cancel the units still running (their children die with their Ray workers)."""
+        if interrupted:
+            for ref in self.refs:
+                self.ray.cancel(ref, force=True)
 
 
 def eval_chunk(targets: list[str], index: int, spec: EvalSpec, episodes: list[int]) -> Any:
@@ -300,14 +324,19 @@ def evaluate_missing(
             if ray_executor is not None
             else _fly(names, resolved, jobs, workers)
         )
-        for i, spec, pid, records in flights:
-            label, recipe = keys[i].label, keys[i].recipe
-            store.add(
-                pid, sids[spec.family], [replace(r, policy=label, recipe=recipe) for r in records]
-            )
-            bar.advance(task, len(records))
-            speed = bar.tasks[0].speed
-            bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+        try:
+            for i, spec, pid, records in flights:
+                label, recipe = keys[i].label, keys[i].recipe
+                store.add(
+                    pid,
+                    sids[spec.family],
+                    [replace(r, policy=label, recipe=recipe) for r in records],
+                )
+                bar.advance(task, len(records))
+                speed = bar.tasks[0].speed
+                bar.update(task, rate=f"{speed:.1f} episodes/s" if speed else "")
+        finally:
+            flights.close()  # interrupted: its workers stop now, not when it is collected
     return total, stored, record
 
 
@@ -329,12 +358,12 @@ def _fly(names: list[str], resolved: list[Any], jobs: list[Any], workers: int) -
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    from rlnav.core.process_env import stopped_on_exit
     from rlnav.eval.run import _init_worker, _run_chunk
 
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(
-        workers, context, initializer=_init_worker, initargs=(names, True)
-    ) as pool:
+    pool = ProcessPoolExecutor(workers, context, initializer=_init_worker, initargs=(names, True))
+    with stopped_on_exit(pool):
         futures = {
             pool.submit(_run_chunk, i, spec, episodes): (i, spec, pid)
             for i, spec, pid, episodes in jobs
@@ -352,10 +381,14 @@ def _fly_ray(names: list[str], jobs: list[Any], executor: RayExecutor) -> Any:
         for i, spec, pid, episodes in jobs
     }
     pending = list(refs)
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        i, spec, pid = refs[done[0]]
-        yield i, spec, pid, ray.get(done[0])
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            i, spec, pid = refs[done[0]]
+            yield i, spec, pid, ray.get(done[0])
+    finally:  # interrupted (see evaluate_missing): the tasks not yet run are not wanted
+        for ref in pending:
+            ray.cancel(ref, force=True)
 
 
 def run_suite(
@@ -395,8 +428,10 @@ def run_suite(
         flown, stored, record = evaluate_missing(
             plan, store, workers, console, ex if executor == "ray" else None
         )
-    finally:
-        ex.close()
+    except BaseException:  # Ctrl-C, SIGTERM, a failed unit: stop what runs, do not wait on it
+        ex.close(interrupted=True)
+        raise
+    ex.close()
     t_eval = time.monotonic() - t0 - t_build
     from rlnav.runs.schema import git_commit, versions
 
