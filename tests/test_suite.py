@@ -472,6 +472,21 @@ def test_the_dry_run_estimates_a_unit_by_its_measured_time(tmp_path, capsys) -> 
     assert "10.0 min (measured)" in said and "(1 of 3 timed by a previous run's" in said
 
 
+def test_the_model_times_ppo_that_trains_its_backbone_slower_than_on_a_frozen_one() -> None:
+    from rlnav.suite.estimate import PPO_STEPS_S, PPO_TRAINED_STEPS_S, START_S, estimate_s
+    from rlnav.suite.plan import Unit
+
+    def ppo(*sets: str) -> Unit:
+        argv = ("train", "--algo", "ppo", *[x for s in sets for x in ("--set", s)])
+        return Unit("train", "ppo", Path("w/ppo"), argv, algo="ppo")
+
+    assert estimate_s(ppo("total_timesteps=9000", "backbone_mode=frozen")) == pytest.approx(
+        START_S + 9000 / PPO_STEPS_S)
+    for mode in ("scratch", "finetune"):
+        assert estimate_s(ppo(f"backbone_mode={mode}", "total_timesteps=9000")) == pytest.approx(
+            START_S + 9000 / PPO_TRAINED_STEPS_S)
+
+
 def _units(costs: dict[str, float], needs: dict[str, tuple[str, ...]], root: Path):
     from rlnav.suite.plan import Unit
 

@@ -4,9 +4,10 @@ A unit that a previous run of the suite, or of a suite it includes, already made
 measured wall time in that suite's ``units.json`` (the unit's folder name is its identity:
 settings, inputs and rlnav's version), and that time is its estimate. Any other unit gets a
 rough model's: rates of this machine (AMD EPYC, 2 cores, reproducible mode) measured on the main
-job and the committed studies, which say "minutes or hours", not seconds (PPO on a two-stage
-backbone, for one, ran 2-3 times slower than the model says). Measured times are of units run
-two at a time on 2 cores, as a suite runs them.
+job and the committed studies, which say "minutes or hours", not seconds. A measured time is
+what that run took, with whatever else the machine ran beside it: the ppo and bc suites ran
+side by side, and their units took about twice what the same units took alone in the route
+suite.
 
 :func:`makespan_s` plays the executor's schedule (a unit starts once the units it reads are
 finished, the longest ready unit first, ``workers`` at once) on those estimates.
@@ -30,22 +31,28 @@ DEMO_EPISODES_S = 4.0  # expert demo episodes per second, LeRobot's writing incl
 STAGE1_FRAME_EPOCHS_S = 70.0  # two-stage's stage 1 (RGB -> depth and normals)
 STAGE2_FRAME_EPOCHS_S = 115.0  # two-stage's classifier on its perception
 CLASSIFIER_FRAME_EPOCHS_S = 200.0  # a one-network backbone (direct-rgb, nature-cnn)
-PPO_STEPS_S = 90.0  # env steps per second, a small CNN
+PPO_STEPS_S = 90.0  # env steps per second on a frozen backbone (two-stage: 97 alone)
+PPO_TRAINED_STEPS_S = 36.0  # the same when PPO trains the backbone too (scratch, finetune)
 BC_STEPS_S = 3.0  # optimiser steps of 64 per second
 START_S = 8.0  # a process's start (torch and LeRobot imports)
 OFFLINE_S = 20.0  # one rlnav eval-offline on a few thousand frames, its figures included
 EPISODE_S = 0.28  # one closed-loop test episode in one worker (1,000 took 138 s on 2 workers)
 
 
-def _setting(unit: Unit, key: str, default: float) -> float:
+def _text(unit: Unit, key: str) -> str | None:
+    """The value a unit's ``--set KEY=VALUE`` gives ``key``, or None."""
     args = list(unit.argv)
     for i, a in enumerate(args[:-1]):
         if a == "--set" and args[i + 1].startswith(f"{key}="):
-            try:
-                return float(args[i + 1].split("=", 1)[1])
-            except ValueError:
-                return default
-    return default
+            return args[i + 1].split("=", 1)[1]
+    return None
+
+
+def _setting(unit: Unit, key: str, default: float) -> float:
+    try:
+        return float(_text(unit, key) or default)
+    except ValueError:
+        return default
 
 
 def measured_s(spec: SuiteSpec, results: Path | None = None) -> dict[str, float]:
@@ -93,7 +100,8 @@ def estimate_s(unit: Unit, measured: Mapping[str, float] | None = None) -> float
             )
         return START_S + frames * epochs / CLASSIFIER_FRAME_EPOCHS_S
     if unit.algo == "ppo":
-        return START_S + _setting(unit, "total_timesteps", 100_000) / PPO_STEPS_S
+        rate = PPO_STEPS_S if _text(unit, "backbone_mode") == "frozen" else PPO_TRAINED_STEPS_S
+        return START_S + _setting(unit, "total_timesteps", 100_000) / rate
     if unit.algo == "bc":
         return START_S + _setting(unit, "steps", 1500) / BC_STEPS_S
     return START_S + 60.0
