@@ -3,6 +3,7 @@ units, the local and Ray executors, a SIGKILL and a restart, the episode store."
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -528,14 +529,22 @@ def test_the_schedule_starts_the_longest_ready_unit_first(tmp_path) -> None:
             future.set_result(0)
             return future
 
+    units, cost = _units({"b": 1.0}, {}, tmp_path)
+    assert makespan_s(units, cost, 2, running_left={tmp_path / "x": 10.0}) == 10.0
+    assert makespan_s(units, cost, 1, running_left={tmp_path / "x": 10.0}) == 11.0
+
     units, _ = _units({"b": 1.0, "c": 1.0, "a": 10.0, "d": 5.0}, {"d": ("c",)}, tmp_path / "w")
     spec = load_suite(suite_file(tmp_path / "results"))
     (tmp_path / "results" / "units.json").write_text(json.dumps(
-        {name: {"seconds": s, "exit": 0} for name, s in [("a", 10), ("b", 1), ("c", 2),
-                                                          ("d", 5)]}))
+        {name: {"seconds": s, "exit": 0} for name, s in [("a", 600), ("b", 60), ("c", 120),
+                                                          ("d", 300)]}))
     plan = Plan(spec, tmp_path / "w", tuple(units))
-    build_units(plan, Recorder(), 1, QUIET, tmp_path / "results")
-    assert started == ["a", "c", "d", "b"]  # d (5 s) is ready once c is done, before b (1 s)
+    out = io.StringIO()
+    build_units(plan, Recorder(), 1, Console(file=out, width=300), tmp_path / "results")
+    assert started == ["a", "c", "d", "b"]  # d (5 min) is ready once c is done, before b (1)
+    said = [line.split("; ")[-1] for line in out.getvalue().splitlines() if "done" in line]
+    assert said[:3] == ["3 left, about 8.0 min", "2 left, about 6.0 min", "1 left, about 1.0 min"]
+    assert "left" not in said[3]  # the last one says nothing is
 
 def _record(policy: str, episode: int, success: bool, progress: float) -> EpisodeRecord:
     return EpisodeRecord(

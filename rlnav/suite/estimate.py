@@ -117,14 +117,18 @@ def makespan_s(
     seconds: Mapping[Path, float],
     workers: int,
     finished: Iterable[Path] = (),
+    running_left: Mapping[Path, float] | None = None,
 ) -> float:
     """Seconds until the last of ``units`` ends when ``workers`` run at once and each unit
     takes ``seconds[unit.folder]``, scheduled as the executor does (see module doc); units in
-    ``finished`` take none. Units whose inputs never finish are left out."""
+    ``finished`` take none; ``running_left``: units already running (not in ``units``) and
+    the seconds each has left. Units whose inputs never finish are left out."""
     done = set(finished)
     todo = [u for u in units if u.folder not in done]
-    running: list[tuple[float, int, Path]] = []  # (end, submission order, folder)
-    clock, started = 0.0, 0
+    # (end, submission order, folder)
+    running = [(s, i, f) for i, (f, s) in enumerate((running_left or {}).items())]
+    heapq.heapify(running)
+    clock, started = 0.0, len(running)
     while todo or running:
         ready = [u for u in todo if all(n in done for n in u.needs)]
         for unit in longest_first(ready, seconds)[: max(0, workers - len(running))]:

@@ -35,7 +35,13 @@ from rich.console import Console
 from rlnav.core.files import atomic_write
 from rlnav.eval.closed_loop import EvalSpec
 from rlnav.suite import SuiteError
-from rlnav.suite.estimate import UNITS_FILE, estimate_s, longest_first, measured_s
+from rlnav.suite.estimate import (
+    UNITS_FILE,
+    estimate_s,
+    longest_first,
+    makespan_s,
+    measured_s,
+)
 from rlnav.suite.plan import Plan, Unit
 from rlnav.suite.store import EpisodeStore, missing_runs, policy_id, spec_id
 from rlnav.world.config import ConfigError
@@ -215,7 +221,20 @@ def build_units(plan: Plan, executor: Any, threads: int, console: Console, resul
                 record_time(results, unit, took, code, resumed)
                 if code == 0 and unit.finished():
                     finished.add(unit.folder)
-                    bar.console.print(f"done {unit.label} ({took / 60:.1f} min) -> {unit.folder}")
+                    now = time.monotonic()
+                    busy = {
+                        u.folder: max(0.0, cost[u.folder] - (now - t))
+                        for u, t, _ in running.values()
+                    }
+                    left = makespan_s(todo, cost, executor.workers, finished, busy)
+                    more = (
+                        f"; {len(todo) + len(busy)} left, about {left / 60:.1f} min"
+                        if (todo or busy)
+                        else ""
+                    )
+                    bar.console.print(
+                        f"done {unit.label} ({took / 60:.1f} min) -> {unit.folder}{more}"
+                    )
                 else:
                     failed.append(f"{unit.label}: exit {code}, see {unit_log(plan, unit)}")
                 bar.advance(task)
