@@ -2,7 +2,9 @@
 
 The libraries under torch read these environment variables once, when torch first uses them,
 so the ``rlnav`` command sets them before anything imports torch (``rlnav.core.torch_setup``
-explains each setting and re-exports these names).
+explains each setting and re-exports these names), and the life of worker processes: they die
+with their parent (:func:`die_with_parent`) and a pool left by an exception ends them at once
+(:func:`stopped_on_exit`).
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def stopped_on_exit(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
         yield pool
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
-        # ProcessPoolExecutor.terminate_workers() is Python 3.14's; before it, the processes
+        # Python 3.14 has pool.terminate_workers(); 3.12's pool holds its processes here
         for process in list((getattr(pool, "_processes", None) or {}).values()):
             process.terminate()
         raise
