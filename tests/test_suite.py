@@ -488,6 +488,30 @@ def test_the_model_times_ppo_that_trains_its_backbone_slower_than_on_a_frozen_on
             START_S + 9000 / PPO_TRAINED_STEPS_S)
 
 
+def test_the_dry_run_times_a_two_stage_policys_episodes_above_a_direct_rgb_ones(
+        tmp_path, capsys) -> None:
+    """The closed loop's estimate adds each policy's episodes at its backbone's rate: the tiny
+    suite's 2 references and 1 direct-RGB run x 4 episodes on 2 workers, then two-stage."""
+    from rlnav.suite.estimate import (
+        ONE_NETWORK_EPISODE_S,
+        REFERENCE_EPISODE_S,
+        TWO_STAGE_EPISODE_S,
+        episode_s,
+    )
+
+    for backbone, rate in (("two-stage", TWO_STAGE_EPISODE_S), ("direct-rgb",
+                                                                 ONE_NETWORK_EPISODE_S)):
+        path = suite_file(tmp_path / backbone, episodes=300)
+        path.write_text(path.read_text().replace("[direct-rgb]", f"[{backbone}]"))
+        plan = resolve(load_suite(path), tmp_path / "w")
+        assert episode_s(plan.runs[0]) == rate and episode_s(None) == REFERENCE_EPISODE_S
+        assert main(["suite", str(path), "--dry-run", "--work", str(tmp_path / "w"),
+                     "--workers", "2"]) == 0
+        said = " ".join(capsys.readouterr().out.split())
+        minutes = 300 * (2 * REFERENCE_EPISODE_S + rate) / 60 / 2
+        assert f"900 episodes about {minutes:.0f} min" in said
+
+
 def _units(costs: dict[str, float], needs: dict[str, tuple[str, ...]], root: Path):
     from rlnav.suite.plan import Unit
 

@@ -42,7 +42,7 @@ def _cmd_suite(args: argparse.Namespace, console: Console) -> int:
 def print_plan(plan: Plan, workers: int, console: Console, results: Path | None = None) -> None:
     """The units, whether each is finished, and an estimate of the time left (a unit's
     measured time where a previous run recorded it, else a rough model's)."""
-    from rlnav.suite.estimate import EPISODE_S, estimate_s, makespan_s, measured_s
+    from rlnav.suite.estimate import episode_s, estimate_s, makespan_s, measured_s
 
     measured = measured_s(plan.spec, results)
     table = Table(title=f"suite {plan.spec.name}: {len(plan.units)} units")
@@ -69,13 +69,17 @@ def print_plan(plan: Plan, workers: int, console: Console, results: Path | None 
     p = plan.spec.protocol
     n_policies = len(plan.spec.references) + len(plan.runs)
     episodes = n_policies * len(p.families) * p.episodes
+    per_policy = len(p.families) * p.episodes
+    flying_s = per_policy * (
+        len(plan.spec.references) * episode_s(None) + sum(episode_s(u) for u in plan.runs)
+    )
     units_min = makespan_s(plan.units, cost, max(1, workers), finished) / 60
     console.print(
         f"evaluation: {n_policies} policies x {len(p.families)} families x {p.episodes} "
         f"{p.split} episodes ({p.task}); with {workers} worker(s) the units left take about "
         f"{units_min:.0f} min ({n_timed} of {len(cost)} timed by a previous run's units.json, "
         f"the others by a rough model of a 2-core machine) and {episodes:,} episodes about "
-        f"{episodes * EPISODE_S / 60 / max(1, workers):.0f} min, less what the store holds"
+        f"{flying_s / 60 / max(1, workers):.0f} min, less what the store holds"
     )
 
 

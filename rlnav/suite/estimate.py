@@ -36,7 +36,19 @@ PPO_TRAINED_STEPS_S = 36.0  # the same when PPO trains the backbone too (scratch
 BC_STEPS_S = 3.0  # optimiser steps of 64 per second
 START_S = 8.0  # a process's start (torch and LeRobot imports)
 OFFLINE_S = 20.0  # one rlnav eval-offline on a few thousand frames, its figures included
-EPISODE_S = 0.28  # one closed-loop test episode in one worker (1,000 took 138 s on 2 workers)
+# one closed-loop test episode in one worker, by what the policy runs each step (the route
+# suite's 200 route episodes per family, 2026-12-24; the main suite's weaker policies crash
+# sooner: 1,000 of its episodes took 138 s on 2 workers)
+TWO_STAGE_EPISODE_S = 1.6  # stage 1 and stage 2 each step (1.5-1.7 measured)
+ONE_NETWORK_EPISODE_S = 0.7  # direct-rgb, nature-cnn, oracle (direct-rgb's 0.69)
+REFERENCE_EPISODE_S = 0.2  # random, straight, the route follower and the expert
+
+
+def episode_s(unit: Unit | None) -> float:
+    """Seconds one test episode of a run (None: a reference policy) may take in one worker."""
+    if unit is None:
+        return REFERENCE_EPISODE_S
+    return TWO_STAGE_EPISODE_S if unit.backbone.startswith("two-stage") else ONE_NETWORK_EPISODE_S
 
 
 def _text(unit: Unit, key: str) -> str | None:
