@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from rlnav.data.format import FrameDataset
+from rlnav.data.format import FrameDataset, shard_name
 from rlnav.data.labels import Intrinsics
 from rlnav.data.rgbd import (
+    FRAMES_PER_SHARD,
     RGBDImportError,
     check_depth,
     crop_resize,
@@ -224,7 +225,10 @@ def test_help_shows_every_default() -> None:
 @pytest.mark.expensive
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_killed_import_leaves_no_temporary_and_no_traceback(frames, tmp_path, sig) -> None:
-    folder = _folder(tmp_path / "src", frames * 40, [f"{i:03d}" for i in range(80)])
+    # Killed once its first shard is written, with two shards of frames still to come: a kill
+    # timed by the clock landed after the import had finished on a fast CPU (exit -2 in CI).
+    n = 2 * FRAMES_PER_SHARD + 64
+    folder = _folder(tmp_path / "src", frames * (n // 2), [f"{i:04d}" for i in range(n)])
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -248,10 +252,9 @@ def test_a_killed_import_leaves_no_temporary_and_no_traceback(frames, tmp_path, 
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 120
-    while not list(tmp_path.glob(".ds.*.rlnav-tmp")):
+    while not list(tmp_path.glob(f".ds.*.rlnav-tmp/{shard_name(0)}")):
         assert time.time() < deadline and proc.poll() is None
-        time.sleep(0.05)
-    time.sleep(0.5)
+        time.sleep(0.02)
     os.kill(proc.pid, sig)
     tally("faults", "SIGTERM or Ctrl-C of rlnav data import-rgbd", "injected")
     _, err = proc.communicate(timeout=60)
