@@ -414,7 +414,11 @@ def test_a_suite_killed_mid_training_finishes_every_run_and_episode_once(tmp_pat
         config = found[0] if found else None
         time.sleep(0.2)
     assert config is not None, "the training never started"
-    time.sleep(2.0)
+    # Killed once its first epoch is logged, 14 to come (a fixed sleep could outlast a tiny
+    # training on a fast CPU).
+    while time.monotonic() < deadline and not (config.parent / "metrics.csv").exists():
+        assert proc.poll() is None
+        time.sleep(0.05)
     proc.send_signal(sig)
     assert proc.wait(timeout=120) == (-9 if sig == signal.SIGKILL else 130)
     assert json.loads(config.read_text())["finished"] is False  # stopped mid-training
