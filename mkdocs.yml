@@ -33,7 +33,7 @@ nav:
   - Results:
       - Ceilings (oracle perception): ceilings.md
       - Scaling (frames, DAgger rounds): scaling.md
-      - Route leaderboard (hand-run): route-leaderboard.md
+      - Route leaderboard: route-leaderboard.md
       - Fusion results: fusion-results.md
       - rlnav compare (the earlier main job): main-job-compare.md
   - Reproducibility: reproducibility.md

@@ -1,5 +1,5 @@
-# Sourced by the run.sh of the studies trained before rlnav.core.portable_math joined the reproducible
-# mode (2026-12-22: results/route, results/fusion, results/ppo, results/bc). It keeps MKL's own
+# Sourced by the run.sh of the study trained before rlnav.core.portable_math joined the reproducible
+# mode (2026-12-22) that is not yet replaced by its suite: results/fusion. It keeps MKL's own
 # vector math, so that they give their committed numbers on the machine kind that made them (AMD
 # Zen, AVX2); without it the weights are the same on Intel and AMD CPUs but are not the committed
 # ones (docs/reproducibility.md, "Results trained before portable math").

@@ -4,8 +4,8 @@
 # recipe and data with goal=true, the label adding the cost label's goal term (goal_weight 1
 # for both backbones, 10 for direct-RGB).
 #   rlnav suite results/route/suite.yaml
-# Not run yet (3 h or more on 2 cores from nothing: it trains the PPO and BC suites' runs
-# too): results/route/ still holds what its run.sh made.
+# From nothing it trains the PPO and BC suites' runs too: about 2 h of units and 3 h 10 min of
+# closed loop on 2 cores (2026-12-24, two sittings; resumable: run it again to go on).
 name: route
 threads: 1
 include: [../ppo/suite.yaml, ../bc/suite.yaml]
