@@ -52,7 +52,8 @@ def _train(data, out, extra_env, *flags):
 @pytest.mark.expensive
 def test_reproducible_mode_is_immune_to_the_cpu_dispatch(data, tmp_path) -> None:
     here, cfg = _train(data, tmp_path / "a", {})
-    there, cfg_b = _train(data, tmp_path / "b", OTHER_CPU)
+    # and glibc's own allocator there: the kept freed memory must not change the weights
+    there, cfg_b = _train(data, tmp_path / "b", OTHER_CPU | {"RLNAV_KEEP_FREED_MEMORY": "0"})
     assert here == there
     machine = cfg["machine"]
     assert machine["reproducible_mode"] and not machine["mkldnn_enabled"]
@@ -109,3 +110,64 @@ def test_training_leaves_the_process_settings_as_they_were(data, tmp_path) -> No
     assert torch.backends.mkldnn.enabled
     machine = json.loads((run / "config.json").read_text())["machine"]
     assert machine["torch_threads"] == 1 and "cpu_capability" in machine
+
+
+_FAULTS = """
+import ctypes, resource
+from rlnav.core.process_env import keep_freed_memory
+kept = keep_freed_memory()
+libc = ctypes.CDLL(None)
+libc.malloc.restype, libc.free.argtypes = ctypes.c_void_p, [ctypes.c_void_p]
+def block():  # what a training step does with its large buffers: malloc, write, free
+    p = libc.malloc(64 << 20)
+    ctypes.memset(p, 1, 64 << 20)
+    libc.free(p)
+block()  # once: the heap grows to hold it
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    block()
+print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_kept_freed_memory_is_not_faulted_in_again() -> None:
+    """With glibc's defaults every 64 MiB block is mapped afresh and each of its pages faulted
+    in when written (16,384 pages of 4 KiB a block); with ``keep_freed_memory`` the next block
+    reuses the first's pages."""
+    counts = {}
+    for keep in ("1", "0"):
+        env = os.environ | {"RLNAV_KEEP_FREED_MEMORY": keep}
+        out = subprocess.run(
+            [sys.executable, "-c", _FAULTS], env=env, capture_output=True, text=True, check=True
+        ).stdout.split()
+        counts[keep] = (out[0], int(out[1]))
+    assert counts["1"][0] == "True" and counts["0"][0] == "False"
+    assert counts["0"][1] > 10 * 16_000  # every block's pages, again
+    assert counts["1"][1] < 16_000  # fewer than one block's
+
+
+@pytest.mark.expensive
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_bench_prices_the_kept_memory_against_glibcs_default(tmp_path) -> None:
+    """``rlnav bench perception``'s allocator rows: the same training in a child process each
+    way, their rates and CPU times, and the kernel's share of the CPU time, which the kept
+    freed memory lowers (fewer pages faulted in)."""
+    from rlnav.bench.stages import allocator_rates
+
+    collect(CollectConfig("corridor", "train", 128, 0), tmp_path / "train", console=QUIET)
+    collect(CollectConfig("corridor", "val", 128, 1), tmp_path / "val", console=QUIET)
+    got = allocator_rates(tmp_path, threads=1, frames=128, epochs=1)
+    for mode in ("kept freed memory", "glibc's default allocator"):
+        assert got[f"stage1 training samples/s ({mode})"] > 0
+        assert got[f"training CPU s, two runs ({mode})"] > 0
+    kernel = "training CPU share in the kernel ({})"
+    assert got[kernel.format("kept freed memory")] < got[kernel.format("glibc's default allocator")]
+    assert got["training CPU time gain (glibc's default / kept)"] == pytest.approx(
+        got["training CPU s, two runs (glibc's default allocator)"]
+        / got["training CPU s, two runs (kept freed memory)"]
+    )
+    assert got["stage2 kept-memory gain (kept / glibc's default)"] == pytest.approx(
+        got["stage2 training samples/s (kept freed memory)"]
+        / got["stage2 training samples/s (glibc's default allocator)"]
+    )

@@ -491,6 +491,7 @@ def bench_perception(
                 training[f"{phase} data-wait share ({mode})"] = float(
                     np.mean([float(r["data_wait_share"]) for r in sel])
                 )
+        training.update(allocator_rates(Path(tmp), threads))
         for phase in ("stage1", "stage2"):
             training[f"{phase} reproducible-mode cost (fast / reproducible)"] = (
                 training[f"{phase} training samples/s (fast)"]
@@ -501,6 +502,61 @@ def bench_perception(
                 / training[f"{phase} training samples/s (reproducible)"]
             )
     return list(results.values()), training
+
+
+def allocator_rates(
+    tmp: Path, threads: int, frames: int = 1024, epochs: int = 2
+) -> dict[str, float]:
+    """The same reproducible two-stage training as ``rlnav train`` runs it (``epochs`` per
+    stage on ``frames`` of ``tmp/train``, validated on ``tmp/val``), in a child process each,
+    with rlnav's kept freed memory and with glibc's default allocator
+    (``RLNAV_KEEP_FREED_MEMORY=0``), alternated twice: each one's samples/s per phase, its CPU
+    time (the process's whole run: start, data, training, validation) and the kernel's share of
+    it, and the ratios of the two ways."""
+    import resource
+    import subprocess
+    import sys
+
+    modes = {"kept freed memory": "1", "glibc's default allocator": "0"}
+    sets = {
+        "epochs": epochs, "stage1_epochs": epochs, "train_frames": frames, "val_frames": 128,
+        "train_data": tmp / "train", "val_data": tmp / "val", "threads": threads,
+    }
+    rates: dict[str, list[float]] = {}
+    cpu: dict[str, list[tuple[float, float]]] = {mode: [] for mode in modes}
+    for attempt in range(2):
+        for mode, keep in modes.items():
+            out = tmp / f"allocator-{keep}-{attempt}"
+            argv = [sys.executable, "-m", "rlnav.cli", "train", "--algo", "supervised"]
+            argv += ["--backbone", "two-stage", "--out", str(out)]
+            argv += [a for k, v in sets.items() for a in ("--set", f"{k}={v}")]
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            subprocess.run(
+                argv, env=os.environ | {"RLNAV_KEEP_FREED_MEMORY": keep},
+                check=True, capture_output=True,
+            )
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu[mode].append((after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime))
+            rows = list(csv.DictReader((out / "metrics.csv").open()))
+            for phase in ("stage1", "stage2"):
+                rates.setdefault(f"{phase} training samples/s ({mode})", []).extend(
+                    float(r["samples_per_s"]) for r in rows if r["phase"] == phase
+                )
+    out_: dict[str, float] = {k: float(np.median(v)) for k, v in rates.items()}
+    for mode, times in cpu.items():
+        user, kernel = (float(sum(t[i] for t in times)) for i in (0, 1))
+        out_[f"training CPU s, two runs ({mode})"] = user + kernel
+        out_[f"training CPU share in the kernel ({mode})"] = kernel / (user + kernel)
+    out_["training CPU time gain (glibc's default / kept)"] = (
+        out_["training CPU s, two runs (glibc's default allocator)"]
+        / out_["training CPU s, two runs (kept freed memory)"]
+    )
+    for phase in ("stage1", "stage2"):
+        out_[f"{phase} kept-memory gain (kept / glibc's default)"] = (
+            out_[f"{phase} training samples/s (kept freed memory)"]
+            / out_[f"{phase} training samples/s (glibc's default allocator)"]
+        )
+    return out_
 
 
 FUSION_BACKBONES = ("direct-rgb", "two-stage")

@@ -151,7 +151,8 @@ def _cmd_bench_perception(args: argparse.Namespace, console: Console) -> int:
             f"{chain / ref:.2f}x the AlexNet-widths reference"
         )
     for k, v in training.items():
-        text = f"{v:.1%}" if "share" in k else (f"{v:.2f}x" if "cost" in k else f"{v:,.0f}")
+        ratio = "cost" in k or "gain" in k
+        text = f"{v:.1%}" if "share" in k else (f"{v:.2f}x" if ratio else f"{v:,.0f}")
         console.print(f"{k}: {text}")
     _write_if_asked(args, results, {"training": training}, console)
     return 0

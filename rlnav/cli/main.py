@@ -121,10 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run a subcommand; user errors exit 2 with one line, no traceback."""
-    from rlnav.core.process_env import apply_reproducible_env
+    from rlnav.core.process_env import apply_reproducible_env, keep_freed_memory
 
     args = build_parser().parse_args(argv)
     signal.signal(signal.SIGTERM, _terminate)  # cleanup handlers run, as on Ctrl-C
+    keep_freed_memory()
     if args.command not in ("bench",) and not getattr(args, "fast", False):
         # Before anything imports torch: ATen's and MKL's kernels are fixed per process.
         apply_reproducible_env()

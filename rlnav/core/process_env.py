@@ -2,8 +2,9 @@
 
 The libraries under torch read these environment variables once, when torch first uses them,
 so the ``rlnav`` command sets them before anything imports torch (``rlnav.core.torch_setup``
-explains each setting and re-exports these names), and the life of worker processes: they die
-with their parent (:func:`die_with_parent`) and a pool left by an exception ends them at once
+explains each setting and re-exports these names); how glibc's allocator hands memory back
+(:func:`keep_freed_memory`); and the life of worker processes: they die with their parent
+(:func:`die_with_parent`) and a pool left by an exception ends them at once
 (:func:`stopped_on_exit`).
 """
 
@@ -44,6 +45,35 @@ def apply_reproducible_env(environ: dict[str, str] | None = None) -> None:
     """
     target = os.environ if environ is None else environ
     target.update(REPRODUCIBLE_ENV)
+
+
+# mallopt(3) parameters (glibc's malloc.h)
+M_TRIM_THRESHOLD = -1
+M_MMAP_MAX = -4
+KEEP_TRIM_BYTES = 1 << 30  # free memory glibc may keep at the top of the heap
+
+
+def keep_freed_memory() -> bool:
+    """Have glibc's malloc serve large blocks from the heap and keep freed memory for the next
+    one (``mallopt(M_MMAP_MAX, 0)``, ``M_TRIM_THRESHOLD`` 1 GiB), instead of mapping each block
+    over 32 MiB afresh and unmapping it when freed. Training allocates such blocks every step
+    (a two-stage run's batches of 64: blocks of 70 to 95 MB, a few a step), and each fresh
+    mapping is paid in page faults: measured on a two-stage run of one epoch per stage, 3.9
+    million of them and 15% of its CPU time in the kernel, against a tenth of the faults and
+    3% with this (``rlnav bench perception`` prices it). The arithmetic is the same (torch
+    aligns its buffers to 64 bytes either way); a process's resident memory stays nearer its
+    peak. ``RLNAV_KEEP_FREED_MEMORY=0`` leaves glibc's defaults. Returns whether it took
+    effect (False off glibc)."""
+    import ctypes
+
+    if os.environ.get("RLNAV_KEEP_FREED_MEMORY", "1") == "0":
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (macOS, musl without it)
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    return bool(mallopt(M_MMAP_MAX, 0)) and bool(mallopt(M_TRIM_THRESHOLD, KEEP_TRIM_BYTES))
 
 
 def die_with_parent() -> None:
