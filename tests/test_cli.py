@@ -153,6 +153,7 @@ def test_bench_number_formats_by_size_and_unit() -> None:
 
     assert [number(16869.5), number(42.26), number(3.417), number(0.0049, "share"),
             number(0.002226)] == ["16,870", "42.3", "3.42", "0.5%", "0.00223"]
+    assert [number(0.0326, "growth"), number(-0.304, "growth")] == ["+3.3%", "-30.4%"]
 
 
 def test_data_collect_and_stats(tmp_path, capsys) -> None:

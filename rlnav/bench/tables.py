@@ -16,9 +16,12 @@ from rlnav.core.settings import ConfigError
 
 def number(value: float, unit: str = "") -> str:
     """``value`` with as many digits as a benchmark's spread warrants: shares as percentages,
-    large rates with thousands separators, small values with two decimals."""
+    growths as signed ones, large rates with thousands separators, small values with two
+    decimals."""
     if unit == "share":
         return f"{value:.1%}"
+    if unit == "growth":
+        return f"{value:+.1%}"
     size = abs(value)
     if size >= 100:
         return f"{value:,.0f}"
@@ -37,7 +40,8 @@ def _flat(prefix: str, value: Any) -> list[tuple[str, str]]:
     if isinstance(value, int):
         return [(prefix, f"{value:,}")]
     if isinstance(value, float):
-        return [(prefix, number(value, "share" if "share" in prefix else ""))]
+        kind = "share" if "share" in prefix else "growth" if "growth" in prefix else ""
+        return [(prefix, number(value, kind))]
     if isinstance(value, dict):
         out: list[tuple[str, str]] = []
         for key, inner in value.items():
