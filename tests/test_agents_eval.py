@@ -76,6 +76,43 @@ def test_classifier_policy_acts_as_the_network_on_the_same_frame(tiny_supervised
     assert policy.act(obs, info) == expected
 
 
+def test_a_direct_rgb_aux_run_trains_its_geometry_head_and_flies_as_direct_rgb(tmp_path) -> None:
+    """The auxiliary head learns only from the depth and normal losses, so its weights leave
+    their initialisation only if training added them; the run loads through ``load_policy``
+    and decides as its network does."""
+    import torch
+    from safetensors.torch import load_file
+
+    from rlnav.algos.supervised.config import load_config
+    from rlnav.algos.supervised.model import build_model
+    from rlnav.algos.supervised.train import train_supervised
+    from rlnav.data.collect import CollectConfig, collect
+
+    collect(CollectConfig("corridor", "train", 32, 0), tmp_path / "train", console=QUIET)
+    collect(CollectConfig("corridor", "val", 16, 1), tmp_path / "val", console=QUIET)
+    cfg = load_config(
+        overrides={
+            "epochs": 1, "batch_size": 16, "features_dim": 16, "reproducible": False,
+            "train_data": str(tmp_path / "train"), "val_data": str(tmp_path / "val"),
+        }
+    )
+    run = train_supervised("direct-rgb-aux", 0, tmp_path / "run", cfg, console=QUIET)
+    torch.manual_seed(0)  # as the run built its model
+    start = build_model("direct-rgb-aux", 16, 64, 80, cfg.goal, cfg.fusion, cfg.frames)
+    trained = load_file(run / "model.safetensors")
+    heads = [k for k in trained if ".geometry." in k]
+    assert heads and all(
+        not torch.equal(trained[k], start.state_dict()[k]) for k in heads if k.endswith("weight")
+    )
+    policy = load_policy(run)
+    env = NavEnv("corridor", split="test", obs_keys=["rgb"])
+    obs, info = env.reset(seed=0)
+    x = {"rgb": torch.from_numpy(obs["rgb"][None].astype(np.float32) / 255.0)}
+    with torch.inference_mode():
+        expected = int(policy.model(x).argmax(1)[0])
+    assert policy.act(obs, info) == expected
+
+
 @pytest.mark.parametrize("family", ["corridor", "office", "clutter", "mixed"])
 def test_expert_reaches_the_end_of_nearly_every_route(family) -> None:
     records = evaluate_policy(Expert(), PolicyKey("expert"), EvalSpec(family, episodes=10))

@@ -13,6 +13,7 @@ DICT_KEYS = {
     "two-stage": ["rgb"],
     "two-stage-depth": ["rgb"],
     "direct-rgb": ["rgb"],
+    "direct-rgb-aux": ["rgb"],
     "nature-cnn": ["rgb"],
     "oracle": ["depth", "normal"],
 }

@@ -23,7 +23,7 @@ from rlnav.perception.registry import build_classifier as build_model
 from rlnav.runs import RunError
 
 QUIET = Console(quiet=True)
-BUILTIN = ["direct-rgb", "nature-cnn", "oracle", "two-stage", "two-stage-depth"]
+BUILTIN = ["direct-rgb", "direct-rgb-aux", "nature-cnn", "oracle", "two-stage", "two-stage-depth"]
 
 
 def test_depth_loss_by_hand() -> None:
@@ -94,6 +94,36 @@ def test_every_backbone_forward_backward_and_feature_size(name) -> None:
     torch.testing.assert_close(backbone(first), backbone({k: obs[k] for k in cls.obs_keys}))
 
 
+def test_direct_rgb_aux_adds_its_geometry_losses_to_the_classifiers_in_one_pass() -> None:
+    """``direct-rgb-aux``: its features are direct RGB's layers (the shared pass gives the
+    forward's features), and end-to-end training's loss is cross-entropy plus its depth and
+    normal losses; frozen, or as plain direct RGB, the loss is cross-entropy alone."""
+    from rlnav.algos.supervised.train import _loss
+
+    torch.manual_seed(0)
+    obs = {
+        "rgb": torch.rand(4, 40, 48, 3),
+        "depth": torch.rand(4, 40, 48, 1) * 4 + 0.5,
+        "normal": torch.nn.functional.normalize(torch.randn(4, 40, 48, 3), dim=-1),
+    }
+    label = torch.tensor([0, 1, 2, 4])
+    backbone = get_backbone("direct-rgb-aux")(features_dim=16, height=40, width=48)
+    model = PrimitiveClassifier(backbone).eval()  # no dropout: the passes are comparable
+    features, aux = backbone.features_and_aux(obs, obs)
+    torch.testing.assert_close(features, backbone(obs))
+    assert set(aux) == {"depth", "normal"} and all(bool(v.isfinite()) for v in aux.values())
+    ce = torch.nn.functional.cross_entropy(model(obs), label)
+    torch.testing.assert_close(_loss(model, "classifier", obs, label), ce + sum(aux.values()))
+    # the same weights as plain direct RGB: cross-entropy alone
+    plain = PrimitiveClassifier(get_backbone("direct-rgb")(features_dim=16, height=40, width=48))
+    plain.load_state_dict({k: v for k, v in model.state_dict().items() if ".geometry." not in k})
+    plain.eval()
+    torch.testing.assert_close(plain(obs), model(obs))
+    torch.testing.assert_close(_loss(plain, "classifier", obs, label), ce)
+    backbone.set_mode("frozen", backbone.state_dict())
+    torch.testing.assert_close(_loss(model, "classifier", obs, label), ce)
+
+
 def test_frozen_mode_has_no_gradients() -> None:
     backbone = get_backbone("direct-rgb")(features_dim=16)
     with pytest.raises(ValueError, match="needs weights"):
@@ -107,7 +137,7 @@ def test_frozen_mode_has_no_gradients() -> None:
 
 
 def test_unknown_backbone_lists_known() -> None:
-    known = "known: direct-rgb, nature-cnn, oracle, privileged-map, two-stage"
+    known = "known: direct-rgb, direct-rgb-aux, nature-cnn, oracle, privileged-map, two-stage"
     with pytest.raises(KeyError, match=known):
         get_backbone("resnet-9000")
 

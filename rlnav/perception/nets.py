@@ -100,6 +100,7 @@ class PathNet(nn.Module):
             ).shape[1]
         self.fc = nn.Sequential(nn.Linear(n_flat, features_dim), nn.ReLU(True), Dropout(0.3))
         self.features_dim = features_dim
+        self.branch_channels = widths[2]  # each branch's output (B, C, H/8, W/8)
 
     def forward(self, *inputs: Tensor) -> Tensor:
         x = torch.cat([b(x) for b, x in zip(self.branches, inputs, strict=True)], 1)

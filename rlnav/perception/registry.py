@@ -170,6 +170,9 @@ class Backbone(BaseFeaturesExtractor):
 
     name: ClassVar[str] = ""
     obs_keys: ClassVar[tuple[str, ...]] = ()
+    # whether end-to-end supervised training adds ``aux_losses`` to the classifier's loss
+    # (two-stage backbones train theirs in a phase of their own instead)
+    joint_aux: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -215,6 +218,14 @@ class Backbone(BaseFeaturesExtractor):
     def aux_losses(self, obs: dict[str, Tensor], targets: dict[str, Tensor]) -> dict[str, Tensor]:
         """Auxiliary losses (e.g. depth and normals); none by default."""
         return {}
+
+    def features_and_aux(
+        self, obs: dict[str, Tensor], targets: dict[str, Tensor]
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """Features (B, features_dim) and the auxiliary losses against ``targets`` (true
+        ``depth`` and ``normal``); a backbone whose two share layers overrides this to run
+        them once."""
+        return self(obs), self.aux_losses(obs, targets)
 
     def set_mode(self, mode: str, state: dict[str, Tensor] | None = None) -> None:
         """``scratch`` (as initialised), ``finetune`` (load ``state``, train) or ``frozen``
@@ -316,6 +327,54 @@ class DirectRGBBackbone(Backbone):
         return self.net(to_chw(obs["rgb"], 3))
 
 
+def _geometry_losses(
+    out: Tensor, targets: dict[str, Tensor], size: tuple[int, int]
+) -> dict[str, Tensor]:
+    """Stage 1's losses for a coarse geometry map ``out`` (B, 4, h, w): log depth (offset as
+    stage 1's, centred near e m) and normals, upsampled to the targets' ``size``."""
+    out = nn.functional.interpolate(out, size=size, mode="bilinear", align_corners=False)
+    log_depth = out[:, 0] + 1.0
+    normal = nn.functional.normalize(out[:, 1:], dim=1).permute(0, 2, 3, 1)
+    depth = to_chw(targets["depth"], 1)[:, 0]
+    return {
+        "depth": scale_invariant_depth_loss(log_depth, depth),
+        "normal": normal_loss(normal, to_chw(targets["normal"], 3).permute(0, 2, 3, 1)),
+    }
+
+
+@register_backbone("direct-rgb-aux")
+class DirectRGBAuxBackbone(DirectRGBBackbone):
+    """Direct RGB with depth and normals as auxiliary targets, as Mirowski et al. ("Learning
+    to navigate in complex environments", ICLR 2017) predicted depth beside the policy: a
+    small head on the network's third convolution (H/8 x W/8) predicts coarse log depth and
+    normals, and their losses (stage 1's, against the true ones) join the classifier's loss,
+    weighted 1, when it trains end to end (``rlnav train --algo supervised``). The features
+    are direct RGB's, from the same layers: the head is not run to decide, so a decision costs
+    what direct RGB's does. BC and PPO train it as direct RGB, without the head."""
+
+    joint_aux = True
+
+    def build(self) -> None:
+        super().build()
+        self.geometry = nn.Sequential(
+            nn.Conv2d(self.net.branch_channels, 32, 3, 1, 1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(32, 4, 3, 1, 1),
+        )
+
+    def features_and_aux(
+        self, obs: dict[str, Tensor], targets: dict[str, Tensor]
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        rgb = to_chw(obs["rgb"], 3)
+        conv3 = self.net.branches[0](rgb)
+        features = self.net.fc(self.net.trunk(conv3))
+        size = (int(rgb.shape[-2]), int(rgb.shape[-1]))
+        return features, _geometry_losses(self.geometry(conv3), targets, size)
+
+    def aux_losses(self, obs: dict[str, Tensor], targets: dict[str, Tensor]) -> dict[str, Tensor]:
+        return self.features_and_aux(obs, targets)[1]
+
+
 @register_backbone("privileged-map")
 class PrivilegedMapBackbone(Backbone):
     """The privileged-state policy's backbone: the expert's own input, learned. It reads the
@@ -379,6 +438,12 @@ class PrimitiveClassifier(nn.Module):
 
     def forward(self, obs: dict[str, Tensor]) -> Tensor:
         return self._head(self.backbone(obs), obs.get("goal"))
+
+    def logits_and_aux(self, obs: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """Logits and the backbone's auxiliary losses against ``obs``'s own true ``depth``
+        and ``normal`` (a training batch holds both)."""
+        features, aux = self.backbone.features_and_aux(obs, obs)
+        return self._head(features, obs.get("goal")), aux
 
     def from_geometry(
         self, depth: Tensor, normal: Tensor, goal: Tensor | None = None

@@ -3,10 +3,11 @@
 Two-stage backbones train in two phases, as the paper did: stage 1 (RGB -> depth and normals)
 with its own losses, then stage 2 and the head on the *true* depth and normals with
 cross-entropy; the chain is what is evaluated. Every other backbone trains end to end on its
-observation keys with cross-entropy. Horizontal-flip augmentation mirrors images, negates the
-normals' x and maps label k to 4 - k. Model selection keeps the epoch with the best validation
-score (stage 1: lowest validation loss; otherwise highest validation accuracy of the whole
-chain). A run directory holds::
+observation keys with cross-entropy, plus its auxiliary losses where it declares them
+(``direct-rgb-aux``: depth and normals against the true ones). Horizontal-flip augmentation
+mirrors images, negates the normals' x and maps label k to 4 - k. Model selection keeps the
+epoch with the best validation score (stage 1: lowest validation loss; otherwise highest
+validation accuracy of the whole chain). A run directory holds::
 
     config.json        recipe, backbone, seed, datasets (meta hashes), versions, command, best
     model.safetensors  the selected weights (loaded without pickles)
@@ -138,6 +139,15 @@ def _loss(model: Classifier, phase: str, obs: dict[str, Tensor], label: Tensor) 
             obs = {k: v.flatten(0, 1) if k in IMAGE_FIELDS else v for k, v in obs.items()}
         return sum(model.backbone.aux_losses(obs, obs).values(), torch.zeros(()))
     stage2 = phase == "stage2"
+    b = model.backbone
+    if not stage2 and b.joint_aux and b.mode != "frozen":  # the auxiliary targets join in
+        if isinstance(model, FusedClassifier):  # every frame of a window is a target
+            logits = model(obs)
+            frames = {k: v.flatten(0, 1) if k in IMAGE_FIELDS else v for k, v in obs.items()}
+            aux = b.aux_losses(frames, frames)
+        else:
+            logits, aux = model.logits_and_aux(obs)
+        return nn.functional.cross_entropy(logits, label) + sum(aux.values(), torch.zeros(()))
     logits = (
         model.from_geometry(obs["depth"], obs["normal"], obs.get("goal")) if stage2 else model(obs)
     )
