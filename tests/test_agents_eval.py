@@ -64,16 +64,21 @@ def test_run_record_has_the_shared_schema(tiny_supervised_run) -> None:
     )
 
 
-def test_classifier_policy_acts_as_the_network_on_the_same_frame(tiny_supervised_run) -> None:
+def _acts_as_its_network(run) -> None:
+    """The run's policy, loaded, picks on a test frame the primitive its network ranks first."""
     import torch
 
-    policy = load_policy(tiny_supervised_run)
+    policy = load_policy(run)
     env = NavEnv("corridor", split="test", obs_keys=["rgb"])
     obs, info = env.reset(seed=0)
     x = {"rgb": torch.from_numpy(obs["rgb"][None].astype(np.float32) / 255.0)}
     with torch.inference_mode():
         expected = int(policy.model(x).argmax(1)[0])
     assert policy.act(obs, info) == expected
+
+
+def test_classifier_policy_acts_as_the_network_on_the_same_frame(tiny_supervised_run) -> None:
+    _acts_as_its_network(tiny_supervised_run)
 
 
 def test_a_direct_rgb_aux_run_trains_its_geometry_head_and_flies_as_direct_rgb(tmp_path) -> None:
@@ -104,13 +109,7 @@ def test_a_direct_rgb_aux_run_trains_its_geometry_head_and_flies_as_direct_rgb(t
     assert heads and all(
         not torch.equal(trained[k], start.state_dict()[k]) for k in heads if k.endswith("weight")
     )
-    policy = load_policy(run)
-    env = NavEnv("corridor", split="test", obs_keys=["rgb"])
-    obs, info = env.reset(seed=0)
-    x = {"rgb": torch.from_numpy(obs["rgb"][None].astype(np.float32) / 255.0)}
-    with torch.inference_mode():
-        expected = int(policy.model(x).argmax(1)[0])
-    assert policy.act(obs, info) == expected
+    _acts_as_its_network(run)
 
 
 @pytest.mark.parametrize("family", ["corridor", "office", "clutter", "mixed"])
