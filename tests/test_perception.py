@@ -122,6 +122,16 @@ def test_direct_rgb_aux_adds_its_geometry_losses_to_the_classifiers_in_one_pass(
     torch.testing.assert_close(_loss(plain, "classifier", obs, label), ce)
     backbone.set_mode("frozen", backbone.state_dict())
     torch.testing.assert_close(_loss(model, "classifier", obs, label), ce)
+    # over windows of 3 frames (stack fusion) every frame's geometry is a target
+    from rlnav.algos.supervised.model import build_model
+
+    fused = build_model("direct-rgb-aux", 16, 40, 48, fusion="stack", frames=3).eval()
+    windows = {k: torch.stack([v, v.flip(0), v], 1) for k, v in obs.items()}  # (B, 3, ...)
+    frames = {k: v.flatten(0, 1) for k, v in windows.items()}
+    want = torch.nn.functional.cross_entropy(fused(windows), label) + sum(
+        fused.backbone.aux_losses(frames, frames).values()
+    )
+    torch.testing.assert_close(_loss(fused, "classifier", windows, label), want)
 
 
 def test_frozen_mode_has_no_gradients() -> None:
