@@ -30,6 +30,15 @@ def _conv(c_in: int, c_out: int, k: int = 3, stride: int = 1) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(c_in, c_out, k, stride, k // 2), nn.ReLU(inplace=True))
 
 
+def decode_geometry(out: Tensor, size: tuple[int, int]) -> tuple[Tensor, Tensor]:
+    """A coarse geometry map (B, 4, h, w) upsampled (bilinear) to ``size`` = (H, W): log
+    depth (B, H, W), centred near e (~2.7 m), and unit normals (B, H, W, 3)."""
+    out = nn.functional.interpolate(out, size=size, mode="bilinear", align_corners=False)
+    log_depth = out[:, 0] + 1.0
+    normal = nn.functional.normalize(out[:, 1:], dim=1).permute(0, 2, 3, 1)
+    return log_depth, normal
+
+
 class DepthNormalNet(nn.Module):
     """Stage 1: RGB (B, 3, H, W) in [0, 1] -> log depth (B, H, W) and normals (B, H, W, 3)."""
 
@@ -63,10 +72,7 @@ class DepthNormalNet(nn.Module):
         f = self.fine1(rgb)  # (B, fine, H/2, W/2)
         c = nn.functional.interpolate(c, size=f.shape[-2:], mode="bilinear", align_corners=False)
         out = self.fine2(torch.cat([f, c], 1))  # (B, 4, H/2, W/2), as Eigen-Fergus, at half res
-        out = nn.functional.interpolate(out, size=(h, w), mode="bilinear", align_corners=False)
-        log_depth = out[:, 0] + 1.0  # centred near e (~2.7 m)
-        normal = nn.functional.normalize(out[:, 1:], dim=1).permute(0, 2, 3, 1)
-        return log_depth, normal
+        return decode_geometry(out, (h, w))
 
 
 class _Branch(nn.Sequential):

@@ -32,7 +32,7 @@ from torch import Tensor, nn
 
 from rlnav.data.batch import scaled_goal
 from rlnav.perception.losses import normal_loss, scale_invariant_depth_loss
-from rlnav.perception.nets import DepthNormalNet, PathNet
+from rlnav.perception.nets import DepthNormalNet, PathNet, decode_geometry
 from rlnav.sim.clearance import MAP_CLIP_M
 
 ENTRY_POINT_GROUP = "rlnav.backbones"
@@ -246,6 +246,18 @@ class Backbone(BaseFeaturesExtractor):
         return super().train(mode and self.mode != "frozen")
 
 
+def geometry_losses(
+    log_depth: Tensor, normal: Tensor | None, targets: dict[str, Tensor]
+) -> dict[str, Tensor]:
+    """Stage 1's losses of predicted log depth (B, H, W) and normals (B, H, W, 3; None: depth
+    only) against the true ``depth`` and ``normal`` of ``targets``, any layout."""
+    depth = to_chw(targets["depth"], 1)[:, 0]
+    out = {"depth": scale_invariant_depth_loss(log_depth, depth)}
+    if normal is not None:
+        out["normal"] = normal_loss(normal, to_chw(targets["normal"], 3).permute(0, 2, 3, 1))
+    return out
+
+
 def _depth3(depth: Tensor) -> Tensor:
     """Depth (metres) -> the three replicated channels stage 2 reads, scaled to ~[0, 1]."""
     return (to_chw(depth, 1) / MAX_DEPTH_M).clamp(0.0, 1.0).expand(-1, 3, -1, -1)
@@ -300,11 +312,7 @@ class TwoStageBackbone(OracleBackbone):
 
     def aux_losses(self, obs: dict[str, Tensor], targets: dict[str, Tensor]) -> dict[str, Tensor]:
         log_depth, normal = self.stage1(to_chw(obs["rgb"], 3))
-        depth = to_chw(targets["depth"], 1)[:, 0]
-        out = {"depth": scale_invariant_depth_loss(log_depth, depth)}
-        if self.uses_normals:
-            out["normal"] = normal_loss(normal, to_chw(targets["normal"], 3).permute(0, 2, 3, 1))
-        return out
+        return geometry_losses(log_depth, normal if self.uses_normals else None, targets)
 
 
 @register_backbone("two-stage-depth")
@@ -327,21 +335,6 @@ class DirectRGBBackbone(Backbone):
         return self.net(to_chw(obs["rgb"], 3))
 
 
-def _geometry_losses(
-    out: Tensor, targets: dict[str, Tensor], size: tuple[int, int]
-) -> dict[str, Tensor]:
-    """Stage 1's losses for a coarse geometry map ``out`` (B, 4, h, w): log depth (offset as
-    stage 1's, centred near e m) and normals, upsampled to the targets' ``size``."""
-    out = nn.functional.interpolate(out, size=size, mode="bilinear", align_corners=False)
-    log_depth = out[:, 0] + 1.0
-    normal = nn.functional.normalize(out[:, 1:], dim=1).permute(0, 2, 3, 1)
-    depth = to_chw(targets["depth"], 1)[:, 0]
-    return {
-        "depth": scale_invariant_depth_loss(log_depth, depth),
-        "normal": normal_loss(normal, to_chw(targets["normal"], 3).permute(0, 2, 3, 1)),
-    }
-
-
 @register_backbone("direct-rgb-aux")
 class DirectRGBAuxBackbone(DirectRGBBackbone):
     """Direct RGB with depth and normals as auxiliary targets, as Mirowski et al. ("Learning
@@ -362,17 +355,23 @@ class DirectRGBAuxBackbone(DirectRGBBackbone):
             nn.Conv2d(32, 4, 3, 1, 1),
         )
 
-    def features_and_aux(
+    def _conv3_and_aux(
         self, obs: dict[str, Tensor], targets: dict[str, Tensor]
     ) -> tuple[Tensor, dict[str, Tensor]]:
         rgb = to_chw(obs["rgb"], 3)
         conv3 = self.net.branches[0](rgb)
-        features = self.net.fc(self.net.trunk(conv3))
         size = (int(rgb.shape[-2]), int(rgb.shape[-1]))
-        return features, _geometry_losses(self.geometry(conv3), targets, size)
+        log_depth, normal = decode_geometry(self.geometry(conv3), size)
+        return conv3, geometry_losses(log_depth, normal, targets)
+
+    def features_and_aux(
+        self, obs: dict[str, Tensor], targets: dict[str, Tensor]
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        conv3, aux = self._conv3_and_aux(obs, targets)
+        return self.net.fc(self.net.trunk(conv3)), aux
 
     def aux_losses(self, obs: dict[str, Tensor], targets: dict[str, Tensor]) -> dict[str, Tensor]:
-        return self.features_and_aux(obs, targets)[1]
+        return self._conv3_and_aux(obs, targets)[1]
 
 
 @register_backbone("privileged-map")

@@ -133,17 +133,21 @@ def _phases(model: Classifier, cfg: SupervisedConfig) -> list[_Phase]:
     return [_Phase("classifier", cfg.epochs, [p for p in model.parameters() if p.requires_grad])]
 
 
+def _frames(obs: dict[str, Tensor]) -> dict[str, Tensor]:
+    """A batch of windows (B, K, ...) as a batch of their B * K frames (images only)."""
+    return {k: v.flatten(0, 1) if k in IMAGE_FIELDS else v for k, v in obs.items()}
+
+
 def _loss(model: Classifier, phase: str, obs: dict[str, Tensor], label: Tensor) -> Tensor:
     if phase == "stage1":
         if isinstance(model, FusedClassifier):  # stage 1 learns from every frame of a window
-            obs = {k: v.flatten(0, 1) if k in IMAGE_FIELDS else v for k, v in obs.items()}
+            obs = _frames(obs)
         return sum(model.backbone.aux_losses(obs, obs).values(), torch.zeros(()))
     stage2 = phase == "stage2"
     b = model.backbone
     if not stage2 and b.joint_aux and b.mode != "frozen":  # the auxiliary targets join in
         if isinstance(model, FusedClassifier):  # every frame of a window is a target
-            logits = model(obs)
-            frames = {k: v.flatten(0, 1) if k in IMAGE_FIELDS else v for k, v in obs.items()}
+            logits, frames = model(obs), _frames(obs)
             aux = b.aux_losses(frames, frames)
         else:
             logits, aux = model.logits_and_aux(obs)
