@@ -182,6 +182,10 @@ def test_every_committed_suite_file_loads_and_resolves(path, tmp_path) -> None:
     assert plan.runs or plan.spec.references
     again = resolve(load_suite(path.resolve()), tmp_path / "w")
     assert [u.folder for u in plan.units] == [u.folder for u in again.units]
+    if path.parent.name == "fusion":  # its offline rows: the perception and its frozen heads
+        rows = {u.row for u in plan.offline if u.algo == "supervised"}
+        assert "supervised direct-rgb +none/3 [perception]" in rows
+        assert "supervised direct-rgb/frozen +none/3" in rows
 
 
 def test_a_comparison_naming_no_policy_of_the_suite_is_refused_before_anything_runs(
@@ -331,12 +335,16 @@ def test_the_suite_flies_its_runs_first_collision_again_for_the_report(local_sui
 
 def test_offline_rows_pool_seeds_of_one_recipe_and_part_two_recipes(tmp_path) -> None:
     """A known answer for the offline table's rows: seeds of one recipe pool into one row
-    (their mean), two recipes of the same backbone are two rows, never one."""
+    (their mean), two recipes of the same backbone are two rows, never one, each named by its
+    runs' leaderboard row where the units carry it, else by its recipe identity."""
     from rlnav.suite.offline import write_offline
     from rlnav.suite.plan import Plan, Unit
 
     units = []
-    for recipe, seed, acc in (("aaaa", 0, 0.5), ("aaaa", 1, 0.7), ("bbbb", 0, 0.2)):
+    frozen = "supervised direct-rgb/frozen +none/3"
+    for recipe, seed, acc, row in (("aaaa", 0, 0.5, ""), ("aaaa", 1, 0.7, ""),
+                                   ("bbbb", 0, 0.2, ""), ("cccc", 0, 0.4, frozen),
+                                   ("cccc", 1, 0.6, frozen)):
         folder = tmp_path / f"{recipe}-{seed}"
         folder.mkdir()
         (folder / "eval_test.json").write_text(json.dumps({
@@ -345,11 +353,12 @@ def test_offline_rows_pool_seeds_of_one_recipe_and_part_two_recipes(tmp_path) ->
         for name in ("confusion_test.png", "examples_test.png"):
             (folder / name).write_bytes(b"png")
         units.append(Unit("offline", "x", folder, (), algo="supervised", backbone="direct-rgb",
-                          seed=seed, recipe=recipe))
+                          seed=seed, recipe=recipe, row=row))
     spec = load_suite(suite_file(tmp_path / "s"))
     out = write_offline(Plan(spec, tmp_path, tuple(units)), tmp_path / "results")
     table = json.loads((out / "table.json").read_text())["variants"]
-    assert set(table) == {"direct-rgb (aaaa)", "direct-rgb (bbbb)"}
+    assert set(table) == {"direct-rgb (aaaa)", "direct-rgb (bbbb)", "direct-rgb/frozen +none/3"}
+    assert abs(table["direct-rgb/frozen +none/3"]["accuracy"][0] - 50.0) < 1e-9
     assert table["direct-rgb (aaaa)"]["seeds"] == [0, 1]
     assert abs(table["direct-rgb (aaaa)"]["accuracy"][0] - 60.0) < 1e-9
     assert table["direct-rgb (bbbb)"]["accuracy"] == [20.0, 0.0]

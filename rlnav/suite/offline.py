@@ -7,7 +7,9 @@ each run's confusion matrix and example frames (predicted depth and normals, the
 labelled primitive) beside it, named by the row, so the report reads result files only.
 
 A row is a backbone (and fusion) with one recipe, its seeds pooled: two recipes of one backbone
-(another goal weight, more epochs) are two rows, the second named with its recipe identity.
+(another goal weight, more epochs, a frozen head beside the run it reads) are two rows, each
+named by its leaderboard row less the algo (``direct-rgb/frozen +none/3``, ``direct-rgb
++none/3 [perception]``), or by its recipe identity where the unit does not carry that row.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ def write_offline(plan: Plan, results: Path) -> Path | None:
         shutil.rmtree(out)  # a table of what the suite holds now, no stale figure
     out.mkdir(parents=True)
     for (variant, recipe), members in groups.items():
-        name = variant if len(recipes[variant]) == 1 else f"{variant} ({recipe})"
+        name = variant if len(recipes[variant]) == 1 else _row_name(variant, recipe, members)
         rows[name] = [r for _, r in sorted(members, key=lambda m: m[1]["seed"])]
         for unit, result in members:
             for figure in FIGURES:
@@ -57,6 +59,15 @@ def write_offline(plan: Plan, results: Path) -> Path | None:
                     dst = out / f"{stem}_{figure}.png"
                     atomic_write(dst, src.read_bytes())
                     figures.setdefault(name, {})[f"seed {result['seed']} {figure}"] = dst.name
+    if len(rows) < len(groups):
+        raise ValueError(f"offline rows of two recipes share a name: {sorted(rows)}")
     write_table(rows, out)
     atomic_write(out / "figures.json", json.dumps(figures, indent=2, sort_keys=True).encode())
     return out
+
+
+def _row_name(variant: str, recipe: str, members: list[tuple[Unit, dict[str, Any]]]) -> str:
+    """A row among several recipes of ``variant``: its runs' leaderboard row without the algo
+    (the same for all its seeds), else ``variant (recipe)``."""
+    labels = {unit.row.split(" ", 1)[-1] for unit, _ in members if unit.row}
+    return labels.pop() if len(labels) == 1 else f"{variant} ({recipe})"

@@ -67,6 +67,7 @@ class Unit:
     recipe: str = "-"  # a run's recipe identity less its seed (its table rows pool seeds by it)
     frames: int = 1
     tag: str = ""  # the suite's name for a run's recipe (its label's tag; not in its hash)
+    row: str = ""  # an offline unit's: the leaderboard row of the run it evaluates
 
     def finished(self) -> bool:
         """Whether the folder already holds what the unit makes."""
@@ -279,7 +280,8 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
     runs = [u for u in units.values() if u.kind == "train"]
     made = [u for u in units.values() if u.kind != "train"]
     check_comparisons(spec, [rows[u.folder] for u in runs])
-    return Plan(spec, work, tuple(made + _ordered(runs) + _offline_units(spec, work, runs)))
+    offline = _offline_units(spec, work, runs, {f: label for f, (label, _) in rows.items()})
+    return Plan(spec, work, tuple(made + _ordered(runs) + offline))
 
 
 def row_label(algo: str, backbone: str, seed: int, recipe: dict[str, Any], tag: str) -> str:
@@ -319,10 +321,13 @@ def check_comparisons(spec: SuiteSpec, labels: list[tuple[str, str]]) -> None:
             )
 
 
-def _offline_units(spec: SuiteSpec, work: Path, runs: list[Unit]) -> list[Unit]:
+def _offline_units(
+    spec: SuiteSpec, work: Path, runs: list[Unit], rows: dict[Path, str]
+) -> list[Unit]:
     """The test frames of the suite's ``offline`` protocol (one collection per frame window
     its supervised runs read), each supervised run's ``eval-offline`` on them and the random
-    baseline's for each of their seeds; none without the protocol."""
+    baseline's for each of their seeds; none without the protocol. ``rows``: each run
+    folder's leaderboard row label, which names its offline row where a backbone has several."""
     if spec.offline is None:
         return []
     o = spec.offline
@@ -341,7 +346,7 @@ def _offline_units(spec: SuiteSpec, work: Path, runs: list[Unit]) -> list[Unit]:
         )
         out.append(Unit(
             "offline", f"offline {run.label}", folder, argv, (run.folder, test), run.algo,
-            run.backbone, run.seed, run.recipe, run.frames,
+            run.backbone, run.seed, run.recipe, run.frames, row=rows.get(run.folder, ""),
         ))
     if supervised:
         test = data[min(data)].folder
