@@ -42,13 +42,19 @@ def write_offline(plan: Plan, results: Path) -> Path | None:
     recipes: dict[str, set[str]] = {}
     for variant, recipe in groups:
         recipes.setdefault(variant, set()).add(recipe)
+    names = {
+        key: key[0] if len(recipes[key[0]]) == 1 else _row_name(*key, members)
+        for key, members in groups.items()
+    }
+    if len(set(names.values())) < len(names):  # before anything of the old table is removed
+        raise ValueError(f"offline rows of two recipes share a name: {sorted(names.values())}")
     rows: dict[str, list[dict[str, Any]]] = {}
     figures: dict[str, dict[str, str]] = {}
     if out.is_dir():
         shutil.rmtree(out)  # a table of what the suite holds now, no stale figure
     out.mkdir(parents=True)
-    for (variant, recipe), members in groups.items():
-        name = variant if len(recipes[variant]) == 1 else _row_name(variant, recipe, members)
+    for key, members in groups.items():
+        name = names[key]
         rows[name] = [r for _, r in sorted(members, key=lambda m: m[1]["seed"])]
         for unit, result in members:
             for figure in FIGURES:
@@ -59,8 +65,6 @@ def write_offline(plan: Plan, results: Path) -> Path | None:
                     dst = out / f"{stem}_{figure}.png"
                     atomic_write(dst, src.read_bytes())
                     figures.setdefault(name, {})[f"seed {result['seed']} {figure}"] = dst.name
-    if len(rows) < len(groups):
-        raise ValueError(f"offline rows of two recipes share a name: {sorted(rows)}")
     write_table(rows, out)
     atomic_write(out / "figures.json", json.dumps(figures, indent=2, sort_keys=True).encode())
     return out
