@@ -129,10 +129,19 @@ def test_interrupted_recording_resumes_to_the_same_dataset(demos, tmp_path, monk
     monkeypatch.setattr(demos_mod, "_record_chunk", real)
     record_demos(SPEC, out, console=QUIET)
     assert not out.with_name("demos.partial").exists()
-    _, a = _frames(demos)
-    _, b = _frames(out)
+    # the three chunks keep a data file each (merging them into one file is quadratic) and
+    # read back as the one-chunk recording does: every frame, image and index
+    assert len(list((out / "data").rglob("*.parquet"))) == 3
+    assert len(list((demos / "data").rglob("*.parquet"))) == 1
+    ds_a, a = _frames(demos)
+    ds_b, b = _frames(out)
     for k in a:
         assert np.array_equal(a[k], b[k]), k
+    for i in range(len(ds_a)):
+        x, y = ds_a[i], ds_b[i]
+        assert x.keys() == y.keys()
+        for k in x:
+            assert np.array_equal(np.asarray(x[k]), np.asarray(y[k])), (i, k)
 
 
 def _obs_sequence(n: int = 6):

@@ -238,14 +238,24 @@ def _record_chunk(
 
 
 def _merge(parts: Sequence[Path], out: Path) -> None:
-    """One LeRobot dataset at ``out`` from finished datasets ``parts`` (LeRobot's aggregate)."""
+    """One LeRobot dataset at ``out`` from finished datasets ``parts`` (LeRobot's aggregate).
+
+    Each part's data file is kept as its own file (``concatenate_data=False``): packing them
+    into one file rereads and rewrites the growing file for every part, which made merging
+    2,000 demo episodes (40 parts, ~200 MB) run over 25 minutes; kept apart it takes about
+    1.5. A frame's global index, the stats and what a loader reads are the same either way.
+    """
     if len(parts) == 1:
         shutil.copytree(parts[0], out)
         return
     from lerobot.datasets.aggregate import aggregate_datasets
 
     aggregate_datasets(
-        repo_ids=[REPO_ID] * len(parts), aggr_repo_id=REPO_ID, roots=list(parts), aggr_root=out
+        repo_ids=[REPO_ID] * len(parts),
+        aggr_repo_id=REPO_ID,
+        roots=list(parts),
+        aggr_root=out,
+        concatenate_data=False,
     )
 
 
