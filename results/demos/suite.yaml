@@ -1,13 +1,12 @@
-# Issue 28, item 2: behaviour cloning (LeRobot) of the privileged expert from direct RGB against
-# the number of demonstrations: 50, 200 and 800 expert episodes of corridor worlds, the
-# optimiser steps growing with them (2 per episode: about two passes over the demos at every
-# size; 200 episodes and 400 steps is the dagger suite's `0 rounds` run, the same unit), no
-# DAgger, 2 seeds, flown on 200 route-task test episodes of corridor and mixed worlds.
+# Issue 28, items 2 and 3: behaviour cloning (LeRobot) of the privileged expert from direct RGB
+# against the number of demonstrations: 50, 200, 800 and 2,000 expert episodes of corridor
+# worlds, the optimiser steps growing with them (2 per episode: about two passes over the demos
+# at every size; 200 episodes and 400 steps is the dagger suite's `0 rounds` run, the same unit),
+# no DAgger; and the 800- and 2,000-demo runs followed by 10 DAgger rounds as the dagger suite
+# ran them (30 episodes flown by the policy, labelled by the expert, 100 steps each). 2 seeds,
+# flown on 200 route-task test episodes of corridor and mixed worlds.
 #   rlnav suite results/demos/suite.yaml
 #   python results/scaling/plot.py results/demos      # demos.png: success against demos
-# 2,000 episodes (4,000 steps) is the next point: its demos took over 35 min to collect and merge
-# beside the other units, its runs about 20 min each, longer than the sitting that ran this had
-# left; add it back (episodes: 2000, steps: 4000, tag: 2000 episodes) and run again to add it.
 name: demos
 threads: 1
 references: [straight, route-follower, expert]
@@ -33,6 +32,27 @@ runs:
     tag: 800 episodes
     set: {steps: 1600, eval_freq: 200, eval_episodes: 5, dagger_rounds: 0,
           dagger_episodes: 30, dagger_steps: 100}
+  - algo: bc
+    backbones: [direct-rgb]
+    seeds: [0, 1]
+    demos: {family: corridor, episodes: 2000, seed: 0}
+    tag: 2000 episodes
+    set: {steps: 4000, eval_freq: 200, eval_episodes: 5, dagger_rounds: 0,
+          dagger_episodes: 30, dagger_steps: 100}
+  - algo: bc
+    backbones: [direct-rgb]
+    seeds: [0, 1]
+    demos: {family: corridor, episodes: 800, seed: 0}
+    tag: 800 episodes + 10 rounds
+    set: {steps: 1600, eval_freq: 200, eval_episodes: 5, dagger_rounds: 10,
+          dagger_episodes: 30, dagger_steps: 100}
+  - algo: bc
+    backbones: [direct-rgb]
+    seeds: [0, 1]
+    demos: {family: corridor, episodes: 2000, seed: 0}
+    tag: 2000 episodes + 10 rounds
+    set: {steps: 4000, eval_freq: 200, eval_episodes: 5, dagger_rounds: 10,
+          dagger_episodes: 30, dagger_steps: 100}
 evaluate:
   families: [corridor, mixed]
   task: route
@@ -40,5 +60,10 @@ evaluate:
   episodes: 200
   seed: 0
 compare:
+  - {name: "BC, 2000 vs 800 demos", a: "bc direct-rgb [2000 episodes]", b: "bc direct-rgb [800 episodes]"}
   - {name: "BC, 800 vs 200 demos", a: "bc direct-rgb [800 episodes]", b: "bc direct-rgb [200 episodes]"}
   - {name: "BC, 200 vs 50 demos", a: "bc direct-rgb [200 episodes]", b: "bc direct-rgb [50 episodes]"}
+  - {name: "800 demos, 10 DAgger rounds vs none", a: "bc+dagger direct-rgb [800 episodes + 10 rounds]",
+     b: "bc direct-rgb [800 episodes]"}
+  - {name: "2000 demos, 10 DAgger rounds vs none", a: "bc+dagger direct-rgb [2000 episodes + 10 rounds]",
+     b: "bc direct-rgb [2000 episodes]"}

@@ -6,7 +6,8 @@
 Reads the suite's ``leaderboard.json``, ``plan.json`` and ``units.json``. A run's budget is the
 number and unit in its tag (``supervised direct-rgb [6000 frames]``,
 ``bc+dagger direct-rgb [10 rounds]``); one line per algo and backbone (``bc`` and ``bc+dagger``
-are one line: DAgger with 0 rounds is plain BC) with its 95% interval (over test worlds and
+are one line: DAgger with 0 rounds is plain BC; a second budget on top of a point,
+``[800 episodes + 10 rounds]``, is a line of its own) with its 95% interval (over test worlds and
 training seeds, as the leaderboard computes it), each point labelled with its runs' mean
 training time on this machine (``units.json``), the references as flat lines. The figure is
 named after the suite's folder.
@@ -24,7 +25,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-TAGGED = re.compile(r"^(?P<policy>.+) \[(?P<amount>\d+) (?P<unit>frames|rounds|episodes|steps)\]$")
+TAGGED = re.compile(
+    r"^(?P<policy>.+) \[(?P<amount>\d+) (?P<unit>frames|rounds|episodes|steps)"
+    r"(?: \+ (?P<extra>\d+ (?:rounds|steps)))?\]$"
+)
+EXTRA_LABELS = {"rounds": "DAgger rounds", "steps": "steps"}
 AXIS_LABELS = {
     "frames": "cost-labelled training frames",
     "rounds": "DAgger rounds",
@@ -62,7 +67,11 @@ def main(results: Path) -> Path:
             tagged = TAGGED.match(row["policy"])
             if tagged:
                 unit = tagged["unit"]
-                curves.setdefault(tagged["policy"].replace("bc+dagger ", "bc "), []).append(
+                curve = tagged["policy"].replace("bc+dagger ", "bc ")
+                if tagged["extra"]:  # a budget on top of a point: its own curve (a marker)
+                    amount, what = tagged["extra"].split()
+                    curve += f" + {amount} {EXTRA_LABELS[what]}"
+                curves.setdefault(curve, []).append(
                     (int(tagged["amount"]), row["success"], row["policy"])
                 )
             else:
@@ -80,8 +89,12 @@ def main(results: Path) -> Path:
             points.sort()
             x = [p[0] for p in points]
             mid, lo, hi = ([p[1][i] for p in points] for i in range(3))
-            ax.plot(x, mid, marker="o", label=policy)
-            ax.fill_between(x, lo, hi, alpha=0.2)
+            if len(points) == 1:  # a lone point: its interval as an error bar
+                err = [[mid[0] - lo[0]], [hi[0] - mid[0]]]
+                ax.errorbar(x, mid, yerr=err, marker="s", capsize=4, ls="none", label=policy)
+            else:
+                ax.plot(x, mid, marker="o", label=policy)
+                ax.fill_between(x, lo, hi, alpha=0.2)
             for amount, success, label in points:
                 if label in minutes:
                     ax.annotate(
