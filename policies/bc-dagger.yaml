@@ -1,8 +1,9 @@
-# The best camera-only recipe measured so far (results/dagger, results/bc): behaviour cloning of
-# the privileged expert with DAgger, from direct RGB trained from scratch, on expert demos of
-# corridor worlds (which fly mixed worlds better than mixed demos do, results/bc). The bc recipe
-# (policies/bc.yaml) with its budgets set as the suites ran them: 400 steps on the demos, then
-# DAgger rounds of 30 episodes flown by the policy, labelled by the expert, 100 steps each.
+# The dagger suite's recipe (results/dagger: 0.72 and 0.55 with 10 rounds), the best camera-only
+# recipe until results/demos measured more demonstrations (policies/bc-dagger-2000.yaml is the
+# best now): behaviour cloning of the privileged expert with DAgger, from direct RGB trained
+# from scratch, on 200 expert demos of corridor worlds. The bc recipe (policies/bc.yaml) with its
+# budgets set as the suites ran them: 400 steps on the demos, then DAgger rounds of 30 episodes
+# flown by the policy, labelled by the expert, 100 steps each.
 #   rlnav data demos --family corridor --episodes 200 --seed 0 --out data/demos-corridor
 #   rlnav train --algo bc --backbone direct-rgb --recipe policies/bc-dagger.yaml \
 #       --set dataset=data/demos-corridor

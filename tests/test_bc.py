@@ -780,14 +780,14 @@ def test_a_family_file_comes_back_from_the_carried_spec(tmp_path) -> None:
 
 
 def test_the_best_camera_recipe_trains_in_a_tiny_budget(demos, tmp_path) -> None:
-    """policies/bc-dagger.yaml (issue 28's best camera-only recipe) trains through
+    """policies/bc-dagger-2000.yaml (issue 28's best camera-only recipe) trains through
     ``rlnav train --recipe`` with its budgets cut down, records the recipe's own settings for
     everything not cut, runs its DAgger round and flies through load_policy."""
     import dataclasses
 
     from rlnav.runs.recipe import recipes_dir
 
-    recipe_file = recipes_dir("policies") / "bc-dagger.yaml"
+    recipe_file = recipes_dir("policies") / "bc-dagger-2000.yaml"
     recipe, plain = load_config(recipe_file), load_config()
     assert recipe.dagger_rounds > 0 and recipe.backbone_mode == "scratch"
     # kept uncut, so that a run of policies/bc.yaml instead would be told apart
@@ -809,3 +809,7 @@ def test_the_best_camera_recipe_trains_in_a_tiny_budget(demos, tmp_path) -> None
     assert open_demos(out / "dagger" / "round-1").meta.total_episodes == 1
     policy = load_policy(out)
     assert policy.act(_obs_sequence(1)[0], {}) in range(5)
+    # the recipe's note flies the final policy: the last checkpoint, after the DAgger round
+    final = out / "checkpoints" / "last" / "pretrained_model"
+    assert read_record(out)["steps"] == cut["steps"] + recipe.dagger_steps
+    assert load_policy(final).act(_obs_sequence(1)[0], {}) in range(5)
