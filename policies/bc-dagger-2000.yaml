@@ -5,7 +5,8 @@
 # 100 steps each. Its final policy (checkpoints/last/pretrained_model, not the run's validation
 # best: 5 validation episodes picked a checkpoint from before the first DAgger round in both
 # seeds measured) flew 0.91 [0.87, 0.95] success in corridor and 0.78 [0.73, 0.83] in mixed
-# test worlds (route task, 200 episodes a family, 2 seeds). About 28 min a run on one core.
+# test worlds (route task, 200 episodes a family, 2 seeds). A run took 28 min here (one thread,
+# as the suite trained them, two runs at once on 2 cores).
 #   rlnav data demos --family corridor --episodes 2000 --seed 0 --out data/demos-corridor-2000
 #   rlnav train --algo bc --backbone direct-rgb --recipe policies/bc-dagger-2000.yaml \
 #       --set dataset=data/demos-corridor-2000 --out runs/bc-dagger-2000
@@ -30,5 +31,5 @@ dagger_episodes: 30       # episodes flown per round
 dagger_steps: 100         # optimiser steps after each round
 frames: 1                 # frames per decision K: LeRobot delta_timestamps windows, one decision apart
 fusion: none              # none | stack | late | gru: how the K frames' features are joined
-threads: 2                # torch threads (no data workers: frames are decoded once)
+threads: 1                # torch threads, as the measured runs had (no data workers)
 reproducible: true        # CPU-independent kernels (rlnav.core.torch_setup); --fast turns it off

@@ -242,8 +242,9 @@ def _merge(parts: Sequence[Path], out: Path) -> None:
 
     Each part's data file is kept as its own file (``concatenate_data=False``): packing them
     into one file rereads and rewrites the growing file for every part, which made merging
-    2,000 demo episodes (40 parts, ~200 MB) run over 25 minutes; kept apart it takes about
-    1.5. A frame's global index, the stats and what a loader reads are the same either way.
+    2,000 demo episodes (40 parts, ~115 MB) run over 25 minutes; kept apart they merged in
+    96 s. The frames' global indices, the stats (aggregated from the parts' either way) and
+    what a loader reads are the same.
     """
     if len(parts) == 1:
         shutil.copytree(parts[0], out)
