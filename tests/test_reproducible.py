@@ -151,8 +151,9 @@ def test_kept_freed_memory_is_not_faulted_in_again() -> None:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_bench_prices_the_kept_memory_against_glibcs_default(tmp_path) -> None:
     """``rlnav bench perception``'s allocator rows: the same training in a child process each
-    way, their rates and CPU times, and the kernel's share of the CPU time, which the kept
-    freed memory lowers (fewer pages faulted in)."""
+    way, their rates and CPU times, the kernel's share of the CPU time, and the minor page
+    faults, which the kept freed memory lowers (a count, not a time: the kernel's share, a time,
+    came out reversed once when the test ran beside others, 0.220 kept against 0.215)."""
     from rlnav.bench.stages import allocator_rates
 
     collect(CollectConfig("corridor", "train", 128, 0), tmp_path / "train", console=QUIET)
@@ -161,8 +162,12 @@ def test_bench_prices_the_kept_memory_against_glibcs_default(tmp_path) -> None:
     for mode in ("kept freed memory", "glibc's default allocator"):
         assert got[f"stage1 training samples/s ({mode})"] > 0
         assert got[f"training CPU s, two runs ({mode})"] > 0
-    kernel = "training CPU share in the kernel ({})"
-    assert got[kernel.format("kept freed memory")] < got[kernel.format("glibc's default allocator")]
+    for mode in ("kept freed memory", "glibc's default allocator"):
+        assert 0 < got[f"training CPU share in the kernel ({mode})"] < 1
+    faults = "training minor page faults, two runs ({})"
+    # measured 586k against 1,646k on this training, alone on the machine
+    kept, default = (faults.format(m) for m in ("kept freed memory", "glibc's default allocator"))
+    assert got[kept] < 0.75 * got[default]
     assert got["training CPU time gain (glibc's default / kept)"] == pytest.approx(
         got["training CPU s, two runs (glibc's default allocator)"]
         / got["training CPU s, two runs (kept freed memory)"]

@@ -511,8 +511,9 @@ def allocator_rates(
     stage on ``frames`` of ``tmp/train``, validated on ``tmp/val``), in a child process each,
     with rlnav's kept freed memory and with glibc's default allocator
     (``RLNAV_KEEP_FREED_MEMORY=0``), alternated twice: each one's samples/s per phase, its CPU
-    time (the process's whole run: start, data, training, validation) and the kernel's share of
-    it, and the ratios of the two ways."""
+    time (the process's whole run: start, data, training, validation), the kernel's share of
+    it and its minor page faults (pages the kernel zeroed and mapped: what keeping freed memory
+    saves), and the ratios of the two ways."""
     import resource
     import subprocess
     import sys
@@ -524,6 +525,7 @@ def allocator_rates(
     }
     rates: dict[str, list[float]] = {}
     cpu: dict[str, list[tuple[float, float]]] = {mode: [] for mode in modes}
+    faults: dict[str, int] = dict.fromkeys(modes, 0)
     for attempt in range(2):
         for mode, keep in modes.items():
             out = tmp / f"allocator-{keep}-{attempt}"
@@ -537,6 +539,7 @@ def allocator_rates(
             )
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu[mode].append((after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime))
+            faults[mode] += after.ru_minflt - before.ru_minflt
             rows = list(csv.DictReader((out / "metrics.csv").open()))
             for phase in ("stage1", "stage2"):
                 rates.setdefault(f"{phase} training samples/s ({mode})", []).extend(
@@ -547,6 +550,7 @@ def allocator_rates(
         user, kernel = (float(sum(t[i] for t in times)) for i in (0, 1))
         out_[f"training CPU s, two runs ({mode})"] = user + kernel
         out_[f"training CPU share in the kernel ({mode})"] = kernel / (user + kernel)
+        out_[f"training minor page faults, two runs ({mode})"] = float(faults[mode])
     out_["training CPU time gain (glibc's default / kept)"] = (
         out_["training CPU s, two runs (glibc's default allocator)"]
         / out_["training CPU s, two runs (kept freed memory)"]
