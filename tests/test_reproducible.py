@@ -162,7 +162,6 @@ def test_bench_prices_the_kept_memory_against_glibcs_default(tmp_path) -> None:
     for mode in ("kept freed memory", "glibc's default allocator"):
         assert got[f"stage1 training samples/s ({mode})"] > 0
         assert got[f"training CPU s, two runs ({mode})"] > 0
-    for mode in ("kept freed memory", "glibc's default allocator"):
         assert 0 < got[f"training CPU share in the kernel ({mode})"] < 1
     faults = "training minor page faults, two runs ({})"
     # measured 586k against 1,646k on this training, alone on the machine
