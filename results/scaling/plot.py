@@ -7,7 +7,8 @@ Reads the suite's ``leaderboard.json``, ``plan.json`` and ``units.json``. A run'
 number and unit in its tag (``supervised direct-rgb [6000 frames]``,
 ``bc+dagger direct-rgb [10 rounds]``); one line per algo and backbone (``bc`` and ``bc+dagger``
 are one line: DAgger with 0 rounds is plain BC; a second budget on top of a point,
-``[800 episodes + 10 rounds]``, is a line of its own) with its 95% interval (over test worlds and
+``[800 episodes + 10 rounds]``, is a line of its own, and so is a tag ending in ``last``: runs
+flown at their last checkpoint) with its 95% interval (over test worlds and
 training seeds, as the leaderboard computes it), each point labelled with its runs' mean
 training time on this machine (``units.json``), the references as flat lines. The figure is
 named after the suite's folder.
@@ -27,7 +28,7 @@ import matplotlib.pyplot as plt
 
 TAGGED = re.compile(
     r"^(?P<policy>.+) \[(?P<amount>\d+) (?P<unit>frames|rounds|episodes|steps)"
-    r"(?: \+ (?P<extra>\d+ (?:rounds|steps)))?\]$"
+    r"(?: \+ (?P<extra>\d+ (?:rounds|steps)))?(?P<last> last)?\]$"
 )
 EXTRA_LABELS = {"rounds": "DAgger rounds", "steps": "steps"}
 AXIS_LABELS = {
@@ -71,6 +72,8 @@ def main(results: Path) -> Path:
                 if tagged["extra"]:  # a budget on top of a point: its own curve (a marker)
                     amount, what = tagged["extra"].split()
                     curve += f" + {amount} {EXTRA_LABELS[what]}"
+                if tagged["last"]:  # flown at its last checkpoint (a suite's ``fly: last``)
+                    curve += " (last checkpoint)"
                 curves.setdefault(curve, []).append(
                     (int(tagged["amount"]), row["success"], row["policy"])
                 )

@@ -67,11 +67,11 @@ def print_plan(plan: Plan, workers: int, console: Console, results: Path | None 
     console.print(table)
     n_timed = sum(1 for u in plan.units if u.folder in cost and u.folder.name in measured)
     p = plan.spec.protocol
-    n_policies = len(plan.spec.references) + len(plan.runs)
+    n_policies = len(plan.spec.references) + len(plan.flown)
     per_policy = len(p.families) * p.episodes
     episodes = n_policies * per_policy
     flying_s = per_policy * (
-        len(plan.spec.references) * episode_s(None) + sum(episode_s(u) for u in plan.runs)
+        len(plan.spec.references) * episode_s(None) + sum(episode_s(u) for u in plan.flown)
     )
     units_min = makespan_s(plan.units, cost, max(1, workers), finished) / 60
     console.print(

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -50,10 +51,33 @@ def resolve(target: str) -> tuple[PolicyKey, Policy]:
     from rlnav.runs import load_policy, read_record
 
     policy = load_policy(target)  # checks the whole run before its record is read for the key
+    inside = run_checkpoint(Path(target))
+    if inside is not None:  # a checkpoint of an rlnav run: the run's key, tagged by the step
+        record, tag = inside
+        return replace(run_key(record), tag=tag), policy
     bare = checkpoint_algo(Path(target))
     if bare is not None:  # e.g. a lerobot-train checkpoint: no rlnav record
         return bare.checkpoint_key(Path(target), policy), policy
     return run_key(read_record(Path(target))), policy
+
+
+def run_checkpoint(target: Path) -> tuple[dict[str, Any], str] | None:
+    """(the run's record, a tag: ``last`` or ``step N``) when ``target`` is a checkpoint a
+    finished rlnav run keeps (``RUN/checkpoints/NAME/pretrained_model``, as BC's are), else
+    None (a bare ``lerobot-train`` checkpoint has no rlnav record beside it)."""
+    from rlnav.runs.schema import RunError, read_record
+
+    if target.name != "pretrained_model" or target.parent.parent.name != "checkpoints":
+        return None
+    run = target.parent.parent.parent
+    if not (run / "config.json").is_file():
+        return None
+    try:
+        record = read_record(run)
+    except RunError:
+        return None
+    name = target.parent.name
+    return record, ("last" if name == "last" else f"step {int(name)}" if name.isdigit() else name)
 
 
 def run_key(record: dict) -> PolicyKey:

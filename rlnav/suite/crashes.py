@@ -51,7 +51,7 @@ def write_crashes(record: dict[str, Any], store: EpisodeStore, results: Path) ->
                 firsts[e.family] = e
         if not firsts:
             continue
-        _, policy = resolve(p["target"])
+        _, policy = resolve(p.get("weights", p["target"]))  # what was flown (fly: last)
         for family, e in firsts.items():
             with torch_settings(1, deterministic=True, reproducible=True):
                 flight = fly_again(policy, e)

@@ -276,8 +276,9 @@ def protocol_specs(plan: Plan) -> list[EvalSpec]:
 
 
 def targets(plan: Plan) -> list[str]:
-    """What the suite evaluates: its reference policies, then its runs' folders."""
-    return [*plan.spec.references, *(str(u.folder) for u in plan.runs)]
+    """What the suite evaluates: its reference policies, then what its runs' flights load
+    (a run folder, or the checkpoint of it that ``fly`` names)."""
+    return [*plan.spec.references, *(str(u.weights) for u in plan.flown)]
 
 
 def evaluate_missing(
@@ -290,7 +291,7 @@ def evaluate_missing(
     from rlnav.eval.run import progress_bar, resolve
 
     names = targets(plan)
-    units = {str(u.folder): u for u in plan.runs}
+    units = {str(u.weights): u for u in plan.flown}
     # a run's rows pool seeds by the suite's recipe identity, which (unlike the run record's
     # recipe hash) does not hold the work folder's path; its tag is the suite's name for it
     loaded = [resolve(t) for t in names]
@@ -309,10 +310,17 @@ def evaluate_missing(
     # the included suites' stores, where they ran into their own folders (the default)
     others = [EpisodeStore(p.parent / "episodes") for p in plan.spec.includes]
     for i, (target, key) in enumerate(zip(names, keys, strict=True)):
-        run = None if target in plan.spec.references else Path(target)
-        pid = policy_id(key, run)
+        unit = units.get(target)
+        pid = policy_id(key, unit.folder, unit.weights) if unit else policy_id(key, None)
+        # "target": the run folder (its record, curves and times); "weights": what is flown
         policies.append(
-            {"target": target, "policy_id": pid, "label": key.label, "key": asdict(key)}
+            {
+                "target": str(unit.folder) if unit else target,
+                "weights": target,
+                "policy_id": pid,
+                "label": key.label,
+                "key": asdict(key),
+            }
         )
         for s in specs:
             for other in others:

@@ -68,6 +68,15 @@ class Unit:
     frames: int = 1
     tag: str = ""  # the suite's name for a run's recipe (its label's tag; not in its hash)
     row: str = ""  # an offline unit's: the leaderboard row of the run it evaluates
+    fly: str = "best"  # a run's: which of its policies the suite flies (not in its hash)
+
+    @property
+    def weights(self) -> Path:
+        """What a run's flights load: the run folder (the policy it keeps), or with ``fly:
+        last`` its last checkpoint (a BC run's ``checkpoints/last/pretrained_model``)."""
+        if self.fly == "last":
+            return self.folder / "checkpoints" / "last" / "pretrained_model"
+        return self.folder
 
     def finished(self) -> bool:
         """Whether the folder already holds what the unit makes."""
@@ -99,11 +108,18 @@ class Plan:
     spec: SuiteSpec
     work: Path
     units: tuple[Unit, ...]
+    flights: tuple[Unit, ...] = ()  # the runs as flown: one per run and ``fly`` (each tagged)
 
     @property
     def runs(self) -> tuple[Unit, ...]:
-        """The training units (the policies the suite evaluates, with the references)."""
+        """The training units, one per run folder."""
         return tuple(u for u in self.units if u.kind == "train")
+
+    @property
+    def flown(self) -> tuple[Unit, ...]:
+        """The policies of runs the suite evaluates (with its references): each run once per
+        ``fly`` its entries give it, under that entry's tag."""
+        return self.flights or self.runs
 
     @property
     def offline(self) -> tuple[Unit, ...]:
@@ -178,18 +194,29 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
 
     work = Path(work)
     units: dict[Path, Unit] = {}
+    flights: dict[tuple[Path, str], Unit] = {}  # each run folder's flights, by ``fly``
     trained: dict[tuple[str, str, int], list[Unit]] = {}
-    rows: dict[Path, tuple[str, str]] = {}  # each run's leaderboard label and recipe identity
+    # each flight's leaderboard label and recipe identity
+    rows: dict[tuple[Path, str], tuple[str, str]] = {}
 
     def add(unit: Unit, where: str = "") -> Unit:
         known = units.setdefault(unit.folder, unit)
-        if known.tag != unit.tag:
+        if unit.kind != "train":
+            return known
+        flight = flights.setdefault((unit.folder, unit.fly), unit)
+        if flight.tag != unit.tag:
             raise ConfigError(
                 f"{where}: {unit.label} is a run another entry makes too, tagged "
-                f"{known.tag or '(no tag)'!r} there and {unit.tag or '(no tag)'!r} here; "
+                f"{flight.tag or '(no tag)'!r} there and {unit.tag or '(no tag)'!r} here; "
                 "tag it the same or not at all"
             )
-        return known
+        other = flights.get((unit.folder, "last" if unit.fly == "best" else "best"))
+        if other is not None and other.tag == unit.tag:
+            raise ConfigError(
+                f"{where}: {unit.label} is flown best and last under one tag "
+                f"{unit.tag or '(no tag)'!r}; tag the two entries apart"
+            )
+        return flight
 
     # algos others start from come first, so their folders (and hashes) are known
     order = sorted(spec.grids, key=lambda g: 1 if g.init_from else 0)
@@ -210,7 +237,7 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                     source = init_source(grid.init_from)
                     parents = [
                         u for u in trained.get((source[0], backbone, seed), [])
-                        if u.tag == source[1]
+                        if u.tag == source[1] and u.fly == "best"
                     ]
                     if len(parents) != 1:
                         raise ConfigError(
@@ -239,6 +266,8 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                 same_recipe = {k: v for k, v in identity.items() if k != "seed"}
                 if grid.init_from:
                     same_recipe["inputs"] = {**inputs, "init_from": parents[0].recipe}
+                if grid.fly != "best":  # its rows are not the best policy's
+                    same_recipe["fly"] = grid.fly
                 recipe_id = digest(same_recipe)[:8]
                 argv = [
                     "train",
@@ -267,6 +296,7 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                         recipe_id,
                         int(recipe.get("frames", 1)),
                         grid.tag,
+                        fly=grid.fly,
                     ),
                     grid.where,
                 )
@@ -274,14 +304,16 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                 if unit not in same:  # an included suite's identical run is one run
                     same.append(unit)
                 rows.setdefault(
-                    unit.folder,
+                    (unit.folder, unit.fly),
                     (row_label(grid.algo, backbone, seed, recipe, grid.tag), unit.recipe),
                 )
-    runs = [u for u in units.values() if u.kind == "train"]
+    runs = _ordered([u for u in units.values() if u.kind == "train"])
     made = [u for u in units.values() if u.kind != "train"]
-    check_comparisons(spec, [rows[u.folder] for u in runs])
-    offline = _offline_units(spec, work, runs, {f: label for f, (label, _) in rows.items()})
-    return Plan(spec, work, tuple(made + _ordered(runs) + offline))
+    flown = [f for u in runs for fly in ("best", "last") if (f := flights.get((u.folder, fly)))]
+    check_comparisons(spec, [rows[(u.folder, u.fly)] for u in flown])
+    labels = {f: label for (f, fly), (label, _) in rows.items() if fly == "best"}
+    offline = _offline_units(spec, work, runs, labels)
+    return Plan(spec, work, tuple(made + runs + offline), tuple(flown))
 
 
 def row_label(algo: str, backbone: str, seed: int, recipe: dict[str, Any], tag: str) -> str:

@@ -26,6 +26,16 @@
                                      # one tagged goal)
         tag: corridor                # optional: shown after the label, "ppo two-stage/frozen
                                      # [corridor]", to tell this recipe from the algo's others
+      - algo: bc
+        backbones: [direct-rgb]
+        seeds: [0]
+        demos: {family: corridor, episodes: 50}
+        set: {dagger_rounds: 4}
+        fly: last                    # optional: which of the run's policies is flown: "best"
+        tag: final                   # (default: what the run keeps, for BC its validation-best
+                                     # checkpoint) or "last" (BC only: its last checkpoint).
+                                     # Not part of the run's identity: one run flown both ways
+                                     # is trained once (its entries need different tags)
     evaluate:                        # the protocol: the same episodes for every policy
       families: [corridor, office]
       task: route
@@ -61,7 +71,8 @@ TOP_KEYS = (
     "name", "include", "threads", "references", "runs", "evaluate", "compare", "offline"
 )
 COMPARE_KEYS = ("name", "a", "b")
-RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from", "tag")
+RUN_KEYS = ("algo", "backbones", "seeds", "set", "demos", "init_from", "tag", "fly")
+FLY_CHOICES = ("best", "last")
 MAX_TAG_CHARS = 40
 DEMO_KEYS = ("family", "episodes", "seed", "task", "images", "size")
 
@@ -78,6 +89,7 @@ class RunGrid:
     init_from: str = ""  # an algo of this suite whose run of the same backbone and seed starts it
     where: str = ""  # "FILE: runs[i]" for messages
     tag: str = ""  # the label's tag (``algo backbone [tag]``); not part of the runs' identity
+    fly: str = "best"  # which policy of each run is flown (FLY_CHOICES); not part of it either
 
 
 @dataclass(frozen=True)
@@ -218,9 +230,16 @@ def _grid(path: Path, i: int, raw: Any) -> RunGrid:
         tag,
         f"a short name (up to {MAX_TAG_CHARS} letters, digits, spaces and - _ . + =)",
     )
+    fly = raw.get("fly", "best")
+    _expect(fly in FLY_CHOICES, path, f"{where}.fly", fly, "best or last")
+    if fly == "last" and algo != "bc":
+        raise ConfigError(
+            f"{path}: key '{where}.fly' = 'last': only bc runs keep a last checkpoint that "
+            "loads as a policy (checkpoints/last/pretrained_model)"
+        )
     grid = RunGrid(
         algo, backbones, tuple(seeds), dict(settings), demos, init_from, f"{path}: {where}",
-        tag.strip(),
+        tag.strip(), fly,
     )
     plugin = get_algo(algo)
     try:  # the recipe's own checks, each error named by the suite's key
@@ -316,6 +335,11 @@ def load_suite(path: Path, _depth: int = 0) -> SuiteSpec:
             raise ConfigError(
                 f"{g.where}.init_from = {g.init_from!r}: no such runs here (the suite's runs: "
                 + ", ".join(tagged) + ")"
+            )
+        if all(h.fly != "best" for h in grids if h.algo == algo and h.tag == tag):
+            raise ConfigError(
+                f"{g.where}.init_from = {g.init_from!r}: those runs are flown last; a run starts "
+                "from the policy its source keeps, so name an entry flown best"
             )
     comparisons = []
     entries = raw.get("compare", []) or []

@@ -50,10 +50,12 @@ def weights_digest(run: Path) -> str:
     return h.hexdigest()
 
 
-def policy_id(key: PolicyKey, run: Path | None) -> str:
+def policy_id(key: PolicyKey, run: Path | None, weights: Path | None = None) -> str:
     """The store's id of a policy (see module doc); ``run`` None for a reference policy. The
     recipe enters without the paths of the data it read (the same run trained in another work
-    folder is the same policy: its weights say so)."""
+    folder is the same policy: its weights say so). ``weights``: the folder inside ``run``
+    the policy loads from where it is not the run's own (a BC run's last checkpoint); its
+    place in the run enters too."""
     from rlnav.runs import read_record
     from rlnav.suite.plan import PATH_KEYS
 
@@ -61,9 +63,13 @@ def policy_id(key: PolicyKey, run: Path | None) -> str:
     if run is None:
         return digest({"key": core, "version": code_version()})
     recipe = {k: v for k, v in read_record(run)["recipe"].items() if k not in PATH_KEYS}
-    return digest(
-        {"key": core, "recipe": recipe, "weights": weights_digest(run), "version": code_version()}
-    )
+    ident = {"key": core, "recipe": recipe, "version": code_version()}
+    if weights is None or Path(weights) == Path(run):
+        ident["weights"] = weights_digest(run)
+    else:
+        ident["weights"] = weights_digest(Path(weights))
+        ident["weights_from"] = Path(weights).relative_to(run).as_posix()
+    return digest(ident)
 
 
 def spec_id(spec: EvalSpec) -> str:
