@@ -4,9 +4,11 @@
 # passes), then 10 DAgger rounds of 30 episodes flown by the policy and labelled by the expert,
 # 100 steps each. Its final policy (checkpoints/last/pretrained_model, not the run's validation
 # best: 5 validation episodes picked a checkpoint from before the first DAgger round in both
-# seeds measured) flew 0.91 [0.87, 0.95] success in corridor and 0.78 [0.73, 0.83] in mixed
-# test worlds (route task, 200 episodes a family, 2 seeds). A run took 28 min here (one thread,
-# as the suite trained them, two runs at once on 2 cores).
+# seeds measured; a suite flies it with `fly: last`) flew 0.91 [0.87, 0.95] success in corridor
+# and 0.78 [0.73, 0.83] in mixed test worlds (route task, 200 episodes a family, 2 seeds); plain
+# BC on the same demos at its last checkpoint 0.90 and 0.76 (the rounds' share is inside the
+# paired intervals). A run took 28 min here (one thread, as the suite trained them, two runs at
+# once on 2 cores).
 #   rlnav data demos --family corridor --episodes 2000 --seed 0 --out data/demos-corridor-2000
 #   rlnav train --algo bc --backbone direct-rgb --recipe policies/bc-dagger-2000.yaml \
 #       --set dataset=data/demos-corridor-2000 --out runs/bc-dagger-2000

@@ -5,6 +5,10 @@
 # no DAgger; and the 800- and 2,000-demo runs followed by 10 DAgger rounds as the dagger suite
 # ran them (30 episodes flown by the policy, labelled by the expert, 100 steps each). 2 seeds,
 # flown on 200 route-task test episodes of corridor and mixed worlds.
+# Each run is flown as it keeps it (its checkpoint best on 5 validation episodes); the DAgger
+# runs and the 2,000-demo runs are flown at their last checkpoint too (`fly: last`, tags ending
+# in "last": the same runs, not trained again), since with 5 validation episodes the best can
+# come before the first DAgger round.
 #   rlnav suite results/demos/suite.yaml
 #   python results/scaling/plot.py results/demos      # demos.png: success against demos
 name: demos
@@ -53,6 +57,30 @@ runs:
     tag: 2000 episodes + 10 rounds
     set: {steps: 4000, eval_freq: 200, eval_episodes: 5, dagger_rounds: 10,
           dagger_episodes: 30, dagger_steps: 100}
+  - algo: bc
+    backbones: [direct-rgb]
+    seeds: [0, 1]
+    demos: {family: corridor, episodes: 2000, seed: 0}
+    tag: 2000 episodes last
+    fly: last
+    set: {steps: 4000, eval_freq: 200, eval_episodes: 5, dagger_rounds: 0,
+          dagger_episodes: 30, dagger_steps: 100}
+  - algo: bc
+    backbones: [direct-rgb]
+    seeds: [0, 1]
+    demos: {family: corridor, episodes: 800, seed: 0}
+    tag: 800 episodes + 10 rounds last
+    fly: last
+    set: {steps: 1600, eval_freq: 200, eval_episodes: 5, dagger_rounds: 10,
+          dagger_episodes: 30, dagger_steps: 100}
+  - algo: bc
+    backbones: [direct-rgb]
+    seeds: [0, 1]
+    demos: {family: corridor, episodes: 2000, seed: 0}
+    tag: 2000 episodes + 10 rounds last
+    fly: last
+    set: {steps: 4000, eval_freq: 200, eval_episodes: 5, dagger_rounds: 10,
+          dagger_episodes: 30, dagger_steps: 100}
 evaluate:
   families: [corridor, mixed]
   task: route
@@ -67,3 +95,14 @@ compare:
      b: "bc direct-rgb [800 episodes]"}
   - {name: "2000 demos, 10 DAgger rounds vs none", a: "bc+dagger direct-rgb [2000 episodes + 10 rounds]",
      b: "bc direct-rgb [2000 episodes]"}
+  - {name: "2000 demos + 10 DAgger rounds, last vs validation-best checkpoint",
+     a: "bc+dagger direct-rgb [2000 episodes + 10 rounds last]",
+     b: "bc+dagger direct-rgb [2000 episodes + 10 rounds]"}
+  - {name: "2000 demos, last vs validation-best checkpoint", a: "bc direct-rgb [2000 episodes last]",
+     b: "bc direct-rgb [2000 episodes]"}
+  - {name: "2000 demos, 10 DAgger rounds vs none (both last)",
+     a: "bc+dagger direct-rgb [2000 episodes + 10 rounds last]", b: "bc direct-rgb [2000 episodes last]"}
+  - {name: "2000 demos + 10 DAgger rounds (last) vs 2000 demos (validation-best)",
+     a: "bc+dagger direct-rgb [2000 episodes + 10 rounds last]", b: "bc direct-rgb [2000 episodes]"}
+  - {name: "800 demos, 10 DAgger rounds vs none (last vs validation-best)",
+     a: "bc+dagger direct-rgb [800 episodes + 10 rounds last]", b: "bc direct-rgb [800 episodes]"}

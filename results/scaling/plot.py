@@ -2,6 +2,7 @@
 
     python results/scaling/plot.py results/scaling    # writes results/scaling/scaling.png
     python results/scaling/plot.py results/dagger     # writes results/dagger/dagger.png
+    python results/scaling/plot.py results/scaling results/scaling-48k   # adds the 48k points
 
 Reads the suite's ``leaderboard.json``, ``plan.json`` and ``units.json``. A run's budget is the
 number and unit in its tag (``supervised direct-rgb [6000 frames]``,
@@ -54,9 +55,17 @@ def training_minutes(results: Path) -> dict[str, float]:
     return {label: sum(v) / len(v) for label, v in times.items()}
 
 
-def main(results: Path) -> Path:
+def main(results: Path, *more: Path) -> Path:
+    """The figure of ``results`` (written there), with the tagged runs of the suites ``more``
+    (flown on the same protocol) added to its curves."""
     board = json.loads((results / "leaderboard.json").read_text())
     minutes = training_minutes(results)
+    for other in more:
+        extra = json.loads((other / "leaderboard.json").read_text())
+        if extra["protocol"] != board["protocol"]:
+            raise SystemExit(f"{other}: flown on another protocol than {results}")
+        board["rows"] += [r for r in extra["rows"] if TAGGED.match(r["policy"])]
+        minutes |= training_minutes(other)
     families = list(dict.fromkeys(row["family"] for row in board["rows"]))
     fig, axes = plt.subplots(1, len(families), figsize=(5.5 * len(families), 4), squeeze=False)
     for ax, family in zip(axes[0], families, strict=True):
@@ -88,6 +97,7 @@ def main(results: Path) -> Path:
                     fontsize=7,
                     color="grey",
                 )
+        times: dict[int, dict[str, float]] = {}  # per budget: each distinct time, its point
         for policy, points in sorted(curves.items()):
             points.sort()
             x = [p[0] for p in points]
@@ -100,11 +110,27 @@ def main(results: Path) -> Path:
                 ax.fill_between(x, lo, hi, alpha=0.2)
             for amount, success, label in points:
                 if label in minutes:
+                    text = f"{minutes[label]:.1f} min"
+                    at = times.setdefault(amount, {})
+                    at[text] = min(at.get(text, success[0]), success[0])
+        for amount, at in times.items():
+            # each time beside its point; times whose points lie close (within 0.06) stacked
+            # below the lowest of them, so that none is drawn over another
+            order = sorted(at.items(), key=lambda item: -item[1])
+            groups: list[list[tuple[str, float]]] = []
+            for text, y in order:
+                if groups and groups[-1][0][1] - y < 0.06:
+                    groups[-1].append((text, y))
+                else:
+                    groups.append([(text, y)])
+            for group in groups:
+                low = min(y for _, y in group)
+                for k, (text, _) in enumerate(group):
                     ax.annotate(
-                        f"{minutes[label]:.1f} min",
-                        (amount, success[0]),
+                        text,
+                        (amount, low),
                         textcoords="offset points",
-                        xytext=(4, -10),
+                        xytext=(4, -10 - 9 * k),
                         fontsize=7,
                     )
         ticks = sorted({p[0] for points in curves.values() for p in points})
@@ -124,4 +150,5 @@ def main(results: Path) -> Path:
 
 
 if __name__ == "__main__":
-    print(main(Path(sys.argv[1] if len(sys.argv) > 1 else "results/scaling")))
+    folders = [Path(a) for a in sys.argv[1:]] or [Path("results/scaling")]
+    print(main(*folders))
