@@ -32,7 +32,7 @@ nav:
   - The flight test (building, roam): flight.md
   - Results:
       - Ceilings (oracle perception): ceilings.md
-      - Scaling (frames, DAgger rounds, demos): scaling.md
+      - Scaling (frames, DAgger rounds, demos, PPO steps): scaling.md
       - Route leaderboard: route-leaderboard.md
       - Fusion results: fusion-results.md
       - rlnav compare (the earlier main job): main-job-compare.md
