@@ -22,7 +22,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-from plot import TAGGED, training_minutes  # results/scaling/plot.py beside this file
+
+# results/scaling/plot.py, beside this file
+from plot import TAGGED, reference_line, training_minutes
 
 
 def points(results: Path) -> list[tuple[str, str, float, list[float]]]:
@@ -60,9 +62,7 @@ def main(folders: list[Path]) -> Path:
             ax.errorbar(x, mid, yerr=err, marker="o", capsize=3, label=curve)
         for row in first["rows"]:
             if row["family"] == family and not row["train_seeds"]:
-                ax.axhline(row["success"][0], ls=":", lw=1, color="grey")
-                ax.annotate(row["policy"], (1.0, row["success"][0]), xycoords=("axes fraction",
-                            "data"), ha="right", va="bottom", fontsize=7, color="grey")
+                reference_line(ax, row)
         ax.set_xscale("log")
         ax.set_xlabel("training wall-clock per run, minutes on 2 cores (log)")
         ax.set_ylabel("success (95% interval)")

@@ -55,6 +55,20 @@ def training_minutes(results: Path) -> dict[str, float]:
     return {label: sum(v) / len(v) for label, v in times.items()}
 
 
+def reference_line(ax: plt.Axes, row: dict) -> None:
+    """A leaderboard row (a reference policy's) as a flat grey line labelled at the right."""
+    ax.axhline(row["success"][0], ls=":", lw=1, color="grey")
+    ax.annotate(
+        row["policy"],
+        (1.0, row["success"][0]),
+        xycoords=("axes fraction", "data"),
+        ha="right",
+        va="bottom",
+        fontsize=7,
+        color="grey",
+    )
+
+
 def main(results: Path, *more: Path) -> Path:
     """The figure of ``results`` (written there), with the tagged runs of the suites ``more``
     (flown on the same protocol) added to its curves."""
@@ -87,16 +101,7 @@ def main(results: Path, *more: Path) -> Path:
                     (int(tagged["amount"]), row["success"], row["policy"])
                 )
             else:
-                ax.axhline(row["success"][0], ls=":", lw=1, color="grey")
-                ax.annotate(
-                    row["policy"],
-                    (1.0, row["success"][0]),
-                    xycoords=("axes fraction", "data"),
-                    ha="right",
-                    va="bottom",
-                    fontsize=7,
-                    color="grey",
-                )
+                reference_line(ax, row)
         times: dict[int, dict[str, float]] = {}  # per budget: each distinct time, its point
         for policy, points in sorted(curves.items()):
             points.sort()

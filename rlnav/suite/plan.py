@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from rlnav.runs.recipe import set_text
-from rlnav.suite.spec import RunGrid, SuiteSpec, init_source
+from rlnav.suite.spec import FLY_CHOICES, RunGrid, SuiteSpec, init_source
 from rlnav.world.config import ConfigError
 
 HASH_CHARS = 10
@@ -309,7 +309,7 @@ def resolve(spec: SuiteSpec, work: Path) -> Plan:
                 )
     runs = _ordered([u for u in units.values() if u.kind == "train"])
     made = [u for u in units.values() if u.kind != "train"]
-    flown = [f for u in runs for fly in ("best", "last") if (f := flights.get((u.folder, fly)))]
+    flown = [f for u in runs for fly in FLY_CHOICES if (f := flights.get((u.folder, fly)))]
     check_comparisons(spec, [rows[(u.folder, u.fly)] for u in flown])
     labels = {f: label for (f, fly), (label, _) in rows.items() if fly == "best"}
     offline = _offline_units(spec, work, runs, labels)
