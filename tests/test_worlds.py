@@ -181,6 +181,22 @@ def test_fast_obstacle_route_distance_equals_the_numpy_one() -> None:
         assert polygon_clear_of_route(poly, route, clearance) == (exact >= clearance)
 
 
+def test_ray_hit_distances_known_answers() -> None:
+    """The free distance that moving obstacles' spans and a flight's narrowest gap read: the
+    nearest wall ahead, an edge's end included, inf past every wall or along one; a ray that
+    starts on a wall meets it at 0 unless that is excluded, then the next one."""
+    from rlnav.world.geometry import ray_hit_distances
+
+    walls = np.array([[2.0, -1.0, 2.0, 1.0], [0.0, -1.0, 0.0, 1.0]])  # x = 2 and x = 0
+    origins = np.array([[0.0, 0.0], [1.0, 0.5], [1.0, 1.0], [1.0, 0.0], [3.0, 0.0], [1.0, 1.5]])
+    ahead = np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 0.0]])
+    expected = [0.0, 1.0, 1.0, np.inf, np.inf, np.inf]
+    assert ray_hit_distances(origins, ahead, walls).tolist() == expected
+    beyond = ray_hit_distances(origins, ahead, walls, from_origin=False)
+    assert beyond.tolist() == [2.0, *expected[1:]]
+    assert ray_hit_distances(origins, ahead, np.zeros((0, 4))).tolist() == [np.inf] * 6
+
+
 def test_world_fuzz_finds_no_start_in_an_obstacle_nor_an_impassable_route(capsys) -> None:
     """The CI share of `rlnav bench worlds` (10,000 resets per family, results/bench)."""
     from rlnav.cli import main

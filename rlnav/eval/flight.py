@@ -34,6 +34,7 @@ from rlnav.core.files import atomic_write
 from rlnav.eval.bootstrap import bootstrap_intervals, mean_of
 from rlnav.eval.closed_loop import EpisodeRecord
 from rlnav.eval.summary import episode_cells
+from rlnav.world.geometry import ray_hit_distances
 from rlnav.world.world import World
 
 #: The paper's "Quadrotor simulation flight" row (two-stage policy, willowgarage, untextured).
@@ -74,20 +75,7 @@ def flight_samples(
 def ray_distances(origins: np.ndarray, directions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Distance (m) from each origin (N, 2) along its unit direction (N, 2) to the first of
     ``edges`` (E, 4: x0, y0, x1, y1), capped at :data:`RAY_CAP_M`."""
-    out = np.full(len(origins), RAY_CAP_M)
-    a, e = edges[None, :, :2], edges[None, :, 2:] - edges[None, :, :2]
-    for start in range(0, len(origins), 512):  # (512, E) at a time
-        o = origins[start : start + 512, None, :]
-        d = directions[start : start + 512, None, :]
-        denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
-        w = a - o
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (w[..., 0] * e[..., 1] - w[..., 1] * e[..., 0]) / denom
-            lam = (w[..., 0] * d[..., 1] - w[..., 1] * d[..., 0]) / denom
-        hit = (np.abs(denom) > 1e-12) & (t >= 0) & (lam >= 0) & (lam <= 1)
-        t = np.where(hit, t, RAY_CAP_M)
-        out[start : start + 512] = np.minimum(t.min(axis=1), RAY_CAP_M)
-    return out
+    return np.minimum(ray_hit_distances(origins, directions, edges), RAY_CAP_M)
 
 
 def narrowest_gap(world: World, trajectory: np.ndarray) -> float:

@@ -31,6 +31,7 @@ from rlnav.world.geometry import (
     point_segment_distance,
     polygon_route_distance_small,
     polyline_edges,
+    ray_hit_distances,
     segment_set_distance,
 )
 from rlnav.world.passability import check_passable, is_passable
@@ -299,16 +300,9 @@ def place_moving_obstacles(
 
 
 def _free_distance(origin: np.ndarray, direction: np.ndarray, edges: np.ndarray) -> float:
-    """Distance from ``origin`` along ``direction`` to the first static edge (m)."""
-    a, b = edges[:, :2], edges[:, 2:]
-    e = b - a
-    denom = direction[0] * e[:, 1] - direction[1] * e[:, 0]
-    w = a - origin
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / denom
-        lam = (w[:, 0] * direction[1] - w[:, 1] * direction[0]) / denom
-    hit = (np.abs(denom) > 1e-12) & (t > 0) & (lam >= 0) & (lam <= 1)
-    return float(t[hit].min()) if hit.any() else 10.0
+    """Distance from ``origin`` along ``direction`` to the first static edge (m), 10 if none."""
+    t = ray_hit_distances(origin[None], direction[None], edges, from_origin=False)[0]
+    return float(t) if np.isfinite(t) else 10.0
 
 
 def generate_world(

@@ -46,6 +46,29 @@ def segment_set_distance(p: np.ndarray, q: np.ndarray) -> float:
     )
 
 
+def ray_hit_distances(
+    origins: np.ndarray, directions: np.ndarray, edges: np.ndarray, from_origin: bool = True
+) -> np.ndarray:
+    """Distance (m) from each origin (N, 2) along its unit direction (N, 2) to the first of
+    ``edges`` (E, 4: ax, ay, bx, by), inf where a ray meets none. A hit at the origin itself
+    counts unless ``from_origin`` is False; a ray parallel to an edge does not meet it."""
+    out = np.full(len(origins), np.inf)
+    a, e = edges[None, :, :2], edges[None, :, 2:] - edges[None, :, :2]
+    for start in range(0, len(origins), 512):  # (512, E) at a time
+        o = origins[start : start + 512, None, :]
+        d = directions[start : start + 512, None, :]
+        denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
+        w = a - o
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (w[..., 0] * e[..., 1] - w[..., 1] * e[..., 0]) / denom
+            lam = (w[..., 0] * d[..., 1] - w[..., 1] * d[..., 0]) / denom
+        ahead = t >= 0 if from_origin else t > 0
+        hit = (np.abs(denom) > 1e-12) & ahead & (lam >= 0) & (lam <= 1)
+        if edges.shape[0]:
+            out[start : start + 512] = np.where(hit, t, np.inf).min(axis=1)
+    return out
+
+
 def polygon_edges(poly: np.ndarray) -> np.ndarray:
     """Edges of a closed polygon (k, 2) as rows (ax, ay, bx, by), (k, 4)."""
     return np.concatenate([poly, np.concatenate([poly[1:], poly[:1]])], axis=1)
