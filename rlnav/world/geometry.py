@@ -53,6 +53,8 @@ def ray_hit_distances(
     ``edges`` (E, 4: ax, ay, bx, by), inf where a ray meets none. A hit at the origin itself
     counts unless ``from_origin`` is False; a ray parallel to an edge does not meet it."""
     out = np.full(len(origins), np.inf)
+    if not len(edges):
+        return out
     a, e = edges[None, :, :2], edges[None, :, 2:] - edges[None, :, :2]
     for start in range(0, len(origins), 512):  # (512, E) at a time
         o = origins[start : start + 512, None, :]
@@ -64,8 +66,7 @@ def ray_hit_distances(
             lam = (w[..., 0] * d[..., 1] - w[..., 1] * d[..., 0]) / denom
         ahead = t >= 0 if from_origin else t > 0
         hit = (np.abs(denom) > 1e-12) & ahead & (lam >= 0) & (lam <= 1)
-        if edges.shape[0]:
-            out[start : start + 512] = np.where(hit, t, np.inf).min(axis=1)
+        out[start : start + 512] = np.where(hit, t, np.inf).min(axis=1)
     return out
 
 
