@@ -187,6 +187,54 @@ def test_the_grid_walk_gives_the_frames_testing_every_edge_gives(family, monkeyp
     assert compared == 56
 
 
+def test_grid_cells_list_for_a_ray_quadrant_the_outer_faces_it_can_meet() -> None:
+    """A cell lists, for the rays of each quadrant, the edges of a counter-clockwise polygon
+    whose outward normal such a ray goes against (d . n < 0): two of an axis-aligned box's four,
+    and every edge of a turned box, as the normals' dot products say."""
+    from rlnav.sim.camera import _grid_lists
+    from rlnav.world.world import box
+
+    for polygon, axis_aligned in (
+        (box((0.5, 0.5), (0.25, 0.25)), True),
+        (box((0.5, 0.5), (0.2, 0.3), 0.4), False),
+    ):
+        edges = np.concatenate([polygon, np.roll(polygon, -1, axis=0)], axis=1)
+        starts, listed = _grid_lists(edges, 0.0, 0.0, 1, 1)
+        normals = np.stack([edges[:, 3] - edges[:, 1], edges[:, 0] - edges[:, 2]], axis=1)
+        for q in range(4):
+            d = np.array([1.0 if q & 1 else -1.0, 0.5 if q & 2 else -0.5])  # inside quadrant q
+            row = q * 2  # a grid of one cell: 2 row starts per quadrant
+            got = sorted(listed[starts[row] : starts[row + 1]].tolist())
+            facing = sorted(np.flatnonzero(normals @ d < 0).tolist())
+            assert len(facing) == 2
+            # a turned edge faces rays of more than one quadrant: listed for all of them
+            assert got == (facing if axis_aligned else [0, 1, 2, 3])
+
+
+def test_a_moving_obstacle_is_seen_whichever_way_round_its_polygon_goes() -> None:
+    """Static polygons are counter-clockwise and meet rays on their outer faces only; a moving
+    obstacle may come either way round (a mirrored world's are clockwise) and is seen from
+    both: the same depth with its polygon in either order, nearer than the wall behind it."""
+    from dataclasses import replace
+
+    from rlnav.world.world import MovingObstacle, box
+
+    world = generate_world(load_family("corridor"), 3)
+    pose = world.start_pose()
+    ahead = pose[:2] + 1.0 * np.array([np.cos(pose[2]), np.sin(pose[2])])
+    spec = CameraSpec(height=16, width=20)
+    bare = Camera(spec).render(Scene(world), pose).depth.copy()
+    depths = []
+    for shape in (box((0.0, 0.0), (0.2, 0.2)), box((0.0, 0.0), (0.2, 0.2))[::-1].copy()):
+        obstacle = MovingObstacle(shape=shape, start=ahead, end=ahead, speed=0.0, phase=0.0)
+        moved = replace(world, moving=(obstacle,))
+        depths.append(Camera(spec).render(Scene(moved), pose).depth.copy())
+    np.testing.assert_allclose(depths[0], depths[1], rtol=0, atol=1e-9)
+    mid = spec.height // 2
+    assert depths[0][mid, spec.width // 2] == pytest.approx(0.8, abs=0.05)  # its near face
+    assert depths[0][mid, spec.width // 2] < bare[mid, spec.width // 2] - 0.5
+
+
 def _reference_frame(scene: Scene, spec: CameraSpec, pose: np.ndarray, t: float):
     """The camera model written pixel by pixel in plain Python floats: every edge tested for
     every column (the nearest hit, ties to the lower index), then each pixel the wall or the

@@ -2,19 +2,26 @@
 
 One ray per image column is cast against the wall edges it can meet; the nearest hit's z-depth
 then decides, row by row, whether a pixel sees the wall or the floor / ceiling plane, whose
-depth per row is closed-form. The edges a ray can meet are found one of two ways, which give
-the same frame bit for bit: in a small world each frame drops the edges wholly behind the
-camera or outside its field of view and lists the rest for the columns between their ends (a
-pass over every edge, cheapest for a few dozen); in a large one (:data:`WALK_MIN_EDGES` and
-more, a building) each column walks the grid cells its ray crosses, nearest first, and stops
-at the first hit before the next cell, a cost that follows the walls near the camera instead
-of the world's size. Work that pixels share is done once, in the same arithmetic, so frames
-are the same bit for bit as per-pixel code gives (a test renders that code beside the kernel):
-divisions once per frame; the floor's and ceiling's colour per texel once per scene (their
-light is uniform); a wall's colour per texel row once per column where its rows outnumber its
-texels; depth and normals written row by row, the buffers' order. The kernel is compiled with
-numba (cached on disk), which measured several times faster than the same work as numpy array
-expressions at these image sizes (see ``rlnav bench env``). Pinhole model with square pixels;
+depth per row is closed-form. A ray meets an obstacle's outer faces only: the world's polygons
+are counter-clockwise and the camera is outside them, so the first edge a ray meets is one it
+goes in by (at a vertex where such a face meets one the ray would leave by, the face it goes
+in by), and edges whose outer face looks away from it are never tested (a moving obstacle,
+whose polygon may be either way round, is seen from both sides). The edges a ray can
+meet are found one of two ways, which give the same frame bit for bit: in a small world each
+frame drops the edges wholly behind the camera, outside its field of view or facing away from
+it and lists the rest for the columns between their ends (a pass over every edge, cheapest for
+a few dozen); in a large one (:data:`WALK_MIN_EDGES` and more, a building) the frame lists
+that way only the static edges of the grid cells in view up to :data:`NEAR_DEPTH_M`, and a
+column whose nearest hit is not inside those cells walks the cells its ray crosses after them,
+nearest first, to the first hit before the next cell: a cost that follows the walls near the
+camera instead of the world's size. Work that pixels share is done once, in the same
+arithmetic, so frames are the same bit for bit as per-pixel code gives (a test renders that
+code, which tests both faces of every edge, beside the kernel): divisions once per frame; the
+floor's and ceiling's colour per texel once per scene (their light is uniform); a wall's colour
+per texel row once per column where its rows outnumber its texels; depth and normals written
+row by row, the buffers' order. The kernel is compiled with numba (cached on disk), which
+measured several times faster than the same work as numpy array expressions at these image
+sizes (see ``rlnav bench env``). Pinhole model with square pixels;
 OpenCV camera axes: x right, y down, z forward. See docs/design.md, "The world and the camera".
 """
 
@@ -37,9 +44,16 @@ GRID_PAD_M = 1e-6  # an edge is listed in every cell its bounding box, grown by 
 # a column's walk stops once its nearest hit is this much (in z-depth, metres) before the next
 # cell: more than the pad and the walk's rounding, so no edge it skips could be as near
 GRID_STOP_M = 1e-5
-# worlds of this many edges and more walk the grid; fewer list the edges in view each frame
-# (measured: the walk renders a 361-edge building 7% faster, a 56 to 146-edge world 3-5% slower)
-WALK_MIN_EDGES = 256
+# worlds of this many static edges and more use the grid; fewer list the edges in view each
+# frame (see docs/speed.md for the measurement behind the number)
+WALK_MIN_EDGES = 224
+# with the grid, the cells in view up to this z-depth (m) are listed as a small world's edges are
+NEAR_DEPTH_M = 5.0
+# an edge is dropped as facing away when the camera is this far (m^2: the cross product of the
+# edge and the camera's offset) inside its line: far more than the products' rounding, so
+# every ray's test would reject it too
+BACK_FACE_MARGIN = 1e-9
+N_QUADRANTS = 4  # a ray's quadrant: 1 if dx > 0, plus 2 if dy > 0
 assert TEXTURE_SIZE & TEXEL_MASK == 0, "the texture size must be a power of two"
 
 
@@ -98,8 +112,11 @@ class Scene:
         n_static: how many of the rows are static.
         grid_origin: (2,) the static edges' grid's lower-left corner, metres.
         grid_shape: (nx, ny) its cells (of :data:`GRID_CELL_M`).
-        cell_start, cell_edges: the static edges listed by cell, as compressed rows: cell
-            ``c = iy * nx + ix`` lists ``cell_edges[cell_start[c]:cell_start[c + 1]]``.
+        cell_start, cell_edges: the static edges listed by ray quadrant and cell, as
+            compressed rows: for rays of quadrant ``q`` (1 if dx > 0, plus 2 if dy > 0), cell
+            ``c = iy * nx + ix`` lists ``cell_edges[cell_start[r]:cell_start[r + 1]]`` with
+            ``r = q * (nx * ny + 1) + c``: the edges whose padded bounding box meets the cell
+            and whose outer face such a ray can meet.
         plane_colours: (2, T, T, 3) uint8 floor and ceiling colour per texel [plane, v, u].
     """
 
@@ -210,7 +227,8 @@ class Camera:
             scene.edges,
             scene.texture_u,
             scene.surfaces,
-            scene.n_static if scene.n_static >= WALK_MIN_EDGES else 0,
+            scene.n_static,
+            scene.n_static >= WALK_MIN_EDGES,
             float(scene.grid_origin[0]),
             float(scene.grid_origin[1]),
             scene.grid_shape[0],
@@ -233,35 +251,72 @@ class Camera:
         return self._frame
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _facing(ax: float, ay: float, bx: float, by: float) -> int:
+    """Which rays can meet the outer face of edge ``(a, b)`` of a counter-clockwise polygon
+    (its outward normal is ``(by - ay, ax - bx)``): 0 those going up y (its face looks down
+    y), 1 down y, 2 down x, 3 up x, 4 (not along an axis) rays of any quadrant."""
+    if ay == by:
+        if bx > ax:
+            return 0
+        if bx < ax:
+            return 1
+    elif ax == bx:
+        if by > ay:
+            return 2
+        return 3
+    return 4
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _faces_quadrant(facing: int, quadrant: int) -> bool:
+    """Whether a ray of ``quadrant`` (1 if dx > 0, plus 2 if dy > 0) can meet the outer face
+    of an edge of ``facing`` (see :func:`_facing`). A ray along an axis (dx or dy 0) is
+    parallel to the edges it is not given, which it cannot meet either."""
+    if facing == 4:
+        return True
+    if facing < 2:
+        return facing == (0 if quadrant & 2 else 1)
+    return facing == (3 if quadrant & 1 else 2)
+
+
 @numba.njit(cache=True, nogil=True)
 def _grid_lists(
     edges: np.ndarray, x0: float, y0: float, nx: int, ny: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The cells (``GRID_CELL_M`` squares from ``(x0, y0)``, ``nx`` by ``ny``) that each edge's
-    bounding box grown by ``GRID_PAD_M`` meets, as compressed rows of edge indices, each cell's
-    in edge order."""
+    """For each ray quadrant and each cell (``GRID_CELL_M`` squares from ``(x0, y0)``, ``nx``
+    by ``ny``), the edges of counter-clockwise polygons whose bounding box grown by
+    ``GRID_PAD_M`` meets the cell and whose outer face a ray of that quadrant can meet, as
+    compressed rows (see :class:`Scene`), each row's in edge order."""
     n = edges.shape[0]
-    box = np.empty((n, 4), np.int64)
-    counts = np.zeros(nx * ny + 1, np.int64)
+    n_cells = nx * ny
+    box = np.empty((n, 5), np.int64)
+    counts = np.zeros(N_QUADRANTS * (n_cells + 1) + 1, np.int64)
     for e in range(n):
         ax, ay, bx, by = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
-        i0 = max(0, math.floor((min(ax, bx) - GRID_PAD_M - x0) / GRID_CELL_M))
-        i1 = min(nx - 1, math.floor((max(ax, bx) + GRID_PAD_M - x0) / GRID_CELL_M))
-        k0 = max(0, math.floor((min(ay, by) - GRID_PAD_M - y0) / GRID_CELL_M))
-        k1 = min(ny - 1, math.floor((max(ay, by) + GRID_PAD_M - y0) / GRID_CELL_M))
-        box[e, 0], box[e, 1], box[e, 2], box[e, 3] = i0, i1, k0, k1
-        for k in range(k0, k1 + 1):
-            for i in range(i0, i1 + 1):
-                counts[k * nx + i + 1] += 1
-    for c in range(nx * ny):
-        counts[c + 1] += counts[c]
-    listed = np.empty(counts[nx * ny], np.int64)
-    fill = counts[: nx * ny].copy()
-    for e in range(n):
-        for k in range(box[e, 2], box[e, 3] + 1):
-            for i in range(box[e, 0], box[e, 1] + 1):
-                listed[fill[k * nx + i]] = e
-                fill[k * nx + i] += 1
+        box[e, 0] = max(0, math.floor((min(ax, bx) - GRID_PAD_M - x0) / GRID_CELL_M))
+        box[e, 1] = min(nx - 1, math.floor((max(ax, bx) + GRID_PAD_M - x0) / GRID_CELL_M))
+        box[e, 2] = max(0, math.floor((min(ay, by) - GRID_PAD_M - y0) / GRID_CELL_M))
+        box[e, 3] = min(ny - 1, math.floor((max(ay, by) + GRID_PAD_M - y0) / GRID_CELL_M))
+        box[e, 4] = _facing(ax, ay, bx, by)
+    for q in range(N_QUADRANTS):
+        for e in range(n):
+            if _faces_quadrant(box[e, 4], q):
+                for k in range(box[e, 2], box[e, 3] + 1):
+                    for i in range(box[e, 0], box[e, 1] + 1):
+                        counts[q * (n_cells + 1) + k * nx + i + 1] += 1
+    for r in range(N_QUADRANTS * (n_cells + 1)):
+        counts[r + 1] += counts[r]
+    listed = np.empty(counts[N_QUADRANTS * (n_cells + 1)], np.int64)
+    fill = counts.copy()
+    for q in range(N_QUADRANTS):
+        for e in range(n):
+            if _faces_quadrant(box[e, 4], q):
+                for k in range(box[e, 2], box[e, 3] + 1):
+                    for i in range(box[e, 0], box[e, 1] + 1):
+                        r = q * (n_cells + 1) + k * nx + i
+                        listed[fill[r]] = e
+                        fill[r] += 1
     return counts, listed
 
 
@@ -372,17 +427,19 @@ def _nearer_hit(
     dy: float,
     best_t: float,
     best_e: int,
+    one_sided: bool,
 ) -> tuple[float, float]:
     """Where the ray ``(cam_x, cam_y) + t (dx, dy)`` meets edge ``e``: ``(t, lam)`` with ``lam``
     in [0, 1] along the edge, if it is nearer than ``best_t`` (a tie goes to the lower edge
     index, ``best_e`` or ``e``), else ``(-1, 0)``. ``t`` is the z-depth (``d`` = forward +
-    x * right)."""
+    x * right). A ``one_sided`` edge (of a counter-clockwise polygon) is met on its outer face
+    only, where the ray goes into the polygon."""
     ax = edges[e, 0]
     ay = edges[e, 1]
     ex = edges[e, 2] - ax
     ey = edges[e, 3] - ay
     denom = dx * ey - dy * ex
-    if denom == 0.0:
+    if denom == 0.0 or (one_sided and denom > 0.0):
         return -1.0, 0.0
     wx = ax - cam_x
     wy = ay - cam_y
@@ -409,7 +466,8 @@ def _render_kernel(
     edges: np.ndarray,
     texture_u: np.ndarray,
     surfaces: np.ndarray,
-    n_walk: int,
+    n_static: int,
+    use_grid: bool,
     grid_x0: float,
     grid_y0: float,
     grid_nx: int,
@@ -442,35 +500,79 @@ def _render_kernel(
             planes[i] = (ceil_h - cam_h) / (-ys[i])
         else:
             planes[i] = np.inf
-    # The static edges a column's ray can meet are found by walking the grid cells it
-    # crosses, nearest first, until its nearest hit is before the next cell: a cost that
-    # follows the walls near the camera, not the size of the world. Its hit is the nearest,
-    # ties going to the lower edge index as a test of every edge in order finds, so the frame
-    # is the same bit for bit. (From outside the grid every static edge is tested instead.)
+    # With the grid (a large world, the camera inside the grid's box), the frame lists the
+    # static edges of the cells in view up to NEAR_DEPTH_M: the near box, the cells of the
+    # bounding box of the camera and the two ends of its field of view at that depth.
     cell_x = (cam_x - grid_x0) / GRID_CELL_M
     cell_y = (cam_y - grid_y0) / GRID_CELL_M
-    walk = 0.0 <= cell_x < grid_nx and 0.0 <= cell_y < grid_ny and n_walk > 0
+    walk = use_grid and n_static > 0 and 0.0 <= cell_x < grid_nx and 0.0 <= cell_y < grid_ny
     start_ix = math.floor(cell_x) if walk else 0
     start_iy = math.floor(cell_y) if walk else 0
-    tested = np.full(n_walk if walk else 0, -1, np.int64)  # the column that last tested it
-    # The other edges (moving ones; every edge without the walk) are tested per column in
-    # their order, each only for the columns it can meet: edges wholly behind the camera,
-    # left of the leftmost ray or right of the rightmost are dropped (three half-planes
-    # through the camera), and an edge in front of it is listed for the columns between its
-    # ends' image slopes only. 1e-7 of margin keeps every edge a ray could hit.
-    first_listed = n_walk if walk else 0
+    near_x = (
+        cam_x + NEAR_DEPTH_M * (cos_h + xs[0] * sin_h),
+        cam_x + NEAR_DEPTH_M * (cos_h + xs[n_cols - 1] * sin_h),
+    )
+    near_y = (
+        cam_y + NEAR_DEPTH_M * (sin_h - xs[0] * cos_h),
+        cam_y + NEAR_DEPTH_M * (sin_h - xs[n_cols - 1] * cos_h),
+    )
+    lx0 = max(0, min(start_ix, math.floor((min(near_x) - grid_x0) / GRID_CELL_M)))
+    lx1 = min(grid_nx - 1, max(start_ix, math.floor((max(near_x) - grid_x0) / GRID_CELL_M)))
+    ly0 = max(0, min(start_iy, math.floor((min(near_y) - grid_y0) / GRID_CELL_M)))
+    ly1 = min(grid_ny - 1, max(start_iy, math.floor((max(near_y) - grid_y0) / GRID_CELL_M)))
+    # a hit this far inside the near box is the nearest (the ray's way to it crosses near
+    # cells only), with more margin than the walk's stop
+    box_x0 = grid_x0 + lx0 * GRID_CELL_M + 4 * GRID_STOP_M
+    box_x1 = grid_x0 + (lx1 + 1) * GRID_CELL_M - 4 * GRID_STOP_M
+    box_y0 = grid_y0 + ly0 * GRID_CELL_M + 4 * GRID_STOP_M
+    box_y1 = grid_y0 + (ly1 + 1) * GRID_CELL_M - 4 * GRID_STOP_M
+    # The listed edges: the near box's static edges (each once; two opposite quadrants' rows
+    # hold every edge of a cell) or, without the grid, every static edge; then the moving ones.
+    near = n_cols  # the mark of a static edge listed near the camera, above every column
+    tested = np.full(n_static if walk else 0, -1, np.int64)  # or the column that last tested it
+    n_near = 0
+    if walk:
+        for iy in range(ly0, ly1 + 1):
+            for ix in range(lx0, lx1 + 1):
+                for q in (0, N_QUADRANTS - 1):
+                    c = q * (grid_nx * grid_ny + 1) + iy * grid_nx + ix
+                    n_near += cell_start[c + 1] - cell_start[c]
+    candidates = np.empty(n_near + n_edges - (n_static if walk else 0), np.int64)
+    n_candidates = 0
+    if walk:
+        for iy in range(ly0, ly1 + 1):
+            for ix in range(lx0, lx1 + 1):
+                for q in (0, N_QUADRANTS - 1):
+                    c = q * (grid_nx * grid_ny + 1) + iy * grid_nx + ix
+                    for k in range(cell_start[c], cell_start[c + 1]):
+                        e = cell_edges[k]
+                        if tested[e] != near:
+                            tested[e] = near
+                            candidates[n_candidates] = e
+                            n_candidates += 1
+    for e in range(n_static if walk else 0, n_edges):
+        candidates[n_candidates] = e
+        n_candidates += 1
+    # Each listed edge is tested only for the columns it can meet: a static edge whose outer
+    # face looks away from the camera is dropped, as are edges wholly behind the camera, left
+    # of the leftmost ray or right of the rightmost (three half-planes through the camera),
+    # and an edge in front of it is listed for the columns between its ends' image slopes
+    # only. 1e-7 of margin keeps every edge a ray could hit.
     x_lo = xs[0]
     x_hi = xs[n_cols - 1]
-    first = np.empty(n_edges, np.int64)
-    last = np.empty(n_edges, np.int64)
+    first = np.empty(n_candidates, np.int64)
+    last = np.empty(n_candidates, np.int64)
     counts = np.zeros(n_cols + 1, np.int64)
-    for e in range(first_listed, n_edges):
-        first[e] = 0
-        last[e] = -1
+    for i in range(n_candidates):
+        e = candidates[i]
+        first[i] = 0
+        last[i] = -1
         wx0 = edges[e, 0] - cam_x
         wy0 = edges[e, 1] - cam_y
         wx1 = edges[e, 2] - cam_x
         wy1 = edges[e, 3] - cam_y
+        if e < n_static and (wx1 - wx0) * wy0 - (wy1 - wy0) * wx0 < -BACK_FACE_MARGIN:
+            continue
         z0 = wx0 * cos_h + wy0 * sin_h
         z1 = wx1 * cos_h + wy1 * sin_h
         if z0 < -1e-7 and z1 < -1e-7:
@@ -488,17 +590,17 @@ def _render_kernel(
             s1 = r1 / z1
             j0 = _count_below(xs, min(s0, s1) - 1e-7, False)
             j1 = _count_below(xs, max(s0, s1) + 1e-7, True) - 1
-        first[e] = j0
-        last[e] = j1
+        first[i] = j0
+        last[i] = j1
         for j in range(j0, j1 + 1):
             counts[j + 1] += 1
     for j in range(n_cols):
         counts[j + 1] += counts[j]
     listed = np.empty(counts[n_cols], np.int64)
     fill = counts[:n_cols].copy()
-    for e in range(first_listed, n_edges):  # in edge order, so each column's list is too
-        for j in range(first[e], last[e] + 1):
-            listed[fill[j]] = e
+    for i in range(n_candidates):
+        for j in range(first[i], last[i] + 1):
+            listed[fill[j]] = candidates[i]
             fill[j] += 1
     # each column's wall: z-depth and camera-frame normal (x, z)
     col_z = np.empty(n_cols, np.float64)
@@ -512,21 +614,65 @@ def _render_kernel(
         best_t = np.inf
         best_e = -1
         best_lam = 0.0
-        if walk:
+        for k in range(counts[j], counts[j + 1]):
+            e = listed[k]
+            t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e, e < n_static)
+            if t <= 0.0:
+                continue
+            best_t = t
+            best_e = e
+            best_lam = lam
+        # The column's hit is the nearest, ties going to the lower edge index, whatever the
+        # order the edges were tested in; so the frame is the same bit for bit either way.
+        if walk and best_t < np.inf:
+            hx = cam_x + best_t * dx
+            hy = cam_y + best_t * dy
+            go = not (box_x0 < hx < box_x1 and box_y0 < hy < box_y1)
+        else:
+            go = walk
+        if go:
+            # Walk the grid cells the ray crosses after the near box, nearest first, until its
+            # nearest hit is before the next cell: the DDA's state where it leaves the box.
             ix = start_ix
             iy = start_iy
             step_x = 1 if dx > 0.0 else -1
             step_y = 1 if dy > 0.0 else -1
             t_x, dt_x = _grid_crossings(dx, ix, grid_x0, cam_x)
             t_y, dt_y = _grid_crossings(dy, iy, grid_y0, cam_y)
-            while True:
-                c = iy * grid_nx + ix
+            n_x = lx1 - ix if dx > 0.0 else ix - lx0  # grid lines it crosses in the box
+            n_y = ly1 - iy if dy > 0.0 else iy - ly0
+            out_x = t_x + n_x * dt_x if n_x > 0 else t_x
+            out_y = t_y + n_y * dt_y if n_y > 0 else t_y
+            go = best_t >= min(out_x, out_y) - GRID_STOP_M
+            # the row (column) it is in where it leaves through a side (the floor of its point
+            # there: a rounding that puts it in the neighbouring cell puts it where the ray
+            # passes within the edges' pad of the cells' corner)
+            if go and out_x < out_y:
+                ix += (n_x + 1) * step_x
+                t_x = out_x + dt_x
+                m = (math.floor((cam_y + out_x * dy - grid_y0) / GRID_CELL_M) - iy) * step_y
+                m = min(max(m, 0), n_y)
+                if m > 0:
+                    iy += m * step_y
+                    t_y += m * dt_y
+            elif go:
+                iy += (n_y + 1) * step_y
+                t_y = out_y + dt_y
+                m = (math.floor((cam_x + out_y * dx - grid_x0) / GRID_CELL_M) - ix) * step_x
+                m = min(max(m, 0), n_x)
+                if m > 0:
+                    ix += m * step_x
+                    t_x += m * dt_x
+            go = go and 0 <= ix < grid_nx and 0 <= iy < grid_ny
+            rows = ((1 if dx > 0.0 else 0) + (2 if dy > 0.0 else 0)) * (grid_nx * grid_ny + 1)
+            while go:
+                c = rows + iy * grid_nx + ix
                 for k in range(cell_start[c], cell_start[c + 1]):
                     e = cell_edges[k]
-                    if tested[e] == j:  # a long wall is listed in every cell it crosses
+                    if tested[e] >= j:  # listed near the camera, or a long wall seen before
                         continue
                     tested[e] = j
-                    t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e)
+                    t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e, True)
                     if t > 0.0:
                         best_t = t
                         best_e = e
@@ -545,14 +691,6 @@ def _render_kernel(
                     if iy < 0 or iy >= grid_ny:
                         break
                     t_y += dt_y
-        for k in range(counts[j], counts[j + 1]):
-            e = listed[k]
-            t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e)
-            if t <= 0.0:
-                continue
-            best_t = t
-            best_e = e
-            best_lam = lam
         wall_z = best_t
         ncx = 0.0
         ncz = -1.0
