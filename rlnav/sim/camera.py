@@ -452,6 +452,37 @@ def _nearer_hit(
     return t, lam
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _out_of_box(
+    t_out: float,
+    i_a: int,
+    n_a: int,
+    step_a: int,
+    dt_a: float,
+    i_b: int,
+    n_b: int,
+    step_b: int,
+    t_b: float,
+    dt_b: float,
+    cam_b: float,
+    d_b: float,
+    grid_b0: float,
+) -> tuple[int, float, int, float]:
+    """A grid walk's state where its ray leaves a box of cells, at ``t_out``, across the box's
+    side on axis a (``n_a`` grid lines in from the start cell ``i_a``): the cell and next
+    crossing on axis a, then on axis b. Its cell on axis b is the floor of the ray's point
+    there, kept within the box (``n_b`` lines at most); a rounding that puts it in the
+    neighbouring cell puts it where the ray passes within the edges' pad of the cells' corner."""
+    i_a += (n_a + 1) * step_a
+    t_a = t_out + dt_a
+    m = (math.floor((cam_b + t_out * d_b - grid_b0) / GRID_CELL_M) - i_b) * step_b
+    m = min(max(m, 0), n_b)
+    if m > 0:
+        i_b += m * step_b
+        t_b += m * dt_b
+    return i_a, t_a, i_b, t_b
+
+
 @numba.njit(cache=True, nogil=True)
 def _render_kernel(
     cam_x: float,
@@ -644,25 +675,14 @@ def _render_kernel(
             out_x = t_x + n_x * dt_x if n_x > 0 else t_x
             out_y = t_y + n_y * dt_y if n_y > 0 else t_y
             go = best_t >= min(out_x, out_y) - GRID_STOP_M
-            # the row (column) it is in where it leaves through a side (the floor of its point
-            # there: a rounding that puts it in the neighbouring cell puts it where the ray
-            # passes within the edges' pad of the cells' corner)
             if go and out_x < out_y:
-                ix += (n_x + 1) * step_x
-                t_x = out_x + dt_x
-                m = (math.floor((cam_y + out_x * dy - grid_y0) / GRID_CELL_M) - iy) * step_y
-                m = min(max(m, 0), n_y)
-                if m > 0:
-                    iy += m * step_y
-                    t_y += m * dt_y
+                ix, t_x, iy, t_y = _out_of_box(
+                    out_x, ix, n_x, step_x, dt_x, iy, n_y, step_y, t_y, dt_y, cam_y, dy, grid_y0
+                )
             elif go:
-                iy += (n_y + 1) * step_y
-                t_y = out_y + dt_y
-                m = (math.floor((cam_x + out_y * dx - grid_x0) / GRID_CELL_M) - ix) * step_x
-                m = min(max(m, 0), n_x)
-                if m > 0:
-                    ix += m * step_x
-                    t_x += m * dt_x
+                iy, t_y, ix, t_x = _out_of_box(
+                    out_y, iy, n_y, step_y, dt_y, ix, n_x, step_x, t_x, dt_x, cam_x, dx, grid_x0
+                )
             go = go and 0 <= ix < grid_nx and 0 <= iy < grid_ny
             rows = ((1 if dx > 0.0 else 0) + (2 if dy > 0.0 else 0)) * (grid_nx * grid_ny + 1)
             while go:
