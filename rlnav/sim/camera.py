@@ -561,14 +561,7 @@ def _render_kernel(
     # hold every edge of a cell) or, without the grid, every static edge; then the moving ones.
     near = n_cols  # the mark of a static edge listed near the camera, above every column
     tested = np.full(n_static if walk else 0, -1, np.int64)  # or the column that last tested it
-    n_near = 0
-    if walk:
-        for iy in range(ly0, ly1 + 1):
-            for ix in range(lx0, lx1 + 1):
-                for q in (0, N_QUADRANTS - 1):
-                    c = q * (grid_nx * grid_ny + 1) + iy * grid_nx + ix
-                    n_near += cell_start[c + 1] - cell_start[c]
-    candidates = np.empty(n_near + n_edges - (n_static if walk else 0), np.int64)
+    candidates = np.empty(n_edges, np.int64)  # each edge at most once
     n_candidates = 0
     if walk:
         for iy in range(ly0, ly1 + 1):
