@@ -626,11 +626,15 @@ def _render_kernel(
         for j in range(first[i], last[i] + 1):
             listed[fill[j]] = candidates[i]
             fill[j] += 1
-    # each column's wall: z-depth and camera-frame normal (x, z)
+    # Each column's nearest hit: its z-depth, edge (-1: none) and where along the edge. The
+    # search runs in passes over the columns (the listed edges, then the walks of the columns
+    # that need one, then the colours), each a short loop (measured faster than one loop
+    # doing all three per column).
     col_z = np.empty(n_cols, np.float64)
-    col_nx = np.empty(n_cols, np.float64)
-    col_nz = np.empty(n_cols, np.float64)
-    lut = np.empty((TEXTURE_SIZE, 3), np.uint8)  # a wall column's colour per texel row
+    col_e = np.empty(n_cols, np.int64)
+    col_lam = np.empty(n_cols, np.float64)
+    open_cols = np.empty(n_cols, np.int64)  # the columns that walk
+    n_open = 0
     for j in range(n_cols):
         # Ray direction d = forward + x * right, so the hit parameter t is the z-depth.
         dx = cos_h + xs[j] * sin_h
@@ -648,6 +652,9 @@ def _render_kernel(
             best_lam = lam
         # The column's hit is the nearest, ties going to the lower edge index, whatever the
         # order the edges were tested in; so the frame is the same bit for bit either way.
+        col_z[j] = best_t
+        col_e[j] = best_e
+        col_lam[j] = best_lam
         if walk and best_t < np.inf:
             hx = cam_x + best_t * dx
             hy = cam_y + best_t * dy
@@ -655,56 +662,76 @@ def _render_kernel(
         else:
             go = walk
         if go:
-            # Walk the grid cells the ray crosses after the near box, nearest first, until its
-            # nearest hit is before the next cell: the DDA's state where it leaves the box.
-            ix = start_ix
-            iy = start_iy
-            step_x = 1 if dx > 0.0 else -1
-            step_y = 1 if dy > 0.0 else -1
-            t_x, dt_x = _grid_crossings(dx, ix, grid_x0, cam_x)
-            t_y, dt_y = _grid_crossings(dy, iy, grid_y0, cam_y)
-            n_x = lx1 - ix if dx > 0.0 else ix - lx0  # grid lines it crosses in the box
-            n_y = ly1 - iy if dy > 0.0 else iy - ly0
-            out_x = t_x + n_x * dt_x if n_x > 0 else t_x
-            out_y = t_y + n_y * dt_y if n_y > 0 else t_y
-            go = best_t >= min(out_x, out_y) - GRID_STOP_M
-            if go and out_x < out_y:
-                ix, t_x, iy, t_y = _out_of_box(
-                    out_x, ix, n_x, step_x, dt_x, iy, n_y, step_y, t_y, dt_y, cam_y, dy, grid_y0
-                )
-            elif go:
-                iy, t_y, ix, t_x = _out_of_box(
-                    out_y, iy, n_y, step_y, dt_y, ix, n_x, step_x, t_x, dt_x, cam_x, dx, grid_x0
-                )
-            go = go and 0 <= ix < grid_nx and 0 <= iy < grid_ny
-            rows = ((1 if dx > 0.0 else 0) + (2 if dy > 0.0 else 0)) * (grid_nx * grid_ny + 1)
-            while go:
-                c = rows + iy * grid_nx + ix
-                for k in range(cell_start[c], cell_start[c + 1]):
-                    e = cell_edges[k]
-                    if tested[e] >= j:  # listed near the camera, or a long wall seen before
-                        continue
-                    tested[e] = j
-                    t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e, True)
-                    if t > 0.0:
-                        best_t = t
-                        best_e = e
-                        best_lam = lam
-                if t_x < t_y:
-                    if best_t < t_x - GRID_STOP_M:
-                        break
-                    ix += step_x
-                    if ix < 0 or ix >= grid_nx:
-                        break
-                    t_x += dt_x
-                else:
-                    if best_t < t_y - GRID_STOP_M:
-                        break
-                    iy += step_y
-                    if iy < 0 or iy >= grid_ny:
-                        break
-                    t_y += dt_y
-        wall_z = best_t
+            open_cols[n_open] = j
+            n_open += 1
+    for o in range(n_open):
+        # Walk the grid cells the ray crosses after the near box, nearest first, until its
+        # nearest hit is before the next cell: the DDA's state where it leaves the box.
+        j = open_cols[o]
+        dx = cos_h + xs[j] * sin_h
+        dy = sin_h - xs[j] * cos_h
+        best_t = col_z[j]
+        best_e = col_e[j]
+        best_lam = col_lam[j]
+        ix = start_ix
+        iy = start_iy
+        step_x = 1 if dx > 0.0 else -1
+        step_y = 1 if dy > 0.0 else -1
+        t_x, dt_x = _grid_crossings(dx, ix, grid_x0, cam_x)
+        t_y, dt_y = _grid_crossings(dy, iy, grid_y0, cam_y)
+        n_x = lx1 - ix if dx > 0.0 else ix - lx0  # grid lines it crosses in the box
+        n_y = ly1 - iy if dy > 0.0 else iy - ly0
+        out_x = t_x + n_x * dt_x if n_x > 0 else t_x
+        out_y = t_y + n_y * dt_y if n_y > 0 else t_y
+        go = best_t >= min(out_x, out_y) - GRID_STOP_M
+        if go and out_x < out_y:
+            ix, t_x, iy, t_y = _out_of_box(
+                out_x, ix, n_x, step_x, dt_x, iy, n_y, step_y, t_y, dt_y, cam_y, dy, grid_y0
+            )
+        elif go:
+            iy, t_y, ix, t_x = _out_of_box(
+                out_y, iy, n_y, step_y, dt_y, ix, n_x, step_x, t_x, dt_x, cam_x, dx, grid_x0
+            )
+        go = go and 0 <= ix < grid_nx and 0 <= iy < grid_ny
+        rows = ((1 if dx > 0.0 else 0) + (2 if dy > 0.0 else 0)) * (grid_nx * grid_ny + 1)
+        while go:
+            c = rows + iy * grid_nx + ix
+            for k in range(cell_start[c], cell_start[c + 1]):
+                e = cell_edges[k]
+                if tested[e] >= j:  # listed near the camera, or a long wall seen before
+                    continue
+                tested[e] = j
+                t, lam = _nearer_hit(edges, e, cam_x, cam_y, dx, dy, best_t, best_e, True)
+                if t > 0.0:
+                    best_t = t
+                    best_e = e
+                    best_lam = lam
+            if t_x < t_y:
+                if best_t < t_x - GRID_STOP_M:
+                    break
+                ix += step_x
+                if ix < 0 or ix >= grid_nx:
+                    break
+                t_x += dt_x
+            else:
+                if best_t < t_y - GRID_STOP_M:
+                    break
+                iy += step_y
+                if iy < 0 or iy >= grid_ny:
+                    break
+                t_y += dt_y
+        col_z[j] = best_t
+        col_e[j] = best_e
+        col_lam[j] = best_lam
+    # each column's wall: camera-frame normal (x, z) and colours
+    col_nx = np.empty(n_cols, np.float64)
+    col_nz = np.empty(n_cols, np.float64)
+    lut = np.empty((TEXTURE_SIZE, 3), np.uint8)  # a wall column's colour per texel row
+    for j in range(n_cols):
+        dx = cos_h + xs[j] * sin_h
+        dy = sin_h - xs[j] * cos_h
+        wall_z = col_z[j]
+        best_e = col_e[j]
         ncx = 0.0
         ncz = -1.0
         wall_light = ambient
@@ -722,9 +749,8 @@ def _render_kernel(
             ncx = nx * sin_h - ny * cos_h
             ncz = nx * cos_h + ny * sin_h
             wall_light = ambient + (1.0 - ambient) * max(0.0, -(nx * light[0] + ny * light[1]))
-            tu = texture_u[best_e, 0] + texture_u[best_e, 1] * best_lam
+            tu = texture_u[best_e, 0] + texture_u[best_e, 1] * col_lam[j]
             surface = surfaces[best_e]
-        col_z[j] = wall_z
         col_nx[j] = ncx
         col_nz[j] = ncz
         if not want_rgb:
