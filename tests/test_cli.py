@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import cv2
+import numpy as np
 import pytest
 
 from rlnav.cli import main
@@ -115,6 +116,19 @@ def test_bench_env_smoke(capsys) -> None:
     assert "render 64x80" in out and "env step" in out
 
 
+def test_median_interval_brackets_the_median_and_narrows_with_more_pairs() -> None:
+    from rlnav.bench.stages import median_interval
+
+    rng = np.random.default_rng(1)
+    few, many = rng.normal(1.0, 0.05, 8), rng.normal(1.0, 0.05, 400)
+    low, high = median_interval(few)
+    assert low <= np.median(few) <= high
+    low_many, high_many = median_interval(many)
+    assert low_many < 1.0 < high_many and high_many - low_many < (high - low) / 2
+    assert median_interval([0.97] * 5) == (0.97, 0.97)
+    assert median_interval(few) == (low, high)  # seeded: the same interval every time
+
+
 def test_a_bench_record_is_written_with_its_markdown_table(tmp_path, capsys) -> None:
     """``--out NAME.json`` writes NAME.md beside it, holding the JSON's medians and passes
     (what the docs include); ``rlnav bench table`` rewrites it from the JSON alone."""
@@ -137,6 +151,14 @@ def test_a_bench_record_is_written_with_its_markdown_table(tmp_path, capsys) -> 
     assert set(edges) == {"corridor worlds", "building worlds", "8x8-room building worlds"}
     assert edges["8x8-room building worlds"] > 4 * edges["building worlds"]
     assert edges["building worlds"] > 4 * edges["corridor worlds"]
+    # a building frame's rate against a corridor frame's, from pairs of passes: 8 pairs a
+    # repeat, the median inside its bootstrap interval, both in the table
+    paired = record["results"]["building / corridor worlds frame rate, 64x80 (paired passes)"]
+    assert len(paired["values"]) == 16 and paired["unit"] == "ratio"
+    ratio = record["ratio_render_building_vs_corridor"]
+    assert ratio["median"] == paired["median"] and ratio["low"] <= ratio["median"] <= ratio["high"]
+    assert min(paired["values"]) <= ratio["low"] and ratio["high"] <= max(paired["values"])
+    assert f"| ratio render building vs corridor: median | {paired['median']:.3g} |" in table
     (tmp_path / "env.md").unlink()
     assert main(["bench", "table", str(out)]) == 0
     assert (tmp_path / "env.md").read_text() == table

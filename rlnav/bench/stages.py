@@ -28,6 +28,7 @@ from rlnav.world.config import FamilyConfig, load_family
 from rlnav.world.families import generate_world
 
 BENCH_FAMILIES = ("corridor", "office", "clutter")
+PAIRED_BUILDING_RATIO = "building / corridor worlds frame rate, 64x80 (paired passes)"
 BENCH_SEEDS = (0, 1, 2, 3)
 
 
@@ -42,6 +43,24 @@ class Measurement:
     @property
     def median(self) -> float:
         return float(np.median(self.values))
+
+
+def median_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
+    """The ``confidence`` percentile-bootstrap interval of the median of ``values`` (scipy's
+    bootstrap, 9,999 resamples, seeded): (low, high)."""
+    from scipy.stats import bootstrap
+
+    if len(values) < 2:
+        return float(values[0]), float(values[0])
+    res = bootstrap(
+        (np.asarray(values, dtype=np.float64),),
+        np.median,
+        confidence_level=confidence,
+        n_resamples=9999,
+        method="percentile",
+        rng=np.random.default_rng(0),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def _rate(fn: Callable[[], int], seconds: float) -> float:
@@ -63,6 +82,27 @@ def family_render_rate(
     """A pass rendering RGB + depth + normals from poses along the routes of one family's
     bench worlds (a name or a config), and their mean number of wall edges."""
     return _render_pass((family,), height, width, seconds)
+
+
+def paired_render_ratio(
+    numerator: str | FamilyConfig, denominator: str | FamilyConfig, pairs: int, seconds: float
+) -> list[float]:
+    """The 64x80 frame rate of ``numerator``'s bench worlds over ``denominator``'s, once per
+    pair of ``seconds``-long passes run back to back (which goes first alternates): a ratio
+    the machine's drift between passes, which moves single rates by several percent, barely
+    moves. The poses are :func:`family_render_rate`'s."""
+    top, _ = family_render_rate(numerator, 64, 80, seconds)
+    bottom, _ = family_render_rate(denominator, 64, 80, seconds)
+    ratios = []
+    for i in range(pairs):
+        if i % 2:
+            a = top()
+            b = bottom()
+        else:
+            b = bottom()
+            a = top()
+        ratios.append(a / b)
+    return ratios
 
 
 def large_building() -> FamilyConfig:
@@ -224,6 +264,9 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
         for _ in range(repeats):
             for name, (_, fn) in passes.items():
                 results[name].values.append(fn())
+        # whether a large world's frame keeps a small one's rate, timed in pairs of passes
+        paired = paired_render_ratio("building", "corridor", 8 * repeats, seconds / 8)
+    results[PAIRED_BUILDING_RATIO] = Measurement(PAIRED_BUILDING_RATIO, "ratio", paired)
     return list(results.values())
 
 

@@ -22,7 +22,7 @@ def _write_if_asked(
 
 
 def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench.stages import bench_env
+    from rlnav.bench.stages import PAIRED_BUILDING_RATIO, bench_env, median_interval
 
     console.print(
         f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, one process "
@@ -39,7 +39,17 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
         console.print(
             f"ratio rlnav 120x160 render / ViZDoom 160x120 rgb+depth: {ratio:.2f} (target >= 1.0)"
         )
-    _write_if_asked(args, results, {"ratio_render_120x160_vs_vizdoom": ratio}, console)
+    paired = results[PAIRED_BUILDING_RATIO]
+    low, high = median_interval(paired.values)
+    console.print(
+        f"building / corridor worlds frame rate (64x80, {len(paired.values)} paired passes): "
+        f"median {paired.median:.3f}, 95% interval {low:.3f} to {high:.3f} (target >= 1.0)"
+    )
+    extra = {
+        "ratio_render_120x160_vs_vizdoom": ratio,
+        "ratio_render_building_vs_corridor": {"median": paired.median, "low": low, "high": high},
+    }
+    _write_if_asked(args, results, extra, console)
     return 0
 
 

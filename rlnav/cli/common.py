@@ -46,7 +46,8 @@ def print_measurements(title: str, results: dict, console: Console, fmt: str = "
     for col in ("benchmark", "median", "range", "unit"):
         table.add_column(col)
     for m in results.values():
-        f = ",.1f" if m.unit.startswith("ms") else fmt  # milliseconds need their decimal
+        # milliseconds need their decimal, ratios three
+        f = ",.1f" if m.unit.startswith("ms") else ".3f" if m.unit == "ratio" else fmt
         table.add_row(m.name, f"{m.median:{f}}", f"{min(m.values):{f}}-{max(m.values):{f}}", m.unit)
     console.print(table)
 
