@@ -14,6 +14,7 @@ import pytest
 
 from rlnav.world import families as F
 from rlnav.world import load_family
+from rlnav.world import passability as P
 from rlnav.world.appearance import random_appearance
 from rlnav.world.geometry import polygon_clear_of_route, polygon_inside_rect
 from rlnav.world.passability import check_passable, is_passable
@@ -132,7 +133,7 @@ def test_erosion_shortcut_gives_the_planners_verdict() -> None:
     layouts before the passability check (so impassable ones too), for several disc sizes."""
     look = random_appearance(np.random.default_rng(0), True)
     verdicts = []
-    for family in ("corridor", "office", "clutter"):
+    for family in ("corridor", "office", "clutter", "building"):
         params, key = load_family(family).params, zlib.crc32(family.encode())
         for seed in range(12):
             try:
@@ -153,3 +154,17 @@ def test_erosion_shortcut_gives_the_planners_verdict() -> None:
                 assert is_passable(world, radius, resolution) == verdict
                 verdicts.append(verdict)
     assert 0 < sum(verdicts) < len(verdicts)  # both answers were asked for
+
+
+def test_a_route_of_safe_cells_is_connected_unless_a_diagonal_step_is_pinched() -> None:
+    """``is_passable`` skips the labelling when the route's cells join up on their own: each
+    beside the one before, or diagonal to it with a safe cell between; a pinched diagonal (both
+    cells between unsafe) or a jump says nothing, and the labelling decides."""
+    safe = np.zeros((3, 4), np.uint8)
+    safe[0, 0] = safe[1, 1] = safe[1, 2] = safe[2, 2] = 1
+    r, c = np.array([0, 1, 1, 2, 2]), np.array([0, 1, 2, 2, 2])
+    assert not P._chain_connected(safe, r, c)  # (0, 0) -> (1, 1): both (0, 1) and (1, 0) unsafe
+    safe[1, 0] = 1
+    assert P._chain_connected(safe, r, c)
+    assert not P._chain_connected(safe, np.array([0, 2]), np.array([0, 0]))  # a jump
+    assert P._chain_connected(safe, np.array([2]), np.array([2]))  # one cell

@@ -65,8 +65,12 @@ class Simulator:
         self.collided = False
         self.space = pymunk.Space()
         static = self.space.static_body
-        for poly in world.obstacles:
-            self._add_obstacle(pymunk.Poly(static, poly.tolist()))
+        obstacle_filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
+        shapes = [pymunk.Poly(static, poly.tolist()) for poly in world.obstacles]
+        for shape in shapes:
+            shape.collision_type = OBSTACLE
+            shape.filter = obstacle_filter
+        self.space.add(*shapes)  # in one call, in the same order as one by one
         self.movers: list[pymunk.Body] = []
         for m in world.moving:
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)

@@ -101,7 +101,11 @@ def is_passable(
     safe = np.ones_like(free)
     for element in _disc_rectangles(float(radius + resolution * 1.5), resolution):
         cv2.bitwise_and(safe, cv2.erode(free, element), dst=safe)
-    return _route_passable(world, safe, origin, resolution)[0]
+    r, c = _route_cells(world, safe.shape, origin, resolution)
+    if not safe[r, c].all():
+        return False
+    # the centreline's cells, all safe, join its start to its end: connected without labelling
+    return _chain_connected(safe, r, c) or _route_passable(world, safe, origin, resolution)[0]
 
 
 @lru_cache(maxsize=8)
@@ -125,18 +129,36 @@ def _disc_rectangles(distance: float, resolution: float) -> tuple[np.ndarray, ..
     return tuple(elements)
 
 
+def _route_cells(
+    world: World, shape: tuple[int, ...], origin: np.ndarray, resolution: float
+) -> tuple[np.ndarray, np.ndarray]:
+    # rows and columns of the cells of the route's samples, every half cell along it and its end
+    route = world.route
+    samples = route.point_at(np.arange(0.0, route.length, resolution / 2))
+    samples = np.concatenate([samples, route.points[-1:]])
+    idx = np.floor((samples - origin) / resolution).astype(int)
+    return np.clip(idx[:, 1], 0, shape[0] - 1), np.clip(idx[:, 0], 0, shape[1] - 1)
+
+
+def _chain_connected(safe: np.ndarray, r: np.ndarray, c: np.ndarray) -> bool:
+    """Whether the cells ``(r, c)`` (each safe) form a 4-connected chain through safe cells:
+    each the same as the one before or beside it, or diagonal to it with one of the two cells
+    between them safe. Then the first and last are in one 4-connected region; False says
+    nothing (a diagonal step with both cells between them unsafe may still be joined round)."""
+    dr, dc = np.abs(np.diff(r)), np.abs(np.diff(c))
+    if (dr > 1).any() or (dc > 1).any():
+        return False
+    diagonal = np.flatnonzero((dr == 1) & (dc == 1))
+    return bool((safe[r[diagonal], c[diagonal + 1]] | safe[r[diagonal + 1], c[diagonal]]).all())
+
+
 def _route_passable(
     world: World, safe: np.ndarray, origin: np.ndarray, resolution: float
 ) -> tuple[bool, bool, np.ndarray, np.ndarray]:
     # (passable, connected, rows, cols of the route's samples) on the safe cells (uint8 0/1)
     # 4-connected components, as scipy.ndimage.label's default structure (OpenCV's is faster).
     _, labels = cv2.connectedComponents(safe, connectivity=4)
-    route = world.route
-    samples = route.point_at(np.arange(0.0, route.length, resolution / 2))
-    samples = np.concatenate([samples, route.points[-1:]])
-    idx = np.floor((samples - origin) / resolution).astype(int)
-    r = np.clip(idx[:, 1], 0, safe.shape[0] - 1)
-    c = np.clip(idx[:, 0], 0, safe.shape[1] - 1)
+    r, c = _route_cells(world, safe.shape, origin, resolution)
     start_label, end_label = labels[r[0], c[0]], labels[r[-1], c[-1]]
     connected = bool(start_label != 0 and start_label == end_label)
     return connected and bool(safe[r, c].all()), connected, r, c
