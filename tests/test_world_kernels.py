@@ -156,7 +156,9 @@ def test_erosion_shortcut_gives_the_planners_verdict() -> None:
     assert 0 < sum(verdicts) < len(verdicts)  # both answers were asked for
 
 
-def test_a_route_of_safe_cells_is_connected_unless_a_diagonal_step_is_pinched() -> None:
+def test_a_route_of_safe_cells_is_connected_unless_a_diagonal_step_is_pinched(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """``is_passable`` skips the labelling when the route's cells join up on their own: each
     beside the one before, or diagonal to it with a safe cell between; a pinched diagonal (both
     cells between unsafe) or a jump says nothing, and the labelling decides."""
@@ -168,3 +170,11 @@ def test_a_route_of_safe_cells_is_connected_unless_a_diagonal_step_is_pinched() 
     assert P._chain_connected(safe, r, c)
     assert not P._chain_connected(safe, np.array([0, 2]), np.array([0, 0]))  # a jump
     assert P._chain_connected(safe, np.array([2]), np.array([2]))  # one cell
+    # where the chain says nothing, the labelling gives the planner's verdict
+    worlds = [F.generate_world(load_family(f), 3) for f in ("corridor", "building")]
+    monkeypatch.setattr(P, "_chain_connected", lambda *args: False)
+    for world in worlds:
+        for radius in (0.26, 0.9):
+            assert is_passable(world, radius) == check_passable(world, radius).passable
+    assert all(is_passable(w) for w in worlds)  # generated passable, labelled passable
+    assert not is_passable(worlds[1], 0.9)  # a building's 0.78 m doors stop a 1.8 m disc

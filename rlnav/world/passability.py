@@ -105,7 +105,7 @@ def is_passable(
     if not safe[r, c].all():
         return False
     # the centreline's cells, all safe, join its start to its end: connected without labelling
-    return _chain_connected(safe, r, c) or _route_passable(world, safe, origin, resolution)[0]
+    return _chain_connected(safe, r, c) or _route_passable(safe, r, c)[0]
 
 
 @lru_cache(maxsize=8)
@@ -152,16 +152,13 @@ def _chain_connected(safe: np.ndarray, r: np.ndarray, c: np.ndarray) -> bool:
     return bool((safe[r[diagonal], c[diagonal + 1]] | safe[r[diagonal + 1], c[diagonal]]).all())
 
 
-def _route_passable(
-    world: World, safe: np.ndarray, origin: np.ndarray, resolution: float
-) -> tuple[bool, bool, np.ndarray, np.ndarray]:
-    # (passable, connected, rows, cols of the route's samples) on the safe cells (uint8 0/1)
+def _route_passable(safe: np.ndarray, r: np.ndarray, c: np.ndarray) -> tuple[bool, bool]:
+    # (passable, connected) on the safe cells (uint8 0/1) for the route's cells (r, c):
     # 4-connected components, as scipy.ndimage.label's default structure (OpenCV's is faster).
     _, labels = cv2.connectedComponents(safe, connectivity=4)
-    r, c = _route_cells(world, safe.shape, origin, resolution)
     start_label, end_label = labels[r[0], c[0]], labels[r[-1], c[-1]]
     connected = bool(start_label != 0 and start_label == end_label)
-    return connected and bool(safe[r, c].all()), connected, r, c
+    return connected and bool(safe[r, c].all()), connected
 
 
 def check_passable(
@@ -171,7 +168,8 @@ def check_passable(
     cells, origin = _distance_cells(world, resolution)
     # A cell is safe when the disc centred anywhere in it cannot touch an obstacle cell.
     safe = cells > _cells_at_most(radius + resolution * 1.5, resolution)
-    passable, connected, r, c = _route_passable(world, safe.view(np.uint8), origin, resolution)
+    r, c = _route_cells(world, safe.shape, origin, resolution)
+    passable, connected = _route_passable(safe.view(np.uint8), r, c)
     # the float64 grid's minimum: the map from cells to metres is monotone
     clearance = float(cells[r, c].min()) * resolution - radius - resolution
     return Passability(passable=passable, connected=connected, min_route_clearance_m=clearance)
