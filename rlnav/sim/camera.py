@@ -453,6 +453,21 @@ def _nearer_hit(
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _next_cell(
+    i: int, t: float, step: int, dt: float, n: int, best_t: float
+) -> tuple[int, float, bool]:
+    """A grid walk's step across its next grid line on one axis (at ray parameter ``t``, cell
+    ``i`` of ``n`` on that axis): the next cell and crossing, and whether to go on (not when
+    the nearest hit, at ``best_t``, is before the line, nor past the grid's last cell)."""
+    if best_t < t - GRID_STOP_M:
+        return i, t, False
+    i += step
+    if i < 0 or i >= n:
+        return i, t, False
+    return i, t + dt, True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _out_of_box(
     t_out: float,
     i_a: int,
@@ -707,19 +722,9 @@ def _render_kernel(
                     best_e = e
                     best_lam = lam
             if t_x < t_y:
-                if best_t < t_x - GRID_STOP_M:
-                    break
-                ix += step_x
-                if ix < 0 or ix >= grid_nx:
-                    break
-                t_x += dt_x
+                ix, t_x, go = _next_cell(ix, t_x, step_x, dt_x, grid_nx, best_t)
             else:
-                if best_t < t_y - GRID_STOP_M:
-                    break
-                iy += step_y
-                if iy < 0 or iy >= grid_ny:
-                    break
-                t_y += dt_y
+                iy, t_y, go = _next_cell(iy, t_y, step_y, dt_y, grid_ny, best_t)
         col_z[j] = best_t
         col_e[j] = best_e
         col_lam[j] = best_lam
