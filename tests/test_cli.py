@@ -116,17 +116,44 @@ def test_bench_env_smoke(capsys) -> None:
     assert "render 64x80" in out and "env step" in out
 
 
-def test_median_interval_brackets_the_median_and_narrows_with_more_pairs() -> None:
-    from rlnav.bench.stages import median_interval
+def test_nested_median_interval_brackets_the_median_and_narrows_with_more_pairs() -> None:
+    from rlnav.bench.stages import nested_median_interval
 
     rng = np.random.default_rng(1)
     few, many = rng.normal(1.0, 0.05, 8), rng.normal(1.0, 0.05, 400)
-    low, high = median_interval(few)
+    low, high = nested_median_interval(few, 8)  # one group: the ordinary bootstrap
     assert low <= np.median(few) <= high
-    low_many, high_many = median_interval(many)
+    low_many, high_many = nested_median_interval(many, 8)
     assert low_many < 1.0 < high_many and high_many - low_many < (high - low) / 2
-    assert median_interval([0.97] * 5) == (0.97, 0.97)
-    assert median_interval(few) == (low, high)  # seeded: the same interval every time
+    assert nested_median_interval([0.97] * 16, 8) == (0.97, 0.97)
+    assert nested_median_interval(few, 8) == (low, high)  # seeded: the same interval every time
+    with pytest.raises(ValueError, match="12 values do not make groups of 8"):
+        nested_median_interval(many[:12], 8)
+
+
+def test_nested_median_interval_widens_with_what_differs_between_groups() -> None:
+    """Ten processes whose pairs agree closely within each but whose levels differ: the
+    interval over processes and pairs is over twice the one that takes the 80 pairs as
+    independent (one group), and it still brackets the median."""
+    from rlnav.bench.stages import nested_median_interval
+
+    rng = np.random.default_rng(2)
+    levels = rng.normal(1.0, 0.03, 10)
+    values = (levels[:, None] + rng.normal(0.0, 0.002, (10, 8))).ravel()
+    low, high = nested_median_interval(values, 8)
+    low_iid, high_iid = nested_median_interval(values, 80)
+    assert low <= np.median(values) <= high
+    assert high - low > 2 * (high_iid - low_iid)
+
+
+def test_in_fresh_process_runs_in_a_new_interpreter_each_time() -> None:
+    import os
+
+    from rlnav.bench.render import in_fresh_process
+
+    pids = {in_fresh_process(os.getpid) for _ in range(2)}
+    assert len(pids) == 2 and os.getpid() not in pids
+    assert in_fresh_process(divmod, 7, 2) == (3, 1)
 
 
 def test_a_bench_record_is_written_with_its_markdown_table(tmp_path, capsys) -> None:
@@ -151,11 +178,12 @@ def test_a_bench_record_is_written_with_its_markdown_table(tmp_path, capsys) -> 
     assert set(edges) == {"corridor worlds", "building worlds", "8x8-room building worlds"}
     assert edges["8x8-room building worlds"] > 4 * edges["building worlds"]
     assert edges["building worlds"] > 4 * edges["corridor worlds"]
-    # a building frame's rate against a corridor frame's, from pairs of passes: 8 pairs a
-    # repeat, the median inside its bootstrap interval, both in the table
+    # a building frame's rate against a corridor frame's, from pairs of passes: two fresh
+    # processes of 8 pairs a repeat, the median inside its bootstrap interval, both in the table
     paired = record["results"]["building / corridor worlds frame rate, 64x80 (paired passes)"]
-    assert len(paired["values"]) == 16 and paired["unit"] == "ratio"
+    assert len(paired["values"]) == 32 and paired["unit"] == "ratio"
     ratio = record["ratio_render_building_vs_corridor"]
+    assert ratio["processes"] == 4
     assert ratio["median"] == paired["median"] and ratio["low"] <= ratio["median"] <= ratio["high"]
     assert min(paired["values"]) <= ratio["low"] and ratio["high"] <= max(paired["values"])
     assert f"| ratio render building vs corridor: median | {paired['median']:.3g} |" in table

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import dataclasses
 import functools
 import math
 import os
@@ -22,14 +21,24 @@ import numpy as np
 import torch
 
 from rlnav.agents.base import Policy
+from rlnav.bench.render import (
+    BENCH_FAMILIES,
+    family_render_rate,
+    in_fresh_process,
+    large_building,
+    paired_render_ratio,
+    render_rate,
+    timed_rate,
+)
 from rlnav.sim.camera import Camera, CameraSpec, Scene
 from rlnav.sim.env import NavEnv
-from rlnav.world.config import FamilyConfig, load_family
+from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
 
-BENCH_FAMILIES = ("corridor", "office", "clutter")
 PAIRED_BUILDING_RATIO = "building / corridor worlds frame rate, 64x80 (paired passes)"
-BENCH_SEEDS = (0, 1, 2, 3)
+# building / corridor pairs: each repeat's from two fresh processes of eight pairs each
+PAIRED_PROCESSES_PER_REPEAT = 2
+PAIRS_PER_PROCESS = 8
 
 
 @dataclass
@@ -45,98 +54,30 @@ class Measurement:
         return float(np.median(self.values))
 
 
-def median_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
-    """The ``confidence`` percentile-bootstrap interval of the median of ``values`` (scipy's
-    bootstrap, 9,999 resamples, seeded): (low, high)."""
-    from scipy.stats import bootstrap
-
-    if len(values) < 2:
-        return float(values[0]), float(values[0])
-    res = bootstrap(
-        (np.asarray(values, dtype=np.float64),),
-        np.median,
-        confidence_level=confidence,
-        n_resamples=9999,
-        method="percentile",
-        rng=np.random.default_rng(0),
-    )
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
-
-
-def _rate(fn: Callable[[], int], seconds: float) -> float:
-    """Calls ``fn`` (which returns how many items it did) for about ``seconds``; items/s."""
-    done, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        done += fn()
-    return done / (time.perf_counter() - start)
-
-
-def render_rate(height: int, width: int, seconds: float = 1.0) -> Callable[[], float]:
-    """A pass that renders RGB + depth + normals from poses along routes of several worlds."""
-    return _render_pass(BENCH_FAMILIES, height, width, seconds)[0]
-
-
-def family_render_rate(
-    family: str | FamilyConfig, height: int, width: int, seconds: float = 1.0
-) -> tuple[Callable[[], float], float]:
-    """A pass rendering RGB + depth + normals from poses along the routes of one family's
-    bench worlds (a name or a config), and their mean number of wall edges."""
-    return _render_pass((family,), height, width, seconds)
-
-
-def paired_render_ratio(
-    numerator: str | FamilyConfig, denominator: str | FamilyConfig, pairs: int, seconds: float
-) -> list[float]:
-    """The 64x80 frame rate of ``numerator``'s bench worlds over ``denominator``'s, once per
-    pair of ``seconds``-long passes run back to back (which goes first alternates): a ratio
-    the machine's drift between passes, which moves single rates by several percent, barely
-    moves. The poses are :func:`family_render_rate`'s."""
-    top, _ = family_render_rate(numerator, 64, 80, seconds)
-    bottom, _ = family_render_rate(denominator, 64, 80, seconds)
-    ratios = []
-    for i in range(pairs):
-        if i % 2:
-            a = top()
-            b = bottom()
-        else:
-            b = bottom()
-            a = top()
-        ratios.append(a / b)
-    return ratios
-
-
-def large_building() -> FamilyConfig:
-    """The building family at its largest floor, 8 x 8 rooms (about 1,900 wall edges, five
-    times a default building's): what a frame costs as a world grows."""
-    config = load_family("building")
-    params = dataclasses.replace(config.params, room_columns=(8, 8), room_rows=(8, 8))
-    return dataclasses.replace(config, params=params)
-
-
-def _render_pass(
-    families: Sequence[str | FamilyConfig], height: int, width: int, seconds: float
-) -> tuple[Callable[[], float], float]:
-    # 8 poses along the first 60 m of each bench world's route (a building's first lap), and the
-    # worlds' mean edge count
-    cam = Camera(CameraSpec(height=height, width=width))
-    jobs, edges = [], []
-    for family in families:
-        config = load_family(family) if isinstance(family, str) else family
-        for seed in BENCH_SEEDS:
-            world = generate_world(config, seed)
-            scene, length = Scene(world), min(world.route.length, 60.0)
-            edges.append(len(world.edges))
-            for s in np.linspace(0.0, length * 0.9, 8):
-                p = world.route.point_at(s)
-                jobs.append((scene, np.array([p[0], p[1], world.route.heading_at(float(s))])))
-    cam.render(*jobs[0])
-
-    def batch() -> int:
-        for scene, pose in jobs:
-            cam.render(scene, pose)
-        return len(jobs)
-
-    return (lambda: _rate(batch, seconds)), float(np.mean(edges))
+def nested_median_interval(
+    values: Sequence[float],
+    group_size: int,
+    confidence: float = 0.95,
+    n_resamples: int = 9999,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """The ``confidence`` percentile interval of the median of ``values``, which come in
+    consecutive groups of ``group_size`` (each group one process's): a two-stage bootstrap
+    that draws the groups with replacement, then each drawn group's values with replacement,
+    so that what differs between processes widens the interval as well as what differs within
+    one. ``n_resamples`` replicates from ``seed``: (low, high)."""
+    v = np.asarray(values, dtype=np.float64)
+    if group_size < 1 or len(v) == 0 or len(v) % group_size:
+        raise ValueError(f"{len(v)} values do not make groups of {group_size}")
+    v = v.reshape(-1, group_size)
+    n_groups = len(v)
+    rng = np.random.default_rng(seed)
+    groups = rng.integers(n_groups, size=(n_resamples, n_groups, 1))
+    members = rng.integers(group_size, size=(n_resamples, n_groups, group_size))
+    replicates = np.median(v[groups, members].reshape(n_resamples, -1), axis=1)
+    alpha = (1.0 - confidence) / 2
+    low, high = np.quantile(replicates, [alpha, 1.0 - alpha])
+    return float(low), float(high)
 
 
 def env_step_rate(seconds: float = 1.0, size: tuple[int, int] = (64, 80)) -> Callable[[], float]:
@@ -161,7 +102,7 @@ def env_step_rate(seconds: float = 1.0, size: tuple[int, int] = (64, 80)) -> Cal
                 env.reset(options={"world_seed": seeds[state["i"]]})
         return 100
 
-    return lambda: _rate(batch, seconds)
+    return lambda: timed_rate(batch, seconds)
 
 
 def fresh_world_step_rate(
@@ -180,7 +121,7 @@ def fresh_world_step_rate(
                 env.reset()
         return 50
 
-    return lambda: _rate(batch, seconds)
+    return lambda: timed_rate(batch, seconds)
 
 
 def fresh_reset_ms(family: str, resets: int = 20) -> Callable[[], float]:
@@ -232,7 +173,7 @@ def vizdoom_rate(seconds: float = 1.0) -> Callable[[], float] | None:
             game.make_action(actions[int(rng.integers(3))])
         return 100
 
-    return lambda: _rate(batch, seconds)
+    return lambda: timed_rate(batch, seconds)
 
 
 def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
@@ -260,13 +201,18 @@ def bench_env(repeats: int = 3, seconds: float = 1.0) -> list[Measurement]:
     if doom is not None:
         passes["vizdoom basic 160x120 (rgb+depth)"] = ("frames/s", doom)
     results = {name: Measurement(name, unit, []) for name, (unit, _) in passes.items()}
+    # whether a large world's frame keeps a small one's rate: pairs of passes, in processes
+    # of their own spread over the run (see nested_median_interval)
+    paired = Measurement(PAIRED_BUILDING_RATIO, "ratio", [])
     with one_core():
         for _ in range(repeats):
             for name, (_, fn) in passes.items():
                 results[name].values.append(fn())
-        # whether a large world's frame keeps a small one's rate, timed in pairs of passes
-        paired = paired_render_ratio("building", "corridor", 8 * repeats, seconds / 8)
-    results[PAIRED_BUILDING_RATIO] = Measurement(PAIRED_BUILDING_RATIO, "ratio", paired)
+            for _ in range(PAIRED_PROCESSES_PER_REPEAT):
+                paired.values += in_fresh_process(
+                    paired_render_ratio, "building", "corridor", PAIRS_PER_PROCESS, seconds / 8
+                )
+    results[PAIRED_BUILDING_RATIO] = paired
     return list(results.values())
 
 
@@ -308,7 +254,7 @@ def label_rate(seconds: float = 1.0, batch: int = 64) -> Callable[[], float]:
         labeller(frames)
         return len(frames)
 
-    return lambda: _rate(one, seconds)
+    return lambda: timed_rate(one, seconds)
 
 
 def dataset_read_rate(root: str, seconds: float = 1.0, batch: int = 64) -> Callable[[], float]:
@@ -328,7 +274,7 @@ def dataset_read_rate(root: str, seconds: float = 1.0, batch: int = 64) -> Calla
                 np.asarray(ds.shards[s][f][rows])
         return len(idx)
 
-    return lambda: _rate(one, seconds)
+    return lambda: timed_rate(one, seconds)
 
 
 def bench_labels(repeats: int = 3, seconds: float = 1.0, frames: int = 1024) -> list[Measurement]:

@@ -22,7 +22,12 @@ def _write_if_asked(
 
 
 def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
-    from rlnav.bench.stages import PAIRED_BUILDING_RATIO, bench_env, median_interval
+    from rlnav.bench.stages import (
+        PAIRED_BUILDING_RATIO,
+        PAIRS_PER_PROCESS,
+        bench_env,
+        nested_median_interval,
+    )
 
     console.print(
         f"measuring: {args.repeats} interleaved passes of {args.seconds:g} s each, one process "
@@ -40,14 +45,21 @@ def _cmd_bench_env(args: argparse.Namespace, console: Console) -> int:
             f"ratio rlnav 120x160 render / ViZDoom 160x120 rgb+depth: {ratio:.2f} (target >= 1.0)"
         )
     paired = results[PAIRED_BUILDING_RATIO]
-    low, high = median_interval(paired.values)
+    low, high = nested_median_interval(paired.values, PAIRS_PER_PROCESS)
+    processes = len(paired.values) // PAIRS_PER_PROCESS
     console.print(
-        f"building / corridor worlds frame rate (64x80, {len(paired.values)} paired passes): "
-        f"median {paired.median:.3f}, 95% interval {low:.3f} to {high:.3f} (target >= 1.0)"
+        f"building / corridor worlds frame rate (64x80, {len(paired.values)} pairs of passes in "
+        f"{processes} fresh processes): median {paired.median:.3f}, 95% interval {low:.3f} to "
+        f"{high:.3f} over processes and pairs (target >= 1.0)"
     )
     extra = {
         "ratio_render_120x160_vs_vizdoom": ratio,
-        "ratio_render_building_vs_corridor": {"median": paired.median, "low": low, "high": high},
+        "ratio_render_building_vs_corridor": {
+            "median": paired.median,
+            "low": low,
+            "high": high,
+            "processes": processes,
+        },
     }
     _write_if_asked(args, results, extra, console)
     return 0
