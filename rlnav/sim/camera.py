@@ -580,15 +580,15 @@ def _render_kernel(
     n_candidates = 0
     if walk:
         for iy in range(ly0, ly1 + 1):
-            for ix in range(lx0, lx1 + 1):
-                for q in (0, N_QUADRANTS - 1):
-                    c = q * (grid_nx * grid_ny + 1) + iy * grid_nx + ix
-                    for k in range(cell_start[c], cell_start[c + 1]):
-                        e = cell_edges[k]
-                        if tested[e] != near:
-                            tested[e] = near
-                            candidates[n_candidates] = e
-                            n_candidates += 1
+            for q in (0, N_QUADRANTS - 1):
+                # the box's cells of grid row iy are consecutive rows of the lists: one run
+                c = q * (grid_nx * grid_ny + 1) + iy * grid_nx
+                for k in range(cell_start[c + lx0], cell_start[c + lx1 + 1]):
+                    e = cell_edges[k]
+                    if tested[e] != near:
+                        tested[e] = near
+                        candidates[n_candidates] = e
+                        n_candidates += 1
     for e in range(n_static if walk else 0, n_edges):
         candidates[n_candidates] = e
         n_candidates += 1
