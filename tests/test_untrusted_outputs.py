@@ -254,22 +254,28 @@ def test_a_pool_left_by_an_exception_cancels_its_queue_and_ends_its_workers() ->
     """``stopped_on_exit`` (rlnav eval's and rlnav suite's closed-loop pools): Ctrl-C or
     ``SIGTERM`` while tasks are queued cancels them and ends the workers; a plain ``with
     pool:`` ran every queued task first (the suite's 24,400 episodes) before it let go."""
+    import signal
     import time
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
     from multiprocessing import get_context
 
     from rlnav.core.process_env import stopped_on_exit
 
     pool = ProcessPoolExecutor(2, get_context("spawn"))
     with pytest.raises(KeyboardInterrupt), stopped_on_exit(pool):
-        futures = [pool.submit(time.sleep, 0.5) for _ in range(60)]  # 15 s of work
-        futures[0].result()
-        workers = list(pool._processes.values())
+        futures = [pool.submit(time.sleep, 60) for _ in range(40)]  # 20 minutes of work
+        workers = list(pool._processes.values())  # both started by the first two submits
         raise KeyboardInterrupt
+    start = time.monotonic()
     for w in workers:
         w.join(timeout=30)
-    assert not any(w.is_alive() for w in workers)
-    assert sum(f.cancelled() for f in futures) >= 50  # only the running ones were not
+    # ended by the signal, at once: a worker let go only by the pool's shutdown finishes the
+    # tasks already handed to it first (it exits 0, after a minute here)
+    assert len(workers) == 2 and [w.exitcode for w in workers] == [-signal.SIGTERM] * 2
+    assert time.monotonic() - start < 30
+    for f in futures:  # nothing ran to its end
+        assert f.cancelled() or isinstance(f.exception(timeout=30), BrokenProcessPool)
 
     pool = ProcessPoolExecutor(1, get_context("spawn"))
     with stopped_on_exit(pool):

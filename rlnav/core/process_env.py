@@ -101,9 +101,11 @@ def stopped_on_exit(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
     try:
         yield pool
     except BaseException:
+        # Python 3.14 has pool.terminate_workers(); 3.12's pool holds its processes here, and
+        # forgets them in shutdown(), so they are taken first
+        processes = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
-        # Python 3.14 has pool.terminate_workers(); 3.12's pool holds its processes here
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
+        for process in processes:
             process.terminate()
         raise
     pool.shutdown(wait=True)
