@@ -267,13 +267,14 @@ def test_a_pool_left_by_an_exception_cancels_its_queue_and_ends_its_workers() ->
         futures = [pool.submit(time.sleep, 60) for _ in range(40)]  # 20 minutes of work
         workers = list(pool._processes.values())  # both started by the first two submits
         raise KeyboardInterrupt
-    start = time.monotonic()
-    for w in workers:
-        w.join(timeout=30)
-    # ended by the signal, at once: a worker let go only by the pool's shutdown finishes the
-    # tasks already handed to it first (it exits 0, after a minute here)
+    # Ended by the signal, at once: a worker let go only by the pool's shutdown finishes the
+    # tasks already handed to it first (it exits 0, after a minute here). The pool's thread
+    # reaps them too, so an exit code shows once that thread has stored it (w.join() can
+    # return before).
+    deadline = time.monotonic() + 30
+    while any(w.exitcode is None for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert len(workers) == 2 and [w.exitcode for w in workers] == [-signal.SIGTERM] * 2
-    assert time.monotonic() - start < 30
     for f in futures:  # nothing ran to its end
         assert f.cancelled() or isinstance(f.exception(timeout=30), BrokenProcessPool)
 
