@@ -64,57 +64,94 @@ _acosf: Any = types.ExternalFunction("acosf", types.float32(types.float32))
 _atan2: Any = types.ExternalFunction("atan2", _F2)
 
 
-@numba.vectorize(["float64(float64)"], cache=True)
-def sin(x: float) -> float:  # pragma: no cover - compiled
+# The ufuncs are made (numba.vectorize, from its cache after the first time) when first used,
+# through the module's __getattr__: made at import, the eight cost 0.6 s of the start of every
+# rlnav process, most of which never call them.
+_UFUNCS: dict[str, tuple[str, Callable[..., float]]] = {}
+sin: Callable[..., Any]  # declared for the type checker; made by __getattr__
+cos: Callable[..., Any]
+exp: Callable[..., Any]
+log: Callable[..., Any]
+tanh: Callable[..., Any]
+arctan2: Callable[..., Any]
+
+
+def _ufunc_of(name: str, signature: str) -> Callable[[Callable[..., float]], Callable[..., float]]:
+    def register(kernel: Callable[..., float]) -> Callable[..., float]:
+        _UFUNCS[name] = (signature, kernel)
+        return kernel
+
+    return register
+
+
+@_ufunc_of("sin", "float64(float64)")
+def _sin_kernel(x: float) -> float:  # pragma: no cover - compiled
     """Sine (radians), the C library's, elementwise."""
     return _sin(x)
 
 
-@numba.vectorize(["float64(float64)"], cache=True)
-def cos(x: float) -> float:  # pragma: no cover - compiled
+@_ufunc_of("cos", "float64(float64)")
+def _cos_kernel(x: float) -> float:  # pragma: no cover - compiled
     """Cosine (radians), the C library's, elementwise."""
     return _cos(x)
 
 
-@numba.vectorize(["float64(float64)"], cache=True)
-def exp(x: float) -> float:  # pragma: no cover - compiled
+@_ufunc_of("exp", "float64(float64)")
+def _exp_kernel(x: float) -> float:  # pragma: no cover - compiled
     """e**x, the C library's, elementwise."""
     return _exp(x)
 
 
-@numba.vectorize(["float64(float64)"], cache=True)
-def log(x: float) -> float:  # pragma: no cover - compiled
+@_ufunc_of("log", "float64(float64)")
+def _log_kernel(x: float) -> float:  # pragma: no cover - compiled
     """Natural logarithm, the C library's, elementwise."""
     return _log(x)
 
 
-@numba.vectorize(["float64(float64)"], cache=True)
-def tanh(x: float) -> float:  # pragma: no cover - compiled
+@_ufunc_of("tanh", "float64(float64)")
+def _tanh_kernel(x: float) -> float:  # pragma: no cover - compiled
     """Hyperbolic tangent, the C library's, elementwise."""
     return _tanh(x)
 
 
-@numba.vectorize(["float64(float64)"], cache=True)
-def _arccos64(x: float) -> float:  # pragma: no cover - compiled
+@_ufunc_of("_arccos64", "float64(float64)")
+def _arccos64_kernel(x: float) -> float:  # pragma: no cover - compiled
     return _acos(x)
 
 
-@numba.vectorize(["float32(float32)"], cache=True)
-def _arccos32(x: float) -> float:  # pragma: no cover - compiled
+@_ufunc_of("_arccos32", "float32(float32)")
+def _arccos32_kernel(x: float) -> float:  # pragma: no cover - compiled
     return _acosf(x)
+
+
+@_ufunc_of("arctan2", "float64(float64, float64)")
+def _arctan2_kernel(y: float, x: float) -> float:  # pragma: no cover - compiled
+    """Angle of (x, y) in radians, (-pi, pi], the C library's, elementwise."""
+    return _atan2(y, x)
+
+
+def __getattr__(name: str) -> Any:
+    """``sin``, ``cos``, ``exp``, ``log``, ``tanh`` and ``arctan2``: numba ufuncs (float64 in
+    and out, any shape), each made at its first use and kept in the module."""
+    if name not in _UFUNCS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    signature, kernel = _UFUNCS[name]
+    made = numba.vectorize([signature], cache=True)(kernel)
+    made.__doc__ = kernel.__doc__
+    globals()[name] = made
+    return made
+
+
+def _ufunc(name: str) -> Any:
+    """The ufunc ``name`` from inside the module (a global name lookup skips __getattr__)."""
+    return globals().get(name) or __getattr__(name)
 
 
 def arccos(x: np.ndarray | float) -> np.ndarray:
     """Inverse cosine (radians, [0, pi]), the C library's, elementwise; float32 in, float32 out
     (``acosf``), anything else in float64."""
     a = np.asarray(x)
-    return _arccos32(a) if a.dtype == np.float32 else _arccos64(a)
-
-
-@numba.vectorize(["float64(float64, float64)"], cache=True)
-def arctan2(y: float, x: float) -> float:  # pragma: no cover - compiled
-    """Angle of (x, y) in radians, (-pi, pi], the C library's, elementwise."""
-    return _atan2(y, x)
+    return _ufunc("_arccos32")(a) if a.dtype == np.float32 else _ufunc("_arccos64")(a)
 
 
 @intrinsic
