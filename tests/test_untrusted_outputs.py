@@ -284,6 +284,42 @@ def test_a_pool_left_by_an_exception_cancels_its_queue_and_ends_its_workers() ->
     assert all(f.done() and not f.cancelled() for f in futures)  # left normally: all ran
 
 
+def test_an_rlnav_process_skips_the_last_collections_after_its_other_exit_handlers(
+    tmp_path: Path,
+) -> None:
+    """``skip_collections_at_exit`` (``rlnav``, a suite's units, the closed loop's workers):
+    the exit handlers registered after it still run, before it, and the interpreter's last
+    collections are skipped: a cycle left at exit is no longer collected (its ``__del__``,
+    which the interpreter ran at exit before, does not run)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "child.py"
+    script.write_text(
+        "import atexit, gc, sys\n"
+        "from rlnav.core.process_env import skip_collections_at_exit\n"
+        "if sys.argv[1] == 'skip':\n"
+        "    skip_collections_at_exit()\n"
+        "frozen = gc.get_freeze_count()\n"
+        "atexit.register(lambda: print('handler', gc.get_freeze_count() - frozen, flush=True))\n"
+        "class Cycle:\n"
+        "    def __del__(self):\n"
+        "        print('collected', flush=True)\n"
+        "c = Cycle()\n"
+        "c.me = c\n"
+        "del c\n"
+        "gc.disable()\n"
+    )
+    said = {
+        way: subprocess.run(
+            [sys.executable, str(script), way], capture_output=True, text=True, check=True
+        ).stdout.split("\n")
+        for way in ("skip", "plain")
+    }
+    assert said["plain"][:2] == ["handler 0", "collected"]
+    assert said["skip"][:2] == ["handler 0", ""]  # nothing frozen yet when the handler ran
+
+
 def _png_header_only(path: Path, width: int, height: int) -> None:
     """A PNG whose header declares ``width`` x ``height`` 8-bit grey pixels and whose data is a
     few bytes: what a decompression bomb looks like to a reader that trusts the header."""

@@ -3,5 +3,7 @@
 import sys
 
 from rlnav.cli.main import main
+from rlnav.core.process_env import skip_collections_at_exit
 
+skip_collections_at_exit()
 sys.exit(main())

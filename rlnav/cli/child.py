@@ -4,10 +4,11 @@ training behind; the next ``rlnav suite`` resumes it)."""
 
 import sys
 
-from rlnav.core.process_env import die_with_parent
+from rlnav.core.process_env import die_with_parent, skip_collections_at_exit
 
 if __name__ == "__main__":
     die_with_parent()
+    skip_collections_at_exit()
     from rlnav.cli import main
 
     sys.exit(main(sys.argv[1:]))

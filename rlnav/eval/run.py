@@ -26,7 +26,7 @@ from rich.table import Table
 
 from rlnav.agents import REFERENCE_NAMES, Policy, reference_policy
 from rlnav.core.files import atomic_write
-from rlnav.core.process_env import die_with_parent, stopped_on_exit
+from rlnav.core.process_env import die_with_parent, skip_collections_at_exit, stopped_on_exit
 from rlnav.core.torch_setup import torch_settings
 from rlnav.eval.closed_loop import (
     EpisodeRecord,
@@ -153,6 +153,7 @@ _WORKER: dict[str, Any] = {}  # a worker process's policies and envs
 
 def _init_worker(targets: Sequence[str], reproducible: bool) -> None:
     die_with_parent()
+    skip_collections_at_exit()  # the pool's shutdown waits for its workers to end
     settings = torch_settings(1, deterministic=True, reproducible=reproducible)
     settings.__enter__()  # for the worker's whole life
     cv2.setNumThreads(1)  # the envs' OpenCV too: one thread per worker
