@@ -104,8 +104,15 @@ def skip_collections_at_exit() -> None:
 
     For a process's own entry point only (``rlnav``, a suite's unit, a pool's worker): a
     process that goes on after the call, such as a test's, would run on as before, but
-    whatever it left in a cycle when it exits is never collected."""
-    atexit.register(gc.freeze)
+    whatever it left in a cycle when it exits is never collected. Once per process (a Ray
+    worker's evaluation tasks call the pool workers' set-up again and again)."""
+    global _SKIPPING
+    if not _SKIPPING:
+        atexit.register(gc.freeze)
+        _SKIPPING = True
+
+
+_SKIPPING = False
 
 
 @contextlib.contextmanager
