@@ -395,6 +395,9 @@ def test_ray_runs_the_same_units_to_the_same_leaderboard(local_suite, tmp_path) 
     other = suite_file(tmp_path / "results")
     try:
         summary = run(other, tmp_path / "work", executor="ray", workers=2)
+        # its workers run in this environment, not one Ray made with uv (under `uv run`, as
+        # the README's test command runs, Ray packed this folder and ran uv for each worker)
+        assert not {"py_executable", "working_dir"} & set(ray.get_runtime_context().runtime_env)
     finally:
         ray.shutdown()
     assert summary["episodes_flown"] == 12 and summary["evaluated_on"] == "ray"
