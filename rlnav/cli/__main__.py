@@ -2,8 +2,6 @@
 
 import sys
 
-from rlnav.cli.main import main
-from rlnav.core.process_env import skip_collections_at_exit
+from rlnav.cli import console_script
 
-skip_collections_at_exit()
-sys.exit(main())
+sys.exit(console_script())

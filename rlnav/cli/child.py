@@ -4,11 +4,10 @@ training behind; the next ``rlnav suite`` resumes it)."""
 
 import sys
 
-from rlnav.core.process_env import die_with_parent, skip_collections_at_exit
+from rlnav.core.process_env import die_with_parent
 
 if __name__ == "__main__":
     die_with_parent()
-    skip_collections_at_exit()
-    from rlnav.cli import main
+    from rlnav.cli import console_script
 
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(console_script())

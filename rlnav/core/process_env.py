@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import functools
 import gc
 import os
 from collections.abc import Iterator
@@ -95,6 +96,7 @@ def die_with_parent() -> None:
         os._exit(1)
 
 
+@functools.cache
 def skip_collections_at_exit() -> None:
     """At this process's exit, after every other exit handler (the first one registered runs
     last), freeze the garbage collector's objects: the interpreter's last collections, which
@@ -106,13 +108,7 @@ def skip_collections_at_exit() -> None:
     process that goes on after the call, such as a test's, would run on as before, but
     whatever it left in a cycle when it exits is never collected. Once per process (a Ray
     worker's evaluation tasks call the pool workers' set-up again and again)."""
-    global _SKIPPING
-    if not _SKIPPING:
-        atexit.register(gc.freeze)
-        _SKIPPING = True
-
-
-_SKIPPING = False
+    atexit.register(gc.freeze)
 
 
 @contextlib.contextmanager
