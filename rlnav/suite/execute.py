@@ -114,17 +114,18 @@ class RayExecutor:
     (a new local one when None, with ``workers`` x threads CPUs)."""
 
     def __init__(self, workers: int, threads: int, address: str | None) -> None:
-        if not address:
-            # A local instance's workers run in this environment already. Ray's uv hook (on
-            # when the driver runs under `uv run`, as the README's commands do) packed the
-            # working folder and started every worker through uv again: the Ray test took 68 s
-            # instead of 22. Ray reads the switch when imported, so it is also set if it was.
-            os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+        # A local instance's workers run in this environment already. Ray's uv hook (on when
+        # the driver runs under `uv run`, as the README's commands do) packed the working
+        # folder and started every worker through uv again: the Ray test took 68 s instead of
+        # 22. Ray reads the switch when imported, so it is also set if it was.
+        no_uv_hook = not address and (
+            os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0") == "0"
+        )
         try:
             import ray
         except ImportError:
             raise ConfigError("--executor ray: Ray is not installed (pip install ray)") from None
-        if not address and os.environ["RAY_ENABLE_UV_RUN_RUNTIME_ENV"] == "0":
+        if no_uv_hook:
             from ray._private import ray_constants
 
             ray_constants.RAY_ENABLE_UV_RUN_RUNTIME_ENV = False
