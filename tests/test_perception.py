@@ -258,15 +258,14 @@ def test_tiny_training_lowers_loss_is_deterministic_and_resumes(
 ) -> None:
     cfg = _cfg(tiny_data)
     a = train_supervised("two-stage", 7, tmp_path / "a", cfg, console=QUIET)
-    b = train_supervised("two-stage", 7, tmp_path / "b", cfg, console=QUIET)
-    assert (a / "model.safetensors").read_bytes() == (b / "model.safetensors").read_bytes()
     rows = (a / "metrics.csv").read_text().splitlines()[1:]
     stage2 = [float(r.split(",")[2]) for r in rows if r.startswith("stage2")]
     stage1 = [float(r.split(",")[2]) for r in rows if r.startswith("stage1")]
     assert stage1[-1] < stage1[0] and stage2[-1] < stage2[0]
     assert (a / "tb").is_dir() and not (a / "checkpoint.pt").exists()
 
-    # Interrupt a third run after its third epoch, then resume: the same weights as a.
+    # Interrupt a second run after its third epoch, then resume: the same weights as a, which
+    # shows the training deterministic too (its first epochs ran in another call than a's).
     calls = {"n": 0}
     real_epoch = supervised._epoch
 

@@ -158,18 +158,19 @@ def test_bench_prices_the_kept_memory_against_glibcs_default(tmp_path) -> None:
 
     collect(CollectConfig("corridor", "train", 128, 0), tmp_path / "train", console=QUIET)
     collect(CollectConfig("corridor", "val", 128, 1), tmp_path / "val", console=QUIET)
-    got = allocator_rates(tmp_path, threads=1, frames=128, epochs=1)
+    # one run each way (the bench alternates two)
+    got = allocator_rates(tmp_path, threads=1, frames=128, epochs=1, attempts=1)
     for mode in ("kept freed memory", "glibc's default allocator"):
         assert got[f"stage1 training samples/s ({mode})"] > 0
-        assert got[f"training CPU s, two runs ({mode})"] > 0
+        assert got[f"training CPU s, one run ({mode})"] > 0
         assert 0 < got[f"training CPU share in the kernel ({mode})"] < 1
-    faults = "training minor page faults, two runs ({})"
-    # measured 586k against 1,646k on this training, alone on the machine
+    faults = "training minor page faults, one run ({})"
+    # measured 586k against 1,646k over two runs of this training, alone on the machine
     kept, default = (faults.format(m) for m in ("kept freed memory", "glibc's default allocator"))
     assert got[kept] < 0.75 * got[default]
     assert got["training CPU time gain (glibc's default / kept)"] == pytest.approx(
-        got["training CPU s, two runs (glibc's default allocator)"]
-        / got["training CPU s, two runs (kept freed memory)"]
+        got["training CPU s, one run (glibc's default allocator)"]
+        / got["training CPU s, one run (kept freed memory)"]
     )
     assert got["stage2 kept-memory gain (kept / glibc's default)"] == pytest.approx(
         got["stage2 training samples/s (kept freed memory)"]

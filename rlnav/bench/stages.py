@@ -494,15 +494,16 @@ def bench_perception(
 
 
 def allocator_rates(
-    tmp: Path, threads: int, frames: int = 1024, epochs: int = 2
+    tmp: Path, threads: int, frames: int = 1024, epochs: int = 2, attempts: int = 2
 ) -> dict[str, float]:
     """The same reproducible two-stage training as ``rlnav train`` runs it (``epochs`` per
     stage on ``frames`` of ``tmp/train``, validated on ``tmp/val``), in a child process each,
     with rlnav's kept freed memory and with glibc's default allocator
-    (``RLNAV_KEEP_FREED_MEMORY=0``), alternated twice: each one's samples/s per phase, its CPU
-    time (the process's whole run: start, data, training, validation), the kernel's share of
-    it and its minor page faults (pages the kernel zeroed and mapped: what keeping freed memory
-    saves), and the ratios of the two ways."""
+    (``RLNAV_KEEP_FREED_MEMORY=0``), alternated ``attempts`` times: each one's samples/s per
+    phase, its CPU time over the attempts (the process's whole run: start, data, training,
+    validation), the kernel's share of it and its minor page faults (pages the kernel zeroed
+    and mapped: what keeping freed memory saves), and the ratios of the two ways. The rows'
+    names say how many runs they sum ("two runs" at the bench's 2)."""
     import resource
     import subprocess
     import sys
@@ -515,7 +516,7 @@ def allocator_rates(
     rates: dict[str, list[float]] = {}
     cpu: dict[str, list[tuple[float, float]]] = {mode: [] for mode in modes}
     faults: dict[str, int] = dict.fromkeys(modes, 0)
-    for attempt in range(2):
+    for attempt in range(attempts):
         for mode, keep in modes.items():
             out = tmp / f"allocator-{keep}-{attempt}"
             argv = [sys.executable, "-m", "rlnav.cli", "train", "--algo", "supervised"]
@@ -535,14 +536,15 @@ def allocator_rates(
                     float(r["samples_per_s"]) for r in rows if r["phase"] == phase
                 )
     out_: dict[str, float] = {k: float(np.median(v)) for k, v in rates.items()}
+    runs = {1: "one run", 2: "two runs"}.get(attempts, f"{attempts} runs")
     for mode, times in cpu.items():
         user, kernel = (float(sum(t[i] for t in times)) for i in (0, 1))
-        out_[f"training CPU s, two runs ({mode})"] = user + kernel
+        out_[f"training CPU s, {runs} ({mode})"] = user + kernel
         out_[f"training CPU share in the kernel ({mode})"] = kernel / (user + kernel)
-        out_[f"training minor page faults, two runs ({mode})"] = float(faults[mode])
+        out_[f"training minor page faults, {runs} ({mode})"] = float(faults[mode])
     out_["training CPU time gain (glibc's default / kept)"] = (
-        out_["training CPU s, two runs (glibc's default allocator)"]
-        / out_["training CPU s, two runs (kept freed memory)"]
+        out_[f"training CPU s, {runs} (glibc's default allocator)"]
+        / out_[f"training CPU s, {runs} (kept freed memory)"]
     )
     for phase in ("stage1", "stage2"):
         out_[f"{phase} kept-memory gain (kept / glibc's default)"] = (
