@@ -165,7 +165,7 @@ def test_bench_prices_the_kept_memory_against_glibcs_default(tmp_path) -> None:
         assert got[f"training CPU s, one run ({mode})"] > 0
         assert 0 < got[f"training CPU share in the kernel ({mode})"] < 1
     faults = "training minor page faults, one run ({})"
-    # measured 586k against 1,646k over two runs of this training, alone on the machine
+    # measured 268k against 858k on this training, alone on the machine
     kept, default = (faults.format(m) for m in ("kept freed memory", "glibc's default allocator"))
     assert got[kept] < 0.75 * got[default]
     assert got["training CPU time gain (glibc's default / kept)"] == pytest.approx(
