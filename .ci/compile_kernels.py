@@ -15,7 +15,7 @@ from rlnav.world import known_families
 from rlnav.world.config import load_family
 from rlnav.world.families import generate_world
 
-for name in ("sin", "cos", "exp", "log", "tanh", "_arccos64", "_arccos32", "arctan2"):
+for name in libm._UFUNCS:  # each made (and cached) at its first use
     getattr(libm, name)
 camera = Camera(CameraSpec(64, 80))
 for family in known_families():
